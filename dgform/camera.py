@@ -1,0 +1,137 @@
+"""Pinhole camera in DESIGN.md's conventions, shared by the sim renderer, graph abstraction and capture.
+
+K is 3x3; ``T_board_camera`` maps camera coordinates to the board frame (p_board = T @ p_camera);
+camera axes are OpenCV's (x right, y down, z forward); depth is z-depth in metres; pixel centres are
+at integer (u, v) = (column, row).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from dgform import atomic
+from dgform.errors import InputError
+from dgform.geometry import invert_transform
+
+
+@dataclass(frozen=True)
+class Camera:
+    K: np.ndarray
+    T_board_camera: np.ndarray
+    width: int
+    height: int
+
+    def __post_init__(self):
+        K = np.asarray(self.K, dtype=float)
+        T = np.asarray(self.T_board_camera, dtype=float)
+        if K.shape != (3, 3):
+            raise ValueError(f"Camera.K must be 3x3, got {K.shape}")
+        if T.shape != (4, 4):
+            raise ValueError(f"Camera.T_board_camera must be 4x4, got {T.shape}")
+        object.__setattr__(self, "K", K)
+        object.__setattr__(self, "T_board_camera", T)
+
+    @property
+    def T_camera_board(self) -> np.ndarray:
+        return invert_transform(self.T_board_camera)
+
+    def project(self, p_board: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Board points [..., 3] -> pixel coordinates [..., 2] (u, v) and z-depth [...]."""
+        Tcb = self.T_camera_board
+        p_cam = np.asarray(p_board, dtype=float) @ Tcb[:3, :3].T + Tcb[:3, 3]
+        z = p_cam[..., 2]
+        uvw = p_cam @ self.K.T
+        with np.errstate(divide="ignore", invalid="ignore"):
+            uv = uvw[..., :2] / z[..., None]
+        return uv, z
+
+    def deproject(self, uv: np.ndarray, depth: np.ndarray) -> np.ndarray:
+        """Pixel coordinates [..., 2] and z-depth [...] -> board points [..., 3]."""
+        uv = np.asarray(uv, dtype=float)
+        depth = np.asarray(depth, dtype=float)
+        fx, fy, cx, cy = self.K[0, 0], self.K[1, 1], self.K[0, 2], self.K[1, 2]
+        x = (uv[..., 0] - cx) / fx * depth
+        y = (uv[..., 1] - cy) / fy * depth
+        p_cam = np.stack([x, y, depth], axis=-1)
+        T = self.T_board_camera
+        return p_cam @ T[:3, :3].T + T[:3, 3]
+
+    def pixel_rays(self, uv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Ray origins and unit directions in the board frame through pixel coordinates [..., 2]."""
+        p = self.deproject(uv, np.ones(np.shape(uv)[:-1]))
+        origin = np.broadcast_to(self.T_board_camera[:3, 3], p.shape)
+        d = p - origin
+        return origin, d / np.linalg.norm(d, axis=-1, keepdims=True)
+
+    def to_json(self) -> dict:
+        return {"K": self.K.tolist(), "T_board_camera": self.T_board_camera.tolist(),
+                "width": int(self.width), "height": int(self.height)}
+
+    def save(self, path: str | Path) -> Path:
+        return atomic.write_json(path, self.to_json())
+
+    @classmethod
+    def from_json(cls, obj: dict, source: str | Path = "<camera>",
+                  width: int | None = None, height: int | None = None) -> "Camera":
+        """Parse a camera dict; width/height may come from the image when the file lacks them."""
+        if not isinstance(obj, dict):
+            raise InputError(source, "top level", "expected a JSON object with K and T_board_camera")
+        arrays = {}
+        for key, shape in (("K", (3, 3)), ("T_board_camera", (4, 4))):
+            if key not in obj:
+                raise InputError(source, key, f"missing key {key!r} ({shape[0]}x{shape[1]} matrix)")
+            try:
+                a = np.asarray(obj[key], dtype=float)
+            except (TypeError, ValueError):
+                raise InputError(source, key, f"expected a {shape[0]}x{shape[1]} matrix of numbers") from None
+            if a.shape != shape or not np.all(np.isfinite(a)):
+                raise InputError(source, key, f"expected a finite {shape[0]}x{shape[1]} matrix, got shape {a.shape}")
+            arrays[key] = a
+        K = arrays["K"]
+        if K[0, 0] <= 0 or K[1, 1] <= 0:
+            raise InputError(source, "K", "focal lengths K[0][0] and K[1][1] must be positive")
+        R = arrays["T_board_camera"][:3, :3]
+        if not np.allclose(R @ R.T, np.eye(3), atol=1e-4) or np.linalg.det(R) < 0:
+            raise InputError(source, "T_board_camera", "rotation part is not a proper rotation matrix")
+        w = obj.get("width", width)
+        h = obj.get("height", height)
+        if w is None or h is None:
+            w = int(round(2 * K[0, 2] + 1)) if w is None else w
+            h = int(round(2 * K[1, 2] + 1)) if h is None else h
+        return cls(K, arrays["T_board_camera"], int(w), int(h))
+
+    @classmethod
+    def load(cls, path: str | Path, width: int | None = None, height: int | None = None) -> "Camera":
+        path = Path(path)
+        try:
+            obj = json.loads(path.read_text())
+        except FileNotFoundError:
+            raise InputError(path, "", "file not found") from None
+        except (UnicodeDecodeError, json.JSONDecodeError) as e:
+            raise InputError(path, getattr(e, "lineno", "") and f"line {e.lineno}", f"not valid JSON ({e})") from None
+        return cls.from_json(obj, path, width, height)
+
+
+def look_at(eye: np.ndarray, target: np.ndarray, up=(0.0, 0.0, 1.0)) -> np.ndarray:
+    """T_board_camera for a camera at ``eye`` looking at ``target`` (OpenCV axes: y down in the image)."""
+    eye = np.asarray(eye, dtype=float)
+    z = np.asarray(target, dtype=float) - eye
+    z /= np.linalg.norm(z)
+    up = np.asarray(up, dtype=float)
+    if abs(np.dot(z, up)) > 0.999:  # looking straight down: image up is board +y
+        up = np.array([0.0, 1.0, 0.0])
+    x = np.cross(z, up)
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    T = np.eye(4)
+    T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = x, y, z, eye
+    return T
+
+
+def intrinsics(width: int, height: int, fov_y_deg: float) -> np.ndarray:
+    fy = 0.5 * height / np.tan(np.radians(fov_y_deg) / 2)
+    return np.array([[fy, 0.0, (width - 1) / 2], [0.0, fy, (height - 1) / 2], [0.0, 0.0, 1.0]])
