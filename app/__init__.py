@@ -1,0 +1,1 @@
+"""DGform Studio browser app (viser). UI only: every computation is a call into ``dgform``."""

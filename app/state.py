@@ -1,0 +1,29 @@
+"""The app's state in one place, guarded by one lock (viser runs sync callbacks on a thread pool)."""
+
+from __future__ import annotations
+
+import threading
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass
+class Episode:
+    """What the last simulated episode did: handle poses per step and the final metrics."""
+
+    handles: np.ndarray  # [T, 2, 7] board frame
+    metrics: dict[str, float]
+
+
+@dataclass
+class StudioState:
+    preset: str = "quick"
+    seed: int = 0
+    arch: str = "cpu"
+    env: object | None = None  # dgform.sim.env.DoughEnv with one env
+    goal_shape: object | None = None  # dgform.sim.goals.GoalShape
+    goal: object | None = None  # dgform.sim.goals.Goal
+    episode: Episode | None = None
+    show_graph: bool = True
+    lock: threading.RLock = field(default_factory=threading.RLock)
