@@ -1,0 +1,34 @@
+"""Particle mass on the MPM grid (numpy), with the same quadratic B-spline the simulator's P2G uses.
+
+Goals and metrics both go through ``grid_mass`` so that a state equal to a goal gives exactly the
+goal's grid mass.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def grid_mass(x_sim: np.ndarray, n_grid: int, p_mass: float) -> np.ndarray:
+    """Scatter particles [B, N, 3] (sim units, unit cube) to grid mass [B, n, n, n] (float64).
+
+    Particles whose stencil leaves the grid are dropped (a faulted env never reaches here, as the
+    env resets it first).
+    """
+    x = np.asarray(x_sim, dtype=np.float64)
+    B, N, _ = x.shape
+    gx = x * n_grid
+    base = np.floor(gx - 0.5).astype(np.int64)
+    fx = gx - base
+    w = np.stack([0.5 * (1.5 - fx) ** 2, 0.75 - (fx - 1.0) ** 2, 0.5 * (fx - 0.5) ** 2], axis=-2)  # [B,N,3,3]
+    ok = np.all((base >= 0) & (base <= n_grid - 3), axis=-1)
+    out = np.zeros(B * n_grid ** 3)
+    env = np.arange(B)[:, None]
+    for i in range(3):
+        for j in range(3):
+            wij = w[..., i, 0] * w[..., j, 1]
+            for k in range(3):
+                weight = wij * w[..., k, 2] * p_mass
+                idx = ((env * n_grid + base[..., 0] + i) * n_grid + base[..., 1] + j) * n_grid + base[..., 2] + k
+                out += np.bincount(idx[ok], weights=weight[ok], minlength=out.size)
+    return out.reshape(B, n_grid, n_grid, n_grid)

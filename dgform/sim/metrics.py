@@ -1,0 +1,82 @@
+"""Task metrics of a batched dough state against a goal (PlasticineLab's losses plus shape measures).
+
+Losses are in sim units on the MPM grid: ``density = sum |m - m*|``, ``sdf = sum sdf* m``,
+``contact = (min_p max(sdf_pin(x_p), 0))^2`` and ``loss = 10 density + 10 sdf + 1 contact``
+(weights in ``LossWeights``); reward is ``L_0 - L_t``. ``iou`` is PlasticineLab's soft IoU (a grid
+with itself scores about 0.33); ``binary_iou`` compares occupancy, a node being occupied when it
+holds at least half the mass of a node deep inside uniform dough (``occupancy * rho * dx^3``).
+``area_m2`` is the top-down footprint (grid columns of size dx holding a particle) and
+``max_height_m`` the highest particle above the board.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from dgform.sim.goals import Goal
+from dgform.sim.gridmass import grid_mass
+from dgform.sim.pin import capsule_sdf
+
+
+@dataclass(frozen=True)
+class LossWeights:
+    density: float = 10.0
+    sdf: float = 10.0
+    contact: float = 1.0
+    occupancy: float = 0.5
+
+
+def soft_iou(m: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """PlasticineLab's IoU of grid masses [B, ...] with one target grid."""
+    axes = tuple(range(1, m.ndim))
+    mmax = np.maximum(m.max(axis=axes), 1e-12)
+    tmax = max(float(target.max()), 1e-12)
+    inter = np.sum(m * target, axis=axes) / (mmax * tmax)
+    union = np.sum(m, axis=axes) / mmax + target.sum() / tmax
+    return inter / (union - inter)
+
+
+def binary_iou(occ: np.ndarray, target_occ: np.ndarray) -> np.ndarray:
+    axes = tuple(range(1, occ.ndim))
+    inter = np.sum(occ & target_occ, axis=axes)
+    union = np.sum(occ | target_occ, axis=axes)
+    return inter / np.maximum(union, 1)
+
+
+def footprint_area(x_board: np.ndarray, cell: float) -> np.ndarray:
+    """Top-down footprint [B] (m^2): columns of side ``cell`` that hold at least one particle."""
+    B = x_board.shape[0]
+    ij = np.floor(x_board[..., :2] / cell).astype(np.int64)
+    ij -= ij.reshape(-1, 2).min(axis=0)
+    w = int(ij.max()) + 1
+    keys = (np.arange(B)[:, None] * w + ij[..., 0]) * w + ij[..., 1]
+    occupied = np.bincount(keys.ravel(), minlength=B * w * w).reshape(B, -1) > 0
+    return occupied.sum(axis=1) * cell * cell
+
+
+def evaluate(env, goal: Goal, weights: LossWeights = LossWeights()) -> dict[str, np.ndarray]:
+    """Metrics of every env against ``goal``: a dict of float64 arrays of shape [B]."""
+    cfg = env.cfg
+    x_sim = env.particles_sim()
+    m = grid_mass(x_sim, cfg.n_grid, env.particle_mass)
+    axes = (1, 2, 3)
+    density = np.abs(m - goal.grid_mass[None]).sum(axis=axes)
+    sdf = np.sum(m * goal.sdf[None], axis=axes)
+    centre, yaw = env.pin_pose()
+    x_board = env.particles().astype(np.float64)
+    gap = capsule_sdf(x_board, centre, yaw, env.pin_radius, env.pin_half_length) / cfg.m_per_unit
+    contact = np.maximum(gap.min(axis=1), 0.0) ** 2
+    loss = weights.density * density + weights.sdf * sdf + weights.contact * contact
+    thr = weights.occupancy * cfg.material.density * cfg.dx ** 3
+    return {
+        "density": density,
+        "sdf": sdf,
+        "contact": contact,
+        "loss": loss,
+        "iou": soft_iou(m, goal.grid_mass),
+        "binary_iou": binary_iou(m >= thr, goal.grid_mass[None] >= thr),
+        "area_m2": footprint_area(x_board, cfg.dx * cfg.m_per_unit),
+        "max_height_m": x_board[..., 2].max(axis=1),
+    }

@@ -1,0 +1,311 @@
+"""Batched MLS-MPM in Taichi: B independent dough envs advanced by the same kernel launches.
+
+Everything here is in sim units inside the unit cube, z up (``dgform.sim.env`` converts to the board
+frame). Physics per substep, as PlasticineLab's Rollingpin: P2G with quadratic B-splines and APIC
+affine momentum, fixed-corotated stress after a von Mises return mapping on Hencky strain, a grid
+update with gravity, the capsule pin (soft SDF coupling with friction) and a Coulomb-friction board,
+then G2P.
+
+Two drivers share the same per-particle and per-node functions:
+
+* ``env_serial`` (CPU): one thread owns one env for a whole action step, so its P2G needs no atomics
+  (``g = g + c``), only the grid box its particles touched is updated and cleared, and all substeps
+  of a step run in one kernel launch. The env loop is spread over ``B * spread >= 1024`` iterations
+  because Taichi runs shorter parallel loops on a single thread.
+* ``parallel`` (GPU): one thread per particle / node with atomic adds, one launch per phase.
+
+The material update avoids a full SVD for the common case: a Newton polar decomposition gives R,
+S = R^T F is the symmetric stretch, and when |S - I| is small the Hencky strain log(S) and the
+return-mapped exp(.) are matrix power series (coaxial with S, so R is unchanged). Larger stretches
+fall back to ``ti.svd``. Envs whose particles become non-finite or leave the grid raise a per-env
+fault flag and stop advancing; they never write outside their own grid.
+"""
+
+
+import math
+
+import taichi as ti
+
+from dgform.sim.config import SimConfig
+
+# Size of the small-strain fast path: |S - I|_F below this uses 4th-order log/exp series (error
+# below 1e-6, far under the f32 resolution of the strains involved).
+_SERIES_LIMIT = 0.1
+# Taichi on CPU runs parallel loops shorter than this on one thread.
+_MIN_PARALLEL_ITERS = 1024
+PIN_FIELDS = 9  # per env: centre (3), yaw, per-substep d_centre (3), d_yaw, d_roll
+
+
+@ti.data_oriented
+class MPMSolver:
+    def __init__(self, cfg: SimConfig, n_envs: int):
+        self.cfg = cfg
+        self.B, self.N, self.n = n_envs, cfg.n_particles, cfg.n_grid
+        self.dx, self.inv_dx, self.dt = 1.0 / cfg.n_grid, float(cfg.n_grid), cfg.dt
+        mat = cfg.material
+        self.mu, self.lam = mat.mu, mat.lam
+        self.yield_strain = mat.yield_stress / (2.0 * mat.mu)
+        self.sig_min = mat.min_singular_value
+        self.gravity, self.floor_mu, self.bound = cfg.gravity, cfg.floor_friction, cfg.bound
+        pin = cfg.pin
+        self.pin_r = pin.radius_m / cfg.m_per_unit
+        self.pin_hl = pin.half_length_m / cfg.m_per_unit
+        self.pin_mu, self.softness = pin.friction, pin.softness
+        self.serial = cfg.kernel_resolved == "env_serial"
+        self.spread = max(1, math.ceil(_MIN_PARALLEL_ITERS / n_envs))
+
+        B, N, n = self.B, self.N, self.n
+        self.x = ti.Vector.field(3, ti.f32, shape=(B, N))
+        self.v = ti.Vector.field(3, ti.f32, shape=(B, N))
+        self.C = ti.Matrix.field(3, 3, ti.f32, shape=(B, N))
+        self.F = ti.Matrix.field(3, 3, ti.f32, shape=(B, N))
+        self.grid = ti.Vector.field(4, ti.f32, shape=(B, n, n, n))  # momentum (then velocity), mass
+        self.p_mass = ti.field(ti.f32, shape=B)
+        self.p_vol = ti.field(ti.f32, shape=B)
+        self.fault = ti.field(ti.i32, shape=B)
+        self.pin = ti.Vector.field(PIN_FIELDS, ti.f32, shape=B)
+        self.box_lo = ti.Vector.field(3, ti.i32, shape=B)
+        self.box_hi = ti.Vector.field(3, ti.i32, shape=B)
+
+    # ---------------------------------------------------------------- host-side state access
+    def advance(self, n_substeps: int) -> None:
+        """Advance all envs by n substeps using the pin motion in ``self.pin``."""
+        if self.serial:
+            self._advance_serial(n_substeps)
+        else:
+            for s in range(n_substeps):
+                self._grid_clear()
+                self._p2g_parallel()
+                self._grid_update_parallel(s)
+                self._g2p_parallel()
+
+    # ---------------------------------------------------------------- material
+    @ti.func
+    def _polar_newton(self, F):
+        """Rotation of F's polar decomposition by Newton's iteration X <- (X + X^-T) / 2."""
+        X = F
+        for _ in ti.static(range(3)):
+            X = 0.5 * (X + X.inverse().transpose())
+        return X
+
+    @ti.func
+    def _material(self, F):
+        """Return mapping of a trial F; gives the elastic F and the Kirchhoff stress P F^T."""
+        I = ti.Matrix.identity(ti.f32, 3)
+        Fe = F
+        R = I
+        fast = False
+        if F.determinant() > 0.5:
+            R = self._polar_newton(F)
+            S = R.transpose() @ F
+            S = 0.5 * (S + S.transpose())
+            X = S - I
+            if X.norm_sqr() < _SERIES_LIMIT * _SERIES_LIMIT:
+                fast = True
+                X2 = X @ X
+                L = X - 0.5 * X2 + (X2 @ X) / 3.0 - 0.25 * (X2 @ X2)
+                tr = L.trace() / 3.0
+                D = L - tr * I
+                dn = ti.sqrt(D.norm_sqr())
+                if dn > self.yield_strain:
+                    Lp = tr * I + D * (self.yield_strain / dn)
+                    Lp2 = Lp @ Lp
+                    Sp = I + Lp + 0.5 * Lp2 + (Lp2 @ Lp) / 6.0 + (Lp2 @ Lp2) / 24.0
+                    Fe = R @ Sp
+        if not fast:
+            U, sig, V = ti.svd(F)
+            eps = ti.Vector([ti.log(ti.max(sig[i, i], self.sig_min)) for i in ti.static(range(3))])
+            eps_hat = eps - eps.sum() / 3.0
+            en = eps_hat.norm() + 1e-12
+            dgamma = en - self.yield_strain
+            if dgamma > 0:
+                eps -= dgamma / en * eps_hat
+            sig_new = ti.Matrix.zero(ti.f32, 3, 3)
+            for i in ti.static(range(3)):
+                sig_new[i, i] = ti.exp(eps[i])
+            Fe = U @ sig_new @ V.transpose()
+            R = U @ V.transpose()
+        J = Fe.determinant()
+        stress = 2.0 * self.mu * (Fe - R) @ Fe.transpose() + self.lam * J * (J - 1.0) * I
+        return Fe, stress
+
+    # ---------------------------------------------------------------- particle <-> grid
+    @ti.func
+    def _stencil(self, x):
+        base = ti.cast(x * self.inv_dx - 0.5, ti.i32)
+        fx = x * self.inv_dx - ti.cast(base, ti.f32)
+        w = [0.5 * (1.5 - fx) ** 2, 0.75 - (fx - 1.0) ** 2, 0.5 * (fx - 0.5) ** 2]
+        return base, fx, w
+
+    @ti.func
+    def _in_grid(self, base):
+        return (base >= 0).all() and (base <= self.n - 3).all()
+
+    @ti.func
+    def _p2g(self, e, p, atomic: ti.template()):
+        x = self.x[e, p]
+        base, fx, w = self._stencil(x)
+        Fe, stress = self._material((ti.Matrix.identity(ti.f32, 3) + self.dt * self.C[e, p]) @ self.F[e, p])
+        self.F[e, p] = Fe
+        m = self.p_mass[e]
+        affine = (-self.dt * self.p_vol[e] * 4.0 * self.inv_dx * self.inv_dx) * stress + m * self.C[e, p]
+        mv = m * self.v[e, p]
+        for i, j, k in ti.static(ti.ndrange(3, 3, 3)):
+            off = ti.Vector([i, j, k])
+            dpos = (ti.cast(off, ti.f32) - fx) * self.dx
+            weight = w[i][0] * w[j][1] * w[k][2]
+            mom = weight * (mv + affine @ dpos)
+            c = ti.Vector([mom[0], mom[1], mom[2], weight * m])
+            I = base + off
+            if ti.static(atomic):
+                self.grid[e, I[0], I[1], I[2]] += c
+            else:
+                self.grid[e, I[0], I[1], I[2]] = self.grid[e, I[0], I[1], I[2]] + c
+        return base
+
+    @ti.func
+    def _g2p(self, e, p):
+        x = self.x[e, p]
+        base, fx, w = self._stencil(x)
+        new_v = ti.Vector.zero(ti.f32, 3)
+        new_C = ti.Matrix.zero(ti.f32, 3, 3)
+        for i, j, k in ti.static(ti.ndrange(3, 3, 3)):
+            off = ti.Vector([i, j, k])
+            dpos = ti.cast(off, ti.f32) - fx
+            weight = w[i][0] * w[j][1] * w[k][2]
+            g = self.grid[e, base[0] + i, base[1] + j, base[2] + k]
+            gv = ti.Vector([g[0], g[1], g[2]])
+            new_v += weight * gv
+            new_C += (4.0 * self.inv_dx * weight) * gv.outer_product(dpos)
+        x_new = x + self.dt * new_v
+        self.v[e, p] = new_v
+        self.C[e, p] = new_C
+        self.x[e, p] = x_new
+        lo, hi = self.dx, 1.0 - self.dx
+        ok = (x_new >= lo).all() and (x_new <= hi).all()  # false for NaN too
+        if not ok:
+            self.fault[e] = 1
+
+    @ti.func
+    def _node_velocity(self, e, I, s, mom, m):
+        """Grid velocity after gravity, the pin (pose at substep s of this step) and the walls."""
+        v = mom / m
+        v[2] -= self.dt * self.gravity
+        pin = self.pin[e]
+        c = ti.Vector([pin[0], pin[1], pin[2]]) + ti.cast(s, ti.f32) * ti.Vector([pin[4], pin[5], pin[6]])
+        yaw = pin[3] + ti.cast(s, ti.f32) * pin[7]
+        axis = ti.Vector([ti.cos(yaw), ti.sin(yaw), 0.0])
+        xg = ti.cast(I, ti.f32) * self.dx
+        rel = xg - c
+        t = ti.min(ti.max(rel.dot(axis), -self.pin_hl), self.pin_hl)
+        diff = rel - t * axis
+        dist = diff.norm()
+        d = dist - self.pin_r
+        influence = ti.min(ti.exp(-d * self.softness), 1.0)
+        if (self.softness > 0 and influence > 0.1) or d <= 0:
+            normal = diff / ti.max(dist, 1e-12)
+            omega = (-pin[8] / self.dt) * axis + ti.Vector([0.0, 0.0, pin[7] / self.dt])
+            v_col = ti.Vector([pin[4], pin[5], pin[6]]) / self.dt + omega.cross(rel)
+            rv = v - v_col
+            vn = rv.dot(normal)
+            if vn < 0:
+                tangent = rv - vn * normal
+                tn = tangent.norm()
+                out = ti.Vector.zero(ti.f32, 3)
+                if tn + self.pin_mu * vn > 0:
+                    out = tangent * (1.0 + self.pin_mu * vn / tn)
+                v = v * (1.0 - influence) + (out + v_col) * influence
+        for a in ti.static(range(3)):
+            if I[a] < self.bound and v[a] < 0:
+                if ti.static(a == 2):
+                    vt = ti.Vector([v[0], v[1]])
+                    tn = vt.norm()
+                    scale = 0.0
+                    if tn + self.floor_mu * v[2] > 0:
+                        scale = 1.0 + self.floor_mu * v[2] / tn
+                    v = ti.Vector([v[0] * scale, v[1] * scale, 0.0])
+                else:
+                    v[a] = 0.0
+            if I[a] > self.n - self.bound and v[a] > 0:
+                v[a] = 0.0
+        return v
+
+    # ---------------------------------------------------------------- env_serial driver
+    @ti.kernel
+    def _advance_serial(self, n_substeps: ti.i32):
+        for t in range(self.B * self.spread):
+            if t % self.spread == 0:
+                e = t // self.spread
+                for s in range(n_substeps):
+                    if self.fault[e] == 0:
+                        self._substep_env(e, s)
+
+    @ti.func
+    def _substep_env(self, e, s):
+        lo = ti.Vector([self.n, self.n, self.n])
+        hi = ti.Vector([-1, -1, -1])
+        for p in range(self.N):
+            base, _fx, _w = self._stencil(self.x[e, p])
+            if not self._in_grid(base):
+                self.fault[e] = 1
+        if self.fault[e] == 0:
+            for p in range(self.N):
+                base = self._p2g(e, p, False)
+                lo = ti.min(lo, base)
+                hi = ti.max(hi, base + 2)
+            for i in range(lo[0], hi[0] + 1):
+                for j in range(lo[1], hi[1] + 1):
+                    for k in range(lo[2], hi[2] + 1):
+                        g = self.grid[e, i, j, k]
+                        if g[3] > 0:
+                            v = self._node_velocity(e, ti.Vector([i, j, k]), s, ti.Vector([g[0], g[1], g[2]]), g[3])
+                            self.grid[e, i, j, k] = ti.Vector([v[0], v[1], v[2], g[3]])
+            for p in range(self.N):
+                self._g2p(e, p)
+            for i in range(lo[0], hi[0] + 1):
+                for j in range(lo[1], hi[1] + 1):
+                    for k in range(lo[2], hi[2] + 1):
+                        self.grid[e, i, j, k] = ti.Vector.zero(ti.f32, 4)
+
+    # ---------------------------------------------------------------- parallel driver
+    @ti.kernel
+    def _grid_clear(self):
+        for I in ti.grouped(self.grid):
+            self.grid[I] = ti.Vector.zero(ti.f32, 4)
+
+    @ti.kernel
+    def _p2g_parallel(self):
+        for e, p in self.x:
+            base, _fx, _w = self._stencil(self.x[e, p])
+            if not self._in_grid(base):
+                self.fault[e] = 1
+            elif self.fault[e] == 0:
+                self._p2g(e, p, True)
+
+    @ti.kernel
+    def _grid_update_parallel(self, s: ti.i32):
+        for e, i, j, k in self.grid:
+            g = self.grid[e, i, j, k]
+            if g[3] > 0 and self.fault[e] == 0:
+                v = self._node_velocity(e, ti.Vector([i, j, k]), s, ti.Vector([g[0], g[1], g[2]]), g[3])
+                self.grid[e, i, j, k] = ti.Vector([v[0], v[1], v[2], g[3]])
+
+    @ti.kernel
+    def _g2p_parallel(self):
+        for e, p in self.x:
+            if self.fault[e] == 0:
+                self._g2p(e, p)
+
+    # ---------------------------------------------------------------- reset
+    @ti.kernel
+    def clear_grid_env(self, e: ti.i32):
+        for i, j, k in ti.ndrange(self.n, self.n, self.n):
+            self.grid[e, i, j, k] = ti.Vector.zero(ti.f32, 4)
+
+    @ti.kernel
+    def reset_dynamics_env(self, e: ti.i32):
+        """Zero velocity and affine velocity, identity deformation for env e."""
+        for p in range(self.N):
+            self.v[e, p] = ti.Vector.zero(ti.f32, 3)
+            self.C[e, p] = ti.Matrix.zero(ti.f32, 3, 3)
+            self.F[e, p] = ti.Matrix.identity(ti.f32, 3)
