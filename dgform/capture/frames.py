@@ -1,0 +1,98 @@
+"""One pass over the RGB-D frames: object graph, thumbnail and pin-passage signal per frame.
+
+Frames are downscaled by an integer stride to at most ``RGBDConfig.graph_width`` (the graph needs
+only the dough's outline). Pixels well above the dough (the pin, hands) are excluded from the graph
+and give the camera side of the sync signal: their centroid along the rolling axis.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from dgform.camera import Camera
+from dgform.capture.config import ImportConfig
+from dgform.capture.zed import RGBDFrame, RGBDSource
+from dgform.progress import Progress
+
+DOUGH_MIN_HEIGHT_M = 0.003
+
+
+class FrameProcessor:
+    def __init__(self, source: RGBDSource, T_board_camera: np.ndarray, axis: np.ndarray, cfg: ImportConfig):
+        from dgform.graph.config import GraphConfig
+
+        self.source, self.cfg, self.axis = source, cfg, np.asarray(axis, float)
+        self.stride = max(1, math.ceil(source.width / cfg.rgbd.graph_width))
+        s = self.stride
+        self.K_full = np.asarray(source.K, float)
+        K = self.K_full.copy()
+        K[:2] /= s
+        w, h = math.ceil(source.width / s), math.ceil(source.height / s)
+        self.camera = Camera(K, T_board_camera, w, h)
+        self.graph_cfg = GraphConfig()
+        v, u = np.mgrid[0:h, 0:w].astype(float)
+        rays = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones_like(u)], axis=-1)
+        self._A = rays @ T_board_camera[:3, :3].T          # p_board = A * depth + t
+        self._t = T_board_camera[:3, 3]
+        self.times: list[float] | np.ndarray = []
+        self.signal: list[float] | np.ndarray = []
+        self.signal_ok: list[bool] | np.ndarray = []
+        self.obj, self.nodes, self.ok, self.area, self.reasons = [], [], [], [], []
+        self.thumbnails: dict[int, bytes] = {}
+
+    @property
+    def count(self) -> int:
+        return len(self.times)
+
+    def run(self, progress: Progress) -> None:
+        total = max(self.source.expected_frames, 1)
+        for frame in self.source.frames(self.stride):
+            self._process(frame)
+            progress.update(frame.index + 1, total, f"frame {frame.index + 1}/{total}")
+        self.times = np.asarray(self.times, float)
+        self.signal = np.asarray(self.signal, float)
+        self.signal_ok = np.asarray(self.signal_ok, bool)
+        for name in ("obj", "nodes", "ok", "area"):
+            setattr(self, name, np.asarray(getattr(self, name)))
+
+    def raised_mask(self, depth: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Pixels well above the dough's median height (pin, hands), those of them over the dough
+        region, and every pixel's board-frame point [H,W,3]."""
+        r = self.cfg.rgbd
+        p = self._A * depth[..., None] + self._t
+        with np.errstate(invalid="ignore"):
+            region = (np.abs(p[..., 0]) < r.region_half_m) & (np.abs(p[..., 1]) < r.region_half_m)
+            dough = region & (p[..., 2] > DOUGH_MIN_HEIGHT_M)
+            base = float(np.median(p[..., 2][dough])) if dough.any() else 0.0
+            raised = p[..., 2] > base + r.pin_margin_m
+        return raised, region & raised, p
+
+    def _process(self, f: RGBDFrame) -> None:
+        from dgform.graph.abstraction import extract_object_graph
+
+        raised, pin, p = self.raised_mask(f.depth)
+        self.times.append(f.t)
+        n = int(pin.sum())
+        self.signal_ok.append(n >= self.cfg.rgbd.min_pin_pixels)
+        self.signal.append(float(p[..., :2][pin].mean(axis=0) @ self.axis) if n else 0.0)
+        g = extract_object_graph(f.rgb, f.depth, self.camera, self.graph_cfg, exclude_mask=raised)
+        self.obj.append(np.asarray(g.features, float))
+        self.nodes.append(np.asarray(g.nodes, float))
+        self.ok.append(bool(g.ok))
+        self.reasons.append("" if g.ok else str(g.reason))
+        self.area.append(float(g.area_m2) if g.ok else 0.0)
+        if f.index % self.cfg.rgbd.thumbnail_every == 0:
+            self.thumbnails[f.index] = self._thumbnail(f.rgb)
+
+    def _thumbnail(self, rgb: np.ndarray) -> bytes:
+        import cv2
+
+        r = self.cfg.rgbd
+        h, w = rgb.shape[:2]
+        tw = min(r.thumbnail_width, w)
+        small = cv2.resize(rgb, (tw, max(1, round(h * tw / w))), interpolation=cv2.INTER_AREA)
+        _, buf = cv2.imencode(".jpg", cv2.cvtColor(small, cv2.COLOR_RGB2BGR),
+                               [cv2.IMWRITE_JPEG_QUALITY, r.thumbnail_quality])
+        return buf.tobytes()

@@ -1,0 +1,164 @@
+"""Capture -> demonstration: mocap + RGB-D, synchronised and abstracted into a graph sequence on disk.
+
+Steps: read the Motive CSV, find the board frame, turn the wrists into handle poses; stream the RGB-D
+frames once (downscaled), extracting the object graph (pin pixels excluded), a thumbnail and the
+pin-passage signal per frame; estimate the clock offset; sample the handles at the frame times; split
+rollouts; write ``NAME.mcap`` + ``NAME.curation.json``. Nothing is written when any step fails.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from dgform import atomic
+from dgform.camera import Camera
+from dgform.capture.board import camera_from_body, find_board, handle_poses
+from dgform.capture.config import ImportConfig
+from dgform.capture.frames import FrameProcessor
+from dgform.capture.optitrack import read_motive_csv
+from dgform.capture.rollouts import split_rollouts
+from dgform.capture.sync import estimate_offset, mocap_signal, rolling_axis, sample_handles
+from dgform.capture.zed import RGBDSource, open_rgbd
+from dgform.dataset import Curation, DemoRecord, demo_paths, load_curation, read_info, write_demo
+from dgform.errors import InputError
+from dgform.progress import Progress, silent
+
+DIGEST_SAMPLE_BYTES = 1 << 20
+
+
+@dataclass
+class ImportResult:
+    path: str
+    frames: int
+    rollouts: int
+    duration_s: float
+    sync_offset_ms: float
+    sync_residual_ms: float | None
+    dropped_frames: int
+    unchanged: bool = False
+    """True when the same capture was imported before: nothing was rewritten."""
+    warnings: list[str] = field(default_factory=list)
+
+
+def capture_digest(paths: list[Path], cfg: ImportConfig) -> str:
+    """Identity of a capture + config: whole small files, size + head + tail of large ones."""
+    h = hashlib.sha256(json.dumps(asdict(cfg), sort_keys=True, default=str).encode())
+    files = sorted(f for p in paths for f in ([p] if p.is_file() else p.rglob("*")) if f.is_file())
+    for f in files:
+        size = f.stat().st_size
+        h.update(f"{f.name}:{size}".encode())
+        with open(f, "rb") as fh:
+            h.update(fh.read(DIGEST_SAMPLE_BYTES))
+            if size > 2 * DIGEST_SAMPLE_BYTES:
+                fh.seek(size - DIGEST_SAMPLE_BYTES)
+                h.update(fh.read())
+    return h.hexdigest()
+
+
+def import_capture(optitrack: str | Path, zed: str | Path, out: str | Path, camera_calib: str | Path | None = None,
+                   cfg: ImportConfig | None = None, overwrite: bool = False,
+                   progress: Progress | None = None) -> ImportResult:
+    cfg = cfg or ImportConfig()
+    progress = progress or silent()
+    optitrack, zed = Path(optitrack), Path(zed)
+    mcap_path, cur_path = demo_paths(out)
+    inputs = [optitrack, zed] + ([Path(camera_calib)] if camera_calib else [])
+    for p in inputs:
+        if not p.exists():
+            raise InputError(p, "", "not found")
+    digest = capture_digest(inputs, cfg)
+    if mcap_path.exists():
+        try:
+            old = read_info(mcap_path)
+        except InputError:
+            old = {}
+        if old.get("digest") == digest:
+            return _existing(mcap_path, old)
+        if not overwrite:
+            state = "curated " if load_curation(mcap_path).curated else ""
+            raise InputError(mcap_path, "", f"a {state}dataset from another capture exists here; "
+                             "pass --overwrite to replace it (its curation is reset)")
+
+    progress.update(0, 1, "reading mocap")
+    take = read_motive_csv(optitrack)
+    board = find_board(take, cfg.board)
+    handles, hvalid = handle_poses(take, board, cfg.wrists)
+    source = open_rgbd(zed, cfg.rgbd.pair_tolerance_s)
+    T_board_camera = _camera_pose(take, board, source, camera_calib, cfg)
+
+    axis = rolling_axis(handles, hvalid)
+    proc = FrameProcessor(source, T_board_camera, axis, cfg)
+    proc.run(progress)
+    if proc.count == 0:
+        raise InputError(zed, "frames", "no RGB-D frames")
+
+    mo_t, mo_s = mocap_signal(take.times, handles, hvalid, axis)
+    sync = estimate_offset(proc.times, proc.signal, proc.signal_ok, mo_t, mo_s, cfg.sync)
+    frame_handles, have = sample_handles(take.times, handles, hvalid, proc.times + sync.offset_s)
+    if not have.any():
+        raise InputError(zed, "timestamps", f"camera frames span {proc.times[0]:.2f}-{proc.times[-1]:.2f} s "
+                         f"and mocap {take.times[0]:.2f}-{take.times[-1]:.2f} s; with offset "
+                         f"{sync.offset_s:+.3f} s they do not overlap (expected a common time range)")
+    keep = np.flatnonzero(have)
+    times = proc.times[keep] - proc.times[keep[0]]
+    kept_handles = frame_handles[keep]
+    rollouts = split_rollouts(times, kept_handles, cfg.rollouts)
+    warnings = list(take.warnings)
+    if len(rollouts) > cfg.rollouts.max_rollouts:
+        warnings.append(f"{len(rollouts)} rollouts found; the protocol allows {cfg.rollouts.max_rollouts}")
+    if not sync.automatic and cfg.sync.auto:
+        warnings.append(f"pin seen in only {sync.matched_frames} frames; kept the manual offset")
+    remap = -np.ones(proc.count, int)
+    remap[keep] = np.arange(len(keep))
+    thumbs = {int(remap[k]): v for k, v in proc.thumbnails.items() if remap[k] >= 0}
+    camera = Camera(proc.K_full, T_board_camera, source.width, source.height)
+    dropped = int(source.unpaired + proc.count - len(keep))
+    result = ImportResult(str(mcap_path), len(keep), len(rollouts), float(times[-1]) if len(times) else 0.0,
+                          sync.offset_s * 1e3, None if sync.residual_s is None else sync.residual_s * 1e3,
+                          dropped, False, warnings)
+    info = {"name": mcap_path.stem, "digest": digest, "duration_s": result.duration_s,
+            "sources": {"optitrack": str(optitrack), "zed": str(zed), "camera_calib": str(camera_calib or "")},
+            "sync": {"offset_ms": result.sync_offset_ms, "residual_ms": result.sync_residual_ms,
+                     "automatic": sync.automatic},
+            "dropped_frames": dropped, "camera": camera.to_json(), "board_markers": board.markers,
+            "board_size_m": list(board.size_m), "mocap_rate_hz": take.rate_hz, "warnings": warnings}
+    rec = DemoRecord(times, proc.obj[keep], proc.nodes[keep], proc.ok[keep], [proc.reasons[k] for k in keep],
+                     proc.area[keep], kept_handles, rollouts, thumbs, info)
+    progress.update(1, 1, "writing dataset")
+    write_demo(mcap_path, rec)
+    atomic.write_json(cur_path, Curation().to_json())
+    return result
+
+
+def _existing(mcap_path: Path, info: dict) -> ImportResult:
+    sync = info.get("sync", {})
+    return ImportResult(str(mcap_path), int(info["frames"]), len(info.get("rollouts", [])),
+                        float(info.get("duration_s", 0.0)), float(sync.get("offset_ms", 0.0)),
+                        sync.get("residual_ms"), int(info.get("dropped_frames", 0)), True,
+                        list(info.get("warnings", [])))
+
+
+def _camera_pose(take, board, source: RGBDSource, camera_calib, cfg: ImportConfig) -> np.ndarray:
+    """T_board_camera: calibration file, else the frame folder's own, else a rigid body on the camera."""
+    if camera_calib:
+        path = Path(camera_calib)
+        try:
+            obj = json.loads(path.read_text())
+        except (json.JSONDecodeError, UnicodeDecodeError) as e:
+            raise InputError(path, "", f"not valid JSON ({e})") from None
+        if isinstance(obj, dict) and "K" not in obj:  # extrinsics-only file: intrinsics come from the recording
+            obj = {**obj, "K": np.eye(3).tolist()}
+        return Camera.from_json(obj, path, width=source.width, height=source.height).T_board_camera
+    if source.T_board_camera is not None:
+        return source.T_board_camera
+    body = cfg.rgbd.camera_body or next(
+        (n for n in take.names("Rigid Body") if "zed" in n.lower() or "camera" in n.lower()), "")
+    if body:
+        return camera_from_body(take, board, body, cfg.rgbd.body_to_optical)
+    raise InputError(source.path, "camera pose", "no camera calibration: pass --camera-calib FILE "
+                     "(JSON with T_board_camera) or track the camera with a rigid body")
