@@ -110,7 +110,7 @@ class GoalLayer:
 
     def update(self, centre, radii, yaw) -> None:
         self._scene.add_line_segments(self._name, ellipse_outline(centre, radii, yaw), colors=(30, 200, 90),
-                                      line_width=3.0)
+                                      thickness=3.0, thickness_units="screen")
         self._scene.add_frame(f"{self._name}_centre", axes_length=0.03, axes_radius=0.002, show_axes=True,
                               position=(*centre, 0.002), wxyz=quat_from_yaw(yaw))
 
@@ -139,7 +139,7 @@ class GraphLayer:
         colours[0] = (20, 20, 20)
         self._handles = [
             self._scene.add_point_cloud(f"{self._name}/nodes", p, colours, point_size=0.014, point_shape="circle"),
-            self._scene.add_line_segments(f"{self._name}/edges", p[self._edges], colors=self._colour, line_width=2.0),
+            self._scene.add_line_segments(f"{self._name}/edges", p[self._edges], colors=self._colour, thickness=2.0, thickness_units="screen"),
         ]
 
 

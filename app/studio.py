@@ -2,21 +2,91 @@
 
 from __future__ import annotations
 
+import numpy as np
 import viser
 
 from app.jobs import JobRunner
-from app.scene import BoardLayer
+from app.scene import BoardLayer, DoughLayer, GoalLayer, GraphLayer, PinLayer
 from app.state import StudioState
 
 
 class Studio:
-    def __init__(self, server: viser.ViserServer, arch: str = "cpu"):
+    def __init__(self, server: viser.ViserServer, arch: str = "cpu", preset: str = "quick"):
+        from dgform.graph.abstraction import EDGES_OO
+        from dgform.sim.goals import GoalShape
+
         self.server = server
-        self.state = StudioState(arch=arch)
+        self.state = StudioState(preset=preset, arch=arch)
         server.gui.configure_theme(control_width="large", dark_mode=False)
         server.scene.set_up_direction("+z")
         server.initial_camera.position = (0.0, -0.95, 0.75)
         server.initial_camera.look_at = (0.0, 0.0, 0.0)
         server.initial_camera.up = (0.0, 0.0, 1.0)
         BoardLayer(server.scene)
+        self.dough = DoughLayer(server.scene)
+        self.goal_layer = GoalLayer(server.scene)
+        self.graph_layer = GraphLayer(server.scene, np.asarray(EDGES_OO))
         self.jobs = JobRunner(server)
+        self.make_env()
+        self.pin = PinLayer(server.scene, self.state.env.pin_radius)
+        self.set_goal(GoalShape(kind="disc", centre=(0.0, 0.0), radii=(0.2, 0.2), yaw=0.0))
+
+        from app.panels.goal import GoalPanel
+        from app.panels.sim import SimPanel
+        from app.panels.teleop import TeleopPanel
+
+        self.sim_panel = SimPanel(self)
+        self.goal_panel = GoalPanel(self)
+        self.teleop_panel = TeleopPanel(self)
+        self.refresh()
+
+    # -- state changes shared by panels -------------------------------------------------------
+    def make_env(self) -> None:
+        """(Re)build the one-env simulator for the chosen preset and seed."""
+        from dgform.sim.config import SimConfig
+        from dgform.sim.env import DoughEnv
+
+        state = self.state
+        with state.lock:
+            cfg = SimConfig.preset(state.preset).replace(arch=state.arch)
+            if state.env is not None and state.env.cfg == cfg:
+                state.env.reset(seeds=[state.seed])
+            else:
+                state.env = DoughEnv(cfg, n_envs=1, seed=state.seed)
+            if state.goal_shape is not None:
+                self._rebuild_goal()
+            state.episode = None
+        if hasattr(self, "pin"):
+            self.refresh()
+
+    def set_goal(self, shape) -> None:
+        with self.state.lock:
+            self.state.goal_shape = shape
+            self._rebuild_goal()
+        self.goal_layer.update(shape.centre, shape.radii, shape.yaw)
+
+    def _rebuild_goal(self) -> None:
+        from dgform.sim.goals import Goal
+
+        self.state.goal = Goal.from_shape(self.state.goal_shape, self.state.env.cfg)
+
+    def refresh(self) -> None:
+        with self.state.lock:
+            particles = self.state.env.particles()[0]
+            handles = self.state.env.handle_poses()[0]
+        self.show_frame(particles, handles)
+
+    def show_frame(self, particles: np.ndarray, handles: np.ndarray) -> None:
+        """Draw one simulator frame: dough coloured by height, the pin, and the graph seen by the camera."""
+        self.dough.update(particles)
+        self.pin.update(handles)
+        self.graph_layer.update(self.observe_graph(particles) if self.state.show_graph else None)
+
+    def observe_graph(self, particles: np.ndarray) -> np.ndarray | None:
+        """The object graph the policy would see: top-down RGB-D render (pin hidden) -> 9 nodes."""
+        from dgform.graph.abstraction import extract_object_graph
+        from dgform.sim.render import render_rgbd, topdown_camera
+
+        frame = render_rgbd(particles, topdown_camera())
+        graph = extract_object_graph(frame.rgb, frame.depth, frame.camera)
+        return graph.nodes if graph.ok else None

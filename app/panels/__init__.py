@@ -1,0 +1,1 @@
+"""One module per GUI panel; each takes the studio and adds its folder."""

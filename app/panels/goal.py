@@ -1,0 +1,56 @@
+"""Goal panel: a disc or ellipse of the dough's volume, placed by clicking on the board."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from app.scene import ray_hits_board
+
+if TYPE_CHECKING:
+    from app.studio import Studio
+
+
+class GoalPanel:
+    def __init__(self, studio: "Studio"):
+        self.studio = studio
+        gui = studio.server.gui
+        shape = studio.state.goal_shape
+        with gui.add_folder("Goal shape", order=20):
+            self.kind = gui.add_dropdown("Kind", ("disc", "ellipse"), initial_value=shape.kind)
+            self.radius_x = gui.add_slider("Radius x (m)", min=0.08, max=0.3, step=0.005, initial_value=shape.radii[0])
+            self.radius_y = gui.add_slider("Radius y (m)", min=0.08, max=0.3, step=0.005, initial_value=shape.radii[1],
+                                           disabled=shape.kind == "disc")
+            self.yaw = gui.add_slider("Yaw (deg)", min=-90, max=90, step=1, initial_value=np.degrees(shape.yaw))
+            self.click_to_place = gui.add_checkbox("Click on the board places the goal", initial_value=True)
+            self.info = gui.add_markdown(self._describe(shape))
+        for handle in (self.kind, self.radius_x, self.radius_y, self.yaw):
+            handle.on_update(lambda _: self.apply(None))
+
+        @studio.server.scene.on_click()
+        def _(event) -> None:
+            if not self.click_to_place.value:
+                return
+            hit = ray_hits_board(event.ray_origin, event.ray_direction)
+            if hit is not None:
+                self.apply(tuple(float(v) for v in hit))
+
+    def apply(self, centre: tuple[float, float] | None) -> None:
+        """Rebuild the goal from the widgets (and a new centre when the board was clicked)."""
+        from dgform.sim.goals import GoalShape
+
+        state = self.studio.state
+        disc = self.kind.value == "disc"
+        self.radius_y.disabled = disc
+        rx = float(self.radius_x.value)
+        ry = rx if disc else float(self.radius_y.value)
+        shape = GoalShape(kind=self.kind.value, centre=centre or tuple(state.goal_shape.centre),
+                          radii=(rx, ry), yaw=float(np.radians(self.yaw.value)))
+        self.studio.set_goal(shape)
+        self.info.content = self._describe(shape)
+
+    @staticmethod
+    def _describe(shape) -> str:
+        cx, cy = shape.centre
+        return f"{shape.kind} at ({cx:+.3f}, {cy:+.3f}) m, radii {shape.radii[0]:.3f} x {shape.radii[1]:.3f} m"

@@ -1,0 +1,64 @@
+"""Simulator panel: preset and seed, reset, and the scripted rolling episode played live."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from app.state import Episode
+
+if TYPE_CHECKING:
+    from app.studio import Studio
+
+
+class SimPanel:
+    def __init__(self, studio: "Studio"):
+        self.studio = studio
+        gui = studio.server.gui
+        with gui.add_folder("Simulator", order=10):
+            self.preset = gui.add_dropdown("Preset", ("quick", "paper"), initial_value=studio.state.preset)
+            self.seed = gui.add_number("Scene seed", initial_value=studio.state.seed, min=0, step=1)
+            self.steps = gui.add_slider("Steps", min=10, max=200, step=10, initial_value=50)
+            self.reset_button = gui.add_button("Reset dough", icon=None)
+            self.run_button = gui.add_button("Run scripted rolling", color="green")
+            self.metrics = gui.add_markdown("No episode yet.")
+        self.reset_button.on_click(lambda _: studio.jobs.start("Reset", self._reset_job))
+        self.run_button.on_click(lambda _: studio.jobs.start("Scripted rolling", self._rolling_job))
+
+    def _reset_job(self, progress) -> str:
+        state = self.studio.state
+        with state.lock:
+            state.preset = self.preset.value
+            state.seed = int(self.seed.value)
+        self.studio.make_env()
+        return f"fresh {state.preset} scene, seed {state.seed}"
+
+    def _rolling_job(self, progress) -> str:
+        from dgform.sim.metrics import evaluate
+        from dgform.sim.scripted import scripted_rolling_targets
+
+        studio, state = self.studio, self.studio.state
+        if state.preset != self.preset.value:
+            self._reset_job(progress)
+        with state.lock:
+            env, goal, centre = state.env, state.goal, state.goal_shape.centre
+            env.reset_pin()
+            start = evaluate(env, goal)
+        steps = int(self.steps.value)
+        handles = []
+        for t in range(steps):
+            with state.lock:
+                env.step(scripted_rolling_targets(env.handle_poses(), t, env.pin_radius, centre_xy=centre))
+                frame = env.particles()[0]
+                handles.append(env.handle_poses()[0])
+            studio.show_frame(frame, handles[-1])
+            progress.update(t + 1, steps, f"step {t + 1}/{steps}")
+        end = evaluate(env, goal)
+        metrics = {k: float(np.asarray(end[k])[0]) for k in ("iou", "binary_iou", "sdf", "density", "max_height_m",
+                                                            "area_m2")}
+        metrics["reward"] = float(np.asarray(start["loss"])[0] - np.asarray(end["loss"])[0])
+        with state.lock:
+            state.episode = Episode(np.stack(handles), metrics)
+        self.metrics.content = "\n".join(f"- **{k}**: {v:.4g}" for k, v in metrics.items())
+        return f"rolled {steps} steps; binary IoU {metrics['binary_iou']:.3f}, reward {metrics['reward']:.1f}"

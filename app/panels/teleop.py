@@ -1,0 +1,94 @@
+"""Teleoperation: drag a gizmo and the simulated pin rolls after it, step by step.
+
+The gizmo gives a desired pin centre and yaw; they become left/right handle targets (the same action
+the policy emits), and a teleoperation job steps the simulator toward them until they are reached.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from dgform.geometry import quat_from_yaw, quat_to_matrix
+
+if TYPE_CHECKING:
+    from app.studio import Studio
+
+REACHED_M = 0.002
+STUCK_M = 1e-4
+
+
+def handle_targets(centre: np.ndarray, wxyz: np.ndarray, half_length: float) -> np.ndarray:
+    """Left/right handle positions [2, 3] of a pin centred at ``centre`` with the gizmo's yaw."""
+    x_axis = quat_to_matrix(np.asarray(wxyz))[:, 0]
+    yaw = np.arctan2(x_axis[1], x_axis[0])
+    axis = np.array([np.cos(yaw), np.sin(yaw), 0.0])
+    return np.stack([centre - half_length * axis, centre + half_length * axis])
+
+
+class TeleopPanel:
+    def __init__(self, studio: "Studio"):
+        self.studio = studio
+        gui = studio.server.gui
+        self._target: np.ndarray | None = None
+        self._target_lock = threading.Lock()
+        self._gizmo = None
+        with gui.add_folder("Teleoperation", order=30, expand_by_default=False):
+            self.enabled = gui.add_checkbox("Drag the pin", initial_value=False)
+            gui.add_markdown("Drag the gizmo: the pin rolls toward it within the per-step limits.")
+        self.enabled.on_update(lambda _: self._toggle())
+
+    def _toggle(self) -> None:
+        if self.enabled.value:
+            if self.studio.jobs.start("Teleoperation", self._teleop_job):
+                self._show_gizmo()
+            else:
+                self.enabled.value = False
+        elif self._gizmo is not None:
+            self._gizmo.remove()
+            self._gizmo = None
+
+    def _show_gizmo(self) -> None:
+        with self.studio.state.lock:
+            handles = self.studio.state.env.handle_poses()[0]
+        centre = handles[:, :3].mean(axis=0)
+        d = handles[1, :3] - handles[0, :3]
+        yaw = float(np.arctan2(d[1], d[0]))
+        self._gizmo = self.studio.server.scene.add_transform_controls(
+            "/world/teleop", scale=0.15, position=centre, wxyz=quat_from_yaw(yaw), active_axes=(True, True, True))
+
+        @self._gizmo.on_update
+        def _(event) -> None:
+            target = handle_targets(np.asarray(event.target.position), np.asarray(event.target.wxyz),
+                                    self.studio.state.env.pin_half_length)
+            with self._target_lock:
+                self._target = target
+
+    def _teleop_job(self, progress) -> str:
+        studio, state = self.studio, self.studio.state
+        steps = 0
+        while self.enabled.value:
+            progress.update(0, 1, f"teleoperating: {steps} steps")
+            with self._target_lock:
+                target = self._target
+            if target is None:
+                time.sleep(0.05)
+                continue
+            with state.lock:
+                env = state.env
+                before = env.handle_poses()[0, :, :3]
+                if np.abs(before - target).max() > REACHED_M:
+                    env.step(target[None])
+                particles, handles = env.particles()[0], env.handle_poses()[0]
+            moved = np.abs(handles[:, :3] - before).max()
+            if moved < STUCK_M:  # reached, or as close as the pin's limits allow
+                with self._target_lock:
+                    if self._target is target:
+                        self._target = None
+                continue
+            steps += 1
+            studio.show_frame(particles, handles)
+        return f"teleoperation ended after {steps} steps"

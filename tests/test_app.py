@@ -1,0 +1,104 @@
+"""The app's behaviour without a browser: jobs, goal placement, the scripted episode, teleoperation."""
+
+from __future__ import annotations
+
+import socket
+import time
+
+import numpy as np
+import pytest
+
+from dgform.errors import InputError
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def studio(taichi_cpu):
+    from app.main import build
+
+    s = build(port=_free_port())
+    yield s
+    s.server.stop()
+
+
+def test_click_ray_hits_board_plane():
+    from app.scene import ray_hits_board
+
+    hit = ray_hits_board((0.1, -1.0, 1.0), (0.0, 1.0, -1.0) / np.sqrt(2))
+    assert hit == pytest.approx((0.1, 0.0))
+    assert ray_hits_board((0, 0, 1.0), (0, 0, 1.0)) is None  # pointing away
+    assert ray_hits_board((5.0, 0, 1.0), (0, 0, -1.0)) is None  # off the board
+
+
+def test_failing_job_reports_and_server_keeps_working(studio):
+    def bad(progress):
+        raise InputError("capture.csv", "line 7", "expected a number")
+
+    assert studio.jobs.start("Import", bad)
+    studio.jobs.wait(10)
+    assert studio.jobs.last_error == "capture.csv: line 7: expected a number"
+    assert studio.jobs.start("Next", lambda p: "fine")
+    studio.jobs.wait(10)
+    assert studio.jobs.last_result == "fine"
+
+
+def test_only_one_job_at_a_time_and_cancel(studio):
+    def slow(progress):
+        for i in range(200):
+            progress.update(i, 200, "working")
+            time.sleep(0.02)
+        return "finished"
+
+    assert studio.jobs.start("Slow", slow)
+    assert not studio.jobs.start("Other", lambda p: "x")
+    studio.jobs.cancel()
+    studio.jobs.wait(10)
+    assert not studio.jobs.busy
+    assert studio.jobs.last_result != "finished"
+
+
+def test_clicking_the_board_moves_the_goal(studio):
+    studio.goal_panel.apply((0.05, -0.03))
+    shape = studio.state.goal_shape
+    assert shape.centre == pytest.approx((0.05, -0.03))
+    assert np.asarray(studio.state.goal.particles)[:, :2].mean(axis=0) == pytest.approx((0.05, -0.03), abs=5e-3)
+    studio.goal_panel.apply((0.0, 0.0))
+
+
+def test_scripted_rolling_flattens_dough_and_records_episode(studio):
+    studio.sim_panel.steps.value = 40
+    assert studio.jobs.start("Scripted rolling", studio.sim_panel._rolling_job)
+    studio.jobs.wait(300)
+    assert studio.jobs.last_error is None, studio.jobs.last_error
+    episode = studio.state.episode
+    assert episode is not None and episode.handles.shape == (40, 2, 7)
+    assert episode.metrics["reward"] > 0
+    assert np.isfinite(list(episode.metrics.values())).all()
+
+
+def test_teleop_target_moves_the_pin(studio):
+    from app.panels.teleop import handle_targets
+
+    env = studio.state.env
+    env.reset_pin()
+    start = env.handle_poses()[0, :, :3].copy()
+    centre = start.mean(axis=0) + np.array([0.0, 0.03, 0.0])
+    target = handle_targets(centre, np.array([1.0, 0, 0, 0]), env.pin_half_length)
+    assert np.linalg.norm(target[1] - target[0]) == pytest.approx(2 * env.pin_half_length)
+    studio.teleop_panel.enabled.value = True  # the checkbox starts the teleoperation job
+    deadline = time.monotonic() + 120
+    while not studio.jobs.busy and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert studio.jobs.busy
+    studio.teleop_panel._target = target
+    while studio.teleop_panel._target is not None and time.monotonic() < deadline:
+        time.sleep(0.1)
+    studio.teleop_panel.enabled.value = False
+    studio.jobs.wait(30)
+    moved = env.handle_poses()[0, :, 1].mean() - start[:, 1].mean()
+    assert moved == pytest.approx(0.03, abs=0.004)
