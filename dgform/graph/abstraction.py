@@ -1,0 +1,182 @@
+"""RGB-D frame -> the paper's 9-node object graph, in the board frame (paper Section III-A).
+
+Pipeline: colour segmentation of the dough (``segment``), its footprint on the board plane, the
+centre from moments, four lines through it at 0/45/90/135 deg IN THE BOARD PLANE and their eight
+outermost crossings with the outline (``contour``), then heights and raw depths from the depth image.
+
+Node order (DESIGN.md): node 0 the centre, nodes 1..8 the crossings counter-clockwise from board +x
+(0, 45, ..., 315 deg). Features per node: x, y (board frame, m), height above the board (m), and
+the raw sensor depth at the node's pixel (m). Depth holes (0, NaN, inf) are filled from the median
+of the valid dough depths around the node; with none valid the height comes from the board plane.
+
+Two ways to read an image:
+- with a ``Camera`` (sim renders, real ZED frames): dough pixels are deprojected with their depth and
+  rasterised onto a board-plane grid (``rectify``), so top-down and tilted views give the same nodes.
+- without one, the image is a top-down orthographic view at ``cfg.meters_per_pixel``, image centre
+  at the board origin, image right = board +x, image up = board +y. Crossings are then refined to
+  sub-pixel accuracy from the colours across the edge.
+
+Failure is explicit: ``ok`` is False with a ``reason`` (no dough, dough touching the image border,
+occluded outline, degenerate contour), and the node arrays are zeros.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import cv2
+import numpy as np
+
+from dgform.camera import Camera
+from dgform.graph import contour
+from dgform.graph.config import GraphConfig
+from dgform.graph.rectify import PlaneView, footprint, plane_view, valid_depth, window_median
+from dgform.graph.segment import Segmentation, segment
+
+__all__ = ["GraphConfig", "ObjectGraph", "extract_object_graph", "extract_object_graphs", "EDGES_OO",
+           "N_OBJECT_NODES", "N_FEATURES"]
+
+N_OBJECT_NODES = 9
+N_FEATURES = 4
+EDGES_OO: list[tuple[int, int]] = [(0, k) for k in range(1, 9)] + [(k, k % 8 + 1) for k in range(1, 9)]
+"""Undirected object-object edges: each boundary node to the centre and to its ring neighbours."""
+
+
+@dataclass
+class ObjectGraph:
+    ok: bool
+    reason: str
+    nodes: np.ndarray = field(default_factory=lambda: np.zeros((N_OBJECT_NODES, 3)))
+    """[9,3] board x, y and height above the board (m)."""
+    features: np.ndarray = field(default_factory=lambda: np.zeros((N_OBJECT_NODES, N_FEATURES)))
+    """[9,4] x, y, height, raw depth (m); always finite."""
+    pixels: np.ndarray = field(default_factory=lambda: np.zeros((N_OBJECT_NODES, 2)))
+    """[9,2] (u, v) image coordinates of the nodes."""
+    area_m2: float = 0.0
+    centre_px: tuple[float, float] = (0.0, 0.0)
+    mask: np.ndarray | None = None
+    """bool [H,W] dough region in the image (None when segmentation found nothing)."""
+
+    @classmethod
+    def failed(cls, reason: str, mask: np.ndarray | None = None) -> "ObjectGraph":
+        return cls(False, reason, mask=mask)
+
+
+def _directions(image_axes: bool) -> np.ndarray:
+    """Unit grid directions of the eight half-lines; image rows grow towards board -y."""
+    a = np.radians(contour.NODE_ANGLES_DEG)
+    return np.stack([np.cos(a), -np.sin(a) if image_axes else np.sin(a)], axis=-1)
+
+
+def _degenerate(t: np.ndarray) -> str | None:
+    missing = np.flatnonzero(~np.isfinite(t) | (t <= 0))
+    if missing.size:
+        angles = ", ".join(f"{contour.NODE_ANGLES_DEG[i]:.0f}" for i in missing)
+        return f"degenerate contour: no outline crossing along the half-line(s) at {angles} deg"
+    return None
+
+
+def _outside(region: np.ndarray, c: tuple[float, float]) -> str | None:
+    r, col = int(round(c[1])), int(round(c[0]))
+    if not region[r, col]:
+        return "degenerate contour: the contour centre lies outside the dough (ring or crescent shape)"
+    return None
+
+
+def _raw_depth(depth: np.ndarray, region: np.ndarray, pixels: np.ndarray, half: int,
+               fallback: np.ndarray) -> np.ndarray:
+    """Sensor depth at each node pixel: median of valid dough depths in a window, else ``fallback``."""
+    d = window_median(depth, valid_depth(depth) & region, pixels[:, ::-1], half)
+    return np.where(np.isfinite(d), d, fallback)
+
+
+def _orthographic(rgb, depth, seg: Segmentation, cfg: GraphConfig):
+    from dgform.sim.render import CameraConfig
+
+    mpp = cfg.meters_per_pixel or CameraConfig().meters_per_pixel
+    mask, off = seg.dough, seg.offset
+    c = contour.centroid(mask)
+    if (reason := _outside(mask, c)) is not None:
+        return reason
+    dirs = _directions(image_axes=True)
+    t = contour.half_line_crossings(mask.astype(np.float32), c, dirs, cfg.line_step_px)
+    if (reason := _degenerate(t)) is not None:
+        return reason
+    t = contour.refine_by_colour(rgb[seg.window], c, dirs, t, cfg.colour_band_px, cfg.line_step_px, cfg.min_contrast)
+    local = np.vstack([c, np.asarray(c) + t[:, None] * dirs])
+    pixels = local + off
+    H, W = seg.shape
+    xy = np.stack([(pixels[:, 0] - (W - 1) / 2) * mpp, ((H - 1) / 2 - pixels[:, 1]) * mpp], axis=-1)
+    d = depth[seg.window]
+    board = valid_depth(d) & ~mask & ~seg.excluded
+    if cfg.board_depth_m is not None:
+        board_depth = cfg.board_depth_m
+    elif board.any():
+        board_depth = float(np.median(d[board]))
+    else:
+        board_depth = CameraConfig().height_m
+    raw = _raw_depth(d, mask, local, cfg.depth_window_px, np.full(9, board_depth))
+    height = board_depth - raw
+    area = float(mask.sum()) * mpp * mpp
+    return xy, height, raw, pixels, area
+
+
+def _with_camera(depth, seg: Segmentation, camera: Camera, cfg: GraphConfig):
+    d = depth[seg.window]
+    pv: PlaneView = plane_view(seg.dough, d, camera, seg.offset, cfg.plane_mpp, cfg.plane_min_mpp,
+                               cfg.plane_close_px)
+    region = footprint(pv.mask)
+    c = contour.centroid(region)
+    if (reason := _outside(region, c)) is not None:
+        return reason
+    coverage = cv2.GaussianBlur(region.astype(np.float32), (0, 0), 0.7)
+    dirs = _directions(image_axes=False)
+    t = contour.half_line_crossings(coverage, c, dirs, cfg.line_step_px)
+    if (reason := _degenerate(t)) is not None:
+        return reason
+    grid = np.vstack([c, np.asarray(c) + t[:, None] * dirs])
+    xy = pv.to_board(grid)
+    heights = window_median(pv.height, region & np.isfinite(pv.height), grid[:, ::-1], cfg.depth_window_px)
+    height = np.where(np.isfinite(heights), heights, 0.0)
+    pixels, z_model = camera.project(np.column_stack([xy, height]))
+    raw = _raw_depth(d, seg.dough, pixels - seg.offset, cfg.depth_window_px, z_model)
+    area = float(region.sum()) * pv.mpp * pv.mpp
+    return xy, height, raw, pixels, area
+
+
+def extract_object_graph(rgb: np.ndarray, depth: np.ndarray, camera: Camera | None = None,
+                         cfg: GraphConfig = GraphConfig(), exclude_mask: np.ndarray | None = None) -> ObjectGraph:
+    """The 9-node object graph of one RGB-D frame (rgb uint8 [H,W,3], depth float metres [H,W])."""
+    rgb = np.asarray(rgb)
+    depth = np.asarray(depth, dtype=np.float32)
+    if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
+        raise ValueError(f"rgb must be uint8 [H,W,3], got {rgb.dtype} {rgb.shape}")
+    if depth.shape != rgb.shape[:2]:
+        raise ValueError(f"depth shape {depth.shape} does not match the image {rgb.shape[:2]}")
+    if camera is not None and (camera.width, camera.height) != (rgb.shape[1], rgb.shape[0]):
+        raise ValueError(f"camera is {camera.width}x{camera.height} but the image is {rgb.shape[1]}x{rgb.shape[0]}")
+    seg = segment(rgb, cfg, exclude_mask)
+    if seg.reason is not None:
+        return ObjectGraph.failed(seg.reason, seg.full_mask())
+    out = _orthographic(rgb, depth, seg, cfg) if camera is None else _with_camera(depth, seg, camera, cfg)
+    if isinstance(out, str):
+        return ObjectGraph.failed(out, seg.full_mask())
+    xy, height, raw, pixels, area = out
+    nodes = np.column_stack([xy, height])
+    features = np.column_stack([nodes, raw])
+    if not np.all(np.isfinite(features)) or not np.all(np.isfinite(pixels)):
+        return ObjectGraph.failed("degenerate contour: non-finite node coordinates", seg.full_mask())
+    return ObjectGraph(True, "", nodes, features, pixels, area, (float(pixels[0, 0]), float(pixels[0, 1])),
+                       seg.full_mask())
+
+
+def extract_object_graphs(rgb: np.ndarray, depth: np.ndarray, cameras: Camera | Sequence[Camera] | None = None,
+                          cfg: GraphConfig = GraphConfig()) -> tuple[np.ndarray, np.ndarray, list[ObjectGraph]]:
+    """A batch of frames (rgb [B,H,W,3], depth [B,H,W]) -> features [B,9,4], ok [B], the graphs."""
+    B = len(rgb)
+    cams = list(cameras) if isinstance(cameras, (list, tuple)) else [cameras] * B
+    graphs = [extract_object_graph(rgb[b], depth[b], cams[b], cfg) for b in range(B)]
+    features = np.stack([g.features for g in graphs]).astype(np.float32)
+    ok = np.array([g.ok for g in graphs], bool)
+    return features, ok, graphs

@@ -1,0 +1,151 @@
+"""CLI: ``dgform graph`` (one RGB-D frame -> object graph) and ``dgform bench graph``.
+
+Heavy imports (cv2, torch) stay inside ``run`` so ``dgform --help`` stays fast.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+from dgform.command import Command, CommandResult, summary_lines
+
+
+@dataclass(kw_only=True)
+class Graph(Command):
+    """Extract the 9-node object graph (board frame, metres) from one RGB-D frame."""
+
+    rgb: Path
+    """Colour image (8-bit PNG/JPEG)."""
+    depth: Path
+    """Depth: .npy float metres, or 16-bit PNG millimetres (0 = unknown); same size as the image."""
+    camera: Path | None = None
+    """Camera JSON with K (3x3) and T_board_camera (4x4). Without it the image is read as top-down
+    orthographic at --meters-per-pixel, image centre at the board origin."""
+    meters_per_pixel: float | None = None
+    """Orthographic scale without --camera (default: the sim top-down camera's, 7.29 mm)."""
+    mode: Literal["hsv", "auto"] = "hsv"
+    """Segmentation: fixed HSV dough colour, or board colour learned from the image border."""
+
+    def run(self) -> CommandResult:
+        from dgform.camera import Camera
+        from dgform.graph.abstraction import EDGES_OO, GraphConfig, extract_object_graph
+        from dgform.graph.frame_io import load_depth, load_rgb
+        from dgform.errors import InputError
+
+        rgb = load_rgb(self.rgb)
+        depth = load_depth(self.depth, rgb.shape[:2])
+        camera = None
+        if self.camera is not None:
+            camera = Camera.load(self.camera, width=rgb.shape[1], height=rgb.shape[0])
+            if (camera.width, camera.height) != (rgb.shape[1], rgb.shape[0]):
+                raise InputError(self.camera, "width/height", f"camera is {camera.width}x{camera.height} but "
+                                                              f"{self.rgb} is {rgb.shape[1]}x{rgb.shape[0]}")
+        if self.meters_per_pixel is not None and self.meters_per_pixel <= 0:
+            raise InputError("--meters-per-pixel", "", "must be positive")
+        cfg = GraphConfig(mode=self.mode, meters_per_pixel=self.meters_per_pixel)
+        g = extract_object_graph(rgb, depth, camera, cfg)
+        data = {
+            "ok": g.ok, "reason": g.reason,
+            "nodes": g.nodes.tolist() if g.ok else None,
+            "features": g.features.tolist() if g.ok else None,
+            "pixels": g.pixels.tolist() if g.ok else None,
+            "edges": [list(e) for e in EDGES_OO],
+            "area_m2": g.area_m2 if g.ok else None,
+            "centre_px": list(g.centre_px) if g.ok else None,
+            "mode": "camera" if camera is not None else "orthographic",
+        }
+        if g.ok:
+            lines = [f"object graph of {self.rgb.name} ({data['mode']}): area {g.area_m2 * 1e4:.1f} cm^2, "
+                     f"centre pixel ({g.centre_px[0]:.1f}, {g.centre_px[1]:.1f})",
+                     "  node        x [m]     y [m]  height [m]"]
+            lines += [f"  {i:4d}  {x:9.4f} {y:9.4f} {h:9.4f}" for i, (x, y, h) in enumerate(g.nodes)]
+            summary = "\n".join(lines)
+        else:
+            summary = f"no object graph for {self.rgb.name}: {g.reason}"
+        return CommandResult(data, summary)
+
+
+@dataclass
+class BenchGraph(Command):
+    """Time graph extraction on simulator renders: 128 x 128 top-down, 1280 x 720 head camera, and a
+    batch of 64 jittered top-down frames (render and extract timed separately)."""
+
+    repeats: int = 30
+    """Timed repetitions per single-frame case (the median is reported)."""
+    particles: int = 10_000
+    seed: int = 0
+
+    def run(self) -> CommandResult:
+        import cv2
+        import numpy as np
+        import torch
+
+        from dgform.graph.abstraction import extract_object_graph, extract_object_graphs
+        from dgform.sim.render import HeadCameraConfig, head_camera, render_rgbd, topdown_camera
+
+        rng = np.random.default_rng(self.seed)
+        P = _rolled_dough(rng, self.particles)
+        top = topdown_camera()
+        head = head_camera(HeadCameraConfig(width=1280, height=720))
+        f128 = render_rgbd(P, top)
+        f720 = render_rgbd(P, head)
+
+        def median_ms(fn, n):
+            fn()
+            ts = []
+            for _ in range(n):
+                t0 = time.perf_counter()
+                fn()
+                ts.append(time.perf_counter() - t0)
+            return float(np.median(ts) * 1e3)
+
+        def baseline():
+            # the bare OpenCV steps the paper names: colour threshold, contour, moments
+            hsv = cv2.cvtColor(f128.rgb, cv2.COLOR_RGB2HSV)
+            m = cv2.inRange(hsv, (10, 60, 80), (32, 230, 255))
+            cs, _ = cv2.findContours(m, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+            cv2.moments(max(cs, key=cv2.contourArea))
+
+        n = max(self.repeats, 1)
+        ms128 = median_ms(lambda: extract_object_graph(f128.rgb, f128.depth, top), n)
+        ms128_ortho = median_ms(lambda: extract_object_graph(f128.rgb, f128.depth, None), n)
+        ms720 = median_ms(lambda: extract_object_graph(f720.rgb, f720.depth, head), max(n // 3, 1))
+        ms_base = median_ms(baseline, n)
+
+        cams = [topdown_camera(rng=rng) for _ in range(64)]
+        batch = np.repeat(P[None], 64, axis=0)
+        t0 = time.perf_counter()
+        frames = render_rgbd(batch, cams)
+        ms_render64 = (time.perf_counter() - t0) * 1e3
+        t0 = time.perf_counter()
+        feats, ok, _ = extract_object_graphs(frames.rgb, frames.depth, frames.camera)
+        torch.from_numpy(feats)
+        ms_extract64 = (time.perf_counter() - t0) * 1e3
+        data = {
+            "ms_per_frame_128": ms128,
+            "ms_per_frame_128_orthographic": ms128_ortho,
+            "ms_per_frame_720p": ms720,
+            "ms_per_batch64_extract": ms_extract64,
+            "ms_per_batch64_render": ms_render64,
+            "batch64_ok": int(ok.sum()),
+            "baseline_ms_threshold_contour_moments_128": ms_base,
+            "ratio_128_to_baseline": ms128 / max(ms_base, 1e-9),
+            "particles": self.particles,
+            "load_average_1min": os.getloadavg()[0],
+            "note": "camera mode (deprojection onto the board plane) unless named orthographic; "
+                    "batch64 = 64 jittered top-down 128x128 sim frames, extract includes the torch tensor",
+        }
+        return CommandResult(data, summary_lines("graph extraction benchmark", data))
+
+
+def _rolled_dough(rng, n: int):
+    """A flattened, slightly elliptical dough of n particles (board frame), like a few rolls in."""
+    import numpy as np
+
+    r = np.sqrt(rng.uniform(0, 1, n))
+    a = rng.uniform(0, 2 * np.pi, n)
+    return np.column_stack([0.2 * r * np.cos(a) + 0.01, 0.15 * r * np.sin(a) - 0.02, rng.uniform(0, 0.04, n)])

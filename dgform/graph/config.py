@@ -1,0 +1,59 @@
+"""Every threshold of the graph abstraction in one place (paper Section III-A: colour threshold,
+contour centre, four lines through it, eight crossings)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+
+@dataclass(frozen=True)
+class GraphConfig:
+    mode: Literal["hsv", "auto"] = "hsv"
+    """``hsv``: dough is the HSV box below. ``auto``: the board colours are learned from the image
+    border (k-means in Lab) and dough is whatever differs from all of them by ``auto_min_distance``."""
+    dough_hsv_lo: tuple[int, int, int] = (10, 60, 80)
+    """OpenCV HSV (H 0..180): warm yellow-beige dough, including its shaded sides."""
+    dough_hsv_hi: tuple[int, int, int] = (32, 230, 255)
+    pin_hsv_lo: tuple[int, int, int] = (0, 100, 15)
+    """Dark red-brown rolling pin: excluded from the dough, never counted as background."""
+    pin_hsv_hi: tuple[int, int, int] = (9, 255, 180)
+    auto_clusters: int = 3
+    auto_min_support: float = 0.05
+    """Border colour clusters holding less than this share of the border are ignored (dough or pin
+    touching the border must not become 'background')."""
+    auto_min_distance: float = 30.0
+    """Lab distance from every background colour above which a pixel is dough."""
+    open_px: int = 1
+    """Radius of the morphological opening that removes speckle."""
+    close_px: int = 1
+    """Radius of the closing that joins the dough across thin gaps."""
+    bridge_px: int = 3
+    """Excluded pixels (pin, hands) within this distance of the dough join it, so a pin lying on the
+    dough does not cut it in two."""
+    min_area_px: int = 30
+    coarse_pixels: int = 40_000
+    """Frames larger than this are first segmented on a copy downscaled to about this many pixels,
+    and the full-resolution work is done only in a box around the dough found there."""
+    coarse_margin_px: int = 16
+    max_occluded_fraction: float = 0.25
+    """Fail when more than this share of the outline borders excluded pixels (outline unknown)."""
+    line_step_px: float = 0.25
+    """Sampling step along the four lines, in pixels (or plane-grid cells)."""
+    colour_band_px: float = 3.0
+    """Half-width of the band around a crossing used for sub-pixel colour unmixing."""
+    min_contrast: float = 12.0
+    """Smallest inside/outside RGB difference for which sub-pixel unmixing is trusted."""
+    depth_window_px: int = 2
+    """Half-size of the window whose valid-depth median fills holes at a node."""
+    meters_per_pixel: float | None = None
+    """Top-down orthographic scale used without a camera; None = the sim top-down camera's."""
+    board_depth_m: float | None = None
+    """Orthographic mode: depth of the board plane; None = median depth of the non-dough pixels."""
+    plane_mpp: float | None = None
+    """Camera mode: cell size of the board-plane grid the mask is rectified onto; None = the
+    dough's pixel footprint."""
+    plane_min_mpp: float = 0.0015
+    """Camera mode: the grid is never finer than this (720p views need no sub-millimetre grid)."""
+    plane_close_px: int = 2
+    """Camera mode: closing radius on the rectified grid (tilted views stretch pixels apart)."""

@@ -1,0 +1,81 @@
+"""Contour centre and the crossings of four lines through it (0, 45, 90, 135 deg) with the outline.
+
+Works on any planar grid (the image itself for top-down orthographic frames, or the board-plane grid
+a tilted view is rectified onto). Along each of the eight half-lines from the centre the coverage
+profile is sampled every ``step`` cells and the crossing is where it falls through 0.5, linearly
+interpolated, so positions are sub-pixel. For non-convex outlines a half-line can leave and re-enter
+the dough; the OUTERMOST crossing is kept, so a bay in the outline never pulls a node inwards.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+NODE_ANGLES_DEG = np.arange(8) * 45.0
+"""Directions of boundary nodes 1..8 in the board frame, counter-clockwise from +x."""
+
+
+def centroid(mask: np.ndarray) -> tuple[float, float] | None:
+    """(x, y) = (column, row) centre of a binary region from its image moments."""
+    m = cv2.moments(mask.astype(np.uint8), binaryImage=True)
+    if m["m00"] <= 0:
+        return None
+    return m["m10"] / m["m00"], m["m01"] / m["m00"]
+
+
+def sample(img: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Bilinear samples of a float image (any channels) at float (x, y); zero outside."""
+    return cv2.remap(np.ascontiguousarray(img, dtype=np.float32), x.astype(np.float32), y.astype(np.float32),
+                     cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+
+
+def outermost_falling(profile: np.ndarray, s: np.ndarray, level: float = 0.5) -> np.ndarray:
+    """For each row of ``profile`` (values at positions ``s``), the last position where it falls
+    through ``level``, linearly interpolated; NaN where it never does."""
+    above = profile >= level
+    falls = above[:, :-1] & ~above[:, 1:]
+    any_fall = falls.any(axis=1)
+    last = falls.shape[1] - 1 - np.argmax(falls[:, ::-1], axis=1)
+    rows = np.arange(len(profile))
+    a, b = profile[rows, last], profile[rows, last + 1]
+    frac = np.clip((a - level) / np.maximum(a - b, 1e-9), 0.0, 1.0)
+    t = s[last] + frac * (s[last + 1] - s[last])
+    return np.where(any_fall, t, np.nan)
+
+
+def half_line_crossings(coverage: np.ndarray, centre: tuple[float, float], dirs: np.ndarray,
+                        step: float) -> np.ndarray:
+    """Distance from ``centre`` along each unit direction [L,2] to the outermost 0.5-crossing of
+    ``coverage`` (a [H,W] float image in [0,1]); NaN where a half-line finds none."""
+    H, W = coverage.shape
+    reach = np.hypot(max(centre[0], W - centre[0]), max(centre[1], H - centre[1])) + 2
+    s = np.arange(0.0, reach + step, step)
+    x = centre[0] + dirs[:, :1] * s
+    y = centre[1] + dirs[:, 1:] * s
+    return outermost_falling(sample(coverage, x, y), s)
+
+
+def refine_by_colour(rgb: np.ndarray, centre: tuple[float, float], dirs: np.ndarray, t0: np.ndarray,
+                     band: float, step: float, min_contrast: float) -> np.ndarray:
+    """Sub-pixel crossings from the colours around each coarse crossing ``t0``.
+
+    Along the line, pixels near the edge are linear mixtures of the dough colour just inside and
+    the background colour just outside (anti-aliasing, optics); unmixing gives a coverage profile
+    whose 0.5 level is the edge. Where the two colours are too alike, the coarse crossing stays.
+    """
+    offs = np.arange(-band, band + step / 2, step)
+    s = t0[:, None] + offs
+    x = centre[0] + dirs[:, :1] * s
+    y = centre[1] + dirs[:, 1:] * s
+    col = sample(rgb.astype(np.float32), x, y)  # [L,S,3]
+    inner = offs <= -1.0
+    outer = offs >= 1.0
+    c_in = col[:, inner].mean(axis=1)
+    c_out = col[:, outer].mean(axis=1)
+    diff = c_in - c_out
+    contrast2 = (diff ** 2).sum(-1)
+    alpha = ((col - c_out[:, None]) * diff[:, None]).sum(-1) / np.maximum(contrast2, 1e-9)[:, None]
+    t = outermost_falling(alpha, offs)
+    ok = np.isfinite(t) & (contrast2 >= min_contrast ** 2) & np.isfinite(t0)
+    return np.where(ok, t0 + np.nan_to_num(t), t0)

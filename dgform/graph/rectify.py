@@ -1,0 +1,136 @@
+"""Depth handling and the board-plane view of the dough for a general (tilted) camera.
+
+The four lines of the graph are at 0/45/90/135 deg in the BOARD plane. For a tilted camera the
+dough's image outline mixes its top edge (far side) and its side faces (near side), so the image is
+not a scaled view of the board. Every dough pixel is therefore deprojected with its own depth into
+the board frame and its (x, y) marked on a board-plane grid: the footprint of the visible dough seen
+from straight above, the same for a top-down and a tilted camera. Height above the board is kept
+per cell for the node features.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from dgform.camera import Camera
+from dgform.graph.segment import fill_holes, largest_component
+
+
+def valid_depth(depth: np.ndarray) -> np.ndarray:
+    """Sensors mark unknown depth as 0, NaN or inf (ZED: NaN/inf, 16-bit PNG: 0)."""
+    return np.isfinite(depth) & (depth > 0)
+
+
+def fill_depth(depth: np.ndarray, region: np.ndarray, radii=(2, 8, 32)) -> tuple[np.ndarray, np.ndarray]:
+    """Depth inside ``region`` with holes filled from the mean of valid region depths nearby.
+
+    Returns (filled depth, bool mask of pixels that now hold a valid value). Growing windows fill
+    large holes; pixels with no valid region depth anywhere near stay invalid.
+    """
+    good = valid_depth(depth) & region
+    out = np.where(good, depth, 0.0).astype(np.float32)
+    have = good.copy()
+    for r in radii:
+        todo = region & ~have
+        if not todo.any():
+            break
+        k = (2 * r + 1, 2 * r + 1)
+        s = cv2.boxFilter(np.where(have, out, 0.0).astype(np.float32), -1, k, normalize=False)
+        c = cv2.boxFilter(have.astype(np.float32), -1, k, normalize=False)
+        new = todo & (c > 0.5)
+        out[new] = s[new] / c[new]
+        have |= new
+    return out, have
+
+
+def window_median(values: np.ndarray, valid: np.ndarray, rc: np.ndarray, half: int) -> np.ndarray:
+    """Median of ``values`` over valid pixels in a (2 half + 1)^2 window around each (row, col) in
+    ``rc`` [L,2]; NaN where a window holds no valid pixel."""
+    H, W = values.shape
+    d = np.arange(-half, half + 1)
+    centre = np.rint(np.nan_to_num(rc, nan=-1e6)).astype(np.int64)
+    r = centre[:, :1, None] + d[None, :, None]
+    c = centre[:, 1:, None] + d[None, None, :]
+    r, c = np.broadcast_arrays(r, c)
+    inside = (r >= 0) & (r < H) & (c >= 0) & (c < W)
+    rr, cc = np.clip(r, 0, H - 1), np.clip(c, 0, W - 1)
+    v = np.where(inside & valid[rr, cc], values[rr, cc], np.nan).reshape(len(rc), -1)
+    v = np.sort(v, axis=1)  # NaNs sort last
+    n = (~np.isnan(v)).sum(axis=1)
+    rows = np.arange(len(rc))
+    lo, hi = v[rows, np.maximum(n - 1, 0) // 2], v[rows, np.minimum(n // 2, v.shape[1] - 1)]
+    return np.where(n > 0, 0.5 * (lo + hi), np.nan)
+
+
+@dataclass
+class PlaneView:
+    """The dough's footprint on a board-plane grid: cell (row i, col j) is board point
+    (x0 + j * mpp, y0 + i * mpp)."""
+
+    mask: np.ndarray
+    """bool [Hg,Wg]."""
+    height: np.ndarray
+    """float32 [Hg,Wg] height above the board of a dough point in the cell (NaN: none)."""
+    x0: float
+    y0: float
+    mpp: float
+
+    def to_board(self, col_row: np.ndarray) -> np.ndarray:
+        return np.stack([self.x0 + col_row[..., 0] * self.mpp, self.y0 + col_row[..., 1] * self.mpp], axis=-1)
+
+
+def _deproject(camera: Camera, u: np.ndarray, v: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """Camera.deproject in float32 on flat arrays (the hot path for large frames)."""
+    K, T = camera.K, camera.T_board_camera.astype(np.float32)
+    xc = (u - np.float32(K[0, 2])) * (d / np.float32(K[0, 0]))
+    yc = (v - np.float32(K[1, 2])) * (d / np.float32(K[1, 1]))
+    return np.stack([T[i, 0] * xc + T[i, 1] * yc + T[i, 2] * d + T[i, 3] for i in range(3)], axis=-1)
+
+
+def board_points(region: np.ndarray, depth: np.ndarray, camera: Camera, offset: np.ndarray) -> np.ndarray:
+    """Board-frame points [n,3] of the region's pixels: deprojected with (hole-filled) depth, or the
+    ray's hit on the board plane z = 0 where no depth is known nearby. ``region`` and ``depth`` are
+    a window of the image whose top-left pixel is ``offset`` (u, v)."""
+    filled, have = fill_depth(depth, region)
+    v, u = np.nonzero(region)
+    known = have[v, u]
+    uf = (u + offset[0]).astype(np.float32)
+    vf = (v + offset[1]).astype(np.float32)
+    P = _deproject(camera, uf, vf, filled[v, u])
+    if not known.all():
+        o, d = camera.pixel_rays(np.stack([uf[~known], vf[~known]], axis=-1).astype(np.float64))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = -o[:, 2] / d[:, 2]
+        P[~known] = o + np.where(t > 0, t, 0.0)[:, None] * d
+    return P
+
+
+def plane_view(region: np.ndarray, depth: np.ndarray, camera: Camera, offset: np.ndarray,
+               mpp: float | None = None, min_mpp: float = 0.0, close_px: int = 2, pad: int = 4) -> PlaneView:
+    P = board_points(region, depth, camera, offset)
+    if mpp is None:
+        # the dough's pixel footprint: lateral size of one pixel at the dough's median depth
+        z_cam = (P - camera.T_board_camera[:3, 3]) @ camera.T_board_camera[:3, 2]
+        mpp = max(float(np.median(z_cam)) / camera.K[0, 0], min_mpp)
+    x0 = float(P[:, 0].min()) - pad * mpp
+    y0 = float(P[:, 1].min()) - pad * mpp
+    j = np.rint((P[:, 0] - x0) / mpp).astype(np.int64)
+    i = np.rint((P[:, 1] - y0) / mpp).astype(np.int64)
+    Hg, Wg = int(i.max()) + pad + 1, int(j.max()) + pad + 1
+    mask = np.zeros((Hg, Wg), np.uint8)
+    mask[i, j] = 1
+    height = np.full((Hg, Wg), np.nan, np.float32)
+    height[i, j] = P[:, 2]
+    if close_px > 0:
+        k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * close_px + 1, 2 * close_px + 1))
+        mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, k)
+    return PlaneView(mask > 0, height, x0, y0, float(mpp))
+
+
+def footprint(mask: np.ndarray) -> np.ndarray:
+    """The rectified dough region: its largest component with holes filled (pixels the tilted view
+    stretched apart, occluded spots)."""
+    return fill_holes(largest_component(mask))

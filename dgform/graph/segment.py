@@ -1,0 +1,162 @@
+"""Dough segmentation by colour: threshold, clean-up, the largest component, holes filled.
+
+The same code runs on simulator renders and on real ZED frames; it works on uint8 RGB images only.
+Pin and hand pixels (pin colour or a caller's mask) are "excluded": they are never dough, but where
+they lie on the dough they are counted as dough so the outline, not the occluder, defines the shape.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from dgform.graph.config import GraphConfig
+
+
+@dataclass
+class Segmentation:
+    dough: np.ndarray
+    """bool [h,w] within ``window``: the dough region (largest component, holes and enclosed
+    occluders filled)."""
+    excluded: np.ndarray
+    """bool [h,w] within ``window``: pin-coloured pixels and the caller's exclude mask."""
+    reason: str | None
+    """Why no usable dough region was found, or None."""
+    window: tuple[slice, slice]
+    """The image rows and columns analysed (the whole image, or a box around the dough in large
+    images, found on a downscaled copy first)."""
+    shape: tuple[int, int]
+    """Full image size (H, W)."""
+
+    @property
+    def offset(self) -> np.ndarray:
+        """(u, v) of the window's top-left pixel."""
+        return np.array([self.window[1].start, self.window[0].start], float)
+
+    def full_mask(self) -> np.ndarray:
+        m = np.zeros(self.shape, bool)
+        m[self.window] = self.dough
+        return m
+
+
+def _disc(radius: int) -> np.ndarray:
+    return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
+
+
+def _hsv_box(hsv: np.ndarray, lo, hi) -> np.ndarray:
+    return cv2.inRange(hsv, np.array(lo, np.uint8), np.array(hi, np.uint8)) > 0
+
+
+def background_colours(lab: np.ndarray, cfg: GraphConfig) -> np.ndarray:
+    """Lab colours of the board (and table) learned from the image border, [k,3]."""
+    border = np.concatenate([lab[0], lab[-1], lab[1:-1, 0], lab[1:-1, -1]]).astype(np.float32)
+    k = min(cfg.auto_clusters, len(border))
+    cv2.setRNGSeed(0)
+    criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 20, 0.5)
+    _, labels, centres = cv2.kmeans(border, k, None, criteria, 2, cv2.KMEANS_PP_CENTERS)
+    support = np.bincount(labels.ravel(), minlength=k) / len(border)
+    return centres[support >= cfg.auto_min_support]
+
+
+def dough_candidates(rgb: np.ndarray, cfg: GraphConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Raw per-pixel dough and pin masks from colour alone."""
+    hsv = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)
+    pin = _hsv_box(hsv, cfg.pin_hsv_lo, cfg.pin_hsv_hi)
+    if cfg.mode == "hsv":
+        dough = _hsv_box(hsv, cfg.dough_hsv_lo, cfg.dough_hsv_hi)
+    elif cfg.mode == "auto":
+        lab = cv2.cvtColor(rgb, cv2.COLOR_RGB2LAB).astype(np.float32)
+        bg = background_colours(lab, cfg)
+        d2 = ((lab[:, :, None, :] - bg[None, None]) ** 2).sum(-1).min(-1)
+        dough = d2 > cfg.auto_min_distance ** 2
+    else:
+        raise ValueError(f"GraphConfig.mode must be 'hsv' or 'auto', got {cfg.mode!r}")
+    return dough & ~pin, pin
+
+
+def fill_holes(mask: np.ndarray) -> np.ndarray:
+    """Everything not reachable from the image border through non-mask pixels becomes mask."""
+    H, W = mask.shape
+    outside = np.zeros((H + 2, W + 2), np.uint8)
+    outside[1:-1, 1:-1] = ~mask
+    outside[0, :] = outside[-1, :] = outside[:, 0] = outside[:, -1] = 1
+    ff = np.zeros((H + 4, W + 4), np.uint8)
+    cv2.floodFill(outside, ff, (0, 0), 2)
+    return outside[1:-1, 1:-1] != 2
+
+
+def largest_component(mask: np.ndarray) -> np.ndarray:
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
+    if n <= 1:
+        return np.zeros_like(mask, bool)
+    return labels == 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+
+
+def _coarse_window(rgb: np.ndarray, cfg: GraphConfig, exclude_mask: np.ndarray | None) -> tuple[slice, slice] | None:
+    """Box around the dough found on a downscaled copy (large frames only), or None for the whole image."""
+    H, W = rgb.shape[:2]
+    scale = int(np.ceil(np.sqrt(H * W / cfg.coarse_pixels)))
+    if scale < 2:
+        return None
+    small = cv2.resize(rgb, (W // scale, H // scale), interpolation=cv2.INTER_AREA)
+    dough, pin = dough_candidates(small, cfg)
+    if exclude_mask is not None:
+        ex = cv2.resize(np.asarray(exclude_mask, np.uint8), (W // scale, H // scale), interpolation=cv2.INTER_NEAREST)
+        pin |= ex > 0
+    region = largest_component((dough | (pin & (cv2.dilate(dough.astype(np.uint8), _disc(1)) > 0))))
+    if not region.any():
+        return None
+    rows, cols = np.flatnonzero(region.any(axis=1)), np.flatnonzero(region.any(axis=0))
+    m = cfg.coarse_margin_px
+    return (slice(max(rows[0] * scale - m, 0), min((rows[-1] + 1) * scale + m, H)),
+            slice(max(cols[0] * scale - m, 0), min((cols[-1] + 1) * scale + m, W)))
+
+
+def _touches(region: np.ndarray, window: tuple[slice, slice], shape: tuple[int, int]) -> tuple[bool, bool]:
+    """(touches the image border, touches a window edge that is not the image border)."""
+    edges = [(region[0].any(), window[0].start == 0), (region[-1].any(), window[0].stop == shape[0]),
+             (region[:, 0].any(), window[1].start == 0), (region[:, -1].any(), window[1].stop == shape[1])]
+    return any(t and b for t, b in edges), any(t and not b for t, b in edges)
+
+
+def segment(rgb: np.ndarray, cfg: GraphConfig = GraphConfig(), exclude_mask: np.ndarray | None = None) -> Segmentation:
+    shape = rgb.shape[:2]
+    full = (slice(0, shape[0]), slice(0, shape[1]))
+    window = _coarse_window(rgb, cfg, exclude_mask) or full
+    seg = _segment_window(rgb, cfg, exclude_mask, window, shape)
+    if window != full and _touches(seg.dough, window, shape)[1]:
+        seg = _segment_window(rgb, cfg, exclude_mask, full, shape)  # the coarse box cut the dough
+    return seg
+
+
+def _segment_window(rgb, cfg, exclude_mask, window, shape) -> Segmentation:
+    dough, excluded = dough_candidates(np.ascontiguousarray(rgb[window]), cfg)
+    if exclude_mask is not None:
+        excluded = excluded | np.asarray(exclude_mask, bool)[window]
+        dough &= ~excluded
+    m = dough.astype(np.uint8)
+    if cfg.open_px > 0:
+        m = cv2.morphologyEx(m, cv2.MORPH_OPEN, _disc(cfg.open_px))
+    if cfg.close_px > 0:
+        m = cv2.morphologyEx(m, cv2.MORPH_CLOSE, _disc(cfg.close_px))
+    if cfg.bridge_px > 0:
+        m |= (excluded & (cv2.dilate(m, _disc(cfg.bridge_px)) > 0)).astype(np.uint8)
+    region = largest_component(m > 0)
+
+    def result(reason: str | None) -> Segmentation:
+        return Segmentation(region, excluded, reason, window, shape)
+
+    true_area = int((region & ~excluded).sum())
+    if true_area < cfg.min_area_px:
+        return result(f"no dough found (largest dough-coloured region {true_area} px < {cfg.min_area_px} px)")
+    region = fill_holes(region)
+    if _touches(region, window, shape)[0]:
+        return result("dough touches the image border (outline not fully visible)")
+    ring = (cv2.dilate(region.astype(np.uint8), _disc(1)) > 0) & ~region
+    occluded = float((ring & excluded).sum()) / max(int(ring.sum()), 1)
+    if occluded > cfg.max_occluded_fraction:
+        return result(f"dough outline occluded: {occluded:.0%} of it borders the pin or excluded pixels "
+                      f"(limit {cfg.max_occluded_fraction:.0%})")
+    return result(None)
