@@ -3,19 +3,22 @@
 from __future__ import annotations
 
 import time
+from pathlib import Path
 
 import viser
 
 from app.studio import Studio
 
+DEMOS = Path(__file__).resolve().parents[1] / "demos"
 
-def build(host: str = "127.0.0.1", port: int = 8080, arch: str = "cpu") -> Studio:
+
+def build(host: str = "127.0.0.1", port: int = 8080, arch: str = "cpu", demos: str | Path = DEMOS) -> Studio:
     server = viser.ViserServer(host=host, port=port, label="DGform Studio")
-    return Studio(server, arch=arch)
+    return Studio(server, arch=arch, demos_root=Path(demos))
 
 
-def serve(host: str = "127.0.0.1", port: int = 8080, arch: str = "cpu") -> None:
-    studio = build(host, port, arch)
+def serve(host: str = "127.0.0.1", port: int = 8080, arch: str = "cpu", demos: str | Path = DEMOS) -> None:
+    studio = build(host, port, arch, demos)
     print(f"DGform Studio on http://{host}:{port}", flush=True)
     try:
         while True:

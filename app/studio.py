@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import viser
 
@@ -11,7 +13,8 @@ from app.state import StudioState
 
 
 class Studio:
-    def __init__(self, server: viser.ViserServer, arch: str = "cpu", preset: str = "quick"):
+    def __init__(self, server: viser.ViserServer, arch: str = "cpu", preset: str = "quick",
+                 demos_root: Path = Path("demos")):
         from dgform.graph.abstraction import EDGES_OO
         from dgform.sim.goals import GoalShape
 
@@ -19,7 +22,7 @@ class Studio:
         self.state = StudioState(preset=preset, arch=arch)
         server.gui.configure_theme(control_width="large", dark_mode=False)
         server.scene.set_up_direction("+z")
-        server.initial_camera.position = (0.0, -0.95, 0.75)
+        server.initial_camera.position = (0.0, -0.75, 0.6)
         server.initial_camera.look_at = (0.0, 0.0, 0.0)
         server.initial_camera.up = (0.0, 0.0, 1.0)
         BoardLayer(server.scene)
@@ -31,6 +34,7 @@ class Studio:
         self.pin = PinLayer(server.scene, self.state.env.pin_radius)
         self.set_goal(GoalShape(kind="disc", centre=(0.0, 0.0), radii=(0.2, 0.2), yaw=0.0))
 
+        from app.panels.demos import DemosPanel
         from app.panels.goal import GoalPanel
         from app.panels.sim import SimPanel
         from app.panels.teleop import TeleopPanel
@@ -38,6 +42,7 @@ class Studio:
         self.sim_panel = SimPanel(self)
         self.goal_panel = GoalPanel(self)
         self.teleop_panel = TeleopPanel(self)
+        self.demos_panel = DemosPanel(self, demos_root)
         self.refresh()
 
     # -- state changes shared by panels -------------------------------------------------------
