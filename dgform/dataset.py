@@ -264,10 +264,11 @@ def load_demo(path: str | Path) -> Demo:
     index = {(int(round(x * 1e9)) // 1_000_000_000, int(round(x * 1e9)) % 1_000_000_000): k for k, x in enumerate(t)}
     thumbs = {index[k]: v for k, v in thumbs_by_t.items() if k in index}
     try:
-        graph = DynamicGraph(t, np.asarray(obj, np.float32).reshape(len(t), 9, -1),
-                             np.asarray(handles, np.float32).reshape(len(t), 2, 7), np.asarray(ok, bool))
-    except ValueError as e:
+        arrays = {"times": t, "obj": np.asarray(obj, float), "manip": np.asarray(handles, float),
+                  "ok": np.asarray(ok, bool)}
+    except ValueError as e:  # ragged lists
         raise InputError(mcap_path, T_GRAPH, f"graph arrays of the wrong shape ({e})") from None
+    graph = DynamicGraph.from_dict(arrays, str(mcap_path))
     return Demo(mcap_path.stem, mcap_path, graph, np.asarray(nodes, float).reshape(len(t), 9, 3), rollouts,
                 load_curation(mcap_path), thumbs, info)
 
@@ -289,14 +290,16 @@ def transitions(demo: Demo) -> np.ndarray:
 
 
 def demo_batches(demos: list[Demo], batch_size: int, rng: np.random.Generator,
-                 device: str = "cpu") -> Iterator[tuple[dict, Any]]:
+                 device: str = "cpu") -> Iterator[tuple[Any, Any]]:
     """One shuffled epoch over all usable transitions of non-rejected demos.
 
-    Yields (state, next_handles): state is a dict of torch tensors ``obj`` [B,9,F] (object node
-    features) and ``manip`` [B,2,7] (handle poses now); next_handles [B,2,7] are the demonstrated
-    handle poses one frame later (the imitation target).
+    Yields (state, next_handles): state is a batched ``HeteroGraph`` (object nodes [B,9,4],
+    manipulator nodes = handle poses now [B,2,7]); next_handles [B,2,7] (torch) are the demonstrated
+    handle poses one frame later, the imitation target.
     """
     import torch
+
+    from dgform.graph.hetero import HeteroGraph
 
     objs, manips, nexts = [], [], []
     for d in demos:
@@ -313,4 +316,4 @@ def demo_batches(demos: list[Demo], batch_size: int, rng: np.random.Generator,
     order = torch.as_tensor(rng.permutation(len(obj)), device=device)
     for s in range(0, len(order), batch_size):
         i = order[s:s + batch_size]
-        yield {"obj": obj[i], "manip": manip[i]}, nxt[i]
+        yield HeteroGraph.build(obj[i], manip[i]), nxt[i]

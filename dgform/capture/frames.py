@@ -34,8 +34,8 @@ class FrameProcessor:
         self.graph_cfg = GraphConfig()
         v, u = np.mgrid[0:h, 0:w].astype(float)
         rays = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones_like(u)], axis=-1)
-        self._A = rays @ T_board_camera[:3, :3].T          # p_board = A * depth + t
-        self._t = T_board_camera[:3, 3]
+        self._A = (rays @ T_board_camera[:3, :3].T).astype(np.float32)  # p_board = A * depth + t
+        self._t = T_board_camera[:3, 3].astype(np.float32)
         self.times: list[float] | np.ndarray = []
         self.signal: list[float] | np.ndarray = []
         self.signal_ok: list[bool] | np.ndarray = []
@@ -59,24 +59,25 @@ class FrameProcessor:
 
     def raised_mask(self, depth: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Pixels well above the dough's median height (pin, hands), those of them over the dough
-        region, and every pixel's board-frame point [H,W,3]."""
+        region, and every pixel's board-frame x, y [H,W,2]."""
         r = self.cfg.rgbd
-        p = self._A * depth[..., None] + self._t
         with np.errstate(invalid="ignore"):
-            region = (np.abs(p[..., 0]) < r.region_half_m) & (np.abs(p[..., 1]) < r.region_half_m)
-            dough = region & (p[..., 2] > DOUGH_MIN_HEIGHT_M)
-            base = float(np.median(p[..., 2][dough])) if dough.any() else 0.0
-            raised = p[..., 2] > base + r.pin_margin_m
-        return raised, region & raised, p
+            z = self._A[..., 2] * depth + self._t[2]
+            xy = self._A[..., :2] * depth[..., None] + self._t[:2]
+            region = (np.abs(xy[..., 0]) < r.region_half_m) & (np.abs(xy[..., 1]) < r.region_half_m)
+            dough_z = z[region & (z > DOUGH_MIN_HEIGHT_M)]
+            base = float(np.median(dough_z[::4])) if dough_z.size else 0.0
+            raised = z > base + r.pin_margin_m
+        return raised, region & raised, xy
 
     def _process(self, f: RGBDFrame) -> None:
         from dgform.graph.abstraction import extract_object_graph
 
-        raised, pin, p = self.raised_mask(f.depth)
+        raised, pin, xy = self.raised_mask(f.depth)
         self.times.append(f.t)
         n = int(pin.sum())
         self.signal_ok.append(n >= self.cfg.rgbd.min_pin_pixels)
-        self.signal.append(float(p[..., :2][pin].mean(axis=0) @ self.axis) if n else 0.0)
+        self.signal.append(float(xy[pin].mean(axis=0) @ self.axis) if n else 0.0)
         g = extract_object_graph(f.rgb, f.depth, self.camera, self.graph_cfg, exclude_mask=raised)
         self.obj.append(np.asarray(g.features, float))
         self.nodes.append(np.asarray(g.nodes, float))

@@ -28,7 +28,7 @@ from dgform.progress import Progress, silent
 # Motive world (y-up) from the board frame: board x -> Motive x, board z (up) -> Motive y.
 R_MOTIVE_BOARD = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
 # Wrist marker cluster in the wrist frame: centroid at the origin, first->second along x, normal +z.
-WRIST_MARKERS = np.array([[-0.03, -0.01, 0.0], [0.03, -0.01, 0.0], [0.0, 0.025, 0.0], [0.0, -0.005, 0.015]])
+WRIST_MARKERS = np.array([[-0.03, -0.01, -0.005], [0.03, -0.01, -0.005], [0.0, 0.03, -0.005], [0.0, -0.01, 0.015]])
 STAMP_EPOCH_NS = 1_767_225_600_000_000_000  # 2026-01-01T00:00:00Z
 
 

@@ -1,0 +1,70 @@
+"""Clock-offset estimation, handle sampling at frame times, and rollout splitting."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from dgform.capture.config import RolloutConfig, SyncConfig
+from dgform.capture.rollouts import split_rollouts
+from dgform.capture.sync import estimate_offset, sample_handles
+
+
+def _stroke(t):
+    return 0.1 * np.sin(2 * np.pi * t / 1.7) * np.cos(0.4 * t)
+
+
+@pytest.mark.parametrize("true_offset", [-0.4, 0.0, 0.237, 0.6])
+def test_offset_recovered_from_pin_passage(true_offset):
+    rng = np.random.default_rng(0)
+    mo_t = np.arange(0, 12, 1 / 120)
+    cam_t = np.arange(0, 10, 1 / 30)
+    mo_s = _stroke(mo_t - 1.0)
+    # the camera sees the same passage with a bias (top of the pin) and pixel noise
+    cam_s = _stroke(cam_t + true_offset - 1.0) + 0.01 + rng.normal(0, 0.002, len(cam_t))
+    ok = rng.random(len(cam_t)) > 0.2
+    r = estimate_offset(cam_t, cam_s, ok, mo_t, mo_s, SyncConfig(clock_offset_s=0.3, search_s=1.0))
+    assert r.automatic
+    assert r.offset_s == pytest.approx(true_offset, abs=0.006)
+    assert r.residual_s is not None and r.residual_s < 0.02
+
+
+def test_manual_offset_kept_when_the_pin_is_rarely_seen():
+    t = np.arange(0, 5, 1 / 30)
+    ok = np.zeros(len(t), bool)
+    ok[:3] = True
+    r = estimate_offset(t, np.zeros(len(t)), ok, t, np.zeros(len(t)), SyncConfig(clock_offset_s=0.12))
+    assert not r.automatic and r.offset_s == 0.12 and r.residual_s is None
+
+
+def test_sample_handles_interpolates_and_refuses_long_gaps():
+    mo_t = np.arange(0, 2, 0.01)
+    h = np.zeros((len(mo_t), 2, 7))
+    h[:, :, 0] = mo_t[:, None]
+    yaw = mo_t * 0.5
+    h[:, :, 3] = np.cos(yaw / 2)[:, None]
+    h[:, :, 6] = np.sin(yaw / 2)[:, None]
+    valid = np.ones((len(mo_t), 2), bool)
+    valid[50:53, 0] = False    # 40 ms gap: bridged
+    valid[100:130, 1] = False  # 300 ms gap: frames inside get no handles
+    q = np.array([0.515, 1.15, 0.985, 2.5, -0.1])
+    out, ok = sample_handles(mo_t, h, valid, q)
+    np.testing.assert_array_equal(ok, [True, False, True, False, False])
+    np.testing.assert_allclose(out[ok, :, 0], np.repeat(q[ok, None], 2, 1), atol=1e-9)
+    np.testing.assert_allclose(2 * np.arctan2(out[ok, 0, 6], out[ok, 0, 3]), q[ok] * 0.5, atol=1e-4)
+
+
+def test_rollouts_split_where_the_pin_is_lifted_even_as_the_dough_thins():
+    t = np.arange(0, 12, 1 / 30)
+    z = 0.13 - 0.004 * t  # pressing lower and lower: no fixed height would do
+    for a, b in [(3.0, 4.0), (7.0, 8.2)]:
+        sel = (t >= a) & (t < b)
+        z[sel] += 0.04 * np.sin(np.pi * (t[sel] - a) / (b - a))
+    h = np.zeros((len(t), 2, 7))
+    h[:, :, 2] = z[:, None]
+    r = split_rollouts(t, h, RolloutConfig())
+    assert len(r) == 3
+    starts, ends = [t[a] for a, _ in r], [t[b - 1] for _, b in r]
+    assert starts[0] == 0.0 and ends[-1] == t[-1]
+    assert 2.9 < ends[0] < 3.4 and 3.6 < starts[1] < 4.1
+    assert 6.9 < ends[1] < 7.5 and 7.7 < starts[2] < 8.3
