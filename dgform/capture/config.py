@@ -86,7 +86,7 @@ class RGBDConfig:
     region_half_m: float = 0.25
     """Half-size of the board square around the centre where the pin's passage is looked for."""
     pin_margin_m: float = 0.02
-    """A pixel is the pin (or a hand) when it is this far above the dough's median height."""
+    """A pixel is the pin (or a hand) when it is this far above the dough's top face."""
     min_pin_pixels: int = 20
     """Raised pixels (at graph resolution) needed before a frame counts as seeing the pin."""
     pair_tolerance_s: float = 0.02

@@ -7,6 +7,7 @@ and give the camera side of the sync signal: their centroid along the rolling ax
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -17,6 +18,8 @@ from dgform.capture.zed import RGBDFrame, RGBDSource
 from dgform.progress import Progress
 
 DOUGH_MIN_HEIGHT_M = 0.003
+MAX_HEIGHT_M = 1.0
+HEIGHT_BIN_M = 0.002
 
 
 class FrameProcessor:
@@ -31,7 +34,11 @@ class FrameProcessor:
         K[:2] /= s
         w, h = math.ceil(source.width / s), math.ceil(source.height / s)
         self.camera = Camera(K, T_board_camera, w, h)
-        self.graph_cfg = GraphConfig()
+        # A pin lying across the dough splits its outline in two unless the graph's bridging spans the
+        # pin's width in pixels (head-camera views see the pin much thicker than the sim's top view).
+        pin_px = 2 * cfg.pin_radius_m * K[0, 0] / max(float(np.linalg.norm(T_board_camera[:3, 3])), 1e-3)
+        base = GraphConfig()
+        self.graph_cfg = dataclasses.replace(base, bridge_px=max(base.bridge_px, math.ceil(pin_px)))
         v, u = np.mgrid[0:h, 0:w].astype(float)
         rays = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones_like(u)], axis=-1)
         self._A = (rays @ T_board_camera[:3, :3].T).astype(np.float32)  # p_board = A * depth + t
@@ -58,16 +65,18 @@ class FrameProcessor:
             setattr(self, name, np.asarray(getattr(self, name)))
 
     def raised_mask(self, depth: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Pixels well above the dough's median height (pin, hands), those of them over the dough
-        region, and every pixel's board-frame x, y [H,W,2]."""
+        """Pixels well above the dough's top (pin, hands), those of them over the dough region, and
+        every pixel's board-frame x, y [H,W,2]. The top is the most common height over the region
+        (the dough's upper face outnumbers its sides, the pin and the hands)."""
         r = self.cfg.rgbd
         with np.errstate(invalid="ignore"):
             z = self._A[..., 2] * depth + self._t[2]
             xy = self._A[..., :2] * depth[..., None] + self._t[:2]
             region = (np.abs(xy[..., 0]) < r.region_half_m) & (np.abs(xy[..., 1]) < r.region_half_m)
-            dough_z = z[region & (z > DOUGH_MIN_HEIGHT_M)]
-            base = float(np.median(dough_z[::4])) if dough_z.size else 0.0
-            raised = z > base + r.pin_margin_m
+            above = z[region & (z > DOUGH_MIN_HEIGHT_M) & (z < MAX_HEIGHT_M)]
+            top = (np.argmax(np.bincount((above / HEIGHT_BIN_M).astype(np.int64))) + 0.5) * HEIGHT_BIN_M \
+                if above.size else 0.0
+            raised = z > top + r.pin_margin_m
         return raised, region & raised, xy
 
     def _process(self, f: RGBDFrame) -> None:

@@ -63,6 +63,8 @@ def capture_digest(paths: list[Path], cfg: ImportConfig) -> str:
 def import_capture(optitrack: str | Path, zed: str | Path, out: str | Path, camera_calib: str | Path | None = None,
                    cfg: ImportConfig | None = None, overwrite: bool = False,
                    progress: Progress | None = None) -> ImportResult:
+    """Import one capture; re-importing the same capture returns the stored result (``unchanged``),
+    and a dataset from another capture is only replaced with ``overwrite``."""
     cfg = cfg or ImportConfig()
     progress = progress or silent()
     optitrack, zed = Path(optitrack), Path(zed)
@@ -77,7 +79,7 @@ def import_capture(optitrack: str | Path, zed: str | Path, out: str | Path, came
             old = read_info(mcap_path)
         except InputError:
             old = {}
-        if old.get("digest") == digest:
+        if old.get("digest") == digest and not overwrite:
             return _existing(mcap_path, old)
         if not overwrite:
             state = "curated " if load_curation(mcap_path).curated else ""
