@@ -96,7 +96,7 @@ def _orthographic(rgb, depth, seg: Segmentation, cfg: GraphConfig):
 
     mpp = cfg.meters_per_pixel or CameraConfig().meters_per_pixel
     mask, off = seg.dough, seg.offset
-    c = contour.centroid(mask)
+    c = contour.centroid_of(contour.soft_coverage(rgb[seg.window], mask, 2, cfg.min_contrast))
     if (reason := _outside(mask, c)) is not None:
         return reason
     dirs = _directions(image_axes=True)

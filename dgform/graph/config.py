@@ -53,7 +53,8 @@ class GraphConfig:
     plane_mpp: float | None = None
     """Camera mode: cell size of the board-plane grid the mask is rectified onto; None = the
     dough's pixel footprint."""
-    plane_min_mpp: float = 0.0015
-    """Camera mode: the grid is never finer than this (720p views need no sub-millimetre grid)."""
-    plane_close_px: int = 2
+    plane_min_mpp: float = 0.002
+    """Camera mode: the grid is never finer than this; finer views are sampled every k-th pixel
+    (720p views need no sub-millimetre grid)."""
+    plane_close_px: int = 1
     """Camera mode: closing radius on the rectified grid (tilted views stretch pixels apart)."""

@@ -24,6 +24,38 @@ def centroid(mask: np.ndarray) -> tuple[float, float] | None:
     return m["m10"] / m["m00"], m["m01"] / m["m00"]
 
 
+def soft_coverage(rgb: np.ndarray, mask: np.ndarray, band: int, min_contrast: float) -> np.ndarray:
+    """Dough coverage in [0,1]: 1 inside, 0 outside, and near the outline the unmixed fraction
+    between the median colours just inside and just outside (a sub-pixel area measure)."""
+    m8 = mask.astype(np.uint8)
+    k = np.ones((2 * band + 1, 2 * band + 1), np.uint8)
+    inner = cv2.erode(m8, k) > 0
+    outer = cv2.dilate(m8, k) > 0
+    edge = outer & ~inner
+    ring_in = mask & edge
+    ring_out = edge & ~mask
+    cov = mask.astype(np.float32)
+    if not ring_in.any() or not ring_out.any():
+        return cov
+    c_in = np.median(rgb[ring_in], axis=0)
+    c_out = np.median(rgb[ring_out], axis=0)
+    diff = (c_in - c_out).astype(np.float32)
+    contrast2 = float(diff @ diff)
+    if contrast2 < min_contrast ** 2:
+        return cov
+    alpha = ((rgb[edge].astype(np.float32) - c_out) @ diff) / contrast2
+    cov[edge] = np.clip(alpha, 0.0, 1.0)
+    return cov
+
+
+def centroid_of(coverage: np.ndarray) -> tuple[float, float] | None:
+    """(x, y) centre of a soft region from its moments."""
+    m = cv2.moments(coverage.astype(np.float32))
+    if m["m00"] <= 0:
+        return None
+    return m["m10"] / m["m00"], m["m01"] / m["m00"]
+
+
 def sample(img: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     """Bilinear samples of a float image (any channels) at float (x, y); zero outside."""
     return cv2.remap(np.ascontiguousarray(img, dtype=np.float32), x.astype(np.float32), y.astype(np.float32),

@@ -90,12 +90,21 @@ def _deproject(camera: Camera, u: np.ndarray, v: np.ndarray, d: np.ndarray) -> n
     return np.stack([T[i, 0] * xc + T[i, 1] * yc + T[i, 2] * d + T[i, 3] for i in range(3)], axis=-1)
 
 
-def board_points(region: np.ndarray, depth: np.ndarray, camera: Camera, offset: np.ndarray) -> np.ndarray:
-    """Board-frame points [n,3] of the region's pixels: deprojected with (hole-filled) depth, or the
-    ray's hit on the board plane z = 0 where no depth is known nearby. ``region`` and ``depth`` are
-    a window of the image whose top-left pixel is ``offset`` (u, v)."""
+def board_points(region: np.ndarray, depth: np.ndarray, camera: Camera, offset: np.ndarray,
+                 stride: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """Board-frame points of the region's pixels (every ``stride``-th row and column), deprojected
+    with hole-filled depth, or the ray's hit on the board plane z = 0 where no depth is known nearby.
+
+    ``region`` and ``depth`` are a window of the image whose top-left pixel is ``offset`` (u, v).
+    Returns the points [n,3] and an index image [h',w'] (point index per sampled pixel, -1 off the
+    region) that keeps the pixel-grid neighbourhood for rasterising.
+    """
     filled, have = fill_depth(depth, region)
-    v, u = np.nonzero(region)
+    sub = region[::stride, ::stride]
+    index = np.full(sub.shape, -1, np.int64)
+    vs, us = np.nonzero(sub)
+    index[vs, us] = np.arange(len(vs))
+    v, u = vs * stride, us * stride
     known = have[v, u]
     uf = (u + offset[0]).astype(np.float32)
     vf = (v + offset[1]).astype(np.float32)
@@ -105,25 +114,61 @@ def board_points(region: np.ndarray, depth: np.ndarray, camera: Camera, offset: 
         with np.errstate(divide="ignore", invalid="ignore"):
             t = -o[:, 2] / d[:, 2]
         P[~known] = o + np.where(t > 0, t, 0.0)[:, None] * d
-    return P
+    return P, index
+
+
+def _mesh_edges(index: np.ndarray) -> np.ndarray:
+    """Point-index pairs [m,2] of region pixels that are neighbours along image rows or columns."""
+    pairs = []
+    for a, b in ((index[:-1, :], index[1:, :]), (index[:, :-1], index[:, 1:])):
+        both = (a >= 0) & (b >= 0)
+        pairs.append(np.stack([a[both], b[both]], axis=-1))
+    return np.concatenate(pairs)
+
+
+def _rasterise_segments(a: np.ndarray, b: np.ndarray, shape: tuple[int, int], max_len: float) -> np.ndarray:
+    """Mark every grid cell that the segments a->b (grid coordinates [m,2], (col, row)) pass over."""
+    length = np.linalg.norm(b - a, axis=1)
+    n = np.minimum(np.ceil(length / 0.5), 2 * max_len).astype(np.int64) + 1
+    seg = np.repeat(np.arange(len(a)), n)
+    start = np.cumsum(n) - n
+    t = (np.arange(len(seg)) - start[seg]) / np.maximum(n[seg] - 1, 1)
+    p = a[seg] + t[:, None] * (b - a)[seg]
+    mask = np.zeros(shape, np.uint8)
+    mask[np.rint(p[:, 1]).astype(np.int64), np.rint(p[:, 0]).astype(np.int64)] = 1
+    return mask
 
 
 def plane_view(region: np.ndarray, depth: np.ndarray, camera: Camera, offset: np.ndarray,
-               mpp: float | None = None, min_mpp: float = 0.0, close_px: int = 2, pad: int = 4) -> PlaneView:
-    P = board_points(region, depth, camera, offset)
+               mpp: float | None = None, min_mpp: float = 0.0, close_px: int = 1, pad: int = 4,
+               max_gap_m: float = 0.05) -> PlaneView:
+    """The dough's footprint on the board plane.
+
+    Neighbouring dough pixels are joined by segments in the board plane before rasterising, so the
+    areas a tilted view sees at a grazing angle (pixels stretched far apart) or that a bump of the
+    dough hides from it are filled, not left as bays in the outline. Joins longer than
+    ``max_gap_m`` are clipped (they would only come from depth outliers).
+    """
+    footprint_m = None
     if mpp is None:
         # the dough's pixel footprint: lateral size of one pixel at the dough's median depth
-        z_cam = (P - camera.T_board_camera[:3, 3]) @ camera.T_board_camera[:3, 2]
-        mpp = max(float(np.median(z_cam)) / camera.K[0, 0], min_mpp)
+        d = depth[region & valid_depth(depth)]
+        z = float(np.median(d)) if d.size else float(camera.T_board_camera[2, 3])
+        footprint_m = z / camera.K[0, 0]
+        mpp = max(footprint_m, min_mpp)
+    stride = max(1, int(mpp / footprint_m)) if footprint_m else 1
+    P, index = board_points(region, depth, camera, offset, stride)
     x0 = float(P[:, 0].min()) - pad * mpp
     y0 = float(P[:, 1].min()) - pad * mpp
-    j = np.rint((P[:, 0] - x0) / mpp).astype(np.int64)
-    i = np.rint((P[:, 1] - y0) / mpp).astype(np.int64)
-    Hg, Wg = int(i.max()) + pad + 1, int(j.max()) + pad + 1
-    mask = np.zeros((Hg, Wg), np.uint8)
-    mask[i, j] = 1
+    g = np.stack([(P[:, 0] - x0) / mpp, (P[:, 1] - y0) / mpp], axis=-1)
+    Hg, Wg = int(np.ceil(g[:, 1].max())) + pad + 1, int(np.ceil(g[:, 0].max())) + pad + 1
+    e = _mesh_edges(index)
+    mask = _rasterise_segments(g[e[:, 0]], g[e[:, 1]], (Hg, Wg), max_gap_m / mpp) if len(e) else \
+        np.zeros((Hg, Wg), np.uint8)
+    ci, cj = np.rint(g[:, 1]).astype(np.int64), np.rint(g[:, 0]).astype(np.int64)
+    mask[ci, cj] = 1
     height = np.full((Hg, Wg), np.nan, np.float32)
-    height[i, j] = P[:, 2]
+    height[ci, cj] = P[:, 2]
     if close_px > 0:
         k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * close_px + 1, 2 * close_px + 1))
         mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, k)

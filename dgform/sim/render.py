@@ -76,8 +76,18 @@ class RenderConfig:
     """Warm yellow-beige dough (HSV hue about 20 on OpenCV's 0..180 scale)."""
     pin_rgb: tuple[int, int, int] = (120, 45, 35)
     """Dark red-brown rolling pin."""
-    splat_radius_m: float = 0.007
-    """Sphere radius per particle: about the particle spacing of 10k particles in 0.3 x 0.3 x 0.1 m."""
+    dough_volume_m3: float = 0.3 * 0.3 * 0.1
+    """Volume the particles fill (the default dough), to derive their spacing from their count."""
+    splat_spacing: float = 0.75
+    """Sphere radius per particle as a fraction of the particle spacing (V / N)^(1/3): large enough
+    that neighbours overlap into a solid surface (7.2 mm for 10k particles, 12.4 mm for 2k)."""
+    splat_radius_m: float | None = None
+    """Fixed sphere radius instead of the spacing rule."""
+
+    def splat_radius(self, n_particles: int) -> float:
+        if self.splat_radius_m is not None:
+            return self.splat_radius_m
+        return self.splat_spacing * (self.dough_volume_m3 / max(n_particles, 1)) ** (1 / 3)
     max_splat_px: int = 12
     """Cap on the splat radius in pixels (keeps close-up head-camera renders bounded)."""
     close_px: int = 1
@@ -172,6 +182,7 @@ def _splat(P: np.ndarray, cams: list[Camera], cfg: RenderConfig) -> np.ndarray:
     """Z-buffer of particle spheres, [B,H,W] float32 (inf = no dough), for the whole batch at once."""
     B, N, _ = P.shape
     W, H = cams[0].width, cams[0].height
+    radius = cfg.splat_radius(N)
     Tcb = np.stack([c.T_camera_board for c in cams]).astype(np.float32)
     K = np.stack([c.K for c in cams]).astype(np.float32)
     pc = np.matmul(P.astype(np.float32), Tcb[:, :3, :3].transpose(0, 2, 1)) + Tcb[:, None, :3, 3]
@@ -179,7 +190,7 @@ def _splat(P: np.ndarray, cams: list[Camera], cfg: RenderConfig) -> np.ndarray:
     zs = np.maximum(z, 1e-3)
     u = (K[:, None, 0, 0] * pc[..., 0] / zs + K[:, None, 0, 2]).ravel()
     v = (K[:, None, 1, 1] * pc[..., 1] / zs + K[:, None, 1, 2]).ravel()
-    r_px = np.minimum(cfg.splat_radius_m * K[:, None, 0, 0] / zs, cfg.max_splat_px).ravel()
+    r_px = np.minimum(radius * K[:, None, 0, 0] / zs, cfg.max_splat_px).ravel()
     z, zs = z.ravel(), zs.ravel()
     front = (z > 1e-3) & (u > -cfg.max_splat_px) & (u < W + cfg.max_splat_px) \
         & (v > -cfg.max_splat_px) & (v < H + cfg.max_splat_px)
@@ -191,7 +202,7 @@ def _splat(P: np.ndarray, cams: list[Camera], cfg: RenderConfig) -> np.ndarray:
     near = du * du + dv * dv <= reach * reach
     du, dv = du[near], dv[near]
     u0, v0 = np.rint(u), np.rint(v)
-    z_near = z - cfg.splat_radius_m
+    z_near = z - radius
     front &= _maybe_visible(z_near, u0, v0, front, B, N, H, W, R)
     p = np.flatnonzero(front)
     u, v, u0, v0, r2 = u[p], v[p], u0[p], v0[p], np.maximum(r_px[p] ** 2, 1e-12)
@@ -201,7 +212,7 @@ def _splat(P: np.ndarray, cams: list[Camera], cfg: RenderConfig) -> np.ndarray:
     d2 = (ui - u[:, None]) ** 2 + (vi - v[:, None]) ** 2
     n, k = np.nonzero((d2 <= r2[:, None]) & (ui >= 0) & (ui < W) & (vi >= 0) & (vi < H))
     # front surface of the sphere: nearer than the centre by sqrt(r^2 - d^2), in metres
-    bump = np.sqrt(np.clip(1.0 - d2[n, k] / r2[n], 0.0, 1.0)) * cfg.splat_radius_m
+    bump = np.sqrt(np.clip(1.0 - d2[n, k] / r2[n], 0.0, 1.0)) * radius
     flat = ((p[n] // N) * H + vi[n, k].astype(np.int64)) * W + ui[n, k].astype(np.int64)
     zbuf = np.full(B * H * W, np.inf, np.float32)
     np.minimum.at(zbuf, flat, z[p[n]] - bump)

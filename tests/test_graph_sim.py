@@ -1,0 +1,90 @@
+"""Sim round trip: the graph of a simulated dough is the same seen from the sim's top-down camera
+and from a tilted perspective (head) camera, in the board frame, to within one sim grid cell.
+
+That agreement is what lets a policy trained on top-down sim frames act on the real head camera.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from dgform.graph.abstraction import extract_object_graph
+from dgform.sim.config import SimConfig
+from dgform.sim.goals import Goal, GoalShape
+from dgform.sim.render import CameraConfig, HeadCameraConfig, head_camera, render_rgbd, topdown_camera
+
+CAMERAS = {
+    "topdown-jittered": topdown_camera(rng=np.random.default_rng(1)),
+    "head": head_camera(),
+    "head-side": head_camera(HeadCameraConfig(eye=(0.3, -0.6, 0.7))),
+}
+
+
+def graph(particles, camera, pin_ends=None):
+    frame = render_rgbd(particles, camera, pin_ends=pin_ends)
+    g = extract_object_graph(frame.rgb, frame.depth, camera)
+    assert g.ok, g.reason
+    return g
+
+
+def cell_m(cfg: SimConfig) -> float:
+    return cfg.dx * cfg.m_per_unit
+
+
+@pytest.mark.parametrize("shape", [GoalShape(kind="disc", centre=(0.0, 0.0), radii=(0.22, 0.22)),
+                                   GoalShape(kind="ellipse", centre=(0.03, -0.02), radii=(0.25, 0.15), yaw=0.5)],
+                         ids=["disc", "ellipse"])
+def test_goal_graph_agrees_across_cameras(shape):
+    cfg = SimConfig.preset("paper")
+    goal = Goal.from_shape(shape, cfg)
+    ref = graph(goal.particles, topdown_camera())
+    # the top-down graph itself matches the goal's analytic outline (radius + the splat radius)
+    a, b = shape.radii
+    rel = ref.nodes[1:, :2] - np.asarray(shape.centre)
+    c, s = np.cos(shape.yaw), np.sin(shape.yaw)
+    local = rel @ np.array([[c, -s], [s, c]])
+    radial = np.hypot(local[:, 0] / a, local[:, 1] / b)
+    assert np.all(np.abs(radial - 1) < 0.06), radial
+    assert np.abs(ref.nodes[0, :2] - shape.centre).max() < cell_m(cfg) / 2
+    assert ref.nodes[0, 2] == pytest.approx(shape.height(cfg.scene.volume_m3), abs=cell_m(cfg))
+    for name, cam in CAMERAS.items():
+        g = graph(goal.particles, cam)
+        err = np.abs(g.nodes[:, :2] - ref.nodes[:, :2]).max()
+        assert err < cell_m(cfg), (name, err)
+
+
+@pytest.mark.slow
+def test_rolled_dough_graph_agrees_across_cameras(taichi_cpu):
+    from dgform.sim.env import DoughEnv
+    from dgform.sim.scripted import scripted_rolling_targets
+
+    cfg = SimConfig.preset("quick")
+    env = DoughEnv(cfg, n_envs=1, seed=0)
+    before = graph(env.particles()[0], topdown_camera())
+    for step in range(12):
+        env.step(scripted_rolling_targets(env.handle_poses(), step, env.pin_radius))
+    dough = env.particles()[0]
+    ref = graph(dough, topdown_camera())
+    assert ref.area_m2 > before.area_m2 * 1.03  # rolling spreads the dough
+    for name, cam in CAMERAS.items():
+        g = graph(dough, cam)
+        err = np.abs(g.nodes[:, :2] - ref.nodes[:, :2]).max()
+        assert err < cell_m(cfg), (name, err)
+    # the pin, lifted clear of the dough, is in the image but does not change the graph
+    ends = env.handle_poses()[0, :, :3] + np.array([0.0, 0.3, 0.1])
+    assert np.abs(graph(dough, topdown_camera(), pin_ends=ends).nodes - ref.nodes).max() < 1e-9
+
+
+def test_topdown_scale_matches_the_documented_meters_per_pixel():
+    """Orthographic reading of a flat top-down render at CameraConfig().meters_per_pixel is right
+    for dough on the board plane (the default of `dgform graph` without --camera)."""
+    rng = np.random.default_rng(0)
+    r = 0.15 * np.sqrt(rng.uniform(0, 1, 20000))
+    a = rng.uniform(0, 2 * np.pi, 20000)
+    flat = np.column_stack([r * np.cos(a), r * np.sin(a), rng.uniform(0, 0.004, 20000)])
+    frame = render_rgbd(flat, topdown_camera())
+    ortho = extract_object_graph(frame.rgb, frame.depth, None)
+    cam = extract_object_graph(frame.rgb, frame.depth, topdown_camera())
+    assert ortho.ok and cam.ok
+    assert np.abs(ortho.nodes[:, :2] - cam.nodes[:, :2]).max() < 1.5 * CameraConfig().meters_per_pixel
