@@ -77,6 +77,8 @@ class DemoInfo:
     status: str
     trim: tuple[int, int] | None
     notes: list[str]
+    error: str | None = None
+    """Why the demonstration could not be read (status "error"); one bad file does not hide the rest."""
 
 
 @dataclass
@@ -226,8 +228,12 @@ def list_demos(root: str | Path = "demos") -> list[DemoInfo]:
     """Every demonstration under ``root`` (not recursive), sorted by name."""
     out = []
     for p in sorted(Path(root).glob("*.mcap")):
-        info = read_info(p)
-        cur = load_curation(p)
+        try:
+            info = read_info(p)
+            cur = load_curation(p)
+        except InputError as e:
+            out.append(DemoInfo(p.stem, str(p), 0, 0, 0.0, "error", None, [], str(e)))
+            continue
         out.append(DemoInfo(p.stem, str(p), int(info["frames"]), len(info.get("rollouts", [])),
                             float(info.get("duration_s", 0.0)), cur.status, cur.trim, cur.notes))
     return out

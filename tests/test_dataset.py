@@ -1,0 +1,122 @@
+"""Demonstration datasets: MCAP round trip (Foxglove-readable JSON channels), curation, batches."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from dgform.dataset import (T_GRAPH, T_HANDLES, T_THUMBS, DemoRecord, demo_batches, list_demos, load_demo,
+                            save_curation, transitions, write_demo)
+from dgform.errors import InputError
+from dgform.graph.hetero import HeteroGraph
+
+
+def _record(n=30, rollouts=((0, 12), (15, 30)), seed=0) -> DemoRecord:
+    rng = np.random.default_rng(seed)
+    obj = rng.normal(size=(n, 9, 4)).round(5)
+    handles = np.zeros((n, 2, 7))
+    handles[:, :, :3] = (0.01 * rng.normal(size=(n, 2, 3))).round(5)
+    handles[:, :, 3] = 1.0
+    handles[:, :, 0] += np.arange(n)[:, None]  # frame index in x: lets tests check pairing
+    ok = np.ones(n, bool)
+    ok[5] = False
+    return DemoRecord(times=np.arange(n) / 15.0, obj=obj, nodes=obj[..., :3], ok=ok,
+                      reasons=["" if o else "no dough" for o in ok], area_m2=np.full(n, 0.09),
+                      handles=handles, rollouts=list(rollouts), thumbnails={0: b"\xff\xd8a", 3: b"\xff\xd8b"},
+                      info={"duration_s": (n - 1) / 15.0, "sync": {"offset_ms": 12.0}})
+
+
+def test_round_trip_and_foxglove_channels(tmp_path):
+    from mcap.reader import make_reader
+
+    rec = _record()
+    path = write_demo(tmp_path / "d", rec)
+    assert path.name == "d.mcap"
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    schemas = {ch.topic: summary.schemas[ch.schema_id] for ch in summary.channels.values()}
+    assert schemas[T_HANDLES].name == "foxglove.PosesInFrame" and schemas[T_THUMBS].name == "foxglove.CompressedImage"
+    assert all(s.encoding == "jsonschema" for s in schemas.values())
+    assert all(ch.message_encoding == "json" for ch in summary.channels.values())
+    demo = load_demo(tmp_path / "d")
+    np.testing.assert_allclose(demo.graph.times, rec.times)
+    np.testing.assert_allclose(demo.graph.obj, rec.obj, atol=1e-5)
+    np.testing.assert_allclose(demo.graph.manip, rec.handles, atol=1e-5)
+    np.testing.assert_array_equal(demo.graph.ok, rec.ok)
+    assert demo.rollouts == [(0, 12), (15, 30)]
+    assert demo.thumbnails == {0: b"\xff\xd8a", 3: b"\xff\xd8b"}
+    assert demo.curation.status == "pending" and demo.info["sync"]["offset_ms"] == 12.0
+    assert write_demo(tmp_path / "again", rec).read_bytes() == path.read_bytes()  # deterministic
+
+
+def test_curation_and_listing(tmp_path):
+    write_demo(tmp_path / "b", _record(seed=1))
+    write_demo(tmp_path / "a", _record(seed=2))
+    save_curation(tmp_path / "a", status="accepted", trim=(2, 20), note="clean")
+    save_curation(tmp_path / "a", note="second note")
+    infos = list_demos(tmp_path)
+    assert [d.name for d in infos] == ["a", "b"]
+    a = infos[0]
+    assert (a.status, a.trim, a.notes, a.frames, a.rollouts) == ("accepted", (2, 20), ["clean", "second note"], 30, 2)
+    on_disk = json.loads((tmp_path / "a.curation.json").read_text())
+    assert on_disk["trim"] == [2, 20] and on_disk["updated_utc"]
+    with pytest.raises(InputError, match="status"):
+        save_curation(tmp_path / "a", status="maybe")
+    save_curation(tmp_path / "a", clear_trim=True)
+    assert load_demo(tmp_path / "a").curation.trim is None
+
+
+def test_transitions_stay_inside_rollouts_trim_and_ok_frames(tmp_path):
+    write_demo(tmp_path / "d", _record())
+    save_curation(tmp_path / "d", trim=(2, 25))
+    demo = load_demo(tmp_path / "d")
+    idx = transitions(demo)
+    # rollout (0,12): 0..10, rollout (15,30): 15..28; trim [2,25): t in 2..23; frame 5 failed: no 4->5, 5->6
+    expected = [t for t in list(range(2, 11)) + list(range(15, 24)) if t not in (4, 5)]
+    assert idx.tolist() == expected
+
+
+def test_demo_batches_pair_each_state_with_the_next_handles(tmp_path):
+    write_demo(tmp_path / "d1", _record(seed=3))
+    write_demo(tmp_path / "d2", _record(seed=4))
+    write_demo(tmp_path / "d3", _record(seed=5))
+    save_curation(tmp_path / "d3", status="rejected")
+    demos = [load_demo(tmp_path / n) for n in ("d1", "d2", "d3")]
+    batches = list(demo_batches(demos, 8, np.random.default_rng(0)))
+    n = 2 * len(transitions(demos[0]))
+    assert sum(len(s) for s, _ in batches) == n and len(batches) == -(-n // 8)
+    for state, nxt in batches:
+        assert isinstance(state, HeteroGraph)
+        assert state.obj.shape[1:] == (9, 4) and state.manip.shape[1:] == (2, 7) and nxt.shape[1:] == (2, 7)
+        # x of each handle encodes the frame index: the target is exactly one frame later
+        np.testing.assert_allclose((nxt[:, 0, 0] - state.manip[:, 0, 0]).round().numpy(), 1.0)
+
+
+def test_corrupt_files_are_input_errors(tmp_path):
+    path = write_demo(tmp_path / "d", _record())
+    path.write_bytes(path.read_bytes()[:200])
+    with pytest.raises(InputError, match="d.mcap"):
+        load_demo(tmp_path / "d")
+    write_demo(tmp_path / "e", _record())
+    write_demo(tmp_path / "f", _record())
+    (tmp_path / "e.curation.json").write_text("{not json")
+    listed = {d.name: d for d in list_demos(tmp_path)}  # one bad file does not hide the others
+    assert listed["d"].status == "error" and "d.mcap" in listed["d"].error
+    assert listed["e"].status == "error" and "curation" in listed["e"].error
+    assert listed["f"].status == "pending" and listed["f"].error is None
+    with pytest.raises(InputError, match="curation"):
+        save_curation(tmp_path / "e", status="accepted")
+    with pytest.raises(InputError, match="not found"):
+        load_demo(tmp_path / "missing")
+
+
+def test_graph_channel_is_plain_json_per_frame(tmp_path):
+    from mcap.reader import make_reader
+
+    path = write_demo(tmp_path / "d", _record())
+    with open(path, "rb") as f:
+        msgs = [json.loads(m.data) for _, ch, m in make_reader(f).iter_messages(topics=[T_GRAPH])]
+    assert len(msgs) == 30 and msgs[5]["ok"] is False and msgs[5]["reason"] == "no dough"
+    assert len(msgs[0]["nodes"]) == 9 and len(msgs[0]["features"][0]) == 4
