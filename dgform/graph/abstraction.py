@@ -125,7 +125,7 @@ def _orthographic(rgb, depth, seg: Segmentation, cfg: GraphConfig):
 def _with_camera(depth, seg: Segmentation, camera: Camera, cfg: GraphConfig):
     d = depth[seg.window]
     pv: PlaneView = plane_view(seg.dough, d, camera, seg.offset, cfg.plane_mpp, cfg.plane_min_mpp,
-                               cfg.plane_close_px)
+                               cfg.plane_cell_per_pixel, cfg.plane_close_px)
     region = footprint(pv.mask)
     c = contour.centroid(region)
     if (reason := _outside(region, c)) is not None:

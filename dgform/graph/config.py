@@ -53,6 +53,8 @@ class GraphConfig:
     plane_mpp: float | None = None
     """Camera mode: cell size of the board-plane grid the mask is rectified onto; None = the
     dough's pixel footprint."""
+    plane_cell_per_pixel: float = 0.5
+    """Camera mode with plane_mpp None: grid cell size as a fraction of the dough's pixel footprint."""
     plane_min_mpp: float = 0.002
     """Camera mode: the grid is never finer than this; finer views are sampled every k-th pixel
     (720p views need no sub-millimetre grid)."""

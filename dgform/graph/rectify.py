@@ -140,9 +140,10 @@ def _rasterise_segments(a: np.ndarray, b: np.ndarray, shape: tuple[int, int], ma
 
 
 def plane_view(region: np.ndarray, depth: np.ndarray, camera: Camera, offset: np.ndarray,
-               mpp: float | None = None, min_mpp: float = 0.0, close_px: int = 1, pad: int = 4,
-               max_gap_m: float = 0.05) -> PlaneView:
-    """The dough's footprint on the board plane.
+               mpp: float | None = None, min_mpp: float = 0.0, cell_per_pixel: float = 0.5,
+               close_px: int = 1, pad: int = 4, max_gap_m: float = 0.05) -> PlaneView:
+    """The dough's footprint on the board plane, on a grid of ``cell_per_pixel`` times the dough's
+    pixel footprint (finer than the pixels, so where a pixel centre falls in a cell matters less).
 
     Neighbouring dough pixels are joined by segments in the board plane before rasterising, so the
     areas a tilted view sees at a grazing angle (pixels stretched far apart) or that a bump of the
@@ -155,7 +156,8 @@ def plane_view(region: np.ndarray, depth: np.ndarray, camera: Camera, offset: np
         d = depth[region & valid_depth(depth)]
         z = float(np.median(d)) if d.size else float(camera.T_board_camera[2, 3])
         footprint_m = z / camera.K[0, 0]
-        mpp = max(footprint_m, min_mpp)
+        mpp = max(cell_per_pixel * footprint_m, min_mpp)
+    # sample every k-th pixel where the grid is much coarser than the pixels (large frames)
     stride = max(1, int(mpp / footprint_m)) if footprint_m else 1
     P, index = board_points(region, depth, camera, offset, stride)
     x0 = float(P[:, 0].min()) - pad * mpp
@@ -172,6 +174,10 @@ def plane_view(region: np.ndarray, depth: np.ndarray, camera: Camera, offset: np
     if close_px > 0:
         k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * close_px + 1, 2 * close_px + 1))
         mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, k)
+    # the outline lies half a pixel beyond the outermost dough pixel centres
+    grow = int(round(0.5 * stride * footprint_m / mpp)) if footprint_m else 0
+    if grow > 0:
+        mask = cv2.dilate(mask, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * grow + 1, 2 * grow + 1)))
     return PlaneView(mask > 0, height, x0, y0, float(mpp))
 
 
