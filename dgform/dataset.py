@@ -166,7 +166,7 @@ def _read_messages(mcap_path: Path, topics: list[str] | None = None) -> Iterator
 
     try:
         with open(mcap_path, "rb") as f:
-            for k, (_, channel, message) in enumerate(make_reader(f).iter_messages(topics=topics)):
+            for _, channel, message in make_reader(f).iter_messages(topics=topics):
                 yield channel.topic, json.loads(message.data)
     except FileNotFoundError:
         raise InputError(mcap_path, "", "demonstration file not found") from None

@@ -111,7 +111,6 @@ def test_inspect_contract(capture):
 SHIPPED = sorted((REPO / "demos" / "captures").glob("*/optitrack.csv"))
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("csv", SHIPPED, ids=[p.parent.name for p in SHIPPED])
 def test_shipped_sample_captures_import_to_the_shipped_datasets(csv, tmp_path):
     cap = csv.parent

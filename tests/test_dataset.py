@@ -117,6 +117,6 @@ def test_graph_channel_is_plain_json_per_frame(tmp_path):
 
     path = write_demo(tmp_path / "d", _record())
     with open(path, "rb") as f:
-        msgs = [json.loads(m.data) for _, ch, m in make_reader(f).iter_messages(topics=[T_GRAPH])]
+        msgs = [json.loads(m.data) for _, _, m in make_reader(f).iter_messages(topics=[T_GRAPH])]
     assert len(msgs) == 30 and msgs[5]["ok"] is False and msgs[5]["reason"] == "no dough"
     assert len(msgs[0]["nodes"]) == 9 and len(msgs[0]["features"][0]) == 4

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import tyro
@@ -15,7 +15,7 @@ from dgform.errors import InputError
 class DemosInspect(Command):
     """Summarise an OptiTrack Motive CSV export (streams, rate, occlusion)."""
 
-    capture: tyro.conf.Positional[Path] = Path("capture.csv")
+    capture: tyro.conf.Positional[Path] = field(kw_only=True)
 
     def run(self) -> CommandResult:
         from dgform.capture.optitrack import read_motive_csv
@@ -34,10 +34,11 @@ class DemosInspect(Command):
 class DemosImport(Command):
     """Import a capture (Motive CSV + ZED recording) as a demonstration dataset ``OUT.mcap``."""
 
-    optitrack: Path = Path("optitrack.csv")
-    zed: Path = Path("zed")
+    optitrack: Path = field(kw_only=True)
+    zed: Path = field(kw_only=True)
     """rosbag2 directory, bare .mcap, or a folder of exported frames."""
-    out: Path = Path("demos/demo")
+    out: Path = field(kw_only=True)
+    """Dataset path without suffix: writes OUT.mcap and OUT.curation.json."""
     camera_calib: Path | None = None
     """JSON with T_board_camera (4x4); without it a rigid body on the camera gives the pose."""
     clock_offset_ms: float = 0.0
@@ -87,7 +88,7 @@ class DemosList(Command):
 class DemosCurate(Command):
     """Accept, reject, trim or annotate a demonstration (NAME under ROOT, or a path)."""
 
-    name: tyro.conf.Positional[str] = ""
+    name: tyro.conf.Positional[str] = field(kw_only=True)
     accept: bool = False
     reject: bool = False
     pending: bool = False

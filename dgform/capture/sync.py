@@ -53,7 +53,7 @@ def estimate_offset(cam_t: np.ndarray, cam_s: np.ndarray, cam_ok: np.ndarray, mo
         return SyncResult(cfg.clock_offset_s, None, False, int(len(t)))
     step = 1.0 / cfg.resample_hz
     lags = cfg.clock_offset_s + np.arange(-cfg.search_s, cfg.search_s + step / 2, step)
-    best, cost = _best_lag(t, s, mo_t, mo_s, lags)
+    best = _best_lag(t, s, mo_t, mo_s, lags)
     if best is None:
         return SyncResult(cfg.clock_offset_s, None, False, int(len(t)))
     window_offsets = []
@@ -61,14 +61,14 @@ def estimate_offset(cam_t: np.ndarray, cam_s: np.ndarray, cam_ok: np.ndarray, mo
     for w0 in np.arange(t[0], t[-1], cfg.window_s):
         sel = (t >= w0) & (t < w0 + cfg.window_s)
         if sel.sum() >= cfg.min_signal_frames and np.ptp(s[sel]) > 0.02:
-            b, _ = _best_lag(t[sel], s[sel], mo_t, mo_s, fine)
+            b = _best_lag(t[sel], s[sel], mo_t, mo_s, fine)
             if b is not None:
                 window_offsets.append(b)
     residual = float(np.sqrt(np.mean((np.array(window_offsets) - best) ** 2))) if len(window_offsets) >= 2 else None
     return SyncResult(float(best), residual, True, int(len(t)))
 
 
-def _best_lag(t, s, mo_t, mo_s, lags) -> tuple[float | None, float]:
+def _best_lag(t, s, mo_t, mo_s, lags) -> float | None:
     """Lag minimising var(camera - mocap(t + lag)) over samples inside the mocap span; parabolic refine."""
     q = t[None, :] + lags[:, None]
     inside = (q >= mo_t[0]) & (q <= mo_t[-1])
@@ -80,14 +80,14 @@ def _best_lag(t, s, mo_t, mo_s, lags) -> tuple[float | None, float]:
     var = np.where(n >= max(4, 0.5 * len(t)), var, np.inf)
     k = int(np.argmin(var))
     if not np.isfinite(var[k]):
-        return None, float("inf")
+        return None
     lag = lags[k]
     if 0 < k < len(lags) - 1 and np.all(np.isfinite(var[k - 1:k + 2])):
         a, b, c = var[k - 1], var[k], var[k + 1]
         denom = a - 2 * b + c
         if denom > 0:
             lag += 0.5 * (a - c) / denom * (lags[1] - lags[0])
-    return float(lag), float(var[k])
+    return float(lag)
 
 
 def sample_handles(mo_t: np.ndarray, handles: np.ndarray, valid: np.ndarray, query: np.ndarray):

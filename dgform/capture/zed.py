@@ -130,13 +130,13 @@ class McapSource(RGBDSource):
         }
         src = cls(path, topics=topics, expected_frames=counts.get(topics["color"], 0), files=files,
                   pair_tolerance_s=pair_tolerance_s)
-        first_info = next((m for t, m, _ in src._messages([topics["info"]])), None)
+        first_info = next((m for _, m in src._messages([topics["info"]])), None)
         if first_info is None:
             raise InputError(path, topics["info"], "no CameraInfo message; expected the camera intrinsics")
         src._set_info(first_info)
         return src
 
-    def _messages(self, wanted: list[str]) -> Iterator[tuple[str, object, int]]:
+    def _messages(self, wanted: list[str]) -> Iterator[tuple[str, object]]:
         from mcap.reader import make_reader
         from mcap_ros2.decoder import DecoderFactory
 
@@ -147,13 +147,13 @@ class McapSource(RGBDSource):
                 k = 0
                 while True:
                     try:
-                        _, channel, message, decoded = next(it)
+                        _, channel, _, decoded = next(it)
                     except StopIteration:
                         break
                     except Exception as e:  # corrupt chunk, bad CDR, bad schema
                         raise _mcap_error(f, f"message {k}", e) from None
                     k += 1
-                    yield channel.topic, decoded, message.log_time
+                    yield channel.topic, decoded
 
     def frames(self, stride: int = 1) -> Iterator[RGBDFrame]:
         tol = int(self.pair_tolerance_s * 1e9)
@@ -161,7 +161,7 @@ class McapSource(RGBDSource):
         role = {v: k for k, v in self.topics.items()}
         t0 = None
         index = 0
-        for topic, msg, _ in self._messages([self.topics["color"], self.topics["depth"]]):
+        for topic, msg in self._messages([self.topics["color"], self.topics["depth"]]):
             kind = role[topic]
             stamp = _stamp(msg)
             other = pending["depth" if kind == "color" else "color"]
