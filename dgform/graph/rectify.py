@@ -51,13 +51,13 @@ def window_median(values: np.ndarray, valid: np.ndarray, rc: np.ndarray, half: i
     ``rc`` [L,2]; NaN where a window holds no valid pixel."""
     H, W = values.shape
     d = np.arange(-half, half + 1)
-    centre = np.rint(np.nan_to_num(rc, nan=-1e6)).astype(np.int64)
-    r = centre[:, :1, None] + d[None, :, None]
-    c = centre[:, 1:, None] + d[None, None, :]
-    r, c = np.broadcast_arrays(r, c)
-    inside = (r >= 0) & (r < H) & (c >= 0) & (c < W)
-    rr, cc = np.clip(r, 0, H - 1), np.clip(c, 0, W - 1)
-    v = np.where(inside & valid[rr, cc], values[rr, cc], np.nan).reshape(len(rc), -1)
+    centre = np.rint(np.where(np.isfinite(rc), rc, -1e6)).astype(np.int64)
+    r = (centre[:, :1] + d)[:, :, None]
+    c = (centre[:, 1:] + d)[:, None, :]
+    inside = ((r >= 0) & (r < H)) & ((c >= 0) & (c < W))
+    flat = (np.clip(r, 0, H - 1) * W + np.clip(c, 0, W - 1)).reshape(len(rc), -1)
+    ok = inside.reshape(len(rc), -1) & valid.ravel()[flat]
+    v = np.where(ok, values.ravel()[flat], np.nan)
     v = np.sort(v, axis=1)  # NaNs sort last
     n = (~np.isnan(v)).sum(axis=1)
     rows = np.arange(len(rc))
@@ -92,12 +92,14 @@ def _deproject(camera: Camera, u: np.ndarray, v: np.ndarray, d: np.ndarray) -> n
 
 def board_points(region: np.ndarray, depth: np.ndarray, camera: Camera, offset: np.ndarray,
                  stride: int = 1) -> tuple[np.ndarray, np.ndarray]:
-    """Board-frame points of the region's pixels (every ``stride``-th row and column), deprojected
-    with hole-filled depth, or the ray's hit on the board plane z = 0 where no depth is known nearby.
+    """Board-frame points of the region's pixels, deprojected with hole-filled depth, or the ray's
+    hit on the board plane z = 0 where no depth is known nearby.
 
-    ``region`` and ``depth`` are a window of the image whose top-left pixel is ``offset`` (u, v).
-    Returns the points [n,3] and an index image [h',w'] (point index per sampled pixel, -1 off the
-    region) that keeps the pixel-grid neighbourhood for rasterising.
+    Samples every ``stride``-th row and column of the region plus, at full resolution, its outline
+    pixels (so a coarse sampling of the interior never moves the outline). ``region`` and ``depth``
+    are a window of the image whose top-left pixel is ``offset`` (u, v). Returns the points [n,3]
+    and an index image [h',w'] (point index of each strided sample, -1 off the region) that keeps
+    the pixel-grid neighbourhood for rasterising.
     """
     filled, have = fill_depth(depth, region)
     sub = region[::stride, ::stride]
@@ -105,6 +107,10 @@ def board_points(region: np.ndarray, depth: np.ndarray, camera: Camera, offset: 
     vs, us = np.nonzero(sub)
     index[vs, us] = np.arange(len(vs))
     v, u = vs * stride, us * stride
+    if stride > 1:
+        edge = region & ~(cv2.erode(region.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0)
+        ve, ue = np.nonzero(edge)
+        v, u = np.concatenate([v, ve]), np.concatenate([u, ue])
     known = have[v, u]
     uf = (u + offset[0]).astype(np.float32)
     vf = (v + offset[1]).astype(np.float32)
@@ -153,20 +159,22 @@ def plane_view(region: np.ndarray, depth: np.ndarray, camera: Camera, offset: np
     footprint_m = None
     if mpp is None:
         # the dough's pixel footprint: lateral size of one pixel at the dough's median depth
-        d = depth[region & valid_depth(depth)]
+        d = depth[region & valid_depth(depth)][::7]  # a sample is plenty for a scale
         z = float(np.median(d)) if d.size else float(camera.T_board_camera[2, 3])
         footprint_m = z / camera.K[0, 0]
         mpp = max(cell_per_pixel * footprint_m, min_mpp)
     # sample every k-th pixel where the grid is much coarser than the pixels (large frames)
-    stride = max(1, int(mpp / footprint_m)) if footprint_m else 1
+    stride = max(1, int(mpp / (cell_per_pixel * footprint_m))) if footprint_m else 1
     P, index = board_points(region, depth, camera, offset, stride)
     x0 = float(P[:, 0].min()) - pad * mpp
     y0 = float(P[:, 1].min()) - pad * mpp
     g = np.stack([(P[:, 0] - x0) / mpp, (P[:, 1] - y0) / mpp], axis=-1)
     Hg, Wg = int(np.ceil(g[:, 1].max())) + pad + 1, int(np.ceil(g[:, 0].max())) + pad + 1
     e = _mesh_edges(index)
-    mask = _rasterise_segments(g[e[:, 0]], g[e[:, 1]], (Hg, Wg), max_gap_m / mpp) if len(e) else \
-        np.zeros((Hg, Wg), np.uint8)
+    a, b = g[e[:, 0]], g[e[:, 1]]
+    # joins short enough for the closing below need no drawing
+    long = ((a - b) ** 2).sum(axis=1) > (2 * close_px + 0.5) ** 2
+    mask = _rasterise_segments(a[long], b[long], (Hg, Wg), max_gap_m / mpp)
     ci, cj = np.rint(g[:, 1]).astype(np.int64), np.rint(g[:, 0]).astype(np.int64)
     mask[ci, cj] = 1
     height = np.full((Hg, Wg), np.nan, np.float32)
@@ -175,7 +183,7 @@ def plane_view(region: np.ndarray, depth: np.ndarray, camera: Camera, offset: np
         k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * close_px + 1, 2 * close_px + 1))
         mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, k)
     # the outline lies half a pixel beyond the outermost dough pixel centres
-    grow = int(round(0.5 * stride * footprint_m / mpp)) if footprint_m else 0
+    grow = int(round(0.5 * footprint_m / mpp)) if footprint_m else 0
     if grow > 0:
         mask = cv2.dilate(mask, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * grow + 1, 2 * grow + 1)))
     return PlaneView(mask > 0, height, x0, y0, float(mpp))
