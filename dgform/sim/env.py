@@ -24,6 +24,8 @@ its next scene seed, and ``nan_resets`` counts it; the other envs are untouched.
 
 from __future__ import annotations
 
+import weakref
+
 import numpy as np
 
 from dgform.errors import InputError
@@ -39,11 +41,12 @@ class DoughEnv:
         if not isinstance(n_envs, (int, np.integer)) or n_envs < 1:
             raise InputError("DoughEnv", "n_envs", f"must be an int >= 1, got {n_envs!r}")
         init_taichi(cfg.arch)
-        from dgform.sim.mpm import MPMSolver
+        from dgform.sim.mpm import acquire_solver, release_solver
 
         self.cfg = cfg
         self.n_envs = int(n_envs)
-        self.solver = MPMSolver(cfg, self.n_envs)
+        self.solver = acquire_solver(cfg, self.n_envs)
+        weakref.finalize(self, release_solver, self.solver)
         self.sampler = SceneSampler(cfg.scene)
         self.pin = PinState(cfg.pin, self.n_envs)
         self.pin_radius = cfg.pin.radius_m
@@ -114,12 +117,9 @@ class DoughEnv:
 
     def _load_positions(self, ids: np.ndarray, x: np.ndarray) -> None:
         self.solver.x.from_numpy(x)
-        fault = self.solver.fault.to_numpy()
-        for e in ids:
-            self.solver.reset_dynamics_env(int(e))
-            self.solver.clear_grid_env(int(e))
-            fault[e] = 0
-        self.solver.fault.from_numpy(fault)
+        mask = np.zeros(self.n_envs, dtype=np.int32)
+        mask[ids] = 1
+        self.solver.reset_envs(mask)
 
     # ------------------------------------------------------------------ step
     def step(self, handle_targets: np.ndarray) -> np.ndarray:

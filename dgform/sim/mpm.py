@@ -22,11 +22,12 @@ fault flag and stop advancing; they never write outside their own grid.
 """
 
 
+import dataclasses
 import math
 
 import taichi as ti
 
-from dgform.sim.config import SimConfig
+from dgform.sim.config import SceneConfig, SimConfig
 
 # Size of the small-strain fast path: |S - I|_F below this uses 4th-order log/exp series (error
 # below 1e-6, far under the f32 resolution of the strains involved).
@@ -138,8 +139,10 @@ class MPMSolver:
         return base, fx, w
 
     @ti.func
-    def _in_grid(self, base):
-        return (base >= 0).all() and (base <= self.n - 3).all()
+    def _in_grid(self, x):
+        base = ti.cast(x * self.inv_dx - 0.5, ti.i32)
+        ok = (x == x).all()  # false for NaN
+        return ok and (base >= 0).all() and (base <= self.n - 3).all()
 
     @ti.func
     def _p2g(self, e, p, atomic: ti.template()):
@@ -245,8 +248,7 @@ class MPMSolver:
         lo = ti.Vector([self.n, self.n, self.n])
         hi = ti.Vector([-1, -1, -1])
         for p in range(self.N):
-            base, _fx, _w = self._stencil(self.x[e, p])
-            if not self._in_grid(base):
+            if not self._in_grid(self.x[e, p]):
                 self.fault[e] = 1
         if self.fault[e] == 0:
             for p in range(self.N):
@@ -276,8 +278,7 @@ class MPMSolver:
     @ti.kernel
     def _p2g_parallel(self):
         for e, p in self.x:
-            base, _fx, _w = self._stencil(self.x[e, p])
-            if not self._in_grid(base):
+            if not self._in_grid(self.x[e, p]):
                 self.fault[e] = 1
             elif self.fault[e] == 0:
                 self._p2g(e, p, True)
@@ -297,15 +298,38 @@ class MPMSolver:
                 self._g2p(e, p)
 
     # ---------------------------------------------------------------- reset
-    @ti.kernel
-    def clear_grid_env(self, e: ti.i32):
-        for i, j, k in ti.ndrange(self.n, self.n, self.n):
-            self.grid[e, i, j, k] = ti.Vector.zero(ti.f32, 4)
+    def reset_envs(self, env_mask) -> None:
+        """Zero velocity, affine velocity and grid, identity deformation, no fault, for masked envs."""
+        self._reset_envs(env_mask)
 
     @ti.kernel
-    def reset_dynamics_env(self, e: ti.i32):
-        """Zero velocity and affine velocity, identity deformation for env e."""
-        for p in range(self.N):
-            self.v[e, p] = ti.Vector.zero(ti.f32, 3)
-            self.C[e, p] = ti.Matrix.zero(ti.f32, 3, 3)
-            self.F[e, p] = ti.Matrix.identity(ti.f32, 3)
+    def _reset_envs(self, mask: ti.types.ndarray(dtype=ti.i32, ndim=1)):
+        for e, p in self.x:
+            if mask[e] != 0:
+                self.v[e, p] = ti.Vector.zero(ti.f32, 3)
+                self.C[e, p] = ti.Matrix.zero(ti.f32, 3, 3)
+                self.F[e, p] = ti.Matrix.identity(ti.f32, 3)
+        for e, i, j, k in self.grid:
+            if mask[e] != 0:
+                self.grid[e, i, j, k] = ti.Vector.zero(ti.f32, 4)
+        for e in self.fault:
+            if mask[e] != 0:
+                self.fault[e] = 0
+
+
+# Compiled kernels belong to the fields they touch, so a solver is reused rather than rebuilt: an env
+# of the same physics and batch size takes a released solver instead of compiling its own.
+_POOL: dict[tuple, list[MPMSolver]] = {}
+
+
+def _pool_key(cfg: SimConfig, n_envs: int) -> tuple:
+    return dataclasses.replace(cfg, scene=SceneConfig(), horizon=1), n_envs
+
+
+def acquire_solver(cfg: SimConfig, n_envs: int) -> MPMSolver:
+    free = _POOL.get(_pool_key(cfg, n_envs))
+    return free.pop() if free else MPMSolver(cfg, n_envs)
+
+
+def release_solver(solver: MPMSolver) -> None:
+    _POOL.setdefault(_pool_key(solver.cfg, solver.B), []).append(solver)

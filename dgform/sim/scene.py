@@ -1,6 +1,6 @@
 """Initial dough scenes: a seeded sampler of shapes and the particles that fill them (board frame, m).
 
-Train and test scenes come from disjoint seed sets (``train_seeds`` / ``test_seeds``), so a
+Train and test scenes come from disjoint seed sets (``scene_seeds("train" | "test", n)``), so a
 generalisation test never sees a training scene.
 """
 
@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 
@@ -18,14 +19,13 @@ TEST_SEED_OFFSET = 1 << 30
 """Test scene seeds start here; train seeds lie below it."""
 
 
-def train_seeds(n: int, start: int = 0) -> np.ndarray:
-    if start < 0 or start + n > TEST_SEED_OFFSET:
-        raise InputError("scene seeds", "train", f"train seeds lie in [0, {TEST_SEED_OFFSET})")
-    return np.arange(start, start + n, dtype=np.int64)
-
-
-def test_seeds(n: int, start: int = 0) -> np.ndarray:
-    return TEST_SEED_OFFSET + train_seeds(n, start)
+def scene_seeds(split: Literal["train", "test"], n: int, start: int = 0) -> np.ndarray:
+    """Seeds of n scenes of a split; train seeds lie in [0, TEST_SEED_OFFSET), test seeds above."""
+    if split not in ("train", "test"):
+        raise InputError("scene seeds", "split", f"must be 'train' or 'test', got {split!r}")
+    if start < 0 or n < 0 or start + n > TEST_SEED_OFFSET:
+        raise InputError("scene seeds", "start", f"indices must lie in [0, {TEST_SEED_OFFSET})")
+    return np.arange(start, start + n, dtype=np.int64) + (TEST_SEED_OFFSET if split == "test" else 0)
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,61 @@
+"""CLI: ``dgform sim`` (scripted rolling, metrics) and ``dgform bench sim`` (particle-substeps/s)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+from dgform.command import Command, CommandResult, summary_lines
+from dgform.errors import InputError
+
+
+@dataclass
+class Sim(Command):
+    """Roll the dough with the scripted back-and-forth policy toward a disc goal; print metrics."""
+
+    preset: Literal["paper", "quick"] = "quick"
+    envs: int = 4
+    steps: int = 50
+    seed: int = 0
+    arch: Literal["cpu", "cuda"] = "cpu"
+    goal_radius: float = 0.25
+    """Radius (m) of the disc goal centred on the board; its volume is the dough's."""
+    random_scenes: bool = False
+    """Sample random initial shapes (the generalisation scene set) instead of the paper's box."""
+
+    def run(self) -> CommandResult:
+        from dgform.progress import stderr_progress
+        from dgform.sim.config import SceneConfig, SimConfig
+        from dgform.sim.goals import GoalShape
+        from dgform.sim.runs import run_scripted
+
+        if self.envs < 1:
+            raise InputError("dgform sim", "--envs", f"must be >= 1, got {self.envs}")
+        if self.steps < 1:
+            raise InputError("dgform sim", "--steps", f"must be >= 1, got {self.steps}")
+        cfg = SimConfig.preset(self.preset).replace(arch=self.arch)
+        if self.random_scenes:
+            cfg = cfg.replace(scene=SceneConfig.random())
+        goal = GoalShape(kind="disc", radii=(self.goal_radius, self.goal_radius))
+        progress = None if self.json else stderr_progress()
+        data = run_scripted(cfg, self.envs, self.steps, self.seed, goal, progress)
+        return CommandResult(data, summary_lines(f"dgform sim ({self.preset}, {self.arch})", data))
+
+
+@dataclass
+class BenchSim(Command):
+    """Particle-substeps per second at B = 1 and B = 8 on both presets (compile time excluded)."""
+
+    seconds: float = 3.0
+    """Timed stepping per measurement, after warm-up."""
+    arch: Literal["cpu", "cuda"] = "cpu"
+    presets: tuple[Literal["paper", "quick"], ...] = ("paper", "quick")
+
+    def run(self) -> CommandResult:
+        from dgform.sim.runs import BenchCase, run_bench
+
+        if not self.seconds > 0:
+            raise InputError("dgform bench sim", "--seconds", f"must be > 0, got {self.seconds}")
+        cases = [BenchCase(p, b) for p in self.presets for b in (1, 8)]
+        data = run_bench(cases, self.seconds, self.arch)
+        return CommandResult(data, summary_lines("dgform bench sim (particle-substeps/s)", data))
