@@ -102,3 +102,30 @@ def test_teleop_target_moves_the_pin(studio):
     studio.jobs.wait(30)
     moved = env.handle_poses()[0, :, 1].mean() - start[:, 1].mean()
     assert moved == pytest.approx(0.03, abs=0.004)
+
+
+def test_demos_panel_plays_and_curates_a_copy(studio, tmp_path):
+    import shutil
+
+    from app.jobs import JobRunner  # noqa: F401  (the panel reports through the studio's runner)
+    from app.panels.demos import DemosPanel
+    from dgform.dataset import load_curation
+
+    shipped = sorted((studio.demos_panel.root).glob("*.mcap"))
+    assert shipped, "the app ships sample demonstrations"
+    for p in shipped[:1]:
+        shutil.copy(p, tmp_path / p.name)
+    panel = DemosPanel(studio, tmp_path)
+    name = shipped[0].stem
+    assert panel.choice.value == name and panel.demo is not None
+    frames = panel.demo.frames
+    panel.frame.value = frames // 2
+    panel.show(frames // 2)
+    assert f"frame {frames // 2 + 1}/{frames}" in panel.info.content
+    panel.curate(status="accepted")
+    panel.curate(trim=(2, frames - 2))
+    panel.curate(note="good rollout")
+    cur = load_curation(tmp_path / f"{name}.mcap")
+    assert (cur.status, cur.trim, cur.notes) == ("accepted", (2, frames - 2), ["good rollout"])
+    panel.curate(trim=(5, 10 ** 6))  # out of range: refused, nothing written
+    assert load_curation(tmp_path / f"{name}.mcap").trim == (2, frames - 2)
