@@ -272,7 +272,7 @@ def load_demo(path: str | Path) -> Demo:
     try:
         arrays = {"times": t, "obj": np.asarray(obj, float), "manip": np.asarray(handles, float),
                   "ok": np.asarray(ok, bool)}
-    except ValueError as e:  # ragged lists
+    except (TypeError, ValueError) as e:  # ragged lists, non-numbers
         raise InputError(mcap_path, T_GRAPH, f"graph arrays of the wrong shape ({e})") from None
     graph = DynamicGraph.from_dict(arrays, str(mcap_path))
     return Demo(mcap_path.stem, mcap_path, graph, np.asarray(nodes, float).reshape(len(t), 9, 3), rollouts,

@@ -122,3 +122,29 @@ def test_shipped_sample_captures_import_to_the_shipped_datasets(csv, tmp_path):
     shipped = {d.name: d for d in list_demos(REPO / "demos")}[cap.name]
     assert r.frames == shipped.frames and r.rollouts == shipped.rollouts >= 2
     assert load_demo(tmp_path / "out" / cap.name).graph.ok.mean() > 0.8
+
+
+def test_frame_folder_imports_like_the_rosbag(capture, tmp_path):
+    import cv2
+
+    from dgform.camera import Camera
+    from dgform.capture.zed import open_rgbd
+
+    csv, bag, calib = capture
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    src = open_rgbd(bag)
+    rows = ["frame,time_s"]
+    for f in src.frames():
+        cv2.imwrite(str(folder / f"color_{f.index:05d}.png"), f.rgb[..., ::-1])
+        cv2.imwrite(str(folder / f"depth_{f.index:05d}.png"), np.nan_to_num(f.depth * 1000).round().astype(np.uint16))
+        rows.append(f"{f.index},{100.0 + f.t:.6f}")
+    (folder / "timestamps.csv").write_text("\n".join(rows) + "\n")
+    cam = Camera(src.K, Camera.load(calib).T_board_camera, src.width, src.height)
+    cam.save(folder / "camera.json")  # extrinsics in the folder: no --camera-calib needed
+    a = import_capture(csv, bag, tmp_path / "from_bag", calib)
+    b = import_capture(csv, folder, tmp_path / "from_folder")
+    assert (b.frames, b.rollouts) == (a.frames, a.rollouts)
+    assert b.sync_offset_ms == pytest.approx(a.sync_offset_ms, abs=2.0)
+    np.testing.assert_allclose(load_demo(tmp_path / "from_folder").graph.manip,
+                               load_demo(tmp_path / "from_bag").graph.manip, atol=2e-3)
