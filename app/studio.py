@@ -36,6 +36,7 @@ class Studio:
 
         from app.panels.demos import DemosPanel
         from app.panels.goal import GoalPanel
+        from app.panels.robot import RobotPanel
         from app.panels.sim import SimPanel
         from app.panels.teleop import TeleopPanel
 
@@ -43,6 +44,7 @@ class Studio:
         self.goal_panel = GoalPanel(self)
         self.teleop_panel = TeleopPanel(self)
         self.demos_panel = DemosPanel(self, demos_root)
+        self.robot_panel = RobotPanel(self)
         self.refresh()
 
     # -- state changes shared by panels -------------------------------------------------------

@@ -81,6 +81,21 @@ def test_scripted_rolling_flattens_dough_and_records_episode(studio):
     assert np.isfinite(list(episode.metrics.values())).all()
 
 
+def test_robot_plans_and_tracks_the_last_episode(studio):
+    assert studio.state.episode is not None  # from the scripted rolling test above
+    panel = studio.robot_panel
+    panel.points.value = 2000
+    assert studio.jobs.start("Plan + execute", panel._plan_job)
+    studio.jobs.wait(300)
+    assert studio.jobs.last_error is None, studio.jobs.last_error
+    stats = panel.tracking.stats
+    assert stats["steps"] == 2000 and stats["tracking_rms_mm"] < 5.0 and stats["joint_limit_violations"] == 0
+    panel.seek(0.0)
+    start = studio.robot_panel.curi.handle_poses().copy()
+    panel.seek(1.9)
+    assert np.abs(studio.robot_panel.curi.handle_poses() - start).max() > 1e-3  # the replay moves the hands
+
+
 def test_teleop_target_moves_the_pin(studio):
     from app.panels.teleop import handle_targets
 
