@@ -88,3 +88,38 @@ def test_topdown_scale_matches_the_documented_meters_per_pixel():
     cam = extract_object_graph(frame.rgb, frame.depth, topdown_camera())
     assert ortho.ok and cam.ok
     assert np.abs(ortho.nodes[:, :2] - cam.nodes[:, :2]).max() < 1.5 * CameraConfig().meters_per_pixel
+
+
+def test_depth_holes_in_camera_mode_never_reach_the_features():
+    cfg = SimConfig.preset("paper")
+    goal = Goal.from_shape(GoalShape(kind="disc", centre=(0.0, 0.02), radii=(0.2, 0.2)), cfg)
+    cam = CAMERAS["head"]
+    frame = render_rgbd(goal.particles, cam)
+    clean = extract_object_graph(frame.rgb, frame.depth, cam)
+    rng = np.random.default_rng(0)
+    holey = frame.depth.copy()
+    holes = rng.random(holey.shape) < 0.3
+    holey[holes] = rng.choice(np.array([0.0, np.nan, np.inf], np.float32), size=int(holes.sum()))
+    for u, v in np.rint(clean.pixels).astype(int):
+        holey[v - 1:v + 2, u - 1:u + 2] = np.nan  # every node pixel and its neighbours
+    g = extract_object_graph(frame.rgb, holey, cam)
+    assert g.ok and np.all(np.isfinite(g.features))
+    assert np.abs(g.nodes[:, :2] - clean.nodes[:, :2]).max() < cell_m(cfg) / 2
+    assert np.abs(g.features[:, 3] - clean.features[:, 3]).max() < 0.02
+    blind = extract_object_graph(frame.rgb, np.full_like(frame.depth, np.nan), cam)
+    assert blind.ok and np.all(np.isfinite(blind.features))
+    np.testing.assert_allclose(blind.nodes[:, 2], 0.0)  # no depth at all: the board plane
+
+
+@pytest.mark.parametrize("camera", ["topdown", "head"])
+def test_pin_on_the_dough_interior_changes_nothing(camera):
+    cfg = SimConfig.preset("paper")
+    shape = GoalShape(kind="ellipse", centre=(0.0, 0.0), radii=(0.24, 0.18), yaw=0.2)
+    goal = Goal.from_shape(shape, cfg)
+    cam = topdown_camera() if camera == "topdown" else CAMERAS["head"]
+    top = shape.height(cfg.scene.volume_m3)
+    ends = np.array([[-0.1, 0.0, top + 0.04], [0.1, 0.02, top + 0.04]])  # a short bar lying on the dough
+    clean = graph(goal.particles, cam)
+    g = graph(goal.particles, cam, pin_ends=ends)
+    assert np.abs(g.nodes[:, :2] - clean.nodes[:, :2]).max() < cell_m(cfg) / 4
+    assert g.nodes[0, 2] == pytest.approx(clean.nodes[0, 2], abs=0.01)  # the dough's height, not the pin's

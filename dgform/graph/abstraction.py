@@ -116,7 +116,7 @@ def _orthographic(rgb, depth, seg: Segmentation, cfg: GraphConfig):
         board_depth = float(np.median(d[board]))
     else:
         board_depth = CameraConfig().height_m
-    raw = _raw_depth(d, mask, local, cfg.depth_window_px, np.full(9, board_depth))
+    raw = _raw_depth(d, mask & ~seg.excluded, local, cfg.depth_window_px, np.full(9, board_depth))
     height = board_depth - raw
     area = float(mask.sum()) * mpp * mpp
     return xy, height, raw, pixels, area
@@ -124,7 +124,8 @@ def _orthographic(rgb, depth, seg: Segmentation, cfg: GraphConfig):
 
 def _with_camera(depth, seg: Segmentation, camera: Camera, cfg: GraphConfig):
     d = depth[seg.window]
-    pv: PlaneView = plane_view(seg.dough, d, camera, seg.offset, cfg.plane_mpp, cfg.plane_min_mpp,
+    visible = seg.dough & ~seg.excluded  # depth of the dough itself, not of a pin lying on it
+    pv: PlaneView = plane_view(seg.dough, d, camera, seg.offset, visible, cfg.plane_mpp, cfg.plane_min_mpp,
                                cfg.plane_cell_per_pixel, cfg.plane_close_px)
     region = footprint(pv.mask)
     c = contour.centroid(region)
@@ -140,7 +141,7 @@ def _with_camera(depth, seg: Segmentation, camera: Camera, cfg: GraphConfig):
     heights = window_median(pv.height, region & np.isfinite(pv.height), grid[:, ::-1], cfg.depth_window_px)
     height = np.where(np.isfinite(heights), heights, 0.0)
     pixels, z_model = camera.project(np.column_stack([xy, height]))
-    raw = _raw_depth(d, seg.dough, pixels - seg.offset, cfg.depth_window_px, z_model)
+    raw = _raw_depth(d, visible, pixels - seg.offset, cfg.depth_window_px, z_model)
     area = float(region.sum()) * pv.mpp * pv.mpp
     return xy, height, raw, pixels, area
 

@@ -24,13 +24,16 @@ def valid_depth(depth: np.ndarray) -> np.ndarray:
     return np.isfinite(depth) & (depth > 0)
 
 
-def fill_depth(depth: np.ndarray, region: np.ndarray, radii=(2, 8, 32)) -> tuple[np.ndarray, np.ndarray]:
-    """Depth inside ``region`` with holes filled from the mean of valid region depths nearby.
+def fill_depth(depth: np.ndarray, region: np.ndarray, source: np.ndarray | None = None,
+               radii=(2, 8, 32)) -> tuple[np.ndarray, np.ndarray]:
+    """Depth inside ``region`` with holes filled from the mean of valid ``source`` depths nearby
+    (``source`` defaults to the region; pass the region without the pin so its pixels take the
+    depth of the dough around them).
 
     Returns (filled depth, bool mask of pixels that now hold a valid value). Growing windows fill
-    large holes; pixels with no valid region depth anywhere near stay invalid.
+    large holes; pixels with no valid source depth anywhere near stay invalid.
     """
-    good = valid_depth(depth) & region
+    good = valid_depth(depth) & (region if source is None else source)
     out = np.where(good, depth, 0.0).astype(np.float32)
     have = good.copy()
     for r in radii:
@@ -91,7 +94,7 @@ def _deproject(camera: Camera, u: np.ndarray, v: np.ndarray, d: np.ndarray) -> n
 
 
 def board_points(region: np.ndarray, depth: np.ndarray, camera: Camera, offset: np.ndarray,
-                 stride: int = 1) -> tuple[np.ndarray, np.ndarray]:
+                 stride: int = 1, source: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Board-frame points of the region's pixels, deprojected with hole-filled depth, or the ray's
     hit on the board plane z = 0 where no depth is known nearby.
 
@@ -99,9 +102,9 @@ def board_points(region: np.ndarray, depth: np.ndarray, camera: Camera, offset: 
     pixels (so a coarse sampling of the interior never moves the outline). ``region`` and ``depth``
     are a window of the image whose top-left pixel is ``offset`` (u, v). Returns the points [n,3]
     and an index image [h',w'] (point index of each strided sample, -1 off the region) that keeps
-    the pixel-grid neighbourhood for rasterising.
+    the pixel-grid neighbourhood for rasterising. Depth is taken from ``source`` pixels only.
     """
-    filled, have = fill_depth(depth, region)
+    filled, have = fill_depth(depth, region, source)
     sub = region[::stride, ::stride]
     index = np.full(sub.shape, -1, np.int64)
     vs, us = np.nonzero(sub)
@@ -146,7 +149,7 @@ def _rasterise_segments(a: np.ndarray, b: np.ndarray, shape: tuple[int, int], ma
 
 
 def plane_view(region: np.ndarray, depth: np.ndarray, camera: Camera, offset: np.ndarray,
-               mpp: float | None = None, min_mpp: float = 0.0, cell_per_pixel: float = 0.5,
+               source: np.ndarray | None = None, mpp: float | None = None, min_mpp: float = 0.0, cell_per_pixel: float = 0.5,
                close_px: int = 1, pad: int = 4, max_gap_m: float = 0.05) -> PlaneView:
     """The dough's footprint on the board plane, on a grid of ``cell_per_pixel`` times the dough's
     pixel footprint (finer than the pixels, so where a pixel centre falls in a cell matters less).
@@ -159,13 +162,13 @@ def plane_view(region: np.ndarray, depth: np.ndarray, camera: Camera, offset: np
     footprint_m = None
     if mpp is None:
         # the dough's pixel footprint: lateral size of one pixel at the dough's median depth
-        d = depth[region & valid_depth(depth)][::7]  # a sample is plenty for a scale
+        d = depth[(region if source is None else source) & valid_depth(depth)][::7]  # a sample is plenty for a scale
         z = float(np.median(d)) if d.size else float(camera.T_board_camera[2, 3])
         footprint_m = z / camera.K[0, 0]
         mpp = max(cell_per_pixel * footprint_m, min_mpp)
     # sample every k-th pixel where the grid is much coarser than the pixels (large frames)
     stride = max(1, int(mpp / (cell_per_pixel * footprint_m))) if footprint_m else 1
-    P, index = board_points(region, depth, camera, offset, stride)
+    P, index = board_points(region, depth, camera, offset, stride, source)
     x0 = float(P[:, 0].min()) - pad * mpp
     y0 = float(P[:, 1].min()) - pad * mpp
     g = np.stack([(P[:, 0] - x0) / mpp, (P[:, 1] - y0) / mpp], axis=-1)
