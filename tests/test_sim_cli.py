@@ -1,0 +1,52 @@
+"""``dgform sim`` and ``dgform bench sim`` through the real CLI plumbing (dgform.cli.main)."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from dgform import cli
+
+SIM_KEYS = {"particles", "envs", "steps", "wall_s", "substeps_per_s", "particle_substeps_per_s", "mass_drift",
+            "nan_resets", "iou_start", "iou_end", "binary_iou_start", "binary_iou_end", "sdf_start", "sdf_end",
+            "density_start", "density_end", "reward", "area_ratio", "height_ratio"}
+
+
+@pytest.fixture
+def sim_cli(monkeypatch):
+    """The CLI with only the simulator's subcommands (other areas are tested on their own)."""
+    monkeypatch.setattr(cli, "COMMANDS", [
+        ("sim", ("dgform.sim.commands", "Sim")),
+        # Two entries keep "bench" a choice of subcommands, as in the full CLI (tyro collapses one).
+        ("bench", [("sim", ("dgform.sim.commands", "BenchSim")), ("sim-again", ("dgform.sim.commands", "BenchSim"))]),
+    ])
+    return cli.main
+
+
+def test_sim_json_prints_one_object_with_the_contract_keys(sim_cli, capsys, taichi_cpu):
+    rc = sim_cli(["sim", "--preset", "quick", "--envs", "4", "--steps", "6", "--seed", "1", "--arch", "cpu", "--json"])
+    out = capsys.readouterr().out
+    assert rc == 0
+    data = json.loads(out)
+    assert SIM_KEYS <= set(data)
+    assert data["envs"] == 4 and data["steps"] == 6 and data["particles"] == 2000
+    assert data["nan_resets"] == 0 and data["mass_drift"] < 1e-6
+    assert data["particle_substeps_per_s"] == pytest.approx(
+        data["substeps_per_s"] * data["envs"] * data["particles"], rel=1e-6)
+
+
+def test_sim_bad_input_is_one_line_and_exit_2(sim_cli, capsys):
+    assert sim_cli(["sim", "--envs", "0", "--json"]) == 2
+    err = capsys.readouterr()
+    assert err.out == "" and len(err.err.strip().splitlines()) == 1 and "--envs" in err.err
+
+
+@pytest.mark.slow
+def test_bench_sim_reports_b1_b8_and_their_ratio(sim_cli, capsys, taichi_cpu):
+    rc = sim_cli(["bench", "sim", "--presets", "quick", "--seconds", "0.3", "--json"])
+    data = json.loads(capsys.readouterr().out)
+    assert rc == 0
+    assert data["quick_b1"] > 0 and data["quick_b8"] > 0
+    assert data["quick_b8_over_b1"] == pytest.approx(data["quick_b8"] / data["quick_b1"])
+    assert len(data["load_before"]) == 3 and data["cpus"] >= 1
