@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+import sys
 import threading
 from typing import Literal
 
@@ -23,11 +25,13 @@ def init_taichi(arch: Arch = "cpu", *, debug: bool = False) -> str:
             if arch != _taichi_arch:
                 raise RuntimeError(f"Taichi already initialised on {_taichi_arch!r}; cannot switch to {arch!r}")
             return _taichi_arch
-        import taichi as ti
+        # Taichi prints its banner on stdout; keep stdout for `--json` output alone.
+        with contextlib.redirect_stdout(sys.stderr):
+            import taichi as ti
 
-        ti_arch = {"cpu": ti.cpu, "cuda": ti.cuda}[arch]
-        ti.init(arch=ti_arch, debug=debug, default_fp=ti.f32, fast_math=True,
-                offline_cache=True, log_level=ti.WARN)
+            ti_arch = {"cpu": ti.cpu, "cuda": ti.cuda}[arch]
+            ti.init(arch=ti_arch, debug=debug, default_fp=ti.f32, fast_math=True,
+                    offline_cache=True, log_level=ti.WARN)
         _taichi_arch = arch
         return arch
 
