@@ -39,7 +39,7 @@ def test_hetero_build_stack_slice_and_homogeneous():
     both = HeteroGraph.stack([g[:2], g[2:]])
     assert torch.equal(both.obj, g.obj) and torch.equal(both.goal, g.goal)
     assert len(g[3]) == 1 and torch.equal(g[3].manip[0], g.manip[3])
-    single = HeteroGraph.build(obj[0], manip[0])
+    single = HeteroGraph(obj[0], manip[0])
     assert single.batch_size == 1 and single.goal is None
     homo = g.homogeneous()
     assert homo.x is g.obj and torch.equal(homo.adj, g.adj_oo) and homo.goal is g.goal

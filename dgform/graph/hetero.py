@@ -33,8 +33,8 @@ def object_adjacency() -> torch.Tensor:
 
 
 def _tensor(x, name: str, shape: tuple[int, ...]) -> torch.Tensor:
-    t = torch.as_tensor(np.asarray(x, dtype=np.float32) if not isinstance(x, torch.Tensor) else x,
-                        dtype=torch.float32)
+    t = x if isinstance(x, torch.Tensor) else torch.from_numpy(np.asarray(x, dtype=np.float32))
+    t = t.to(torch.float32)
     if t.ndim == len(shape) - 1:
         t = t.unsqueeze(0)
     if tuple(t.shape[1:]) != shape[1:]:
@@ -56,36 +56,46 @@ class HomoGraph:
 
 @dataclass
 class HeteroGraph:
+    """``HeteroGraph(obj, manip, goal=None)``: arrays or tensors, [B,...] or one frame without the
+    batch axis; the typed adjacency is filled in (the paper's fixed graph) unless given."""
+
     obj: torch.Tensor
     """[B,9,4] object node features."""
     manip: torch.Tensor
     """[B,2,7] manipulator node features (left, right handle poses)."""
-    goal: torch.Tensor | None
-    """[B,9,4] goal object node features, or None."""
-    adj_oo: torch.Tensor
+    goal: torch.Tensor | None = None
+    """[B,9,4] goal object node features, or None (a single [9,4] goal is shared by the batch)."""
+    adj_oo: torch.Tensor | None = None
     """[9,9] object-object."""
-    adj_mo: torch.Tensor
+    adj_mo: torch.Tensor | None = None
     """[2,9] manipulator -> object."""
-    adj_om: torch.Tensor
+    adj_om: torch.Tensor | None = None
     """[9,2] object -> manipulator."""
 
-    @classmethod
-    def build(cls, obj, manip, goal=None) -> "HeteroGraph":
-        """From arrays or tensors ([B,...] or a single frame without the batch axis)."""
-        o = _tensor(obj, "obj", (0, N_OBJECT_NODES, N_FEATURES))
-        m = _tensor(manip, "manip", (0, N_MANIPULATOR_NODES, POSE_DIM)).to(o.device)
+    def __post_init__(self):
+        o = _tensor(self.obj, "obj", (0, N_OBJECT_NODES, N_FEATURES))
+        m = _tensor(self.manip, "manip", (0, N_MANIPULATOR_NODES, POSE_DIM)).to(o.device)
         if m.shape[0] != o.shape[0]:
             raise ValueError(f"HeteroGraph: {o.shape[0]} object frames but {m.shape[0]} manipulator frames")
-        g = None
-        if goal is not None:
-            g = _tensor(goal, "goal", (0, N_OBJECT_NODES, N_FEATURES)).to(o.device)
-            if g.shape[0] == 1 and o.shape[0] > 1:
+        g = self.goal
+        if g is not None:
+            g = _tensor(g, "goal", (0, N_OBJECT_NODES, N_FEATURES)).to(o.device)
+            if g.shape[0] == 1 and o.shape[0] != 1:
                 g = g.expand(o.shape[0], -1, -1)
             if g.shape[0] != o.shape[0]:
                 raise ValueError(f"HeteroGraph: {o.shape[0]} object frames but {g.shape[0]} goal frames")
-        a = object_adjacency().to(o.device)
-        full = torch.ones(N_MANIPULATOR_NODES, N_OBJECT_NODES, device=o.device)
-        return cls(o, m, g, a, full, full.T.contiguous())
+        self.obj, self.manip, self.goal = o, m, g
+        if self.adj_oo is None:
+            self.adj_oo = object_adjacency().to(o.device)
+        if self.adj_mo is None:
+            self.adj_mo = torch.ones(N_MANIPULATOR_NODES, N_OBJECT_NODES, device=o.device)
+        if self.adj_om is None:
+            self.adj_om = self.adj_mo.T.contiguous()
+
+    @classmethod
+    def build(cls, obj, manip, goal=None) -> "HeteroGraph":
+        """The graph batch of these node features with the paper's fixed adjacency."""
+        return cls(obj, manip, goal)
 
     @property
     def batch_size(self) -> int:
