@@ -1,0 +1,39 @@
+"""The action: a displacement of the two handles, and its map to next handle poses and back.
+
+``action`` [B,6] = (left dx, dy, dz, right dx, dy, dz) in units of ``ActionConfig`` (one step's
+reach); next handle poses [B,2,7] are the current positions plus ``action * scale`` with the
+orientation of the pin's yaw (the direction left -> right), as ``PinState.handle_poses`` reports it.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from dgform.learn.config import ActionConfig
+
+ACTION_DIM = 6
+
+
+def _scale(cfg: ActionConfig, like: torch.Tensor) -> torch.Tensor:
+    return like.new_tensor([cfg.xy_m, cfg.xy_m, cfg.z_m])
+
+
+def yaw_quaternion(left: torch.Tensor, right: torch.Tensor) -> torch.Tensor:
+    """wxyz quaternion [B,4] of the yaw of the span left -> right (about board z)."""
+    d = right - left
+    yaw = torch.atan2(d[..., 1], d[..., 0])
+    z = torch.zeros_like(yaw)
+    return torch.stack([torch.cos(yaw / 2), z, z, torch.sin(yaw / 2)], dim=-1)
+
+
+def handles_from_action(manip: torch.Tensor, action: torch.Tensor, cfg: ActionConfig) -> torch.Tensor:
+    """Next handle poses [B,2,7] from poses [B,2,7] and actions [B,6]."""
+    pos = manip[..., :3] + action.reshape(*action.shape[:-1], 2, 3) * _scale(cfg, action)
+    q = yaw_quaternion(pos[..., 0, :], pos[..., 1, :])
+    return torch.cat([pos, q.unsqueeze(-2).expand(*q.shape[:-1], 2, 4)], dim=-1)
+
+
+def action_from_handles(manip: torch.Tensor, next_manip: torch.Tensor, cfg: ActionConfig) -> torch.Tensor:
+    """The (clipped) action [B,6] that moves handles from ``manip`` to ``next_manip`` (demonstrations)."""
+    a = (next_manip[..., :3] - manip[..., :3]) / _scale(cfg, manip)
+    return a.clamp(-cfg.clip, cfg.clip).reshape(*manip.shape[:-2], ACTION_DIM)

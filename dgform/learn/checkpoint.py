@@ -1,0 +1,88 @@
+"""Checkpoints: the training config, network and optimiser state, counters and RNG, written atomically.
+
+``load_policy`` gives what evaluation, inference and the app need: the agent (eval mode) and the
+config it was trained with (sim preset, goal, action and feature scaling).
+"""
+
+from __future__ import annotations
+
+import io
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from dgform import atomic
+from dgform.errors import InputError
+from dgform.learn.agents import Agent
+from dgform.learn.config import TrainConfig
+from dgform.learn.policies import make_agent
+from dgform.sim.config import SceneConfig, SimConfig
+
+FORMAT = "dgform-learn-1"
+
+
+def sim_config(cfg: TrainConfig, random_scenes: bool | None = None) -> SimConfig:
+    """The simulator a run trains (or is evaluated) in."""
+    sim = SimConfig.preset(cfg.preset).replace(arch=cfg.arch)
+    rand = cfg.random_scenes if random_scenes is None else random_scenes
+    return sim.replace(scene=SceneConfig.random()) if rand else sim
+
+
+def build_agent(cfg: TrainConfig) -> Agent:
+    return make_agent(cfg.policy, SimConfig.preset(cfg.preset).n_particles, cfg.norm, cfg.action)
+
+
+def save_checkpoint(path: str | Path, cfg: TrainConfig, agent: Agent, optimizer: torch.optim.Optimizer | None,
+                    state: dict[str, Any]) -> Path:
+    """``state``: iteration, env_steps, alpha, wall_s (plain numbers)."""
+    blob = {"format": FORMAT, "config": cfg.to_dict(), "model": agent.state_dict(),
+            "optimizer": None if optimizer is None else optimizer.state_dict(),
+            "torch_rng": torch.get_rng_state(), "state": dict(state)}
+    buf = io.BytesIO()
+    torch.save(blob, buf)
+    return atomic.write_bytes(path, buf.getvalue())
+
+
+def read_checkpoint(path: str | Path) -> dict:
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(path, "", "checkpoint not found")
+    try:
+        blob = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as e:  # truncated or foreign files raise many types
+        raise InputError(path, "", f"unreadable checkpoint ({type(e).__name__}: {e})") from None
+    if not isinstance(blob, dict) or blob.get("format") != FORMAT:
+        raise InputError(path, "format", f"not a DGform checkpoint (expected format {FORMAT!r})")
+    return blob
+
+
+@dataclass
+class Policy:
+    """A trained policy ready to act: the agent and the config it was trained with."""
+
+    agent: Agent
+    cfg: TrainConfig
+    state: dict[str, Any]
+    path: Path
+
+    @property
+    def algo(self) -> str:
+        return self.cfg.algo
+
+    @property
+    def model_based(self) -> bool:
+        return self.cfg.policy.model_based
+
+
+def load_policy(path: str | Path) -> Policy:
+    blob = read_checkpoint(path)
+    cfg = TrainConfig.from_dict(blob["config"], str(path))
+    agent = build_agent(cfg)
+    try:
+        agent.load_state_dict(blob["model"])
+    except RuntimeError as e:
+        raise InputError(path, "model", f"weights do not match the {cfg.algo} network ({e})") from None
+    agent.eval()
+    return Policy(agent, cfg, blob["state"], Path(path))

@@ -1,0 +1,117 @@
+"""One dataclass config per policy, registered by name; ``make_agent`` builds the network (LeRobot style).
+
+The paper's Table 2 compares state representations (PPO-f: full particles, DiffSkill: RGB-D image,
+PPO-Ho: homogeneous object graph, PPO-He: heterogeneous graph), all trained by PPO with step-by-step
+interaction, against DGform and its variants, which roll out a short horizon through their own learned
+object dynamics (``model_based``) with optional demonstration guidance (``imitation``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import ClassVar, Literal
+
+from dgform.errors import InputError
+
+ObsKind = Literal["hetero", "homo", "particles", "rgbd"]
+POLICIES: dict[str, type["PolicyConfig"]] = {}
+
+
+def register(cls: type["PolicyConfig"]) -> type["PolicyConfig"]:
+    POLICIES[cls.name] = cls
+    return cls
+
+
+@dataclass(frozen=True)
+class PolicyConfig:
+    name: ClassVar[str]
+    obs: ClassVar[ObsKind]
+    model_based: ClassVar[bool] = False
+    """Act on a short horizon from the model's own predictions (DGform) instead of per-step observations."""
+    imitation: ClassVar[Literal["off", "fixed", "lagrange"]] = "off"
+    hidden: int = 64
+    log_std_init: float = -0.5
+    """Initial log standard deviation of the Gaussian over the (normalised) handle displacement."""
+
+
+@dataclass(frozen=True)
+class GraphPolicyConfig(PolicyConfig):
+    gcn_layers: int = 2
+    """The paper's two-layer heterogeneous GCN."""
+    mlp_layers: int = 2
+    """The paper's two-layer MLP heads."""
+
+
+@register
+@dataclass(frozen=True)
+class DGformConfig(GraphPolicyConfig):
+    name: ClassVar[str] = "dgform"
+    obs: ClassVar[ObsKind] = "hetero"
+    model_based: ClassVar[bool] = True
+
+
+@register
+@dataclass(frozen=True)
+class DGformIConfig(DGformConfig):
+    name: ClassVar[str] = "dgform-i"
+    imitation: ClassVar[str] = "fixed"
+
+
+@register
+@dataclass(frozen=True)
+class DGformILConfig(DGformConfig):
+    name: ClassVar[str] = "dgform-il"
+    imitation: ClassVar[str] = "lagrange"
+
+
+@register
+@dataclass(frozen=True)
+class PPOHeConfig(GraphPolicyConfig):
+    name: ClassVar[str] = "ppo-he"
+    obs: ClassVar[ObsKind] = "hetero"
+
+
+@register
+@dataclass(frozen=True)
+class PPOHoConfig(GraphPolicyConfig):
+    name: ClassVar[str] = "ppo-ho"
+    obs: ClassVar[ObsKind] = "homo"
+
+
+@register
+@dataclass(frozen=True)
+class PPOFConfig(PolicyConfig):
+    name: ClassVar[str] = "ppo-f"
+    obs: ClassVar[ObsKind] = "particles"
+
+
+@register
+@dataclass(frozen=True)
+class DiffSkillConfig(PolicyConfig):
+    """PPO on the top-down RGB-D image with the goal's RGB-D image stacked as extra channels."""
+
+    name: ClassVar[str] = "diffskill"
+    obs: ClassVar[ObsKind] = "rgbd"
+    channels: tuple[int, ...] = (16, 32, 32)
+
+
+def policy_config(name: str, **fields) -> PolicyConfig:
+    if name not in POLICIES:
+        raise InputError("policy", "algo", f"unknown algorithm {name!r}; expected one of {sorted(POLICIES)}")
+    try:
+        return POLICIES[name](**fields)
+    except TypeError as e:
+        raise InputError("policy", name, f"bad policy fields ({e})") from None
+
+
+def make_agent(cfg: PolicyConfig, n_particles: int, norm, action):
+    """The network for a policy config (``n_particles`` sizes PPO-f's input)."""
+    from dgform.learn import agents
+
+    if cfg.obs == "hetero":
+        return agents.HeteroAgent(cfg, norm, action, with_dynamics=cfg.model_based)
+    if cfg.obs == "homo":
+        return agents.HomoAgent(cfg, norm, action)
+    if cfg.obs == "particles":
+        return agents.ParticleAgent(cfg, norm, action, n_particles)
+    return agents.RGBDAgent(cfg, norm, action)

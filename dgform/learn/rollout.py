@@ -1,0 +1,115 @@
+"""Collecting one short horizon of experience: model-based (DGform) or step by step (PPO baselines).
+
+Model-based (paper Section III-C): from one observation at the start of the horizon the model
+alternately generates the next manipulator nodes (policy) and object nodes (transition Tr) for H
+steps, with no observation in between; the simulator then executes the predicted waypoints one by one
+and returns the actual rewards and states. The PPO states of such a horizon are the model's own
+predicted graphs, the states the policy actually acted on.
+
+Step by step (all baselines): observe, act, step, for each of the H steps.
+
+Either way the observed graph after every step can be recorded: it is the supervision target of
+L_dyn during training and the "simulated" graph the app compares with the prediction.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from dgform.learn.actions import handles_from_action
+from dgform.learn.agents import Agent
+from dgform.learn.obs import Obs
+from dgform.learn.world import World
+
+
+@dataclass
+class Imagined:
+    """The model's rollout from one observation: H steps of B envs, time-major."""
+
+    obs: list[Obs]
+    """The graphs the policy acted on at each step (the first is the observation)."""
+    actions: torch.Tensor  # [H,B,6]
+    logp: torch.Tensor  # [H,B]
+    values: torch.Tensor  # [H,B]
+    waypoints: torch.Tensor  # [H,B,2,7] commanded next handle poses
+    pred_obj: torch.Tensor  # [H,B,9,4] predicted object graph after each step
+
+
+@torch.no_grad()
+def imagine(agent: Agent, obs0: Obs, horizon: int, deterministic: bool = False) -> Imagined:
+    """pi and Tr alternately from ``obs0`` for ``horizon`` steps (paper Eq. 5a-5b)."""
+    obs, states, acts, logps, vals, wps, preds = obs0, [], [], [], [], [], []
+    for _ in range(horizon):
+        a, logp, _, v = agent.act(obs, deterministic=deterministic)
+        nxt = handles_from_action(obs.manip, a, agent.action_cfg)
+        pred = agent.transition(obs.obj, obs.manip, nxt)
+        states.append(obs)
+        acts.append(a), logps.append(logp), vals.append(v), wps.append(nxt), preds.append(pred)
+        obs = obs.with_graph(pred, nxt)
+    return Imagined(states, torch.stack(acts), torch.stack(logps), torch.stack(vals), torch.stack(wps),
+                    torch.stack(preds))
+
+
+@dataclass
+class Segment:
+    """One short horizon of B envs (time-major [H,B,...]) ready for PPO, plus what happened."""
+
+    obs: Obs  # H*B states acted on
+    actions: torch.Tensor  # [H,B,6]
+    logp: torch.Tensor  # [H,B]
+    values: torch.Tensor  # [H,B]
+    rewards: np.ndarray  # [H,B] raw L_0 - L_t
+    waypoints: np.ndarray  # [H,B,2,7]
+    handles: np.ndarray  # [H+1,B,2,7] actual handle poses before and after each step
+    obs_obj: np.ndarray | None  # [H+1,B,9,4] observed graphs (held where extraction failed)
+    obs_ok: np.ndarray | None  # [H+1,B]
+    pred_obj: np.ndarray | None  # [H,B,9,4] model-based prediction after each step
+    metrics: dict[str, np.ndarray]  # at the end of the horizon
+
+
+def collect(agent: Agent, world: World, horizon: int, model_based: bool, deterministic: bool = False,
+            record_graphs: bool = True, on_step=None) -> Segment:
+    """Run one short horizon in ``world``; ``record_graphs`` observes the object graph after each step."""
+    graph_obs = world.obs_kind in ("hetero", "homo") and not world.occlusion
+
+    def observe(need_obs: bool):
+        """(obs or None, graph, ok): one render serves both when the policy reads graphs."""
+        if need_obs:
+            o, ok = world.observe()
+            if not record_graphs:
+                return o, None, None
+            return (o, o.obj.numpy(), ok) if graph_obs else (o, *world.observe_graph())
+        return (None, *world.observe_graph()) if record_graphs else (None, None, None)
+
+    obs, g, ok = observe(True)
+    handles, graphs, oks, rewards = [world.env.handle_poses()], [g], [ok], []
+    states, acts, logps, vals, wps = [], [], [], [], []
+    imagined = imagine(agent, obs, horizon, deterministic) if model_based else None
+    metrics: dict[str, np.ndarray] = {}
+    for t in range(horizon):
+        if imagined is not None:
+            target = imagined.waypoints[t]
+        else:
+            with torch.no_grad():
+                a, logp, _, v = agent.act(obs, deterministic=deterministic)
+            target = handles_from_action(obs.manip, a, agent.action_cfg)
+            states.append(obs), acts.append(a), logps.append(logp), vals.append(v), wps.append(target)
+        r, metrics = world.step(target[..., :3].numpy())
+        rewards.append(r)
+        handles.append(world.env.handle_poses())
+        obs, g, ok = observe(imagined is None and t + 1 < horizon)
+        graphs.append(g), oks.append(ok)
+        if on_step is not None:
+            on_step(t + 1, horizon)
+    if imagined is not None:
+        states, actions, logp, values = imagined.obs, imagined.actions, imagined.logp, imagined.values
+        waypoints, pred = imagined.waypoints.numpy(), imagined.pred_obj.numpy()
+    else:
+        actions, logp, values = torch.stack(acts), torch.stack(logps), torch.stack(vals)
+        waypoints, pred = torch.stack(wps).numpy(), None
+    return Segment(Obs.stack(states), actions, logp, values, np.stack(rewards), waypoints, np.stack(handles),
+                   np.stack(graphs) if record_graphs else None, np.stack(oks) if record_graphs else None,
+                   pred, metrics)

@@ -1,0 +1,221 @@
+"""Training DGform and the PPO baselines, top to bottom (CleanRL ``ppo_continuous_action.py`` style).
+
+One iteration = one short horizon of H steps in each of B envs:
+  1. collect: model-based (DGform: predict H waypoints from one observation, then execute them) or
+     step by step (baselines); the pin is reset to its initial pose afterwards, and a fresh scene is
+     drawn every ``episode_horizons`` horizons;
+  2. advantages by GAE, bootstrapped from the value of the state after the pin reset;
+  3. ``epochs`` x ``minibatches`` gradient steps on L_clip + c1 L_vf + c2 L_dyn - c3 S (+ w L_imi);
+  4. DGform-il: one dual-ascent step on alpha;
+  5. checkpoint (atomic), one metrics line, progress.
+
+A run directory holds config.json, metrics.jsonl (one line per iteration) and checkpoint.pt; with
+``resume`` it continues from the checkpoint's iteration up to ``iterations``.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import torch
+
+from dgform import atomic
+from dgform.errors import InputError
+from dgform.learn import losses
+from dgform.learn.checkpoint import build_agent, read_checkpoint, save_checkpoint, sim_config
+from dgform.learn.config import TrainConfig
+from dgform.learn.imitation import DemoSampler, demo_log_prob, load_demos
+from dgform.learn.obs import norm_obj
+from dgform.learn.rollout import Segment, collect
+from dgform.learn.world import World, cameras_for
+from dgform.progress import Progress, silent
+from dgform.sim.env import DoughEnv
+from dgform.sim.goals import Goal, GoalShape
+from dgform.sim.scene import scene_seeds
+
+CONFIG, METRICS, CHECKPOINT = "config.json", "metrics.jsonl", "checkpoint.pt"
+
+
+@dataclass
+class TrainResult:
+    algo: str
+    iterations: int
+    env_steps: int
+    wall_s: float
+    final_reward: float
+    final_binary_iou: float
+    alpha: float | None
+    checkpoint: str | None
+    metrics: list[dict]
+
+
+def goal_for(cfg: TrainConfig, sim) -> Goal:
+    r = cfg.goal_radius_m
+    return Goal.from_shape(GoalShape("disc", radii=(r, r)), sim)
+
+
+def _scene_reset(world: World, cfg: TrainConfig, episode: int) -> None:
+    """Deterministic train scenes and cameras per episode, so a resumed run draws what it would have."""
+    seeds = scene_seeds("train", cfg.envs, start=(cfg.seed * 100_003 + episode * cfg.envs) % (1 << 29))
+    rng = np.random.default_rng([cfg.seed, episode, 0xCA3])
+    world.reset(seeds, cameras_for(cfg.envs, cfg.camera_jitter, rng))
+
+
+def _dyn_targets(seg: Segment, norm):
+    """Observed transitions (graph_t, handles_t, handles_t+1) -> graph_t+1 (normalised), valid mask."""
+    H, B = seg.rewards.shape
+
+    def flat(a: np.ndarray) -> torch.Tensor:
+        return torch.as_tensor(a.reshape(H * B, *a.shape[2:]), dtype=torch.float32)
+
+    ok = torch.as_tensor((seg.obs_ok[:H] & seg.obs_ok[1:]).reshape(-1))
+    return (flat(seg.obs_obj[:H]), flat(seg.handles[:H]), flat(seg.handles[1:]),
+            norm_obj(flat(seg.obs_obj[1:]), norm), ok)
+
+
+def _open_run(out: Path | None, cfg: TrainConfig, resume: bool) -> dict | None:
+    """Prepare the run directory; the checkpoint to resume from, if any."""
+    if out is None:
+        return None
+    ckpt = out / CHECKPOINT
+    if ckpt.exists():
+        if not resume:
+            raise InputError(out, "", "run folder already has a checkpoint; pass --resume to continue it "
+                                      "or choose another --out")
+        blob = read_checkpoint(ckpt)
+        if blob["config"]["algo"] != cfg.algo:
+            raise InputError(ckpt, "algo", f"run was trained with {blob['config']['algo']!r}, not {cfg.algo!r}")
+        return blob
+    out.mkdir(parents=True, exist_ok=True)
+    atomic.write_json(out / CONFIG, cfg.to_dict())
+    atomic.write_text(out / METRICS, "")
+    return None
+
+
+def _metrics_upto(path: Path, iteration: int) -> list[dict]:
+    """Metrics lines of iterations < ``iteration`` (lines past the checkpoint are dropped on resume)."""
+    rows = [json.loads(line) for line in path.read_text().splitlines() if line.strip()] if path.exists() else []
+    rows = [r for r in rows if r["iteration"] < iteration]
+    atomic.write_text(path, "".join(json.dumps(r, sort_keys=True) + "\n" for r in rows))
+    return rows
+
+
+def train(cfg: TrainConfig, out: str | Path | None = None, progress: Progress | None = None,
+          on_metrics: Callable[[dict], None] | None = None, resume: bool = False) -> TrainResult:
+    progress = progress or silent()
+    out = Path(out) if out is not None else None
+    torch.set_num_threads(cfg.threads)
+    torch.manual_seed(cfg.seed)
+    blob = _open_run(out, cfg, resume)
+
+    # ---- task, agent, optimiser
+    sim = sim_config(cfg)
+    goal = goal_for(cfg, sim)
+    world = World(DoughEnv(sim, cfg.envs, seed=0), goal, cfg.policy.obs)
+    horizon = cfg.sim_horizon(sim.horizon)
+    agent = build_agent(cfg)
+    opt = torch.optim.Adam(agent.parameters(), lr=cfg.ppo.learning_rate, eps=1e-5)
+    imitation = cfg.policy.imitation
+    demos = DemoSampler(load_demos(cfg.demos if cfg.demos else "demos"), cfg.imitation.batch_size, cfg.seed,
+                        cfg.action) if imitation != "off" else None
+    state = {"iteration": 0, "env_steps": 0, "alpha": cfg.imitation.alpha_init, "wall_s": 0.0}
+    history: list[dict] = []
+    if blob is not None:
+        agent.load_state_dict(blob["model"])
+        opt.load_state_dict(blob["optimizer"])
+        torch.set_rng_state(blob["torch_rng"])
+        state.update(blob["state"])
+        history = _metrics_upto(out / METRICS, state["iteration"])
+    p = cfg.ppo
+    t_start = time.perf_counter() - state["wall_s"]
+
+    for it in range(state["iteration"], cfg.iterations):
+        # ---- 1. collect one short horizon (a fresh scene at episode starts and after resuming)
+        if it % cfg.episode_horizons == 0 or it == state["iteration"]:
+            _scene_reset(world, cfg, it // cfg.episode_horizons)
+        seg = collect(agent, world, horizon, cfg.policy.model_based, record_graphs=agent.has_dynamics,
+                      on_step=lambda s, n: progress.update(it + s / n, cfg.iterations, f"iteration {it + 1}"))
+        world.reset_pin()
+        episode_end = (it + 1) % cfg.episode_horizons == 0
+
+        # ---- 2. advantages
+        rewards = torch.as_tensor(seg.rewards * p.reward_scale, dtype=torch.float32)
+        dones = torch.zeros_like(rewards)
+        dones[-1] = float(episode_end)
+        with torch.no_grad():
+            last_value = torch.zeros(cfg.envs) if episode_end else agent.value(world.observe()[0])
+        adv, returns = losses.gae(rewards, seg.values, dones, last_value, p.gamma, p.gae_lambda)
+        b_obs, b_act = seg.obs, seg.actions.reshape(-1, seg.actions.shape[-1])
+        b_logp, b_adv, b_ret = seg.logp.reshape(-1), adv.reshape(-1), returns.reshape(-1)
+        dyn = _dyn_targets(seg, cfg.norm) if agent.has_dynamics else None
+
+        # ---- 3. PPO epochs over minibatches
+        n = len(b_logp)
+        mb = max(1, n // p.minibatches)
+        weight = cfg.imitation.weight if imitation == "fixed" else state["alpha"]
+        sums: dict[str, list[float]] = {k: [] for k in ("clip", "value", "dyn", "entropy", "imi", "kl")}
+        for _ in range(p.epochs):
+            order = torch.randperm(n)
+            for s in range(0, n, mb):
+                i = order[s:s + mb]
+                _, logp, ent, value = agent.act(b_obs[i], b_act[i])
+                a = b_adv[i]
+                if p.norm_adv and len(i) > 1:
+                    a = (a - a.mean()) / (a.std() + 1e-8)
+                l_clip = losses.ppo_clip_loss(logp, b_logp[i], a, p.clip)
+                l_vf = losses.value_loss(value, b_ret[i])
+                zero = l_clip.new_zeros(())
+                l_dyn = zero
+                if dyn is not None:
+                    obj, m0, m1, target, ok = (x[i] for x in dyn)
+                    l_dyn = losses.dynamics_loss(norm_obj(agent.transition(obj, m0, m1), cfg.norm), target, ok)
+                l_imi = zero
+                if demos is not None:
+                    d_obs, d_act = demos.sample(world.goal_obj[0])
+                    l_imi = losses.imitation_loss(demo_log_prob(agent, d_obs, d_act))
+                terms = losses.total_loss(l_clip, l_vf, l_dyn, ent.mean(), l_imi, p.vf_coef, p.dyn_coef,
+                                          p.ent_coef, weight)
+                opt.zero_grad()
+                terms.total.backward()
+                torch.nn.utils.clip_grad_norm_(agent.parameters(), p.max_grad_norm)
+                opt.step()
+                with torch.no_grad():
+                    kl = ((logp - b_logp[i]).exp() - 1 - (logp - b_logp[i])).mean()
+                for k, v in zip(("clip", "value", "dyn", "entropy", "imi", "kl"),
+                                (l_clip, l_vf, l_dyn, ent.mean(), l_imi, kl)):
+                    sums[k].append(float(v.detach()))
+
+        # ---- 4. dual ascent on the Lagrange multiplier
+        if imitation == "lagrange":
+            state["alpha"] = losses.dual_ascent(state["alpha"], float(np.mean(sums["imi"])), cfg.imitation.tau,
+                                                cfg.imitation.alpha_lr)
+
+        # ---- 5. bookkeeping
+        state["iteration"] = it + 1
+        state["env_steps"] += horizon * cfg.envs
+        state["wall_s"] = time.perf_counter() - t_start
+        row = {"iteration": it, "env_steps": state["env_steps"], "wall_s": state["wall_s"],
+               "reward": float(rewards.sum(0).mean()), "binary_iou": float(seg.metrics["binary_iou"].mean()),
+               "iou": float(seg.metrics["iou"].mean()), "sdf": float(seg.metrics["sdf"].mean()),
+               "density": float(seg.metrics["density"].mean()),
+               "alpha": state["alpha"] if imitation == "lagrange" else (weight if imitation == "fixed" else None),
+               **{f"loss_{k}": float(np.mean(v)) for k, v in sums.items() if k != "kl"},
+               "approx_kl": float(np.mean(sums["kl"]))}
+        history.append(row)
+        if out is not None:
+            save_checkpoint(out / CHECKPOINT, cfg, agent, opt, state)
+            atomic.append_jsonl(out / METRICS, row)
+        if on_metrics is not None:
+            on_metrics(row)
+        progress.update(it + 1, cfg.iterations, f"iteration {it + 1}: reward {row['reward']:.3g}")
+
+    last = history[-1] if history else {}
+    return TrainResult(cfg.algo, state["iteration"], state["env_steps"], state["wall_s"],
+                       float(last.get("reward", float("nan"))), float(last.get("binary_iou", float("nan"))),
+                       state["alpha"] if imitation == "lagrange" else None,
+                       str(out / CHECKPOINT) if out is not None else None, history)
