@@ -23,7 +23,7 @@ import numpy as np
 
 from dgform.errors import InputError
 from dgform.geometry import quat_conj, quat_exp, quat_log, quat_mul, quat_normalize, quat_from_yaw, quat_to_matrix
-from dgform.planning.lqt import LqtProblem, solve_batch, solve_riccati
+from dgform.planning.lqt import LqtProblem, compile_kernels, solve_batch, solve_riccati
 from dgform.planning.relative import RelativeModel, rigid_pin_model
 
 
@@ -73,7 +73,7 @@ def validate_waypoints(waypoints, source: str = "<waypoints>", cfg: PlanConfig =
     if outside.any():
         i = int(np.argmax(outside))
         raise InputError(source, f"waypoint {i}", f"handle position {w[i, :, :3].round(3).tolist()} is out of "
-                         f"reach (workspace box {list(lo)} .. {list(hi)} m in the board frame)")
+                         f"reach (workspace box {list(cfg.workspace_lo)} .. {list(cfg.workspace_hi)} m in the board frame)")
     if w.shape[2] == 3:
         axis = w[:, 1, :3] - w[:, 0, :3]
         quat = quat_from_yaw(np.arctan2(axis[:, 1], axis[:, 0]))
@@ -124,6 +124,13 @@ def plan_bimanual(waypoints, cfg: PlanConfig = PlanConfig(),
         "max_accel": float(np.linalg.norm(accel, axis=-1).max()),
     }
     return BimanualTrajectory(np.arange(T) * dt, poses, velocities, stats)
+
+
+def warm_up(cfg: PlanConfig = PlanConfig()) -> None:
+    """Compile the Riccati kernels ``plan_bimanual`` needs (groups of 1 DoF: the sum axes and
+    rotations; of 2 or 3: the difference positions, which a yaw-only or a general relative frame
+    couples), so ``solve_ms`` measures solving only."""
+    compile_kernels(cfg.order, (1, 2, 3))
 
 
 def _rotation_coupling(T: int, cfg: PlanConfig) -> tuple[np.ndarray, np.ndarray]:

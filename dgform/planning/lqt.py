@@ -134,6 +134,14 @@ def solve_riccati(problem: LqtProblem) -> np.ndarray:
     return states.reshape(T, O * D)
 
 
+def compile_kernels(order: int, sizes: tuple[int, ...]) -> None:
+    """Compile the recursion for DoF groups of these sizes now (a first solve would pay it)."""
+    for size in sizes:
+        n = size * order
+        _run_kernel(size, order, 0.01, 1.0, np.zeros((1, n)), np.zeros((1, 2, size, size)),
+                    np.zeros((1, 2, size)), np.eye(n)[None], np.zeros((1, n)))
+
+
 def _run_kernel(size: int, order: int, dt: float, r: float, *arrays: np.ndarray) -> np.ndarray:
     from dgform.runtime import init_taichi, taichi_arch
 

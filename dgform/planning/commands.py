@@ -1,0 +1,132 @@
+"""CLI: ``dgform plan`` (waypoints -> 1 kHz dual-arm trajectory) and ``dgform bench lqt``."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+from dgform.command import Command, CommandResult, summary_lines
+from dgform.errors import InputError
+
+PLAN_KEYS = ["points", "duration_s", "solve_ms", "via_error_mm", "relative_error_mm", "max_accel"]
+
+
+def load_array(path: Path, key: str) -> np.ndarray:
+    """A .npy file, or array ``key`` of a .npz file; unreadable files raise InputError."""
+    try:
+        loaded = np.load(path, allow_pickle=False)
+    except FileNotFoundError:
+        raise InputError(path, "", "file not found") from None
+    except (OSError, ValueError) as e:
+        raise InputError(path, "", f"not a readable .npy/.npz array file ({e})") from None
+    if isinstance(loaded, np.lib.npyio.NpzFile):
+        with loaded:
+            if key not in loaded.files:
+                raise InputError(path, key, f"missing array {key!r} (has {loaded.files})")
+            return loaded[key]
+    return loaded
+
+
+def load_demos(path: Path) -> list[np.ndarray]:
+    """Demonstrations as an .npz of handle pose sequences, one [T_i, 2, 7] array per demo."""
+    try:
+        with np.load(path, allow_pickle=False) as archive:
+            named = {k: archive[k] for k in archive.files}
+    except FileNotFoundError:
+        raise InputError(path, "", "file not found") from None
+    except (OSError, ValueError, AttributeError) as e:
+        raise InputError(path, "", f"expected an .npz of [T, 2, 7] handle pose arrays ({e})") from None
+    for name, demo in named.items():
+        if demo.ndim != 3 or demo.shape[1:] != (2, 7) or len(demo) < 2 or not np.isfinite(demo).all():
+            raise InputError(path, name, f"expected a finite [T, 2, 7] handle pose array, got {list(demo.shape)}")
+    if not named:
+        raise InputError(path, "", "no demonstrations in the file")
+    return list(named.values())
+
+
+@dataclass
+class Plan(Command):
+    """Turn the policy's handle waypoints into a smooth dual-arm trajectory (Bi-RP + LQT)."""
+
+    waypoints: Path = Path("waypoints.npy")
+    """Waypoints [N, 2, 7] (position + quaternion wxyz per handle) or [N, 2, 3], .npy (or .npz 'waypoints')."""
+    points: int = 10_000
+    rate: float = 1000.0
+    """Trajectory rate (Hz); the CURI controller runs at 1000."""
+    out: Path | None = None
+    """Write times, poses [T, 2, 7] and velocities [T, 2, 6] to this .npz."""
+    order: Literal[2, 3] = 2
+    demos: Path | None = None
+    """Learn the Bi-RP relative motion from these demonstrations (.npz of [T, 2, 7]); default: rigid pin."""
+    uncoupled: bool = False
+    """Plan each hand on its own (no Bi-RP coupling), for comparison."""
+
+    def run(self) -> CommandResult:
+        from dgform.planning.bimanual import PlanConfig, plan_bimanual, validate_waypoints, warm_up
+        from dgform.planning.relative import fit_relative_model
+
+        if self.points < 2 or not self.rate > 0:
+            raise InputError("dgform plan", "--points/--rate", "need points >= 2 and rate > 0")
+        cfg = PlanConfig(points=self.points, rate_hz=self.rate, order=self.order, couple=not self.uncoupled)
+        waypoints = validate_waypoints(load_array(self.waypoints, "waypoints"), self.waypoints, cfg)
+        if self.points < len(waypoints):
+            raise InputError(self.waypoints, "shape", f"{len(waypoints)} waypoints need at least as many points")
+        model = fit_relative_model(load_demos(self.demos)) if self.demos else None
+        warm_up(cfg)
+        trajectory = plan_bimanual(waypoints, cfg, model)
+        if self.out is not None:
+            trajectory.save(self.out)
+        data = {k: trajectory.stats[k] for k in PLAN_KEYS}
+        data["pin_length_error_mm"] = trajectory.stats["pin_length_error_mm"]
+        data["out"] = str(self.out) if self.out else None
+        return CommandResult(data, summary_lines("dgform plan", data))
+
+
+@dataclass
+class BenchLqt(Command):
+    """Riccati LQT solve time for the dual-arm plan, and its speed-up over the batch form, same run."""
+
+    points: int = 10_000
+    batch_points: int = 1000
+    """Steps for the Riccati-vs-batch comparison (the batch form is O(T^3): keep it <= ~1000)."""
+    repeats: int = 5
+    """Riccati timings are the best of this many solves (after a compile warm-up)."""
+
+    def run(self) -> CommandResult:
+        from dgform.planning.bimanual import PlanConfig, plan_bimanual, warm_up
+        from dgform.planning.synthetic import rolling_handles
+
+        if self.points < 50 or self.batch_points < 50 or self.repeats < 1:
+            raise InputError("dgform bench lqt", "--points/--batch-points/--repeats",
+                             "need points, batch_points >= 50 and repeats >= 1")
+        waypoints = rolling_handles(np.linspace(0.0, 10.0, 50))
+        warm_up()
+
+        def best_ms(cfg: PlanConfig):
+            times, last = [], None
+            for _ in range(self.repeats):
+                start = time.perf_counter()
+                last = plan_bimanual(waypoints, cfg)
+                times.append((time.perf_counter() - start) * 1e3)
+            return min(times), last
+
+        rate = 1000.0
+        riccati_ms, _ = best_ms(PlanConfig(points=self.points, rate_hz=rate))
+        small_ms, small = best_ms(PlanConfig(points=self.batch_points, rate_hz=rate * self.batch_points / self.points))
+        start = time.perf_counter()
+        batch = plan_bimanual(waypoints, PlanConfig(points=self.batch_points, solver="batch",
+                                                    rate_hz=rate * self.batch_points / self.points))
+        batch_ms = (time.perf_counter() - start) * 1e3
+        data = {
+            f"riccati_ms_{self.points}": riccati_ms,
+            f"riccati_ms_{self.batch_points}": small_ms,
+            f"batch_ms_{self.batch_points}": batch_ms,
+            f"speedup_{self.batch_points}": batch_ms / small_ms,
+            f"max_diff_m_{self.batch_points}": float(np.abs(batch.poses - small.poses).max()),
+            "baseline": "batch least-squares LQT (same problem, same run)",
+        }
+        return CommandResult(data, summary_lines("dgform bench lqt (end-to-end plan, best of repeats)", data))
