@@ -157,3 +157,26 @@ def test_render_speed_128():
         render_rgbd(parts, cam)
         t.append(time.perf_counter() - t0)
     assert min(t) * 1e3 < 25.0
+
+
+def test_buried_particle_culling_is_exact():
+    """The z-buffer equals a brute-force splat of every particle (no visible particle is culled)."""
+    from dgform.sim.render import _splat
+
+    parts = box(3000, seed=4)[None]
+    for cam in (topdown_camera(), head_camera(HeadCameraConfig(width=320, height=180))):
+        cfg = RenderConfig()
+        got = _splat(parts, [cam], cfg)[0]
+        r = cfg.splat_radius(parts.shape[1])
+        uv, z = cam.project(parts[0])
+        r_px = r * cam.K[0, 0] / z
+        R = int(np.ceil(r_px.max())) + 1
+        ref = np.full((cam.height, cam.width), np.inf)
+        for du in range(-R, R + 1):
+            for dv in range(-R, R + 1):
+                ui, vi = np.rint(uv[:, 0]) + du, np.rint(uv[:, 1]) + dv
+                d2 = (ui - uv[:, 0]) ** 2 + (vi - uv[:, 1]) ** 2
+                ok = (d2 <= r_px ** 2) & (ui >= 0) & (ui < cam.width) & (vi >= 0) & (vi < cam.height)
+                val = z - np.sqrt(np.clip(1 - d2 / r_px ** 2, 0, 1)) * r
+                np.minimum.at(ref, (vi[ok].astype(int), ui[ok].astype(int)), val[ok])
+        np.testing.assert_allclose(got, ref, atol=2e-5)

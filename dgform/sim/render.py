@@ -202,8 +202,9 @@ def _splat(P: np.ndarray, cams: list[Camera], cfg: RenderConfig) -> np.ndarray:
     near = du * du + dv * dv <= reach * reach
     du, dv = du[near], dv[near]
     u0, v0 = np.rint(u), np.rint(v)
-    z_near = z - radius
-    front &= _maybe_visible(z_near, u0, v0, front, B, N, H, W, R)
+    own2 = ((u - u0) ** 2 + (v - v0) ** 2) / np.maximum(r_px * r_px, 1e-12)  # own pixel, in radii^2
+    z_own = np.where(own2 <= 1.0, z - np.sqrt(np.clip(1.0 - own2, 0.0, 1.0)) * radius, np.inf)
+    front &= _maybe_visible(z - radius, z_own, u0, v0, front, B, N, H, W, R)
     p = np.flatnonzero(front)
     u, v, u0, v0, r2 = u[p], v[p], u0[p], v0[p], np.maximum(r_px[p] ** 2, 1e-12)
     # squared distance from each particle's true projection to each stencil pixel centre
@@ -219,22 +220,23 @@ def _splat(P: np.ndarray, cams: list[Camera], cfg: RenderConfig) -> np.ndarray:
     return zbuf.reshape(B, H, W)
 
 
-def _maybe_visible(z_near: np.ndarray, u0: np.ndarray, v0: np.ndarray, front: np.ndarray,
+def _maybe_visible(z_near: np.ndarray, z_own: np.ndarray, u0: np.ndarray, v0: np.ndarray, front: np.ndarray,
                    B: int, N: int, H: int, W: int, R: int) -> np.ndarray:
     """Cull particles buried under the surface before the full stencil splat (exact, conservative).
 
-    A particle can win pixel q only if its nearest point is nearer than what the centre-only splat
-    put at q, so it is hidden when it is behind the largest centre-only depth around it.
+    Each particle's splat value at its own centre pixel (``z_own``) bounds the final depth there
+    from above; a particle whose nearest point (``z_near``) is behind the largest such bound over
+    its whole stencil can win no pixel, so it is dropped.
     """
     import cv2
 
     inside = front & (u0 >= 0) & (u0 < W) & (v0 >= 0) & (v0 < H)
     flat = (np.arange(B * N) // N * H + np.clip(v0, 0, H - 1).astype(np.int64)) * W \
         + np.clip(u0, 0, W - 1).astype(np.int64)
-    centre = np.full(B * H * W, np.inf, np.float32)
-    np.minimum.at(centre, flat[inside], z_near[inside])
+    bound = np.full(B * H * W, np.inf, np.float32)
+    np.minimum.at(bound, flat[inside], z_own[inside])
     kernel = np.ones((2 * R + 1, 2 * R + 1), np.uint8)
-    frames = centre.reshape(B, H, W)
+    frames = bound.reshape(B, H, W)
     around = np.stack([cv2.dilate(f, kernel, borderType=cv2.BORDER_CONSTANT, borderValue=np.inf) for f in frames])
     return ~inside | (z_near < around.reshape(-1)[flat])
 
