@@ -9,6 +9,10 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections import deque
+from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -20,6 +24,18 @@ from dgform.progress import Progress
 DOUGH_MIN_HEIGHT_M = 0.003
 MAX_HEIGHT_M = 1.0
 HEIGHT_BIN_M = 0.002
+MAX_IN_FLIGHT = 4
+"""Frames decoded ahead of the analysis (bounds memory)."""
+
+
+@dataclass
+class FrameResult:
+    index: int
+    t: float
+    signal: float
+    signal_ok: bool
+    graph: Any  # dgform.graph.abstraction.ObjectGraph
+    thumbnail: bytes | None
 
 
 class FrameProcessor:
@@ -54,10 +70,17 @@ class FrameProcessor:
         return len(self.times)
 
     def run(self, progress: Progress) -> None:
+        """Decode frames on this thread while a worker analyses the previous ones (2 cores)."""
         total = max(self.source.expected_frames, 1)
-        for frame in self.source.frames(self.stride):
-            self._process(frame)
-            progress.update(frame.index + 1, total, f"frame {frame.index + 1}/{total}")
+        pending: deque[Future] = deque()
+        with ThreadPoolExecutor(max_workers=1) as pool:
+            for frame in self.source.frames(self.stride):
+                pending.append(pool.submit(self._analyse, frame))
+                while len(pending) > MAX_IN_FLIGHT or (pending and pending[0].done()):
+                    self._collect(pending.popleft().result())
+                progress.update(frame.index + 1, total, f"frame {frame.index + 1}/{total}")
+            while pending:
+                self._collect(pending.popleft().result())
         self.times = np.asarray(self.times, float)
         self.signal = np.asarray(self.signal, float)
         self.signal_ok = np.asarray(self.signal_ok, bool)
@@ -79,22 +102,29 @@ class FrameProcessor:
             raised = z > top + r.pin_margin_m
         return raised, region & raised, xy
 
-    def _process(self, f: RGBDFrame) -> None:
+    def _analyse(self, f: RGBDFrame) -> FrameResult:
+        """Everything one frame gives; pure, so it can run on a worker thread."""
         from dgform.graph.abstraction import extract_object_graph
 
         raised, pin, xy = self.raised_mask(f.depth)
-        self.times.append(f.t)
         n = int(pin.sum())
-        self.signal_ok.append(n >= self.cfg.rgbd.min_pin_pixels)
-        self.signal.append(float(xy[pin].mean(axis=0) @ self.axis) if n else 0.0)
-        g = extract_object_graph(f.rgb, f.depth, self.camera, self.graph_cfg, exclude_mask=raised)
+        signal = float(xy[pin].mean(axis=0) @ self.axis) if n else 0.0
+        graph = extract_object_graph(f.rgb, f.depth, self.camera, self.graph_cfg, exclude_mask=raised)
+        thumb = self._thumbnail(f.rgb) if f.index % self.cfg.rgbd.thumbnail_every == 0 else None
+        return FrameResult(f.index, f.t, signal, n >= self.cfg.rgbd.min_pin_pixels, graph, thumb)
+
+    def _collect(self, r: FrameResult) -> None:
+        g = r.graph
+        self.times.append(r.t)
+        self.signal.append(r.signal)
+        self.signal_ok.append(r.signal_ok)
         self.obj.append(np.asarray(g.features, float))
         self.nodes.append(np.asarray(g.nodes, float))
         self.ok.append(bool(g.ok))
         self.reasons.append("" if g.ok else str(g.reason))
         self.area.append(float(g.area_m2) if g.ok else 0.0)
-        if f.index % self.cfg.rgbd.thumbnail_every == 0:
-            self.thumbnails[f.index] = self._thumbnail(f.rgb)
+        if r.thumbnail is not None:
+            self.thumbnails[r.index] = r.thumbnail
 
     def _thumbnail(self, rgb: np.ndarray) -> bytes:
         import cv2

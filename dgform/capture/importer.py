@@ -74,17 +74,8 @@ def import_capture(optitrack: str | Path, zed: str | Path, out: str | Path, came
         if not p.exists():
             raise InputError(p, "", "not found")
     digest = capture_digest(inputs, cfg)
-    if mcap_path.exists():
-        try:
-            old = read_info(mcap_path)
-        except InputError:
-            old = {}
-        if old.get("digest") == digest and not overwrite:
-            return _existing(mcap_path, old)
-        if not overwrite:
-            state = "curated " if load_curation(mcap_path).curated else ""
-            raise InputError(mcap_path, "", f"a {state}dataset from another capture exists here; "
-                             "pass --overwrite to replace it (its curation is reset)")
+    if mcap_path.exists() and not overwrite:
+        return _existing(mcap_path, digest)
 
     progress.update(0, 1, "reading mocap")
     take = read_motive_csv(optitrack)
@@ -137,7 +128,16 @@ def import_capture(optitrack: str | Path, zed: str | Path, out: str | Path, came
     return result
 
 
-def _existing(mcap_path: Path, info: dict) -> ImportResult:
+def _existing(mcap_path: Path, digest: str) -> ImportResult:
+    """The stored result when ``mcap_path`` came from this very capture; else refuse to replace it."""
+    try:
+        info = read_info(mcap_path)
+    except InputError:
+        info = {}
+    if info.get("digest") != digest:
+        state = "curated " if load_curation(mcap_path).curated else ""
+        raise InputError(mcap_path, "", f"a {state}dataset from another capture exists here; "
+                         "pass --overwrite to replace it (its curation is reset)")
     sync = info.get("sync", {})
     return ImportResult(str(mcap_path), int(info["frames"]), len(info.get("rollouts", [])),
                         float(info.get("duration_s", 0.0)), float(sync.get("offset_ms", 0.0)),

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import shutil
 import tempfile
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -40,6 +40,8 @@ class SynthConfig:
     rollouts: int = 3
     roll_steps: int = 28
     """Scripted rolling steps per rollout (one back-and-forth stroke at the default period)."""
+    stroke_m: float = 0.1
+    """Half the stroke length (the scripted policy's amplitude)."""
     lift_steps: int = 18
     """Steps to lift the pin (and as many to set it down); the pin rises 1 mm per step."""
     step_s: float = 1.0 / 30.0
@@ -86,7 +88,6 @@ class SynthCapture:
     clock_offset_s: float
     frames: int
     mocap_frames: int
-    handles: np.ndarray = field(repr=False, default=None)
 
 
 def plan_and_simulate(cfg: SynthConfig, progress: Progress):
@@ -100,7 +101,7 @@ def plan_and_simulate(cfg: SynthConfig, progress: Progress):
     env = DoughEnv(sim_cfg, 1, seed=cfg.seed)
     rng = np.random.default_rng(cfg.seed)
     camera = head_camera(HeadCameraConfig(width=cfg.width, height=cfg.height), rng)
-    script = RollingScript(amplitude_m=0.1)
+    script = RollingScript(amplitude_m=cfg.stroke_m)
     phases = []
     for k in range(cfg.rollouts):
         phases += ["roll"] * cfg.roll_steps
@@ -230,4 +231,4 @@ def write_capture(cfg: SynthConfig, out_dir: str | Path, progress: Progress | No
             shutil.rmtree(tmp)
     return SynthCapture(out_dir, out_dir / "optitrack.csv", out_dir / "zed",
                         out_dir / "camera_calib.json" if calib else None, cfg.clock_offset_s, len(frames),
-                        len(t_mo), handles)
+                        len(t_mo))

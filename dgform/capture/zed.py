@@ -20,6 +20,7 @@ from typing import Iterator
 import numpy as np
 import yaml
 
+from dgform.capture.cdr import ImageMsg, parse_image
 from dgform.capture.config import COLOR_SUFFIXES, DEPTH_SUFFIXES, INFO_SUFFIXES
 from dgform.errors import InputError
 
@@ -130,30 +131,33 @@ class McapSource(RGBDSource):
         }
         src = cls(path, topics=topics, expected_frames=counts.get(topics["color"], 0), files=files,
                   pair_tolerance_s=pair_tolerance_s)
-        first_info = next((m for _, m in src._messages([topics["info"]])), None)
+        first_info = next((m for _, m in src._messages([topics["info"]], decode=True)), None)
         if first_info is None:
             raise InputError(path, topics["info"], "no CameraInfo message; expected the camera intrinsics")
         src._set_info(first_info)
         return src
 
-    def _messages(self, wanted: list[str]) -> Iterator[tuple[str, object]]:
+    def _messages(self, wanted: list[str], decode: bool = False) -> Iterator[tuple[str, object]]:
+        """(topic, message) in log-time order: ROS-decoded, or images parsed without copying pixels."""
         from mcap.reader import make_reader
         from mcap_ros2.decoder import DecoderFactory
 
         for f in self.files:
             with open(f, "rb") as fh:
-                it = make_reader(fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages(
+                reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+                it = (reader.iter_decoded_messages if decode else reader.iter_messages)(
                     topics=wanted, log_time_order=True)
                 k = 0
                 while True:
                     try:
-                        _, channel, _, decoded = next(it)
+                        item = next(it)
+                        msg = item[3] if decode else parse_image(item[2].data)
                     except StopIteration:
                         break
                     except Exception as e:  # corrupt chunk, bad CDR, bad schema
                         raise _mcap_error(f, f"message {k}", e) from None
                     k += 1
-                    yield channel.topic, decoded
+                    yield item[1].topic, msg
 
     def frames(self, stride: int = 1) -> Iterator[RGBDFrame]:
         tol = int(self.pair_tolerance_s * 1e9)
@@ -163,7 +167,7 @@ class McapSource(RGBDSource):
         index = 0
         for topic, msg in self._messages([self.topics["color"], self.topics["depth"]]):
             kind = role[topic]
-            stamp = _stamp(msg)
+            stamp = msg.stamp_ns
             other = pending["depth" if kind == "color" else "color"]
             while other and other[0][0] < stamp - tol:
                 other.popleft()
@@ -193,7 +197,7 @@ class McapSource(RGBDSource):
                              "(k[0], k[4] > 0 and a non-zero size expected)")
         self.K, self.width, self.height = K, int(msg.width), int(msg.height)
 
-    def _image_bytes(self, msg, index: int, bpp: int) -> np.ndarray:
+    def _image_bytes(self, msg: ImageMsg, index: int, bpp: int) -> np.ndarray:
         h, w, step = int(msg.height), int(msg.width), int(msg.step)
         data = msg.data
         if h == 0 or w == 0 or step < w * bpp or len(data) < step * h:
@@ -204,7 +208,7 @@ class McapSource(RGBDSource):
                              f"{self.width}x{self.height}; expected one size")
         return np.frombuffer(data, np.uint8, count=step * h).reshape(h, step)[:, : w * bpp]
 
-    def _color(self, msg, index: int, stride: int) -> np.ndarray:
+    def _color(self, msg: ImageMsg, index: int, stride: int) -> np.ndarray:
         import cv2
 
         enc = COLOR_ENCODINGS.get(msg.encoding)
@@ -215,7 +219,7 @@ class McapSource(RGBDSource):
         img = self._image_bytes(msg, index, bpp).reshape(msg.height, msg.width, bpp)[::stride, ::stride]
         return cv2.cvtColor(img, getattr(cv2, code)) if code is not None else np.ascontiguousarray(img)
 
-    def _depth(self, msg, index: int, stride: int) -> np.ndarray:
+    def _depth(self, msg: ImageMsg, index: int, stride: int) -> np.ndarray:
         if msg.encoding == "32FC1":
             raw = self._image_bytes(msg, index, 4)
             d = raw.view(">f4" if msg.is_bigendian else "<f4")[::stride, ::stride].astype(np.float32)
@@ -227,10 +231,6 @@ class McapSource(RGBDSource):
             raise InputError(self.path, f"frame {index}", f"depth encoding {msg.encoding!r}; expected 32FC1 or 16UC1")
         d[~np.isfinite(d) | (d <= 0)] = np.nan
         return d
-
-
-def _stamp(msg) -> int:
-    return int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
 
 
 def _by_suffix(path: Path, channels: dict[str, str], suffixes: tuple[str, ...], msg_type: str, what: str) -> str:
