@@ -22,13 +22,13 @@ def grid_mass(x_sim: np.ndarray, n_grid: int, p_mass: float) -> np.ndarray:
     fx = gx - base
     w = np.stack([0.5 * (1.5 - fx) ** 2, 0.75 - (fx - 1.0) ** 2, 0.5 * (fx - 0.5) ** 2], axis=-2)  # [B,N,3,3]
     ok = np.all((base >= 0) & (base <= n_grid - 3), axis=-1)
-    out = np.zeros(B * n_grid ** 3)
-    env = np.arange(B)[:, None]
-    for i in range(3):
-        for j in range(3):
-            wij = w[..., i, 0] * w[..., j, 1]
-            for k in range(3):
-                weight = wij * w[..., k, 2] * p_mass
-                idx = ((env * n_grid + base[..., 0] + i) * n_grid + base[..., 1] + j) * n_grid + base[..., 2] + k
-                out += np.bincount(idx[ok], weights=weight[ok], minlength=out.size)
+    cell = np.arange(B)[:, None] * n_grid + base[..., 0]  # [B, N]
+    off = np.arange(3)
+    # Flat indices and weights of the 27 stencil nodes, [B, N, 3, 3, 3].
+    idx = (((cell[..., None, None, None] + off[:, None, None]) * n_grid
+            + base[..., 1, None, None, None] + off[None, :, None]) * n_grid
+           + base[..., 2, None, None, None] + off[None, None, :])
+    weight = (w[..., :, 0][..., :, None, None] * w[..., :, 1][..., None, :, None]
+              * w[..., :, 2][..., None, None, :]) * p_mass
+    out = np.bincount(idx[ok].ravel(), weights=weight[ok].ravel(), minlength=B * n_grid ** 3)
     return out.reshape(B, n_grid, n_grid, n_grid)

@@ -1,7 +1,8 @@
 """Headless simulator jobs behind ``dgform sim`` and ``dgform bench sim``.
 
 Timings exclude kernel compilation: each job compiles first (a zero-substep launch and one step)
-and then times only the stepping.
+and then times only the stepping. The benchmark also reports work per CPU-second of this process
+(``*_per_cpu_s``), which other jobs on a shared machine disturb less than wall-clock rates.
 """
 
 from __future__ import annotations
@@ -85,15 +86,16 @@ def bench_case(case: BenchCase, seconds: float, arch: str = "cpu") -> dict:
         env.step(scripted_rolling_targets(env.handle_poses(), s, env.pin_radius, goal_shape.centre, script))
 
     step(0)  # compiles
-    steps, t0 = 0, time.perf_counter()
+    steps, t0, c0 = 0, time.perf_counter(), time.process_time()
     while steps < 2 or time.perf_counter() - t0 < seconds:
         step(steps + 1)
         steps += 1
         if steps % cfg.horizon == 0:
             env.reset_pin()
-    wall = time.perf_counter() - t0
-    return {"steps": steps, "wall_s": wall,
-            "particle_substeps_per_s": case.n_envs * cfg.n_particles * steps * cfg.substeps / wall}
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    work = case.n_envs * cfg.n_particles * steps * cfg.substeps
+    return {"steps": steps, "wall_s": wall, "particle_substeps_per_s": work / wall,
+            "particle_substeps_per_cpu_s": work / cpu}
 
 
 def run_bench(cases: list[BenchCase], seconds: float, arch: str = "cpu") -> dict:
@@ -103,6 +105,7 @@ def run_bench(cases: list[BenchCase], seconds: float, arch: str = "cpu") -> dict
         r = bench_case(case, seconds, arch)
         out[case.key] = r["particle_substeps_per_s"]
         out[f"{case.key}_steps"] = r["steps"]
+        out[f"{case.key}_per_cpu_s"] = r["particle_substeps_per_cpu_s"]
     for preset in {c.preset for c in cases}:
         if f"{preset}_b1" in out and f"{preset}_b8" in out:
             out[f"{preset}_b8_over_b1"] = out[f"{preset}_b8"] / out[f"{preset}_b1"]
