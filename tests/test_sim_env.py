@@ -169,3 +169,36 @@ def test_parallel_driver_matches_the_env_serial_driver(env1, taichi_cpu):
         for a in actions:
             env.step_lowlevel(a)
     assert np.abs(env1.particles() - par.particles()).max() < POS_TOL
+
+
+def _reference_return_mapping(F: np.ndarray, cfg: SimConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Textbook von Mises on Hencky strain + fixed-corotated stress, via numpy's SVD (float64)."""
+    mat = cfg.material
+    U, sig, Vt = np.linalg.svd(F.astype(np.float64))
+    eps = np.log(np.maximum(sig, mat.min_singular_value))
+    dev = eps - eps.mean(axis=1, keepdims=True)
+    norm = np.linalg.norm(dev, axis=1, keepdims=True)
+    excess = np.maximum(norm - mat.yield_stress / (2 * mat.mu), 0.0)
+    eps = eps - excess * dev / np.maximum(norm, 1e-12)
+    Fe = U @ (np.exp(eps)[:, :, None] * Vt)
+    R = U @ Vt
+    J = np.linalg.det(Fe)[:, None, None]
+    stress = 2 * mat.mu * (Fe - R) @ np.swapaxes(Fe, 1, 2) + mat.lam * J * (J - 1) * np.eye(3)
+    return Fe, stress
+
+
+@pytest.mark.parametrize("spread", [0.01, 0.05, 0.3])
+def test_fast_material_path_matches_the_svd_return_mapping(env1, spread):
+    """Small stretches take the polar + series path, large ones the SVD path: both are exact."""
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(int(spread * 100))
+    R = Rotation.random(500, random_state=rng).as_matrix()
+    A = rng.uniform(-spread, spread, size=(500, 3, 3))
+    F = R @ (np.eye(3) + 0.5 * (A + np.swapaxes(A, 1, 2)))
+    Fe, stress = env1.solver.material(F)
+    Fe_ref, stress_ref = _reference_return_mapping(F, RANDOM)
+    assert np.abs(Fe - Fe_ref).max() < 5e-6
+    assert np.abs(stress - stress_ref).max() < 1e-4 * np.abs(stress_ref).max()
+    yielded = np.abs(Fe_ref - F).max(axis=(1, 2)) > 1e-4
+    assert yielded.mean() > 0.5  # the plastic projection is exercised, not only elasticity

@@ -25,6 +25,7 @@ fault flag and stop advancing; they never write outside their own grid.
 import dataclasses
 import math
 
+import numpy as np
 import taichi as ti
 
 from dgform.sim.config import SceneConfig, SimConfig
@@ -296,6 +297,21 @@ class MPMSolver:
         for e, p in self.x:
             if self.fault[e] == 0:
                 self._g2p(e, p)
+
+    # ---------------------------------------------------------------- checks
+    def material(self, F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The return mapping the kernels apply, for trial deformations F [M, 3, 3] (to check it)."""
+        F = np.ascontiguousarray(F, dtype=np.float32)
+        Fe, stress = np.zeros_like(F), np.zeros_like(F)
+        self._material_kernel(F, Fe, stress)
+        return Fe, stress
+
+    @ti.kernel
+    def _material_kernel(self, F: ti.types.ndarray(dtype=ti.math.mat3, ndim=1),
+                         Fe: ti.types.ndarray(dtype=ti.math.mat3, ndim=1),
+                         stress: ti.types.ndarray(dtype=ti.math.mat3, ndim=1)):
+        for i in range(F.shape[0]):
+            Fe[i], stress[i] = self._material(F[i])
 
     # ---------------------------------------------------------------- reset
     def reset_envs(self, env_mask) -> None:
