@@ -16,7 +16,7 @@ import cv2
 import numpy as np
 
 from dgform.camera import Camera
-from dgform.graph.segment import fill_holes, largest_component
+from dgform.graph.segment import largest_filled
 
 
 def valid_depth(depth: np.ndarray) -> np.ndarray:
@@ -126,13 +126,21 @@ def board_points(region: np.ndarray, depth: np.ndarray, camera: Camera, offset: 
     return P, index
 
 
-def _mesh_edges(index: np.ndarray) -> np.ndarray:
-    """Point-index pairs [m,2] of region pixels that are neighbours along image rows or columns."""
-    pairs = []
-    for a, b in ((index[:-1, :], index[1:, :]), (index[:, :-1], index[:, 1:])):
-        both = (a >= 0) & (b >= 0)
-        pairs.append(np.stack([a[both], b[both]], axis=-1))
-    return np.concatenate(pairs)
+def _long_joins(index: np.ndarray, gx: np.ndarray, gy: np.ndarray, min_len: float) -> tuple[np.ndarray, np.ndarray]:
+    """Point-index pairs (a, b) of region pixels that are neighbours along image rows or columns
+    but lie more than ``min_len`` grid cells apart on the board plane."""
+    on = index >= 0
+    safe = np.where(on, index, 0)
+    X = np.where(on, gx[safe], np.nan)
+    Y = np.where(on, gy[safe], np.nan)
+    a, b = [], []
+    for sl0, sl1 in (((slice(None, -1), slice(None)), (slice(1, None), slice(None))),
+                     ((slice(None), slice(None, -1)), (slice(None), slice(1, None)))):
+        with np.errstate(invalid="ignore"):
+            far = (X[sl0] - X[sl1]) ** 2 + (Y[sl0] - Y[sl1]) ** 2 > min_len * min_len
+        a.append(index[sl0][far])
+        b.append(index[sl1][far])
+    return np.concatenate(a), np.concatenate(b)
 
 
 def _rasterise_segments(a: np.ndarray, b: np.ndarray, shape: tuple[int, int], max_len: float) -> np.ndarray:
@@ -171,14 +179,13 @@ def plane_view(region: np.ndarray, depth: np.ndarray, camera: Camera, offset: np
     P, index = board_points(region, depth, camera, offset, stride, source)
     x0 = float(P[:, 0].min()) - pad * mpp
     y0 = float(P[:, 1].min()) - pad * mpp
-    g = np.stack([(P[:, 0] - x0) / mpp, (P[:, 1] - y0) / mpp], axis=-1)
-    Hg, Wg = int(np.ceil(g[:, 1].max())) + pad + 1, int(np.ceil(g[:, 0].max())) + pad + 1
-    e = _mesh_edges(index)
-    a, b = g[e[:, 0]], g[e[:, 1]]
+    gx, gy = (P[:, 0] - x0) / mpp, (P[:, 1] - y0) / mpp
+    Hg, Wg = int(np.ceil(gy.max())) + pad + 1, int(np.ceil(gx.max())) + pad + 1
     # joins short enough for the closing below need no drawing
-    long = ((a - b) ** 2).sum(axis=1) > (2 * close_px + 0.5) ** 2
-    mask = _rasterise_segments(a[long], b[long], (Hg, Wg), max_gap_m / mpp)
-    ci, cj = np.rint(g[:, 1]).astype(np.int64), np.rint(g[:, 0]).astype(np.int64)
+    ia, ib = _long_joins(index, gx, gy, 2 * close_px + 0.5)
+    g = np.stack([gx, gy], axis=-1)
+    mask = _rasterise_segments(g[ia], g[ib], (Hg, Wg), max_gap_m / mpp)
+    ci, cj = np.rint(gy).astype(np.int64), np.rint(gx).astype(np.int64)
     mask[ci, cj] = 1
     height = np.full((Hg, Wg), np.nan, np.float32)
     height[ci, cj] = P[:, 2]
@@ -195,4 +202,4 @@ def plane_view(region: np.ndarray, depth: np.ndarray, camera: Camera, offset: np
 def footprint(mask: np.ndarray) -> np.ndarray:
     """The rectified dough region: its largest component with holes filled (pixels the tilted view
     stretched apart, occluded spots)."""
-    return fill_holes(largest_component(mask))
+    return largest_filled(mask)

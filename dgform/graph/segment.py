@@ -76,22 +76,15 @@ def dough_candidates(rgb: np.ndarray, cfg: GraphConfig) -> tuple[np.ndarray, np.
     return dough & ~pin, pin
 
 
-def fill_holes(mask: np.ndarray) -> np.ndarray:
-    """Everything not reachable from the image border through non-mask pixels becomes mask."""
-    H, W = mask.shape
-    outside = np.zeros((H + 2, W + 2), np.uint8)
-    outside[1:-1, 1:-1] = ~mask
-    outside[0, :] = outside[-1, :] = outside[:, 0] = outside[:, -1] = 1
-    ff = np.zeros((H + 4, W + 4), np.uint8)
-    cv2.floodFill(outside, ff, (0, 0), 2)
-    return outside[1:-1, 1:-1] != 2
-
-
-def largest_component(mask: np.ndarray) -> np.ndarray:
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
-    if n <= 1:
-        return np.zeros_like(mask, bool)
-    return labels == 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+def largest_filled(mask: np.ndarray) -> np.ndarray:
+    """The largest 8-connected region of ``mask`` with its holes filled (outer contour, drawn solid)."""
+    contours, _ = cv2.findContours(mask.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    out = np.zeros(mask.shape, np.uint8)
+    if contours:
+        # pixel count of a region ~ polygon area through the pixel centres + half its perimeter
+        biggest = max(contours, key=lambda c: cv2.contourArea(c) + 0.5 * cv2.arcLength(c, True))
+        cv2.drawContours(out, [biggest], -1, 1, thickness=cv2.FILLED)
+    return out > 0
 
 
 def _coarse_window(rgb: np.ndarray, cfg: GraphConfig, exclude_mask: np.ndarray | None) -> tuple[slice, slice] | None:
@@ -105,7 +98,7 @@ def _coarse_window(rgb: np.ndarray, cfg: GraphConfig, exclude_mask: np.ndarray |
     if exclude_mask is not None:
         ex = cv2.resize(np.asarray(exclude_mask, np.uint8), (W // scale, H // scale), interpolation=cv2.INTER_NEAREST)
         pin |= ex > 0
-    region = largest_component((dough | (pin & (cv2.dilate(dough.astype(np.uint8), _disc(1)) > 0))))
+    region = largest_filled(dough | (pin & (cv2.dilate(dough.astype(np.uint8), _disc(1)) > 0)))
     if not region.any():
         return None
     rows, cols = np.flatnonzero(region.any(axis=1)), np.flatnonzero(region.any(axis=0))
@@ -143,15 +136,14 @@ def _segment_window(rgb, cfg, exclude_mask, window, shape) -> Segmentation:
         m = cv2.morphologyEx(m, cv2.MORPH_CLOSE, _disc(cfg.close_px))
     if cfg.bridge_px > 0:
         m |= (excluded & (cv2.dilate(m, _disc(cfg.bridge_px)) > 0)).astype(np.uint8)
-    region = largest_component(m > 0)
+    region = largest_filled(m > 0)  # holes (enclosed pin pixels, specks) count as dough
 
     def result(reason: str | None) -> Segmentation:
         return Segmentation(region, excluded, reason, window, shape)
 
-    true_area = int((region & ~excluded).sum())
+    true_area = int((region & dough).sum())
     if true_area < cfg.min_area_px:
         return result(f"no dough found (largest dough-coloured region {true_area} px < {cfg.min_area_px} px)")
-    region = fill_holes(region)
     if _touches(region, window, shape)[0]:
         return result("dough touches the image border (outline not fully visible)")
     ring = (cv2.dilate(region.astype(np.uint8), _disc(1)) > 0) & ~region
