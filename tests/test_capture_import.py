@@ -148,3 +148,20 @@ def test_frame_folder_imports_like_the_rosbag(capture, tmp_path):
     assert b.sync_offset_ms == pytest.approx(a.sync_offset_ms, abs=2.0)
     np.testing.assert_allclose(load_demo(tmp_path / "from_folder").graph.manip,
                                load_demo(tmp_path / "from_bag").graph.manip, atol=2e-3)
+
+
+def test_cli_prints_one_json_object_and_one_error_line(tmp_path):
+    import subprocess
+    import sys
+
+    cmd = [sys.executable, "-m", "dgform.cli", "demos", "list", "--root", str(REPO / "demos"), "--json"]
+    out = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0
+    names = [d["name"] for d in json.loads(out.stdout)["demos"]]
+    assert names == sorted(p.parent.name for p in SHIPPED)
+    bad = tmp_path / "bad.csv"
+    bad.write_text("Frame,Time\n0,0\n")
+    out = subprocess.run([sys.executable, "-m", "dgform.cli", "demos", "inspect", str(bad), "--json"],
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 2 and out.stdout == ""
+    assert out.stderr.count("\n") == 1 and str(bad) in out.stderr and "line 1" in out.stderr

@@ -6,11 +6,13 @@ and depth frame, downscale, graph extraction, sync, rollouts, dataset write) on 
 into a temp dir first (not timed) with fast analytic frames instead of the simulator: a head-camera
 view of the board, an elliptical dough slab that thins over time, and the pin drawn as a thick
 line, rolled in rollouts separated by lifts. The baseline is real time: ``realtime_factor`` is the
-capture's duration over the import time.
+capture's duration over the import time. ``import_cpu_s`` (both threads) and the 1-minute load
+average are reported too: on a shared machine the wall time mostly measures the other processes.
 """
 
 from __future__ import annotations
 
+import os
 import tempfile
 import time
 from dataclasses import dataclass
@@ -129,10 +131,11 @@ def bench_import(cfg: BenchConfig) -> dict:
         csv, bag, calib = write_bench_capture(tmp, cfg)
         synth_s = time.perf_counter() - t0
         bag_bytes = sum(f.stat().st_size for f in bag.iterdir())
-        t0 = time.perf_counter()
+        load = os.getloadavg()[0]
+        t0, c0 = time.perf_counter(), time.process_time()
         r = import_capture(csv, bag, tmp / "out" / "bench", calib)
-        import_s = time.perf_counter() - t0
-    return {"import_s": import_s, "mocap_frames": int(round(cfg.seconds * cfg.mocap_hz)),
+        import_s, import_cpu_s = time.perf_counter() - t0, time.process_time() - c0
+    return {"import_s": import_s, "import_cpu_s": import_cpu_s, "load_average": load, "mocap_frames": int(round(cfg.seconds * cfg.mocap_hz)),
             "rgbd_frames": int(round(cfg.seconds * cfg.camera_hz)), "resolution": f"{cfg.width}x{cfg.height}",
             "realtime_factor": cfg.seconds / import_s, "capture_s": cfg.seconds, "imported_frames": r.frames,
             "rollouts": r.rollouts, "sync_offset_ms": r.sync_offset_ms, "true_offset_ms": 250.0,

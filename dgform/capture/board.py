@@ -66,7 +66,7 @@ def _auto_board(take: MocapTake, cfg: BoardConfig) -> tuple[list[str], np.ndarra
             cands.append(n)
     if len(cands) < 4:
         raise InputError(take.path, "markers", f"found {len(cands)} static markers; expected the four "
-                         "board-corner markers (or name them in BoardConfig.marker_names)")
+                         "board-corner markers (or name them: --board-markers A B C D)")
     pts_all = _static_positions(take, cands)
     best: tuple[float, float, tuple[int, ...]] | None = None
     for combo in itertools.combinations(range(len(cands)), 4):
