@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Annotated
 
 import tyro
 
@@ -15,7 +16,7 @@ from dgform.errors import InputError
 class DemosInspect(Command):
     """Summarise an OptiTrack Motive CSV export (streams, rate, occlusion)."""
 
-    capture: tyro.conf.Positional[Path] = field(kw_only=True)
+    capture: tyro.conf.Positional[Annotated[Path, tyro.conf.arg(metavar="CAPTURE.csv")]] = field(kw_only=True)
 
     def run(self) -> CommandResult:
         from dgform.capture.optitrack import read_motive_csv
@@ -88,14 +89,19 @@ class DemosList(Command):
 class DemosCurate(Command):
     """Accept, reject, trim or annotate a demonstration (NAME under ROOT, or a path)."""
 
-    name: tyro.conf.Positional[str] = field(kw_only=True)
+    name: tyro.conf.Positional[Annotated[str, tyro.conf.arg(metavar="NAME")]] = field(kw_only=True)
     accept: bool = False
+    """Mark it accepted (used for training)."""
     reject: bool = False
+    """Mark it rejected (never used for training)."""
     pending: bool = False
+    """Back to undecided."""
     trim: tuple[int, int] | None = None
     """Keep frames [A, B) for training."""
     untrim: bool = False
+    """Drop the trim range (keep every frame)."""
     note: str | None = None
+    """Append a note."""
     root: Path = Path("demos")
 
     def run(self) -> CommandResult:
