@@ -95,13 +95,15 @@ class BenchGraph(Command):
         f720 = render_rgbd(P, head)
 
         def median_ms(fn, n):
+            """Median wall time, and mean CPU time of this process (steadier on a shared machine)."""
             fn()
             ts = []
+            c0 = time.process_time()
             for _ in range(n):
                 t0 = time.perf_counter()
                 fn()
                 ts.append(time.perf_counter() - t0)
-            return float(np.median(ts) * 1e3)
+            return float(np.median(ts) * 1e3), (time.process_time() - c0) / n * 1e3
 
         def baseline():
             # the bare OpenCV steps the paper names: colour threshold, contour, moments
@@ -111,33 +113,45 @@ class BenchGraph(Command):
             cv2.moments(max(cs, key=cv2.contourArea))
 
         n = max(self.repeats, 1)
-        ms128 = median_ms(lambda: extract_object_graph(f128.rgb, f128.depth, top), n)
-        ms128_ortho = median_ms(lambda: extract_object_graph(f128.rgb, f128.depth, None), n)
-        ms720 = median_ms(lambda: extract_object_graph(f720.rgb, f720.depth, head), max(n // 3, 1))
-        ms_base = median_ms(baseline, n)
+        ms128, cpu128 = median_ms(lambda: extract_object_graph(f128.rgb, f128.depth, top), n)
+        ms128_ortho, cpu128_ortho = median_ms(lambda: extract_object_graph(f128.rgb, f128.depth, None), n)
+        ms720, cpu720 = median_ms(lambda: extract_object_graph(f720.rgb, f720.depth, head), max(n // 3, 1))
+        ms_render128, _ = median_ms(lambda: render_rgbd(P, top), max(n // 3, 1))
+        ms_base, cpu_base = median_ms(baseline, n)
 
         cams = [topdown_camera(rng=rng) for _ in range(64)]
         batch = np.repeat(P[None], 64, axis=0)
-        t0 = time.perf_counter()
         frames = render_rgbd(batch, cams)
-        ms_render64 = (time.perf_counter() - t0) * 1e3
-        t0 = time.perf_counter()
-        feats, ok, _ = extract_object_graphs(frames.rgb, frames.depth, frames.camera)
-        torch.from_numpy(feats)
-        ms_extract64 = (time.perf_counter() - t0) * 1e3
+        ms_render64, cpu_render64 = median_ms(lambda: render_rgbd(batch, cams), 1)
+
+        def extract64():
+            feats, ok, _ = extract_object_graphs(frames.rgb, frames.depth, frames.camera)
+            return torch.from_numpy(feats), ok
+
+        ms_extract64, cpu_extract64 = median_ms(extract64, 1)
+        ok = extract64()[1]
+
         data = {
             "ms_per_frame_128": ms128,
             "ms_per_frame_128_orthographic": ms128_ortho,
             "ms_per_frame_720p": ms720,
+            "cpu_ms_per_frame_128": cpu128,
+            "cpu_ms_per_frame_128_orthographic": cpu128_ortho,
+            "cpu_ms_per_frame_720p": cpu720,
+            "ms_render_128": ms_render128,
             "ms_per_batch64_extract": ms_extract64,
             "ms_per_batch64_render": ms_render64,
+            "cpu_ms_per_batch64_extract": cpu_extract64,
+            "cpu_ms_per_batch64_render": cpu_render64,
             "batch64_ok": int(ok.sum()),
             "baseline_ms_threshold_contour_moments_128": ms_base,
-            "ratio_128_to_baseline": ms128 / max(ms_base, 1e-9),
+            "ratio_128_to_baseline": cpu128 / max(cpu_base, 1e-9),
             "particles": self.particles,
             "load_average_1min": os.getloadavg()[0],
-            "note": "camera mode (deprojection onto the board plane) unless named orthographic; "
-                    "batch64 = 64 jittered top-down 128x128 sim frames, extract includes the torch tensor",
+            "note": "extraction in camera mode (deprojection onto the board plane) unless named "
+                    "orthographic; ms = median wall time, cpu_ms = this process's CPU time (steadier "
+                    "when the machine is shared; the ratio uses it); batch64 = 64 jittered top-down "
+                    "128x128 sim frames, render and extract timed apart, extract includes the torch tensor",
         }
         return CommandResult(data, summary_lines("graph extraction benchmark", data))
 
