@@ -59,7 +59,7 @@ class DoughEnv:
         self._next_seed = int(seed)
         self._pin_start = np.zeros((self.n_envs, 4))  # centre (3), yaw
         self.solver.p_vol.fill(cfg.particle_volume_m3 / cfg.m_per_unit ** 3)
-        self.solver.p_mass.fill(cfg.material.density * cfg.particle_volume_m3 / cfg.m_per_unit ** 3)
+        self.solver.p_mass.fill(self.particle_mass)
         self.reset()
 
     # ------------------------------------------------------------------ frames
