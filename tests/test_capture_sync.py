@@ -66,5 +66,6 @@ def test_rollouts_split_where_the_pin_is_lifted_even_as_the_dough_thins():
     assert len(r) == 3
     starts, ends = [t[a] for a, _ in r], [t[b - 1] for _, b in r]
     assert starts[0] == 0.0 and ends[-1] == t[-1]
-    assert 2.9 < ends[0] < 3.4 and 3.6 < starts[1] < 4.1
-    assert 6.9 < ends[1] < 7.5 and 7.7 < starts[2] < 8.3
+    # the pin leaves the dough at 3.0 s and 7.0 s and is back at 4.0 s and 8.2 s (hysteresis finds it)
+    assert 2.95 < ends[0] < 3.1 and 3.9 < starts[1] < 4.05
+    assert 6.95 < ends[1] < 7.1 and 8.1 < starts[2] < 8.25

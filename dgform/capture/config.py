@@ -68,6 +68,8 @@ class RolloutConfig:
 
     lift_m: float = 0.012
     """The pin is off the dough when its axis is this far above its contact height on both sides."""
+    lift_start_fraction: float = 0.25
+    """A lift begins (and ends) where the pin is this fraction of lift_m above contact."""
     window_s: float = 1.5
     """How far before and after a frame the contact height is looked for (longer than a lift)."""
     min_duration_s: float = 0.3

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dgform import atomic
+from dgform import __version__, atomic
 from dgform.camera import Camera
 from dgform.capture.board import camera_from_body, find_board, handle_poses
 from dgform.capture.config import ImportConfig
@@ -24,7 +24,7 @@ from dgform.capture.optitrack import read_motive_csv
 from dgform.capture.rollouts import split_rollouts
 from dgform.capture.sync import estimate_offset, mocap_signal, rolling_axis, sample_handles
 from dgform.capture.zed import RGBDSource, open_rgbd
-from dgform.dataset import Curation, DemoRecord, demo_paths, load_curation, read_info, write_demo
+from dgform.dataset import FORMAT, Curation, DemoRecord, demo_paths, load_curation, read_info, write_demo
 from dgform.errors import InputError
 from dgform.progress import Progress, silent
 
@@ -46,8 +46,9 @@ class ImportResult:
 
 
 def capture_digest(paths: list[Path], cfg: ImportConfig) -> str:
-    """Identity of a capture + config: whole small files, size + head + tail of large ones."""
-    h = hashlib.sha256(json.dumps(asdict(cfg), sort_keys=True, default=str).encode())
+    """Identity of a capture + config + dataset format: whole small files, size + head + tail of
+    large ones (hashing a multi-GB recording would cost more than importing it)."""
+    h = hashlib.sha256(json.dumps([FORMAT, __version__, asdict(cfg)], sort_keys=True, default=str).encode())
     files = sorted(f for p in paths for f in ([p] if p.is_file() else p.rglob("*")) if f.is_file())
     for f in files:
         size = f.stat().st_size
