@@ -18,10 +18,17 @@ from dgform.command import CommandResult
 from dgform.errors import Cancelled, InputError
 
 # (subcommand name, module, class). Groups nest one level: ("demos", [...]).
+GROUP_HELP = {
+    "demos": "Demonstrations: inspect, import, list, curate, and synthesise sample captures.",
+    "bench": "Benchmarks: each reports a ratio or speed measured in the same run.",
+}
 COMMANDS: list[tuple[str, Any]] = [
     ("serve", ("dgform.serve_command", "Serve")),
     ("sim", ("dgform.sim.commands", "Sim")),
     ("graph", ("dgform.graph.commands", "Graph")),
+    ("train", ("dgform.learn.commands", "Train")),
+    ("eval", ("dgform.learn.commands", "Eval")),
+    ("infer", ("dgform.learn.commands", "Infer")),
     ("demos", [
         ("inspect", ("dgform.capture.commands", "DemosInspect")),
         ("import", ("dgform.capture.commands", "DemosImport")),
@@ -52,6 +59,7 @@ def _union(entries: list[tuple[str, Any]]) -> Any:
     for name, spec in entries:
         if isinstance(spec, list):
             group = dataclasses.make_dataclass(f"{name.title()}Group", [("command", _union(spec))])
+            group.__doc__ = GROUP_HELP.get(name, "")
             options.append(Annotated[group, tyro.conf.subcommand(name)])
         else:
             options.append(Annotated[_load(spec), tyro.conf.subcommand(name)])

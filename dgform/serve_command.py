@@ -10,6 +10,8 @@ from dgform.command import Command, CommandResult
 
 @dataclass
 class Serve(Command):
+    """Start the browser app (viser) on HOST:PORT."""
+
     host: str = "127.0.0.1"
     port: int = 8080
     arch: str = "cpu"
