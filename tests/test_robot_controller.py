@@ -56,3 +56,14 @@ def test_robot_cli_json_and_bad_files(taichi_cpu, tmp_path, capsys):
     assert "poses step 5" in capsys.readouterr().err
     np.savez(tmp_path / "slow.npz", times=plan.times * 10, poses=plan.poses, velocities=plan.velocities)
     assert cli.main(["robot", "--trajectory", str(tmp_path / "slow.npz")]) == 2
+
+
+def test_replaying_recorded_states_reproduces_the_handles(taichi_cpu):
+    from dgform.robot.scene import CuriScene
+
+    plan = plan_bimanual(rolling_handles(np.linspace(0.0, 1.0, 10)), PlanConfig(points=1000))
+    scene = CuriScene()
+    result = track(plan, scene)
+    for t in (0, 500, 999):
+        scene.set_qpos(result.qpos[t])
+        np.testing.assert_allclose(scene.handle_poses()[:, :3], result.handle_poses[t, :, :3], atol=1e-9)

@@ -60,7 +60,7 @@ class CartesianImpedance:
         self.q_body0 = q_posture[:5]
         w = 2 * np.pi * cfg.bandwidth_hz
         self.kp, self.kd = w * w, 2 * cfg.damping_ratio * w
-        self.payload = np.zeros((2, 6))
+        self.payload = np.zeros((2, 6, 1))
         self.payload[:, 2] = 0.5 * scene.pin_mass * -m.opt.gravity[2]   # each hand carries half the pin
         limit = np.empty(m.nu)
         limit[scene.actuator_of_joint] = scene.torque_limit
@@ -74,6 +74,7 @@ class CartesianImpedance:
         self._m_idx = self.arm_dofs[:, :, None] * nv + self.arm_dofs[:, None, :]
         self._eye6 = cfg.lambda_eps * np.eye(6)
         self._ctrl = np.empty(m.nu)
+        self._err = np.empty((2, 6, 1))
 
     def torques(self, pos_d: np.ndarray, R_d: np.ndarray, vel_d: np.ndarray, acc_d: np.ndarray) -> np.ndarray:
         """Actuator commands [nu] for targets: positions [2, 3], rotations [2, 3, 3], twists [2, 6]."""
@@ -87,16 +88,16 @@ class CartesianImpedance:
         JT = J.transpose(0, 2, 1)
         MinvJT = np.linalg.solve(self._M.reshape(-1)[self._m_idx], JT)                # [2, 7, 6]
         Lam = np.linalg.inv(J @ MinvJT + self._eye6)                                  # [2, 6, 6]
-        q, qd = d.qpos[self.arm_qpos], d.qvel[self.arm_dofs]
+        q, qd = d.qpos[self.arm_qpos], d.qvel[self.arm_dofs][:, :, None]             # [2, 7], [2, 7, 1]
         R_err = R_d @ d.site_xmat[s.tcp_sites].reshape(2, 3, 3).transpose(0, 2, 1)   # R_d R^T
-        rot = 0.5 * (R_err[:, _VEE_A, _VEE_B] - R_err[:, _VEE_B, _VEE_A])            # sin(angle) * axis
-        err = np.concatenate([pos_d - d.site_xpos[s.tcp_sites], rot], axis=1)
-        v = np.einsum("hij,hj->hi", J, qd)
-        a = acc_d + self.kp * err + self.kd * (vel_d - v)
-        F = np.einsum("hij,hj->hi", Lam, a) + self.payload
-        null = cfg.nullspace_stiffness * (self.q_arm0 - q) - cfg.nullspace_damping * qd
-        null -= np.einsum("hij,hj->hi", JT @ Lam, np.einsum("hji,hj->hi", MinvJT, null))   # (I - J^T Jbar^T)
-        tau_arm = np.einsum("hij,hj->hi", JT, F) + null + d.qfrc_bias[self.arm_dofs]
+        err = self._err
+        err[:, :3, 0] = pos_d - d.site_xpos[s.tcp_sites]
+        err[:, 3:, 0] = 0.5 * (R_err[:, _VEE_A, _VEE_B] - R_err[:, _VEE_B, _VEE_A])  # sin(angle) * axis
+        a = acc_d[:, :, None] + self.kp * err + self.kd * (vel_d[:, :, None] - J @ qd)
+        F = Lam @ a + self.payload
+        null = (cfg.nullspace_stiffness * (self.q_arm0 - q))[:, :, None] - cfg.nullspace_damping * qd
+        null -= JT @ (Lam @ (MinvJT.transpose(0, 2, 1) @ null))                      # (I - J^T Jbar^T)
+        tau_arm = (JT @ F + null)[:, :, 0] + d.qfrc_bias[self.arm_dofs]
         ctrl = self._ctrl
         ctrl[self.arm_act] = tau_arm
         ctrl[self.body_act] = (cfg.posture_stiffness * (self.q_body0 - d.qpos[self.body_qpos])
@@ -150,21 +151,19 @@ def track(trajectory: BimanualTrajectory, scene: CuriScene | None = None,
     site_pos = np.empty((T, 2, 3))
     site_mat = np.empty((T, 2, 9))
     qpos = np.empty((T, m.nq))
-    violations = 0
-    lower, upper = scene.lower - cfg.limit_tol_rad, scene.upper + cfg.limit_tol_rad
     start = time.perf_counter()
     for t in range(T):
         mujoco.mj_step1(m, d)
         site_pos[t] = d.site_xpos[scene.handle_sites]
         site_mat[t] = d.site_xmat[scene.handle_sites]
         qpos[t] = d.qpos
-        q = d.qpos[scene.qpos_idx]
-        violations += bool(((q < lower) | (q > upper)).any())
         d.ctrl[:] = ctl.torques(poses[t, :, :3], R_d[t], vel[t], acc[t])
         mujoco.mj_step2(m, d)
         if progress is not None and t % 500 == 0:
             progress.update(t, T, "tracking")
     wall = time.perf_counter() - start
+    q = qpos[:, scene.qpos_idx]
+    violations = int(((q < scene.lower - cfg.limit_tol_rad) | (q > scene.upper + cfg.limit_tol_rad)).any(axis=1).sum())
     handles = np.concatenate([site_pos, matrix_to_quat(site_mat.reshape(T, 2, 3, 3))], axis=2)
     errors = np.linalg.norm(site_pos - poses[:, :, :3], axis=2) * 1e3
     stats = {

@@ -104,6 +104,13 @@ class CuriScene:
         self.data.qpos[self.pin_qpos + 3:self.pin_qpos + 7] = left[3:]
         mujoco.mj_forward(self.model, self.data)
 
+    def set_qpos(self, qpos: np.ndarray) -> None:
+        """Show a recorded MuJoCo state (e.g. ``TrackingResult.qpos[t]``): positions only, no physics."""
+        import mujoco
+
+        self.data.qpos[:] = qpos
+        mujoco.mj_kinematics(self.model, self.data)
+
     def joint_positions(self) -> np.ndarray:
         return self.data.qpos[self.qpos_idx].copy()
 
