@@ -123,3 +123,23 @@ def test_pin_on_the_dough_interior_changes_nothing(camera):
     g = graph(goal.particles, cam, pin_ends=ends)
     assert np.abs(g.nodes[:, :2] - clean.nodes[:, :2]).max() < cell_m(cfg) / 4
     assert g.nodes[0, 2] == pytest.approx(clean.nodes[0, 2], abs=0.01)  # the dough's height, not the pin's
+
+
+def test_flying_pixels_do_not_distort_the_graph():
+    """Real depth has outliers at edges (mixed pixels) and glitches far away: they must neither
+    stretch the board-plane grid nor grow spurs on the outline."""
+    cfg = SimConfig.preset("paper")
+    goal = Goal.from_shape(GoalShape(kind="disc", centre=(0.02, 0.0), radii=(0.2, 0.2)), cfg)
+    cam = CAMERAS["head"]
+    frame = render_rgbd(goal.particles, cam)
+    clean = extract_object_graph(frame.rgb, frame.depth, cam)
+    rng = np.random.default_rng(1)
+    dough = clean.mask & np.isfinite(frame.depth)
+    v, u = np.nonzero(dough)
+    pick = rng.choice(len(v), 40, replace=False)
+    noisy = frame.depth.copy()
+    noisy[v[pick[:20]], u[pick[:20]]] = 25.0  # glitches far behind the board
+    noisy[v[pick[20:]], u[pick[20:]]] *= rng.uniform(1.02, 1.15, 20)  # mixed-depth pixels
+    g = extract_object_graph(frame.rgb, noisy, cam)
+    assert g.ok and np.all(np.isfinite(g.features))
+    assert np.abs(g.nodes[:, :2] - clean.nodes[:, :2]).max() < cell_m(cfg) / 2

@@ -126,7 +126,8 @@ def _with_camera(depth, seg: Segmentation, camera: Camera, cfg: GraphConfig):
     d = depth[seg.window]
     visible = seg.dough & ~seg.excluded  # depth of the dough itself, not of a pin lying on it
     pv: PlaneView = plane_view(seg.dough, d, camera, seg.offset, visible, cfg.plane_mpp, cfg.plane_min_mpp,
-                               cfg.plane_cell_per_pixel, cfg.plane_close_px)
+                               cfg.plane_cell_per_pixel, cfg.plane_close_px, max_gap_m=cfg.plane_max_gap_m,
+                               max_extent_m=cfg.plane_max_extent_m)
     region = footprint(pv.mask)
     c = contour.centroid(region)
     if (reason := _outside(region, c)) is not None:

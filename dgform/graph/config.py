@@ -58,5 +58,10 @@ class GraphConfig:
     plane_min_mpp: float = 0.002
     """Camera mode: the grid is never finer than this; finer views are sampled every k-th pixel
     (720p views need no sub-millimetre grid)."""
+    plane_max_gap_m: float = 0.05
+    """Camera mode: longest board-plane join drawn between neighbouring dough pixels (longer ones
+    can only come from depth outliers)."""
+    plane_max_extent_m: float = 0.6
+    """Camera mode: dough points farther than this from the dough's median are depth outliers."""
     plane_close_px: int = 1
     """Camera mode: closing radius on the rectified grid (tilted views stretch pixels apart)."""

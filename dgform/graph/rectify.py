@@ -157,8 +157,9 @@ def _rasterise_segments(a: np.ndarray, b: np.ndarray, shape: tuple[int, int], ma
 
 
 def plane_view(region: np.ndarray, depth: np.ndarray, camera: Camera, offset: np.ndarray,
-               source: np.ndarray | None = None, mpp: float | None = None, min_mpp: float = 0.0, cell_per_pixel: float = 0.5,
-               close_px: int = 1, pad: int = 4, max_gap_m: float = 0.05) -> PlaneView:
+               source: np.ndarray | None = None, mpp: float | None = None, min_mpp: float = 0.0,
+               cell_per_pixel: float = 0.5, close_px: int = 1, pad: int = 4, max_gap_m: float = 0.05,
+               max_extent_m: float = 0.6) -> PlaneView:
     """The dough's footprint on the board plane, on a grid of ``cell_per_pixel`` times the dough's
     pixel footprint (finer than the pixels, so where a pixel centre falls in a cell matters less).
 
@@ -177,6 +178,13 @@ def plane_view(region: np.ndarray, depth: np.ndarray, camera: Camera, offset: np
     # sample every k-th pixel where the grid is much coarser than the pixels (large frames)
     stride = max(1, int(mpp / (cell_per_pixel * footprint_m))) if footprint_m else 1
     P, index = board_points(region, depth, camera, offset, stride, source)
+    # depth outliers (flying pixels at edges, sensor glitches) must not stretch the grid: points
+    # implausibly far from the dough's median move to it (inside the footprint, where they are harmless)
+    centre = np.median(P[::7, :2], axis=0)
+    far = ((P[:, :2] - centre) ** 2).sum(axis=1) > max_extent_m ** 2
+    if far.any():
+        P[far, :2] = centre
+        P[far, 2] = np.nan
     x0 = float(P[:, 0].min()) - pad * mpp
     y0 = float(P[:, 1].min()) - pad * mpp
     gx, gy = (P[:, 0] - x0) / mpp, (P[:, 1] - y0) / mpp
@@ -201,5 +209,7 @@ def plane_view(region: np.ndarray, depth: np.ndarray, camera: Camera, offset: np
 
 def footprint(mask: np.ndarray) -> np.ndarray:
     """The rectified dough region: its largest component with holes filled (pixels the tilted view
-    stretched apart, occluded spots)."""
-    return largest_filled(mask)
+    stretched apart, occluded spots), opened so single stray points leave no spurs."""
+    solid = largest_filled(mask).astype(np.uint8)
+    k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))
+    return largest_filled(cv2.morphologyEx(solid, cv2.MORPH_OPEN, k))  # no spurs of stray points
