@@ -41,7 +41,13 @@ class DoughEnv:
         if not isinstance(n_envs, (int, np.integer)) or n_envs < 1:
             raise InputError("DoughEnv", "n_envs", f"must be an int >= 1, got {n_envs!r}")
         init_taichi(cfg.arch)
+        import taichi as ti
+
         from dgform.sim.mpm import acquire_solver, release_solver
+
+        if cfg.arch == "cuda" and ti.lang.impl.current_cfg().arch != ti.cuda:
+            raise InputError("SimConfig", "arch", "cuda was asked for but Taichi fell back to the CPU "
+                             "(no CUDA driver or GPU found); use --arch cpu")
 
         self.cfg = cfg
         self.n_envs = int(n_envs)
