@@ -145,13 +145,15 @@ def _long_joins(index: np.ndarray, gx: np.ndarray, gy: np.ndarray, min_len: floa
 
 def _rasterise_segments(a: np.ndarray, b: np.ndarray, shape: tuple[int, int], max_len: float) -> np.ndarray:
     """Mark every grid cell that the segments a->b (grid coordinates [m,2], (col, row)) pass over."""
+    mask = np.zeros(shape, np.uint8)
+    if not len(a):
+        return mask
     length = np.linalg.norm(b - a, axis=1)
     n = np.minimum(np.ceil(length / 0.5), 2 * max_len).astype(np.int64) + 1
     seg = np.repeat(np.arange(len(a)), n)
     start = np.cumsum(n) - n
     t = (np.arange(len(seg)) - start[seg]) / np.maximum(n[seg] - 1, 1)
     p = a[seg] + t[:, None] * (b - a)[seg]
-    mask = np.zeros(shape, np.uint8)
     mask[np.rint(p[:, 1]).astype(np.int64), np.rint(p[:, 0]).astype(np.int64)] = 1
     return mask
 

@@ -99,7 +99,7 @@ class RenderConfig:
     """Extra brightness per metre of dough height (taller dough is a little lighter)."""
     splat_chunk: int = 8
     """Frames splatted together: one vectorised pass over a few frames keeps its arrays in cache
-    (64 frames at once run about 2x slower than in chunks of 4-8)."""
+    (a pass over a whole batch of 64 is slower; compare with ``dgform bench graph``)."""
 
 
 class RGBD(NamedTuple):
