@@ -115,6 +115,7 @@ def _touches(region: np.ndarray, window: tuple[slice, slice], shape: tuple[int, 
 
 
 def segment(rgb: np.ndarray, cfg: GraphConfig = GraphConfig(), exclude_mask: np.ndarray | None = None) -> Segmentation:
+    """The dough region of an RGB frame, or the reason there is none (``Segmentation.reason``)."""
     shape = rgb.shape[:2]
     full = (slice(0, shape[0]), slice(0, shape[1]))
     window = _coarse_window(rgb, cfg, exclude_mask) or full
