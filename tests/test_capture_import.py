@@ -13,6 +13,7 @@ from dgform.capture.bench import BenchConfig, pin_trajectory, write_bench_captur
 from dgform.capture.commands import DemosCurate, DemosImport, DemosInspect, DemosList
 from dgform.capture.config import ImportConfig
 from dgform.capture.importer import import_capture
+from dgform.capture.synth import SAMPLES
 from dgform.dataset import demo_paths, list_demos, load_demo
 from dgform.errors import InputError
 
@@ -37,7 +38,7 @@ def test_import_contract_and_dataset(capture, tmp_path):
         assert key in data
     assert data["frames"] == 120 and data["dropped_frames"] == 0
     assert data["rollouts"] == 2  # 5 s rolling, a lift, then rolling again
-    assert abs(data["sync_offset_ms"] - TRUE_OFFSET_S * 1e3) < 1000 / SMALL.camera_hz / 2
+    assert abs(data["sync_offset_ms"] - TRUE_OFFSET_S * 1e3) < 6.0  # a tenth of a camera frame
     mcap, cur = demo_paths(out)
     assert Path(data["path"]) == mcap and mcap.exists() and cur.exists()
     demo = load_demo(out)
@@ -121,6 +122,8 @@ def test_shipped_sample_captures_import_to_the_shipped_datasets(csv, tmp_path):
                        calib if calib.exists() else None)
     shipped = {d.name: d for d in list_demos(REPO / "demos")}[cap.name]
     assert r.frames == shipped.frames and r.rollouts == shipped.rollouts >= 2
+    true_offset_ms = {s.name: s.clock_offset_s for s in SAMPLES}[cap.name] * 1e3
+    assert abs(r.sync_offset_ms - true_offset_ms) < 3.0 and r.sync_residual_ms < 3.0
     assert load_demo(tmp_path / "out" / cap.name).graph.ok.mean() > 0.8
 
 

@@ -89,6 +89,8 @@ class RGBDConfig:
     """Half-size of the board square around the centre where the pin's passage is looked for."""
     pin_margin_m: float = 0.02
     """A pixel is the pin (or a hand) when it is this far above the dough's top face."""
+    pin_top_pixels: int = 40
+    """The sync signal is the centroid of this many highest raised pixels (the pin's top)."""
     min_pin_pixels: int = 20
     """Raised pixels (at graph resolution) needed before a frame counts as seeing the pin."""
     pair_tolerance_s: float = 0.02

@@ -1,8 +1,8 @@
 """One pass over the RGB-D frames: object graph, thumbnail and pin-passage signal per frame.
 
 Frames are downscaled by an integer stride to at most ``RGBDConfig.graph_width`` (the graph needs
-only the dough's outline). Pixels well above the dough (the pin, hands) are excluded from the graph
-and give the camera side of the sync signal: their centroid along the rolling axis.
+only the dough's outline). Pixels well above the dough (the pin, hands) are excluded from the graph;
+the highest of them give the camera side of the sync signal: their centroid along the rolling axis.
 """
 
 from __future__ import annotations
@@ -87,10 +87,10 @@ class FrameProcessor:
         for name in ("obj", "nodes", "ok", "area"):
             setattr(self, name, np.asarray(getattr(self, name)))
 
-    def raised_mask(self, depth: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def raised_mask(self, depth: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Pixels well above the dough's top (pin, hands), those of them over the dough region, and
-        every pixel's board-frame x, y [H,W,2]. The top is the most common height over the region
-        (the dough's upper face outnumbers its sides, the pin and the hands)."""
+        every pixel's board-frame height [H,W] and x, y [H,W,2]. The top is the most common height
+        over the region (the dough's upper face outnumbers its sides, the pin and the hands)."""
         r = self.cfg.rgbd
         with np.errstate(invalid="ignore"):
             z = self._A[..., 2] * depth + self._t[2]
@@ -100,15 +100,23 @@ class FrameProcessor:
             top = (np.argmax(np.bincount((above / HEIGHT_BIN_M).astype(np.int64))) + 0.5) * HEIGHT_BIN_M \
                 if above.size else 0.0
             raised = z > top + r.pin_margin_m
-        return raised, region & raised, xy
+        return raised, region & raised, z, xy
+
+    def _passage(self, pin: np.ndarray, z: np.ndarray, xy: np.ndarray) -> float:
+        """Where the pin is along the rolling axis: the centroid of the highest raised pixels over the
+        dough (the pin's top, or the hands on it). Lower raised pixels (dough pushed up, uneven dough)
+        would shift it toward the motion and bias the clock offset by a good part of a frame."""
+        k = min(int(pin.sum()), self.cfg.rgbd.pin_top_pixels)
+        top = np.argpartition(np.where(pin, z, -np.inf).ravel(), -k)[-k:]
+        return float(xy.reshape(-1, 2)[top].mean(axis=0) @ self.axis)
 
     def _analyse(self, f: RGBDFrame) -> FrameResult:
         """Everything one frame gives; pure, so it can run on a worker thread."""
         from dgform.graph.abstraction import extract_object_graph
 
-        raised, pin, xy = self.raised_mask(f.depth)
+        raised, pin, z, xy = self.raised_mask(f.depth)
         n = int(pin.sum())
-        signal = float(xy[pin].mean(axis=0) @ self.axis) if n else 0.0
+        signal = self._passage(pin, z, xy) if n else 0.0
         graph = extract_object_graph(f.rgb, f.depth, self.camera, self.graph_cfg, exclude_mask=raised)
         thumb = self._thumbnail(f.rgb) if f.index % self.cfg.rgbd.thumbnail_every == 0 else None
         return FrameResult(f.index, f.t, signal, n >= self.cfg.rgbd.min_pin_pixels, graph, thumb)
