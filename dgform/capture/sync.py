@@ -2,10 +2,10 @@
 
 Convention: ``mocap_time = camera_time + offset`` with both times counted from each stream's first
 sample. The automatic estimate matches the pin's passage over the dough seen by both devices: the
-pin's position along its rolling direction from the handles (mocap), and the centroid of the raised
-pixels over the dough (depth camera). The offset minimises the variance of their difference (a
-constant bias is allowed: the camera sees the top of the pin, hands included). The residual is the
-spread of offsets re-estimated in short windows: it shows drift or a poor match.
+pin's position along its rolling direction from the handles (mocap), and the centroid of the highest
+raised pixels over the dough, the pin's top (depth camera). The offset minimises the variance of
+their difference (a constant bias is allowed: the camera sees the top of the pin, hands included).
+The residual is the spread of offsets re-estimated in short windows: it shows drift or a poor match.
 """
 
 from __future__ import annotations
