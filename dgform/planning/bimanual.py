@@ -105,8 +105,8 @@ def plan_bimanual(waypoints, cfg: PlanConfig = PlanConfig(),
     phase = np.linspace(0.0, 1.0, T)
     rel_mean, rel_cov = model.predict(phase)
     R_r = quat_to_matrix(quats[:, 1])
-    nu = np.einsum("tij,tj->ti", R_r, rel_mean)                                   # relative ref, board frame
-    W = np.linalg.inv(np.einsum("tij,tjk,tlk->til", R_r, rel_cov, R_r)) * cfg.coupling_weight
+    nu = (R_r @ rel_mean[:, :, None])[:, :, 0]                                   # relative ref, board frame
+    W = R_r @ np.linalg.inv(rel_cov) @ R_r.transpose(0, 2, 1) * cfg.coupling_weight  # (R S R^T)^-1
     pos_state = _solve(_stage_problem(wp[:, :, :3], via, T, dt, cfg, cfg.via_pos_std_m, W, nu), cfg)
     solve_ms = (time.perf_counter() - start) * 1e3
 
@@ -152,7 +152,7 @@ def _stage_problem(targets: np.ndarray, via: np.ndarray, T: int, dt: float, cfg:
     Q[via] += q_via * np.eye(D)
     b[via] += q_via * targets.reshape(len(via), D)
     if cfg.couple:
-        Wb = np.einsum("tij,tj->ti", W, nu)
+        Wb = (W @ nu[:, :, None])[:, :, 0]
         Q[:, :3, :3] += W
         Q[:, 3:, 3:] += W
         Q[:, :3, 3:] -= W
@@ -182,11 +182,20 @@ def _solve(problem: LqtProblem, cfg: PlanConfig) -> np.ndarray:
         half = np.sqrt(0.5) * np.eye(3)
         M = np.block([[half, half], [half, -half]])                   # orthonormal and symmetric
         MO = np.kron(np.eye(O), M)
-        rotated = LqtProblem(MO @ problem.x0, M @ problem.precision @ M, problem.linear @ M,
+        rotated = LqtProblem(MO @ problem.x0, _sum_difference(problem.precision), problem.linear @ M,
                              MO @ problem.final_precision @ MO, MO @ problem.final_linear,
                              problem.dt, O, problem.control_weight)
         states = solve_riccati(rotated).reshape(T, O, 6) @ M
     return states.reshape(T, O, 2, 3)
+
+
+def _sum_difference(Q: np.ndarray) -> np.ndarray:
+    """M Q M for Q [T, 6, 6] over (left, right) 3-blocks, M = [[I, I], [I, -I]] / sqrt(2), by block
+    sums (a batched 6x6 matmul over 10,000 steps costs far more)."""
+    S = Q.reshape(-1, 2, 3, 2, 3)
+    rows = np.stack([S[:, 0] + S[:, 1], S[:, 0] - S[:, 1]], axis=1)
+    both = np.stack([rows[:, :, :, 0] + rows[:, :, :, 1], rows[:, :, :, 0] - rows[:, :, :, 1]], axis=3)
+    return 0.5 * both.reshape(Q.shape)
 
 
 def _angular_velocity(quats: np.ndarray, dt: float) -> np.ndarray:
