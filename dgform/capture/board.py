@@ -20,6 +20,8 @@ from dgform.geometry import (invert_transform, make_transform, matrix_to_quat, p
                              quat_to_matrix, transform_to_pose)
 
 MIN_EDGE_M = 0.05
+MAX_BOARD_CANDIDATES = 16
+"""Only the most static markers are tried as board corners (C(16, 4) = 1820 rectangles at most)."""
 
 
 @dataclass
@@ -58,12 +60,14 @@ def _static_positions(take: MocapTake, names: list[str]) -> np.ndarray:
 
 
 def _auto_board(take: MocapTake, cfg: BoardConfig) -> tuple[list[str], np.ndarray]:
-    cands = []
+    spread = {}
     for n, s in take.streams.items():
         if s.kind in ROTATING_TYPES or s.valid.mean() < 0.5:
             continue
-        if np.max(np.std(s.position[s.valid], axis=0)) < cfg.static_max_std_m:
-            cands.append(n)
+        sd = float(np.max(np.std(s.position[s.valid], axis=0)))
+        if sd < cfg.static_max_std_m:
+            spread[n] = sd
+    cands = sorted(spread, key=spread.get)[:MAX_BOARD_CANDIDATES]
     if len(cands) < 4:
         raise InputError(take.path, "markers", f"found {len(cands)} static markers; expected the four "
                          "board-corner markers (or name them: --board-markers A B C D)")
