@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from dgform.errors import InputError
-from dgform.geometry import matrix_to_quat, quat_to_matrix
+from dgform.geometry import matrix_to_quat, quat_conj, quat_log, quat_mul, quat_to_matrix
 from dgform.planning.bimanual import BimanualTrajectory
 from dgform.progress import Progress
 from dgform.robot.ik import IKConfig, solve_ik
@@ -166,11 +166,15 @@ def track(trajectory: BimanualTrajectory, scene: CuriScene | None = None,
     violations = int(((q < scene.lower - cfg.limit_tol_rad) | (q > scene.upper + cfg.limit_tol_rad)).any(axis=1).sum())
     handles = np.concatenate([site_pos, matrix_to_quat(site_mat.reshape(T, 2, 3, 3))], axis=2)
     errors = np.linalg.norm(site_pos - poses[:, :, :3], axis=2) * 1e3
+    rot_errors = np.linalg.norm(quat_log(quat_mul(quat_conj(poses[:, :, 3:]), handles[:, :, 3:])), axis=2)
+    margin = np.minimum(q - scene.lower, scene.upper - q).min()
     stats = {
         "steps": T,
         "tracking_rms_mm": float(np.sqrt(np.mean(errors**2))),
         "tracking_max_mm": float(errors.max()),
+        "tracking_rot_max_deg": float(np.degrees(rot_errors.max())),
         "joint_limit_violations": violations,
+        "min_limit_margin_rad": float(margin),
         "realtime_factor": T * dt / wall,
         "ik_failures": ik_failures,
     }
