@@ -6,8 +6,9 @@ The state of ``D`` DoFs is stacked by derivative: [x (D), xdot (D), ...]. The co
 
     sum_t (s_t^T Q_t s_t - 2 b_t^T s_t) + r * sum_t |u_t|^2,    s_0 given,
 
-with Q_t on the whole state (the position part at via-points plus coupling terms) and b_t = sum of
-Q_i mu_i over the Gaussian terms at step t (a product of Gaussians needs no inverse of a singular Q).
+with Q_t on the positions at every step (via-points, coupling terms), one terminal term on the whole
+state, and b_t = sum of Q_i mu_i over the Gaussian terms at step t (a product of Gaussians needs no
+inverse of a singular Q).
 
 ``solve_riccati`` is O(T) in time and memory: it splits the DoFs into the groups the cost couples
 (connected components of the precision pattern) and runs one small Riccati recursion per group, all
@@ -16,7 +17,7 @@ far more than the arithmetic). ``solve_batch`` is the textbook least-squares for
 control sequence, O(T^3): kept for small T as the oracle the recursion is tested against.
 """
 
-
+# No `from __future__ import annotations` here: Taichi reads kernel annotations as objects.
 import math
 from dataclasses import dataclass
 from functools import lru_cache
