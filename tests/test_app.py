@@ -2,26 +2,20 @@
 
 from __future__ import annotations
 
-import socket
 import time
 
 import numpy as np
 import pytest
 
 from dgform.errors import InputError
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+from tests.conftest import free_port
 
 
 @pytest.fixture(scope="module")
 def studio(taichi_cpu):
     from app.main import build
 
-    s = build(port=_free_port())
+    s = build(port=free_port())
     yield s
     s.server.stop()
 
