@@ -107,8 +107,10 @@ class ImitationConfig:
 
     weight: float = 1.0
     """DGform-i's fixed weight."""
-    tau: float = 3.0
-    """Imitation threshold (nats per demonstrated 6-D action)."""
+    tau: float = 6.0
+    """Imitation threshold (nats per demonstrated 6-D action, about 1 per coordinate): demonstrated
+    strokes go both ways from similar states, so the likelihood cannot be made arbitrarily high and
+    a tau below that floor would let alpha grow without bound."""
     alpha_init: float = 1.0
     alpha_lr: float = 0.05
     batch_size: int = 64
