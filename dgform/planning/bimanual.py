@@ -139,32 +139,37 @@ def _rotation_coupling(T: int, cfg: PlanConfig) -> tuple[np.ndarray, np.ndarray]
     return W, np.zeros((T, 3))
 
 
+_HALF = np.sqrt(0.5) * np.eye(3)
+_M = np.block([[_HALF, _HALF], [_HALF, -_HALF]])   # (left, right) <-> (sum, difference); M = M^T = M^-1
+
+
 def _stage_problem(targets: np.ndarray, via: np.ndarray, T: int, dt: float, cfg: PlanConfig,
                    via_std: float, W: np.ndarray, nu: np.ndarray) -> LqtProblem:
-    """Stacked LQT over [left (3), right (3)] for one stage (positions or rotation vectors).
+    """One stage's LQT (positions or rotation vectors), stated in sum/difference coordinates.
 
-    targets [N, 2, 3] at steps ``via``; coupling precision W [T, 3, 3] on x_l - x_r with mean nu [T, 3].
+    In (left, right) coordinates the cost is q |x_h - target_h|^2 at the via-points for each hand
+    plus (x_l - x_r - nu)^T W (x_l - x_r - nu) at every step, i.e. precision blocks
+    [[W, -W], [-W, W]]. With s = M x this is q I at the via-points plus 2 W on the difference block
+    only. targets [N, 2, 3] at steps ``via``; W [T, 3, 3]; nu [T, 3].
     """
     O, D = cfg.order, 6
-    Q = np.zeros((T, D, D))
-    b = np.zeros((T, D))
     q_via = 1.0 / via_std**2
-    Q[via] += q_via * np.eye(D)
-    b[via] += q_via * targets.reshape(len(via), D)
+    Q = np.zeros((T, D, D))
+    Q[via] = q_via * np.eye(D)
+    b = np.zeros((T, D))                                                # (left, right) first
+    b[via] = q_via * targets.reshape(len(via), D)
     if cfg.couple:
+        Q[:, 3:, 3:] += 2.0 * W
         Wb = (W @ nu[:, :, None])[:, :, 0]
-        Q[:, :3, :3] += W
-        Q[:, 3:, 3:] += W
-        Q[:, :3, 3:] -= W
-        Q[:, 3:, :3] -= W
         b[:, :3] += Wb
         b[:, 3:] -= Wb
+    b = b @ _M
     final_Q = np.zeros((O * D, O * D))
     final_Q[D:2 * D, D:2 * D] = np.eye(D) / cfg.stop_vel_std**2       # come to rest at the end
     # Start at rest at the product of the first waypoints with the coupling, weighted as along the
     # trajectory: the coupling acts at each of the T / N steps a via-point stands for.
     steps_per_via = T / len(via)
-    via_b = q_via * targets[0].reshape(D)
+    via_b = q_via * targets[0].reshape(D) @ _M
     start_Q = q_via * np.eye(D) + (Q[0] - q_via * np.eye(D)) * steps_per_via
     start_b = via_b + (b[0] - via_b) * steps_per_via
     x0 = np.zeros(O * D)
@@ -174,28 +179,21 @@ def _stage_problem(targets: np.ndarray, via: np.ndarray, T: int, dt: float, cfg:
 
 
 def _solve(problem: LqtProblem, cfg: PlanConfig) -> np.ndarray:
-    """States [T, O, 2, 3]; the Riccati path works in sum/difference coordinates where the cost splits."""
+    """States [T, O, 2, 3] (left, right) of a sum/difference-coordinate stage problem.
+
+    Riccati: in these coordinates, where the cost splits into small groups. Batch oracle: on the
+    stacked (left, right) problem, so the oracle also checks the change of coordinates.
+    """
     T, O = problem.steps, problem.order
     if cfg.solver == "batch":
-        states = solve_batch(problem)
-    else:
-        half = np.sqrt(0.5) * np.eye(3)
-        M = np.block([[half, half], [half, -half]])                   # orthonormal and symmetric
-        MO = np.kron(np.eye(O), M)
-        rotated = LqtProblem(MO @ problem.x0, _sum_difference(problem.precision), problem.linear @ M,
+        MO = np.kron(np.eye(O), _M)
+        stacked = LqtProblem(MO @ problem.x0, _M @ problem.precision @ _M, problem.linear @ _M,
                              MO @ problem.final_precision @ MO, MO @ problem.final_linear,
                              problem.dt, O, problem.control_weight)
-        states = solve_riccati(rotated).reshape(T, O, 6) @ M
+        states = solve_batch(stacked)
+    else:
+        states = solve_riccati(problem).reshape(T, O, 6) @ _M
     return states.reshape(T, O, 2, 3)
-
-
-def _sum_difference(Q: np.ndarray) -> np.ndarray:
-    """M Q M for Q [T, 6, 6] over (left, right) 3-blocks, M = [[I, I], [I, -I]] / sqrt(2), by block
-    sums (a batched 6x6 matmul over 10,000 steps costs far more)."""
-    S = Q.reshape(-1, 2, 3, 2, 3)
-    rows = np.stack([S[:, 0] + S[:, 1], S[:, 0] - S[:, 1]], axis=1)
-    both = np.stack([rows[:, :, :, 0] + rows[:, :, :, 1], rows[:, :, :, 0] - rows[:, :, :, 1]], axis=3)
-    return 0.5 * both.reshape(Q.shape)
 
 
 def _angular_velocity(quats: np.ndarray, dt: float) -> np.ndarray:
