@@ -88,3 +88,13 @@ def test_geom_poses_for_drawing(scene):
     np.testing.assert_allclose(np.linalg.norm(g.quats, axis=1), 1.0, atol=1e-9)
     pin = g.names.index("pin_geom")
     np.testing.assert_allclose(g.positions[pin], scene.handle_poses()[:, :3].mean(axis=0), atol=1e-9)
+
+
+def test_ik_with_the_torso_reaches_further(scene):
+    from dgform.robot.ik import IKConfig
+
+    target = handles((0.0, 0.7, 0.1), 0.0)                 # 0.4 m beyond the board's far edge
+    arms_only = solve_ik(scene, target, cfg=IKConfig(restarts=0))
+    with_torso = solve_ik(scene, target, cfg=IKConfig(use_torso=True, max_iterations=600))
+    assert with_torso.ok and not arms_only.ok
+    assert pose_error(scene.forward_kinematics(with_torso.q), target)[0] < 1e-3

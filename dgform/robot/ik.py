@@ -23,6 +23,7 @@ class IKConfig:
     tol_pos_m: float = 1e-4
     tol_rot_rad: float = 1e-3
     limit_margin_rad: float = 1e-3
+    restarts: int = 3              # random joint seeds (fixed rng) tried after the first seed fails
 
 
 @dataclass
@@ -35,15 +36,35 @@ class IKResult:
 
 def solve_ik(scene: CuriScene, targets: np.ndarray, *, q_init: np.ndarray | None = None,
              cfg: IKConfig = IKConfig()) -> IKResult:
-    """Robot joints that put the two grasp frames at ``targets`` [2, 7] (left, right)."""
+    """Robot joints that put the two grasp frames at ``targets`` [2, 7] (left, right).
+
+    Starts from ``q_init`` (default: the home posture); on failure retries from ``cfg.restarts``
+    random arm postures and returns the best attempt, flagged ``ok=False`` if none converged.
+    """
+    q_start = np.array(scene.cfg.home() if q_init is None else q_init, dtype=float)
+    best = _dls(scene, targets, q_start, cfg)
+    rng = np.random.default_rng(0)
+    for _ in range(cfg.restarts):
+        if best.ok:
+            break
+        seed = q_start.copy()
+        seed[5:] = rng.uniform(scene.lower[5:], scene.upper[5:])
+        attempt = _dls(scene, targets, seed, cfg)
+        if attempt.ok or attempt.error.sum() < best.error.sum():
+            best = attempt
+    return best
+
+
+def _dls(scene: CuriScene, targets: np.ndarray, q: np.ndarray, cfg: IKConfig) -> IKResult:
+    """One damped least squares run from ``q``."""
     import pinocchio as pin
 
     model, data = scene.pin_model, scene.pin_data
     targets = np.asarray(targets, dtype=float)
     goal = [pin.SE3(pin.Quaternion(*t[3:7]).normalized().matrix(), t[:3]) for t in targets]
-    q = np.array(scene.cfg.home() if q_init is None else q_init, dtype=float)
-    first = 0 if cfg.use_torso else 5                                 # scene order: torso, head, arms
-    active = np.r_[np.arange(first, 3) if cfg.use_torso else [], np.arange(5, 19)].astype(int)
+    q = q.copy()
+    arms = np.arange(5, 19)                                           # scene order: torso, head, arms
+    active = np.r_[np.arange(3), arms] if cfg.use_torso else arms
     lo = scene.lower[active] + cfg.limit_margin_rad
     hi = scene.upper[active] - cfg.limit_margin_rad
     q[active] = np.clip(q[active], lo, hi)
@@ -60,7 +81,7 @@ def solve_ik(scene: CuriScene, targets: np.ndarray, *, q_init: np.ndarray | None
             errs.append(err)
             jacs.append(pin.getFrameJacobian(model, data, frame, pin.LOCAL_WORLD_ALIGNED)[:, cols])
         e = np.concatenate(errs)
-        error = np.stack([np.linalg.norm(e.reshape(2, 2, 3), axis=2)]).reshape(2, 2)
+        error = np.linalg.norm(e.reshape(2, 2, 3), axis=2)
         if (error[:, 0] < cfg.tol_pos_m).all() and (error[:, 1] < cfg.tol_rot_rad).all():
             return IKResult(q, True, error, it)
         if it == cfg.max_iterations:
