@@ -21,7 +21,6 @@ fall back to ``ti.svd``. Envs whose particles become non-finite or leave the gri
 fault flag and stop advancing; they never write outside their own grid.
 """
 
-
 import dataclasses
 import math
 
@@ -40,6 +39,12 @@ PIN_FIELDS = 9  # per env: centre (3), yaw, per-substep d_centre (3), d_yaw, d_r
 
 @ti.data_oriented
 class MPMSolver:
+    """Fields of B envs (env axis first) and the kernels that advance them.
+
+    Kernels compile per instance, for its field shapes and constants, so envs take solvers from
+    ``acquire_solver`` (a pool) instead of building their own.
+    """
+
     def __init__(self, cfg: SimConfig, n_envs: int):
         self.cfg = cfg
         self.B, self.N, self.n = n_envs, cfg.n_particles, cfg.n_grid
@@ -66,10 +71,7 @@ class MPMSolver:
         self.p_vol = ti.field(ti.f32, shape=B)
         self.fault = ti.field(ti.i32, shape=B)
         self.pin = ti.Vector.field(PIN_FIELDS, ti.f32, shape=B)
-        self.box_lo = ti.Vector.field(3, ti.i32, shape=B)
-        self.box_hi = ti.Vector.field(3, ti.i32, shape=B)
 
-    # ---------------------------------------------------------------- host-side state access
     def advance(self, n_substeps: int) -> None:
         """Advance all envs by n substeps using the pin motion in ``self.pin``."""
         if self.serial:
