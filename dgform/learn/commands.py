@@ -30,6 +30,8 @@ class Train(Command):
     out: Path = Path("runs/dgform")
     resume: bool = False
     """Continue the run in --out from its checkpoint."""
+    occlusion: bool = False
+    """Observe the graph with the pin in view (held where it hides the outline), as a real camera."""
     threads: int = 1
     arch: Literal["cpu", "cuda"] = "cpu"
 
@@ -39,8 +41,8 @@ class Train(Command):
 
         cfg = TrainConfig(algo=self.algo, preset=self.preset, iterations=self.iterations, envs=self.envs,
                           seed=self.seed, horizon=self.horizon, goal_radius_m=self.goal_radius,
-                          demos=str(self.demos), threads=self.threads, arch=self.arch)
-        r = train(cfg, self.out, stderr_progress(), resume=self.resume)
+                          demos=str(self.demos), occlusion=self.occlusion, threads=self.threads, arch=self.arch)
+        r = train(cfg, stderr_progress(), out=self.out, resume=self.resume)
         data = {"algo": r.algo, "iterations": r.iterations, "env_steps": r.env_steps, "wall_s": r.wall_s,
                 "final_reward": r.final_reward, "final_binary_iou": r.final_binary_iou, "alpha": r.alpha,
                 "checkpoint": r.checkpoint}

@@ -142,6 +142,8 @@ class TrainConfig:
     """Random initial shapes from the train seed set (test seeds are disjoint)."""
     camera_jitter: bool = True
     """Random top-down camera pose per scene (the paper's camera-position generalisation)."""
+    occlusion: bool = False
+    """Graph observations see the pin too (see ``World``); by default the dough alone is abstracted."""
     demos: str | None = None
     """Folder with demonstration MCAPs; needed by the imitation variants."""
     threads: int = 1

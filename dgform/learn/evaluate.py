@@ -41,7 +41,7 @@ def evaluate_policy(policy: Policy, scenes: int = 4, rollouts: int = 2, seed: in
     sim = sim_config(cfg, random_scenes=True)
     goal = goal_for(cfg, sim) if goal_radius_m is None else Goal.from_shape(
         GoalShape("disc", radii=(goal_radius_m, goal_radius_m)), sim)
-    world = World(DoughEnv(sim, scenes), goal, cfg.policy.obs)
+    world = World(DoughEnv(sim, scenes), goal, cfg.policy.obs, occlusion=cfg.occlusion)
     world.reset(scene_seeds("test", scenes, start=seed * scenes),
                 cameras_for(scenes, True, np.random.default_rng([seed, 0xE7A1])))
     horizon = cfg.sim_horizon(sim.horizon)
@@ -107,7 +107,8 @@ def run_inference(policy: Policy, env: DoughEnv, goal: Goal, rollouts: int, prog
         raise InputError("run_inference", "rollouts", f"must be >= 1, got {rollouts}")
     progress = progress or silent()
     torch.set_num_threads(policy.cfg.threads)
-    world = World(env, goal, policy.cfg.policy.obs, cameras=None if camera is None else [camera])
+    world = World(env, goal, policy.cfg.policy.obs, cameras=None if camera is None else [camera],
+                  occlusion=policy.cfg.occlusion)
     horizon = policy.cfg.sim_horizon(env.cfg.horizon)
     result = InferenceResult(policy.algo, world.goal_obj[0].numpy().copy())
     total = 0.0

@@ -105,8 +105,13 @@ def _metrics_upto(path: Path, iteration: int) -> list[dict]:
     return rows
 
 
-def train(cfg: TrainConfig, out: str | Path | None = None, progress: Progress | None = None,
-          on_metrics: Callable[[dict], None] | None = None, resume: bool = False) -> TrainResult:
+def train(cfg: TrainConfig, progress: Progress | None = None, on_metrics: Callable[[dict], None] | None = None,
+          out: str | Path | None = None, resume: bool = False) -> TrainResult:
+    """Run (or, with ``resume``, continue) training; ``on_metrics`` gets each iteration's metrics row.
+
+    Without ``out`` nothing is written (the app may keep runs in memory). ``progress`` may cancel
+    between steps: the run folder then holds the last completed iteration, ready to resume.
+    """
     progress = progress or silent()
     out = Path(out) if out is not None else None
     torch.set_num_threads(cfg.threads)
@@ -116,7 +121,7 @@ def train(cfg: TrainConfig, out: str | Path | None = None, progress: Progress | 
     # ---- task, agent, optimiser
     sim = sim_config(cfg)
     goal = goal_for(cfg, sim)
-    world = World(DoughEnv(sim, cfg.envs, seed=0), goal, cfg.policy.obs)
+    world = World(DoughEnv(sim, cfg.envs, seed=0), goal, cfg.policy.obs, occlusion=cfg.occlusion)
     horizon = cfg.sim_horizon(sim.horizon)
     agent = build_agent(cfg)
     opt = torch.optim.Adam(agent.parameters(), lr=cfg.ppo.learning_rate, eps=1e-5)
