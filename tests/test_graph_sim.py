@@ -21,8 +21,8 @@ CAMERAS = {
 }
 
 
-def graph(particles, camera, pin_ends=None):
-    frame = render_rgbd(particles, camera, pin_ends=pin_ends)
+def graph(particles, camera, pin_ends=None, pin_radius=0.03):
+    frame = render_rgbd(particles, camera, pin_ends=pin_ends, pin_radius=pin_radius)
     g = extract_object_graph(frame.rgb, frame.depth, camera)
     assert g.ok, g.reason
     return g
@@ -72,8 +72,11 @@ def test_rolled_dough_graph_agrees_across_cameras(taichi_cpu):
         err = np.abs(g.nodes[:, :2] - ref.nodes[:, :2]).max()
         assert err < cell_m(cfg), (name, err)
     # the pin, lifted clear of the dough, is in the image but does not change the graph
-    ends = env.handle_poses()[0, :, :3] + np.array([0.0, 0.3, 0.1])
-    assert np.abs(graph(dough, topdown_camera(), pin_ends=ends).nodes - ref.nodes).max() < 1e-9
+    ends = env.handle_poses()[0, :, :3]
+    assert np.abs(graph(dough, topdown_camera(), pin_ends=ends + [0.0, 0.3, 0.1]).nodes - ref.nodes).max() < 1e-9
+    # the pin where it is, lying across the dough (longer than it): the hidden dough is still dough
+    on = graph(dough, topdown_camera(), pin_ends=ends, pin_radius=env.pin_radius)
+    assert np.abs(on.nodes[:, :2] - ref.nodes[:, :2]).max() < cell_m(cfg)
 
 
 def test_topdown_scale_matches_the_documented_meters_per_pixel():
@@ -108,7 +111,7 @@ def test_depth_holes_in_camera_mode_never_reach_the_features():
     assert np.abs(g.features[:, 3] - clean.features[:, 3]).max() < 0.02
     blind = extract_object_graph(frame.rgb, np.full_like(frame.depth, np.nan), cam)
     assert blind.ok and np.all(np.isfinite(blind.features))
-    np.testing.assert_allclose(blind.nodes[:, 2], 0.0)  # no depth at all: the board plane
+    np.testing.assert_allclose(blind.nodes[:, 2], 0.0, atol=1e-6)  # no depth at all: the board plane
 
 
 @pytest.mark.parametrize("camera", ["topdown", "head"])

@@ -6,8 +6,10 @@ outermost crossings with the outline (``contour``), then heights and raw depths 
 
 Node order (DESIGN.md): node 0 the centre, nodes 1..8 the crossings counter-clockwise from board +x
 (0, 45, ..., 315 deg). Features per node: x, y (board frame, m), height above the board (m), and
-the raw sensor depth at the node's pixel (m). Depth holes (0, NaN, inf) are filled from the median
-of the valid dough depths around the node; with none valid the height comes from the board plane.
+the raw sensor depth (m). Boundary nodes read height and depth ``cfg.edge_inset_m`` inside the
+outline (at the outline itself depth jumps between dough and board). Depth holes (0, NaN, inf) are
+filled from the median of the valid dough depths around; with none valid the height comes from the
+board plane.
 
 Two ways to read an image:
 - with a ``Camera`` (sim renders, real ZED frames): dough pixels are deprojected with their depth and
@@ -31,7 +33,7 @@ import numpy as np
 from dgform.camera import Camera
 from dgform.graph import contour
 from dgform.graph.config import GraphConfig
-from dgform.graph.rectify import PlaneView, footprint, plane_view, valid_depth, window_median
+from dgform.graph.rectify import PlaneView, fill_nearby, footprint, plane_view, valid_depth, window_median
 from dgform.graph.segment import Segmentation, segment
 
 __all__ = ["GraphConfig", "ObjectGraph", "extract_object_graph", "extract_object_graphs", "EDGES_OO",
@@ -84,6 +86,12 @@ def _outside(region: np.ndarray, c: tuple[float, float]) -> str | None:
     return None
 
 
+def _inset(c, t: np.ndarray, dirs: np.ndarray, inset: float) -> np.ndarray:
+    """Where nodes read height and depth: the centre, and each crossing moved ``inset`` grid units
+    back towards it (never past it)."""
+    return np.vstack([c, np.asarray(c) + np.maximum(t - inset, 0.0)[:, None] * dirs])
+
+
 def _raw_depth(depth: np.ndarray, region: np.ndarray, pixels: np.ndarray, half: int,
                fallback: np.ndarray) -> np.ndarray:
     """Sensor depth at each node pixel: median of valid dough depths in a window, else ``fallback``."""
@@ -105,6 +113,7 @@ def _orthographic(rgb, depth, seg: Segmentation, cfg: GraphConfig):
         return reason
     t = contour.refine_by_colour(rgb[seg.window], c, dirs, t, cfg.colour_band_px, cfg.line_step_px, cfg.min_contrast)
     local = np.vstack([c, np.asarray(c) + t[:, None] * dirs])
+    inside = _inset(c, t, dirs, cfg.edge_inset_m / mpp)
     pixels = local + off
     H, W = seg.shape
     xy = np.stack([(pixels[:, 0] - (W - 1) / 2) * mpp, ((H - 1) / 2 - pixels[:, 1]) * mpp], axis=-1)
@@ -116,7 +125,7 @@ def _orthographic(rgb, depth, seg: Segmentation, cfg: GraphConfig):
         board_depth = float(np.median(d[board]))
     else:
         board_depth = CameraConfig().height_m
-    raw = _raw_depth(d, mask & ~seg.excluded, local, cfg.depth_window_px, np.full(9, board_depth))
+    raw = _raw_depth(d, mask & ~seg.excluded, inside, cfg.depth_window_px, np.full(9, board_depth))
     height = board_depth - raw
     area = float(mask.sum()) * mpp * mpp
     return xy, height, raw, pixels, area
@@ -139,10 +148,14 @@ def _with_camera(depth, seg: Segmentation, camera: Camera, cfg: GraphConfig):
         return reason
     grid = np.vstack([c, np.asarray(c) + t[:, None] * dirs])
     xy = pv.to_board(grid)
-    heights = window_median(pv.height, region & np.isfinite(pv.height), grid[:, ::-1], cfg.depth_window_px)
+    inside = _inset(c, t, dirs, cfg.edge_inset_m / pv.mpp)
+    # cells no point landed on (a pin hides the dough behind it from a tilted view) take nearby heights
+    h_grid, h_ok = fill_nearby(pv.height, region & np.isfinite(pv.height), region)
+    heights = window_median(h_grid, h_ok, inside[:, ::-1], cfg.depth_window_px)
     height = np.where(np.isfinite(heights), heights, 0.0)
-    pixels, z_model = camera.project(np.column_stack([xy, height]))
-    raw = _raw_depth(d, visible, pixels - seg.offset, cfg.depth_window_px, z_model)
+    pixels, _ = camera.project(np.column_stack([xy, height]))
+    inside_px, z_model = camera.project(np.column_stack([pv.to_board(inside), height]))
+    raw = _raw_depth(d, visible, inside_px - seg.offset, cfg.depth_window_px, z_model)
     area = float(region.sum()) * pv.mpp * pv.mpp
     return xy, height, raw, pixels, area
 

@@ -29,8 +29,9 @@ class GraphConfig:
     close_px: int = 1
     """Radius of the closing that joins the dough across thin gaps."""
     bridge_px: int = 3
-    """Excluded pixels (pin, hands) within this distance of the dough join it, so a pin lying on the
-    dough does not cut it in two."""
+    """Excluded pixels (pin, hands) within this distance of the dough join it; so do excluded runs
+    with dough at both ends along a row or column, so a pin lying across the dough does not cut
+    it in two."""
     min_area_px: int = 30
     coarse_pixels: int = 40_000
     """Frames larger than this are first segmented on a copy downscaled to about this many pixels,
@@ -46,6 +47,9 @@ class GraphConfig:
     """Smallest inside/outside RGB difference for which sub-pixel unmixing is trusted."""
     depth_window_px: int = 2
     """Half-size of the window whose valid-depth median fills holes at a node."""
+    edge_inset_m: float = 0.01
+    """Boundary nodes read height and depth this far inside the outline along their half-line: at
+    the outline itself depth jumps between dough and board, a few mm inside it is the dough's."""
     meters_per_pixel: float | None = None
     """Top-down orthographic scale used without a camera; None = the sim top-down camera's."""
     board_depth_m: float | None = None

@@ -24,18 +24,15 @@ def valid_depth(depth: np.ndarray) -> np.ndarray:
     return np.isfinite(depth) & (depth > 0)
 
 
-def fill_depth(depth: np.ndarray, region: np.ndarray, source: np.ndarray | None = None,
-               radii=(2, 8, 32)) -> tuple[np.ndarray, np.ndarray]:
-    """Depth inside ``region`` with holes filled from the mean of valid ``source`` depths nearby
-    (``source`` defaults to the region; pass the region without the pin so its pixels take the
-    depth of the dough around them).
+def fill_nearby(values: np.ndarray, valid: np.ndarray, region: np.ndarray,
+                radii=(2, 8, 32)) -> tuple[np.ndarray, np.ndarray]:
+    """``values`` inside ``region`` with invalid entries filled from the mean of valid ones nearby.
 
-    Returns (filled depth, bool mask of pixels that now hold a valid value). Growing windows fill
-    large holes; pixels with no valid source depth anywhere near stay invalid.
+    Returns (filled values, bool mask of entries that now hold a valid value). Growing windows
+    fill large holes; entries with no valid value anywhere near stay invalid.
     """
-    good = valid_depth(depth) & (region if source is None else source)
-    out = np.where(good, depth, 0.0).astype(np.float32)
-    have = good.copy()
+    out = np.where(valid, values, 0.0).astype(np.float32)
+    have = valid.copy()
     for r in radii:
         todo = region & ~have
         if not todo.any():
@@ -47,6 +44,13 @@ def fill_depth(depth: np.ndarray, region: np.ndarray, source: np.ndarray | None 
         out[new] = s[new] / c[new]
         have |= new
     return out, have
+
+
+def fill_depth(depth: np.ndarray, region: np.ndarray, source: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Depth inside ``region`` with holes filled from valid ``source`` depths nearby (``source``
+    defaults to the region; pass the region without the pin so its pixels take the depth of the
+    dough around them)."""
+    return fill_nearby(depth, valid_depth(depth) & (region if source is None else source), region)
 
 
 def window_median(values: np.ndarray, valid: np.ndarray, rc: np.ndarray, half: int) -> np.ndarray:

@@ -98,13 +98,34 @@ def _coarse_window(rgb: np.ndarray, cfg: GraphConfig, exclude_mask: np.ndarray |
     if exclude_mask is not None:
         ex = cv2.resize(np.asarray(exclude_mask, np.uint8), (W // scale, H // scale), interpolation=cv2.INTER_NEAREST)
         pin |= ex > 0
-    region = largest_filled(dough | (pin & (cv2.dilate(dough.astype(np.uint8), _disc(1)) > 0)))
+    region = largest_filled(_bridged(dough, pin, max(cfg.bridge_px // scale, 1)))
     if not region.any():
         return None
     rows, cols = np.flatnonzero(region.any(axis=1)), np.flatnonzero(region.any(axis=0))
     m = cfg.coarse_margin_px
     return (slice(max(rows[0] * scale - m, 0), min((rows[-1] + 1) * scale + m, H)),
             slice(max(cols[0] * scale - m, 0), min((cols[-1] + 1) * scale + m, W)))
+
+
+def _between(dough: np.ndarray, excluded: np.ndarray) -> np.ndarray:
+    """Excluded pixels whose run along the row has dough at both ends: a pin or hand lying across
+    the dough, which hides dough, not board."""
+    H, W = dough.shape
+    cols = np.broadcast_to(np.arange(W), (H, W))
+    # index of the nearest non-excluded pixel at or before / at or after each pixel (-1 / W: none)
+    left = np.maximum.accumulate(np.where(~excluded, cols, -1), axis=1)
+    right = np.minimum.accumulate(np.where(~excluded, cols, W)[:, ::-1], axis=1)[:, ::-1]
+    padded = np.pad(dough, ((0, 0), (1, 1)))  # index -1 -> column 0, W -> column W + 1: no dough
+    rows = np.arange(H)[:, None]
+    return padded[rows, left + 1] & padded[rows, right + 1]
+
+
+def _bridged(dough: np.ndarray, excluded: np.ndarray, bridge_px: int) -> np.ndarray:
+    """Dough plus the excluded pixels that hide dough: those next to it and those lying across it."""
+    hidden = _between(dough, excluded) | _between(dough.T, excluded.T).T
+    if bridge_px > 0:
+        hidden |= cv2.dilate(dough.astype(np.uint8), _disc(bridge_px)) > 0
+    return dough | (excluded & hidden)
 
 
 def _touches(region: np.ndarray, window: tuple[slice, slice], shape: tuple[int, int]) -> tuple[bool, bool]:
@@ -135,9 +156,7 @@ def _segment_window(rgb, cfg, exclude_mask, window, shape) -> Segmentation:
         m = cv2.morphologyEx(m, cv2.MORPH_OPEN, _disc(cfg.open_px))
     if cfg.close_px > 0:
         m = cv2.morphologyEx(m, cv2.MORPH_CLOSE, _disc(cfg.close_px))
-    if cfg.bridge_px > 0:
-        m |= (excluded & (cv2.dilate(m, _disc(cfg.bridge_px)) > 0)).astype(np.uint8)
-    region = largest_filled(m > 0)  # holes (enclosed pin pixels, specks) count as dough
+    region = largest_filled(_bridged(m > 0, excluded, cfg.bridge_px))  # holes count as dough
 
     def result(reason: str | None) -> Segmentation:
         return Segmentation(region, excluded, reason, window, shape)
