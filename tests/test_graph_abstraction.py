@@ -233,3 +233,16 @@ def test_input_shapes_are_checked():
         extract_object_graph(np.zeros((10, 10, 3), np.uint8), np.zeros((10, 11)), None)
     with pytest.raises(ValueError):
         extract_object_graph(np.zeros((10, 10), np.uint8), np.zeros((10, 10)), None)
+
+
+def test_pin_lying_across_the_dough_and_beyond():
+    """A pin longer than the dough hides a band of it: the band is dough (the graph is not cut in
+    two); only the nodes under the pin lose their sub-pixel accuracy."""
+    inside, centre = ellipse(63.3, 64.8, 34, 22, 0.0)
+    rgb, cov = render(inside, 128, 128)
+    rgb[62:68, 16:112] = PIN.astype(np.uint8)  # across the whole dough, out over the board both sides
+    g = extract_object_graph(rgb, depth_for(128, 128, cov), None)
+    assert g.ok, g.reason
+    err = np.linalg.norm(g.pixels - truth(inside, centre), axis=1)
+    assert err[[0, 2, 3, 4, 6, 7, 8]].max() < 0.5, err
+    assert err[[1, 5]].max() < 2.5, err  # the outline there is under the pin

@@ -110,18 +110,26 @@ def _coarse_window(rgb: np.ndarray, cfg: GraphConfig, exclude_mask: np.ndarray |
 def _between(dough: np.ndarray, excluded: np.ndarray) -> np.ndarray:
     """Excluded pixels whose run along the row has dough at both ends: a pin or hand lying across
     the dough, which hides dough, not board."""
-    H, W = dough.shape
-    cols = np.broadcast_to(np.arange(W), (H, W))
+    out = np.zeros(dough.shape, bool)
+    rows = np.flatnonzero(excluded.any(axis=1))
+    if not rows.size:
+        return out
+    d, x = dough[rows], excluded[rows]
+    n, W = d.shape
+    cols = np.broadcast_to(np.arange(W), (n, W))
     # index of the nearest non-excluded pixel at or before / at or after each pixel (-1 / W: none)
-    left = np.maximum.accumulate(np.where(~excluded, cols, -1), axis=1)
-    right = np.minimum.accumulate(np.where(~excluded, cols, W)[:, ::-1], axis=1)[:, ::-1]
-    padded = np.pad(dough, ((0, 0), (1, 1)))  # index -1 -> column 0, W -> column W + 1: no dough
-    rows = np.arange(H)[:, None]
-    return padded[rows, left + 1] & padded[rows, right + 1]
+    left = np.maximum.accumulate(np.where(~x, cols, -1), axis=1)
+    right = np.minimum.accumulate(np.where(~x, cols, W)[:, ::-1], axis=1)[:, ::-1]
+    padded = np.pad(d, ((0, 0), (1, 1)))  # index -1 -> column 0, W -> column W + 1: no dough
+    r = np.arange(n)[:, None]
+    out[rows] = x & padded[r, left + 1] & padded[r, right + 1]
+    return out
 
 
 def _bridged(dough: np.ndarray, excluded: np.ndarray, bridge_px: int) -> np.ndarray:
     """Dough plus the excluded pixels that hide dough: those next to it and those lying across it."""
+    if not excluded.any():
+        return dough
     hidden = _between(dough, excluded) | _between(dough.T, excluded.T).T
     if bridge_px > 0:
         hidden |= cv2.dilate(dough.astype(np.uint8), _disc(bridge_px)) > 0
