@@ -9,12 +9,14 @@ import viser
 
 from app.studio import Studio
 
-DEMOS = Path(__file__).resolve().parents[1] / "demos"
+ROOT = Path(__file__).resolve().parents[1]
+DEMOS = ROOT / "demos"
+RUNS = ROOT / "runs"
 
 
 def build(host: str = "127.0.0.1", port: int = 8080, arch: str = "cpu", demos: str | Path = DEMOS) -> Studio:
     server = viser.ViserServer(host=host, port=port, label="DGform Studio")
-    return Studio(server, arch=arch, demos_root=Path(demos))
+    return Studio(server, arch=arch, demos_root=Path(demos), runs_root=RUNS)
 
 
 def serve(host: str = "127.0.0.1", port: int = 8080, arch: str = "cpu", demos: str | Path = DEMOS) -> None:

@@ -8,12 +8,20 @@ from dataclasses import dataclass, field
 import numpy as np
 
 
+PRESETS = ("quick", "paper")
+
+
 @dataclass
 class Episode:
     """What the last simulated episode did: handle poses per step and the final metrics."""
 
     handles: np.ndarray  # [T, 2, 7] board frame
     metrics: dict[str, float]
+    rollout_steps: int  # steps per rollout; the last rollout is what the robot executes
+
+    @property
+    def last_rollout(self) -> np.ndarray:
+        return self.handles[-self.rollout_steps:]
 
 
 @dataclass

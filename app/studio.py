@@ -9,17 +9,25 @@ import viser
 
 from app.jobs import JobRunner
 from app.scene import BoardLayer, DoughLayer, GoalLayer, GraphLayer, PinLayer
-from app.state import StudioState
+from app.state import PRESETS, StudioState
+
+
+def checkpoints(demos_root: Path, runs_root: Path) -> list[Path]:
+    """Shipped checkpoints first (demos/checkpoints), then the user's training runs, newest first."""
+    shipped = sorted((demos_root / "checkpoints").glob("*.pt"))
+    runs = sorted(runs_root.glob("*/checkpoint.pt"), key=lambda p: p.stat().st_mtime, reverse=True)
+    return shipped + runs
 
 
 class Studio:
     def __init__(self, server: viser.ViserServer, arch: str = "cpu", preset: str = "quick",
-                 demos_root: Path = Path("demos")):
+                 demos_root: Path = Path("demos"), runs_root: Path = Path("runs")):
         from dgform.graph.abstraction import EDGES_OO
         from dgform.sim.goals import GoalShape
 
         self.server = server
         self.state = StudioState(preset=preset, arch=arch)
+        self.envs: dict[str, object] = {}
         server.gui.configure_theme(control_width="large", dark_mode=False)
         server.scene.set_up_direction("+z")
         server.initial_camera.position = (0.85, -0.55, 0.65)
@@ -36,6 +44,7 @@ class Studio:
 
         from app.panels.demos import DemosPanel
         from app.panels.goal import GoalPanel
+        from app.panels.learn import LearnPanel
         from app.panels.robot import RobotPanel
         from app.panels.sim import SimPanel
         from app.panels.teleop import TeleopPanel
@@ -45,21 +54,27 @@ class Studio:
         self.teleop_panel = TeleopPanel(self)
         self.demos_panel = DemosPanel(self, demos_root)
         self.robot_panel = RobotPanel(self)
+        self.learn_panel = LearnPanel(self, checkpoints(demos_root, runs_root), runs_root)
         self.refresh()
 
     # -- state changes shared by panels -------------------------------------------------------
     def make_env(self) -> None:
-        """(Re)build the one-env simulator for the chosen preset and seed."""
+        """Switch to the chosen preset's one-env simulator and reset it to the chosen seed.
+
+        Taichi allocates fields only on the main thread, so both presets' envs are built at start-up
+        (on the main thread) and jobs only reset and step them.
+        """
         from dgform.sim.config import SimConfig
         from dgform.sim.env import DoughEnv
 
         state = self.state
         with state.lock:
-            cfg = SimConfig.preset(state.preset).replace(arch=state.arch)
-            if state.env is not None and state.env.cfg == cfg:
-                state.env.reset(seeds=[state.seed])
-            else:
-                state.env = DoughEnv(cfg, n_envs=1, seed=state.seed)
+            if not self.envs:
+                for name in PRESETS:
+                    self.envs[name] = DoughEnv(SimConfig.preset(name).replace(arch=state.arch), n_envs=1,
+                                               seed=state.seed)
+            state.env = self.envs[state.preset]
+            state.env.reset(seeds=[state.seed])
             if state.goal_shape is not None:
                 self._rebuild_goal()
             state.episode = None

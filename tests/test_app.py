@@ -138,3 +138,49 @@ def test_demos_panel_plays_and_curates_a_copy(studio, tmp_path):
     assert (cur.status, cur.trim, cur.notes) == ("accepted", (2, frames - 2), ["good rollout"])
     panel.curate(trim=(5, 10 ** 6))  # out of range: refused, nothing written
     assert load_curation(tmp_path / f"{name}.mcap").trim == (2, frames - 2)
+
+
+def test_inference_timeline_and_robot_execute_the_shipped_checkpoint(studio):
+    panel = studio.learn_panel
+    assert panel.checkpoint.value.endswith(".pt"), "the app ships a checkpoint to infer with"
+    panel.rollouts.value = 2
+    assert studio.jobs.start("Inference", panel._infer_job)
+    studio.jobs.wait(600)
+    assert studio.jobs.last_error is None, studio.jobs.last_error
+    result = panel.inference
+    K, H = len(result.rollouts), len(result.rollouts[0].waypoints)
+    assert K == 2 and studio.state.episode.handles.shape == (K * H, 2, 7)
+    panel.step.value = K * H - 1
+    panel.show_step(K * H - 1)
+    assert f"rollout {K}/{K}, step {H}/{H}" in panel.infer_info.content
+    studio.robot_panel.points.value = 1000
+    assert studio.jobs.start("Plan + execute", studio.robot_panel._plan_job)
+    studio.jobs.wait(300)
+    assert studio.jobs.last_error is None, studio.jobs.last_error
+    assert studio.robot_panel.tracking.stats["steps"] == 1000
+
+
+def test_training_from_the_app_draws_curves(studio):
+    panel = studio.learn_panel
+    panel.algo.value = "ppo-he"
+    panel.iterations.value = 2
+    panel.envs.value = 2
+    assert studio.jobs.start("Train", panel._train_job)
+    studio.jobs.wait(600)
+    assert studio.jobs.last_error is None, studio.jobs.last_error
+    assert [r["iteration"] for r in panel.history] == [0, 1]
+    assert len(panel.curves.data[0]) == 2
+    assert panel.checkpoint.value.endswith("checkpoint.pt")
+
+
+def test_switching_preset_in_a_job_keeps_working(studio):
+    panel = studio.sim_panel
+    panel.preset.value = "paper"
+    assert studio.jobs.start("Reset", panel._reset_job)
+    studio.jobs.wait(120)
+    assert studio.jobs.last_error is None, studio.jobs.last_error
+    assert studio.state.env.particles().shape[1] == 10_000
+    panel.preset.value = "quick"
+    assert studio.jobs.start("Reset", panel._reset_job)
+    studio.jobs.wait(120)
+    assert studio.state.env.particles().shape[1] < 10_000

@@ -12,7 +12,6 @@ from app.robot_layer import RobotLayer
 if TYPE_CHECKING:
     from app.studio import Studio
 
-WAYPOINTS = 50  # the policy's short horizon H
 REPLAY_HZ = 50  # frames per second of robot replay on the slider
 
 
@@ -28,19 +27,13 @@ class RobotPanel:
         with gui.add_folder("Robot (CURI)", order=50, expand_by_default=False):
             self.show = gui.add_checkbox("Show CURI", initial_value=True)
             self.points = gui.add_slider("Trajectory points", min=1000, max=10000, step=1000, initial_value=10000)
-            self.plan_button = gui.add_button("Plan + execute last episode", color="violet")
+            self.plan_button = gui.add_button("Plan + execute last rollout", color="violet")
             self.time = gui.add_slider("Time (s)", min=0.0, max=1.0, step=1.0 / REPLAY_HZ, initial_value=0.0,
                                        disabled=True)
-            self.info = gui.add_markdown("Run a scripted episode (or teleoperate), then plan it for CURI.")
+            self.info = gui.add_markdown("Run a scripted episode or inference, then plan its last rollout for CURI.")
         self.show.on_update(lambda _: setattr(self.layer, "visible", self.show.value))
         self.plan_button.on_click(lambda _: studio.jobs.start("Plan + execute", self._plan_job))
         self.time.on_update(lambda _: self.seek(float(self.time.value)))
-
-    @staticmethod
-    def waypoints_from(handles: np.ndarray) -> np.ndarray:
-        """Resample a recorded handle path [T, 2, 7] to the policy's 50 waypoints."""
-        idx = np.linspace(0, len(handles) - 1, WAYPOINTS).round().astype(int)
-        return np.asarray(handles)[idx]
 
     def _plan_job(self, progress) -> str:
         from dgform.planning.bimanual import PlanConfig, plan_bimanual
@@ -49,9 +42,9 @@ class RobotPanel:
         with self.studio.state.lock:
             episode = self.studio.state.episode
         if episode is None:
-            return "no episode yet: run the scripted rolling first"
+            return "no episode yet: run the scripted rolling or inference first"
         progress.update(0, 2, "planning (Bi-RP + LQT)")
-        plan = plan_bimanual(self.waypoints_from(episode.handles), PlanConfig(points=int(self.points.value)))
+        plan = plan_bimanual(episode.last_rollout, PlanConfig(points=int(self.points.value)))
         progress.update(1, 2, "tracking on CURI (1 kHz Cartesian impedance control)")
         self.tracking = track(plan, scene=self.curi, progress=progress)
         duration = float(plan.times[-1])

@@ -6,7 +6,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from app.state import Episode
+from app.state import PRESETS, Episode
 
 if TYPE_CHECKING:
     from app.studio import Studio
@@ -17,7 +17,7 @@ class SimPanel:
         self.studio = studio
         gui = studio.server.gui
         with gui.add_folder("Simulator", order=10):
-            self.preset = gui.add_dropdown("Preset", ("quick", "paper"), initial_value=studio.state.preset)
+            self.preset = gui.add_dropdown("Preset", PRESETS, initial_value=studio.state.preset)
             self.seed = gui.add_number("Scene seed", initial_value=studio.state.seed, min=0, step=1)
             self.steps = gui.add_slider("Steps", min=10, max=200, step=10, initial_value=50)
             self.reset_button = gui.add_button("Reset dough", icon=None)
@@ -59,6 +59,6 @@ class SimPanel:
                                                             "area_m2")}
         metrics["reward"] = float(np.asarray(start["loss"])[0] - np.asarray(end["loss"])[0])
         with state.lock:
-            state.episode = Episode(np.stack(handles), metrics)
+            state.episode = Episode(np.stack(handles), metrics, rollout_steps=steps)
         self.metrics.content = "\n".join(f"- **{k}**: {v:.4g}" for k, v in metrics.items())
         return f"rolled {steps} steps; binary IoU {metrics['binary_iou']:.3f}, reward {metrics['reward']:.1f}"

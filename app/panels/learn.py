@@ -1,0 +1,179 @@
+"""Learning panel: train DGform or a baseline with live curves, and run the deployment loop.
+
+Inference is the paper's loop in simulation: observe (render -> graph) -> the policy's H waypoints
+(for DGform from its own model-based rollout) -> execute -> reset the pin -> next rollout. The
+timeline then shows, step by step, the graph the model predicted next to the one the simulator gave.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+from viser import uplot
+
+from app.scene import GraphLayer, PinLayer
+from app.state import Episode
+
+if TYPE_CHECKING:
+    from app.studio import Studio
+
+
+
+class MetricsTail:
+    """Reads the rows a training run appends to its metrics.jsonl, a complete line at a time."""
+
+    def __init__(self, path: Path):
+        self.path = path
+        self.offset = 0
+
+    def new_rows(self) -> list[dict]:
+        if not self.path.exists():
+            return []
+        with open(self.path, "rb") as f:
+            f.seek(self.offset)
+            data = f.read()
+        complete = data[: data.rfind(b"\n") + 1]
+        self.offset += len(complete)
+        return [json.loads(line) for line in complete.decode("utf-8").splitlines() if line.strip()]
+
+
+class LearnPanel:
+    def __init__(self, studio: "Studio", checkpoints: list[Path], runs_root: Path):
+        from dgform.graph.abstraction import EDGES_OO
+        from dgform.learn.policies import POLICIES
+
+        self.studio = studio
+        self.runs_root = runs_root
+        self.inference = None
+        self.history: list[dict] = []
+        gui, scene = studio.server.gui, studio.server.scene
+        edges = np.asarray(EDGES_OO)
+        self.observed_layer = GraphLayer(scene, edges, name="/world/infer/observed", colour=(220, 40, 40))
+        self.predicted_layer = GraphLayer(scene, edges, name="/world/infer/predicted", colour=(30, 170, 80),
+                                          lift=0.008)
+        self.waypoint_pin = PinLayer(scene, studio.state.env.pin_radius * 0.4, name="/world/infer/waypoint")
+        self.waypoint_pin.visible = False
+        with gui.add_folder("Train", order=60, expand_by_default=False):
+            self.algo = gui.add_dropdown("Algorithm", tuple(sorted(POLICIES)), initial_value="dgform-il")
+            self.iterations = gui.add_number("Iterations", initial_value=10, min=1, max=10_000, step=1)
+            self.envs = gui.add_number("Envs", initial_value=2, min=1, max=16, step=1)
+            self.train_button = gui.add_button("Train", color="blue")
+            self.curves = gui.add_uplot(self._curve_data(), self._series(), title="Training", aspect=1.6)
+            self.train_info = gui.add_markdown("")
+        with gui.add_folder("Inference", order=70, expand_by_default=False):
+            names = tuple(str(p) for p in checkpoints) or ("(none)",)
+            self.checkpoint = gui.add_dropdown("Checkpoint", names)
+            self.rollouts = gui.add_slider("Rollouts K", min=1, max=10, step=1, initial_value=3)
+            self.infer_button = gui.add_button("Run inference", color="green")
+            self.step = gui.add_slider("Timeline step", min=0, max=1, step=1, initial_value=0, disabled=True)
+            self.infer_info = gui.add_markdown("Red: simulated graph. Green: the model's prediction.")
+        self.train_button.on_click(lambda _: studio.jobs.start("Train", self._train_job))
+        self.infer_button.on_click(lambda _: studio.jobs.start("Inference", self._infer_job))
+        self.step.on_update(lambda _: self.show_step(int(self.step.value)))
+
+    # -- training -----------------------------------------------------------------------------
+    @staticmethod
+    def _series() -> tuple:
+        return (uplot.Series(label="iteration"),
+                uplot.Series(label="reward", stroke="#1f77b4", width=2),
+                uplot.Series(label="binary IoU x100", stroke="#2ca02c", width=2))
+
+    def _curve_data(self) -> tuple[np.ndarray, ...]:
+        rows = self.history or [{"iteration": 0, "reward": 0.0, "binary_iou": 0.0}]
+        it = np.array([r["iteration"] for r in rows], float)
+        return (it, np.array([r["reward"] for r in rows], float), 100 * np.array([r["binary_iou"] for r in rows], float))
+
+    def _on_metrics(self, row: dict) -> None:
+        self.history.append(row)
+        self.curves.data = self._curve_data()
+        alpha = "" if row.get("alpha") is None else f", alpha {row['alpha']:.3g}"
+        self.train_info.content = (f"iteration {row['iteration'] + 1}: reward {row['reward']:.3g}, "
+                                   f"binary IoU {row['binary_iou']:.3f}{alpha}")
+
+    def _train_job(self, progress) -> str:
+        """Train in a child process (``dgform train``): Taichi allocates fields only on a process's
+        main thread, and a separate process keeps the server responsive. Curves follow metrics.jsonl."""
+        from dgform.errors import Cancelled
+
+        state = self.studio.state
+        algo, iterations = self.algo.value, int(self.iterations.value)
+        out = self.runs_root / f"{algo}-{time.strftime('%Y%m%d-%H%M%S')}"
+        cmd = [sys.executable, "-m", "dgform.cli", "train", "--algo", algo, "--preset", state.preset,
+               "--iterations", str(iterations), "--envs", str(int(self.envs.value)),
+               "--goal-radius", str(float(state.goal_shape.radii[0])), "--demos", str(self.studio.demos_panel.root),
+               "--arch", state.arch, "--out", str(out), "--json"]
+        self.history = []
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        metrics = MetricsTail(out / "metrics.jsonl")
+        try:
+            while proc.poll() is None:
+                for row in metrics.new_rows():
+                    self._on_metrics(row)
+                progress.update(len(self.history), iterations, f"iteration {len(self.history)}/{iterations}")
+                time.sleep(0.3)
+        except Cancelled:
+            proc.terminate()
+            proc.wait(30)
+            raise
+        stdout, stderr = proc.communicate()
+        for row in metrics.new_rows():
+            self._on_metrics(row)
+        if proc.returncode != 0:
+            lines = stderr.strip().splitlines() or [f"exit code {proc.returncode}"]
+            raise RuntimeError(f"dgform train failed: {lines[-1]}")
+        checkpoint = json.loads(stdout)["checkpoint"]
+        options = tuple(o for o in self.checkpoint.options if o != "(none)")
+        self.checkpoint.options = (checkpoint, *options)
+        self.checkpoint.value = checkpoint
+        return f"trained {len(self.history)} iterations; checkpoint {checkpoint}"
+
+    # -- inference ------------------------------------------------------------------------------
+    def _infer_job(self, progress) -> str:
+        from dgform.errors import InputError
+        from dgform.learn.checkpoint import load_policy
+        from dgform.learn.evaluate import run_inference
+
+        if self.checkpoint.value == "(none)":
+            raise InputError("inference", "checkpoint", "no checkpoint: train one first")
+        policy = load_policy(self.checkpoint.value)
+        state = self.studio.state
+        with state.lock:
+            state.env.reset_pin()
+            result = run_inference(policy, state.env, state.goal, int(self.rollouts.value), progress)
+            particles, handles = state.env.particles()[0], state.env.handle_poses()[0]
+            waypoints = result.waypoints  # [K, H, 2, 7]
+            state.episode = Episode(waypoints.reshape(-1, 2, 7), result.rollouts[-1].metrics,
+                                    rollout_steps=waypoints.shape[1])
+        self.inference = result
+        self.studio.show_frame(particles, handles)
+        self.step.max = max(waypoints.shape[0] * waypoints.shape[1] - 1, 1)
+        self.step.disabled = False
+        self.step.value = 0
+        self.waypoint_pin.visible = True
+        self.show_step(0)
+        m = result.rollouts[-1].metrics
+        err = result.prediction_error_m
+        return (f"{len(result.rollouts)} rollouts: reward {m['reward']:.3g}, binary IoU {m['binary_iou']:.3f}"
+                + ("" if err is None else f", prediction error {1000 * err:.1f} mm"))
+
+    def show_step(self, i: int) -> None:
+        """Timeline: the simulated and predicted graphs after step i, and the commanded handles."""
+        result = self.inference
+        if result is None:
+            return
+        H = len(result.rollouts[0].waypoints)
+        k, t = divmod(i, H)
+        if k >= len(result.rollouts):
+            return
+        r = result.rollouts[k]
+        self.observed_layer.update(r.observed_obj[t, :, :3] if r.observed_ok[t] else None)
+        self.predicted_layer.update(None if r.predicted_obj is None else r.predicted_obj[t, :, :3])
+        self.waypoint_pin.update(r.waypoints[t])
+        self.infer_info.content = (f"rollout {k + 1}/{len(result.rollouts)}, step {t + 1}/{H}; "
+                                   f"binary IoU after the rollout {r.metrics['binary_iou']:.3f}")
