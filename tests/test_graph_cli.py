@@ -10,7 +10,7 @@ import pytest
 
 from dgform import cli
 from dgform.errors import InputError
-from dgform.graph.commands import BenchGraph, Graph
+from dgform.graph.commands import Graph
 from dgform.sim.render import render_rgbd, topdown_camera
 
 KEYS = {"ok", "reason", "nodes", "pixels", "edges", "area_m2", "centre_px"}
