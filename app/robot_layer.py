@@ -30,12 +30,9 @@ class RobotLayer:
 
     def update(self, qpos: np.ndarray | None = None) -> None:
         """Pose every geom for the MuJoCo state ``qpos`` (None: the scene's current state)."""
-        import mujoco
-
         curi = self._curi
         if qpos is not None:
-            curi.data.qpos[:] = qpos
-            mujoco.mj_kinematics(curi.model, curi.data)
+            curi.set_qpos(qpos)
         poses = curi.geom_poses()
         for h, i in zip(self._handles, self._keep):
             h.position = poses.positions[i]

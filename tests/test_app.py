@@ -184,3 +184,19 @@ def test_switching_preset_in_a_job_keeps_working(studio):
     assert studio.jobs.start("Reset", panel._reset_job)
     studio.jobs.wait(120)
     assert studio.state.env.particles().shape[1] < 10_000
+
+
+def test_dragging_the_held_pin_moves_both_hands_by_ik_or_refuses(studio):
+    panel = studio.robot_panel
+    panel.curi.reset()
+    start = panel.curi.handle_poses().copy()
+    centre = np.concatenate([start[:, :3].mean(axis=0) + (0.0, 0.04, 0.02), start[0, 3:]])
+    assert panel.move_pin(centre)
+    now = panel.curi.handle_poses()
+    assert np.abs(now[:, :3] - (start[:, :3] + (0.0, 0.04, 0.02))).max() < 1e-3  # both hands moved together
+    before = panel.curi.joint_positions()
+    far = centre.copy()
+    far[:3] = (0.0, 2.0, 0.1)  # two metres away: out of reach
+    assert not panel.move_pin(far)
+    assert np.allclose(panel.curi.joint_positions(), before)  # CURI stays as it was
+    assert "cannot reach" in panel.info.content

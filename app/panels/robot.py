@@ -30,10 +30,13 @@ class RobotPanel:
             self.plan_button = gui.add_button("Plan + execute last rollout", color="violet")
             self.time = gui.add_slider("Time (s)", min=0.0, max=1.0, step=1.0 / REPLAY_HZ, initial_value=0.0,
                                        disabled=True)
+            self.drag = gui.add_checkbox("Drag CURI's hands (IK on the pin)", initial_value=False)
             self.info = gui.add_markdown("Run a scripted episode or inference, then plan its last rollout for CURI.")
         self.show.on_update(lambda _: setattr(self.layer, "visible", self.show.value))
         self.plan_button.on_click(lambda _: studio.jobs.start("Plan + execute", self._plan_job))
         self.time.on_update(lambda _: self.seek(float(self.time.value)))
+        self.drag.on_update(lambda _: self._toggle_drag())
+        self._gizmos: list = []
 
     def _plan_job(self, progress) -> str:
         from dgform.planning.bimanual import PlanConfig, plan_bimanual
@@ -56,6 +59,38 @@ class RobotPanel:
                              f"{s['tracking_rms_mm']:.2f} mm, max {s['tracking_max_mm']:.2f} mm; joint-limit "
                              f"violations {s['joint_limit_violations']}; IK failures {s['ik_failures']}")
         return f"CURI tracked the plan: RMS {s['tracking_rms_mm']:.2f} mm"
+
+    def _toggle_drag(self) -> None:
+        """A gizmo on the pin between CURI's hands: the hands follow it rigidly, by IK."""
+        for g in self._gizmos:
+            g.remove()
+        self._gizmos = []
+        if not self.drag.value:
+            return
+        grip = self.curi.handle_poses()
+        gizmo = self.studio.server.scene.add_transform_controls(
+            "/robot_target", scale=0.15, position=grip[:, :3].mean(axis=0), wxyz=grip[0, 3:])
+        gizmo.on_update(lambda event: self.move_pin(np.concatenate([event.target.position, event.target.wxyz])))
+        self._gizmos.append(gizmo)
+
+    def move_pin(self, pose: np.ndarray) -> bool:
+        """Move both hands so the pin's centre frame goes to ``pose`` [7]; False (and CURI unchanged) if
+        IK cannot reach it."""
+        from dgform.geometry import pose_to_transform, transform_to_pose
+        from dgform.robot.ik import solve_ik
+
+        hands = self.curi.handle_poses()
+        centre = np.concatenate([hands[:, :3].mean(axis=0), hands[0, 3:]])
+        delta = pose_to_transform(pose) @ np.linalg.inv(pose_to_transform(centre))
+        targets = transform_to_pose(delta @ pose_to_transform(hands))
+        result = solve_ik(self.curi, targets, q_init=self.curi.joint_positions())
+        if result.ok:
+            self.curi.reset(result.q)
+            self.layer.update()
+        pos_mm = 1000 * result.error[:, 0].max()
+        self.info.content = (f"IK {'reached' if result.ok else 'cannot reach'} the pin target "
+                             f"(position error {pos_mm:.2f} mm, {result.iterations} iterations)")
+        return result.ok
 
     def seek(self, t: float) -> None:
         if self.tracking is None:
