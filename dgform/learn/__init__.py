@@ -1,0 +1,12 @@
+"""DGform policy learning (paper Sections III-B to III-D and the Table 2 experiments).
+
+Reading order: ``config`` (every number) -> ``policies`` (one config per algorithm, registry,
+factory) -> ``gcn`` and ``agents`` (the heterogeneous GCN model and the baselines' networks) ->
+``losses`` (pure functions) -> ``world`` and ``rollout`` (observations, rewards, model-based or
+step-by-step horizons) -> ``imitation`` (demonstration batches) -> ``train`` (the algorithm, top to
+bottom) -> ``checkpoint`` and ``evaluate`` (Table 2, the deployment loop).
+
+The app's entry points: ``train.train(cfg, progress, on_metrics)``, ``checkpoint.load_policy(path)``,
+``evaluate.run_inference(policy, env, goal, rollouts, progress)``, ``evaluate.evaluate_policy``.
+Submodules import torch; this package module does not, so ``dgform --help`` stays fast.
+"""

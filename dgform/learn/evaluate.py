@@ -105,6 +105,10 @@ def run_inference(policy: Policy, env: DoughEnv, goal: Goal, rollouts: int, prog
         raise InputError("run_inference", "env", f"needs a single-env DoughEnv, got {env.n_envs} envs")
     if rollouts < 1:
         raise InputError("run_inference", "rollouts", f"must be >= 1, got {rollouts}")
+    trained_particles = sim_config(policy.cfg).n_particles
+    if policy.cfg.policy.obs == "particles" and env.cfg.n_particles != trained_particles:
+        raise InputError("run_inference", "env", f"{policy.algo} reads every particle: it needs a "
+                         f"{trained_particles}-particle sim ({policy.cfg.preset} preset), got {env.cfg.n_particles}")
     progress = progress or silent()
     torch.set_num_threads(policy.cfg.threads)
     world = World(env, goal, policy.cfg.policy.obs, cameras=None if camera is None else [camera],

@@ -90,6 +90,7 @@ def _open_run(out: Path | None, cfg: TrainConfig, resume: bool) -> dict | None:
         blob = read_checkpoint(ckpt)
         if blob["config"]["algo"] != cfg.algo:
             raise InputError(ckpt, "algo", f"run was trained with {blob['config']['algo']!r}, not {cfg.algo!r}")
+        atomic.write_json(out / CONFIG, cfg.to_dict())  # e.g. more iterations than first asked for
         return blob
     out.mkdir(parents=True, exist_ok=True)
     atomic.write_json(out / CONFIG, cfg.to_dict())
@@ -212,9 +213,9 @@ def train(cfg: TrainConfig, progress: Progress | None = None, on_metrics: Callab
                **{f"loss_{k}": float(np.mean(v)) for k, v in sums.items() if k != "kl"},
                "approx_kl": float(np.mean(sums["kl"]))}
         history.append(row)
-        if out is not None:
-            save_checkpoint(out / CHECKPOINT, cfg, agent, opt, state)
+        if out is not None:  # a metrics row past the checkpoint is dropped when resuming
             atomic.append_jsonl(out / METRICS, row)
+            save_checkpoint(out / CHECKPOINT, cfg, agent, opt, state)
         if on_metrics is not None:
             on_metrics(row)
         progress.update(it + 1, cfg.iterations, f"iteration {it + 1}: reward {row['reward']:.3g}")
