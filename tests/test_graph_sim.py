@@ -146,3 +146,18 @@ def test_flying_pixels_do_not_distort_the_graph():
     g = extract_object_graph(frame.rgb, noisy, cam)
     assert g.ok and np.all(np.isfinite(g.features))
     assert np.abs(g.nodes[:, :2] - clean.nodes[:, :2]).max() < cell_m(cfg) / 2
+
+
+@pytest.mark.parametrize("camera", ["topdown", "head"])
+def test_auto_colour_mode_finds_the_same_dough(camera):
+    """Auto mode learns the background from the frame (a table border, then the board inside it)."""
+    from dgform.graph.abstraction import GraphConfig
+
+    cfg = SimConfig.preset("paper")
+    goal = Goal.from_shape(GoalShape(kind="ellipse", centre=(0.02, 0.01), radii=(0.22, 0.16), yaw=-0.4), cfg)
+    cam = topdown_camera() if camera == "topdown" else CAMERAS["head"]
+    frame = render_rgbd(goal.particles, cam)
+    hsv = extract_object_graph(frame.rgb, frame.depth, cam)
+    auto = extract_object_graph(frame.rgb, frame.depth, cam, GraphConfig(mode="auto"))
+    assert hsv.ok and auto.ok, auto.reason
+    assert np.abs(auto.nodes - hsv.nodes).max() < 1e-3

@@ -24,6 +24,10 @@ class GraphConfig:
     touching the border must not become 'background')."""
     auto_min_distance: float = 30.0
     """Lab distance from every background colour above which a pixel is dough."""
+    auto_max_fraction: float = 0.3
+    """A candidate region larger than this share of the frame is the board (inside a table
+    border): its colour joins the background colours, up to ``auto_rounds`` times."""
+    auto_rounds: int = 3
     open_px: int = 1
     """Radius of the morphological opening that removes speckle."""
     close_px: int = 1

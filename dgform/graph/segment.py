@@ -60,17 +60,35 @@ def background_colours(lab: np.ndarray, cfg: GraphConfig) -> np.ndarray:
     return centres[support >= cfg.auto_min_support]
 
 
-def dough_candidates(rgb: np.ndarray, cfg: GraphConfig) -> tuple[np.ndarray, np.ndarray]:
-    """Raw per-pixel dough and pin masks from colour alone."""
+def learn_background(rgb: np.ndarray, cfg: GraphConfig) -> np.ndarray:
+    """Auto mode: Lab background colours [k,3] from the image border, then, while the candidate
+    "dough" still fills much of the frame (the board seen inside a table border), its colour too."""
+    lab = cv2.cvtColor(rgb, cv2.COLOR_RGB2LAB).astype(np.float32)
+    bg = background_colours(lab, cfg)
+    for _ in range(cfg.auto_rounds):
+        region = largest_filled(_far_from(lab, bg, cfg))
+        if region.mean() <= cfg.auto_max_fraction:
+            break
+        bg = np.vstack([bg, np.median(lab[region & _far_from(lab, bg, cfg)], axis=0)])
+    return bg
+
+
+def _far_from(lab: np.ndarray, bg: np.ndarray, cfg: GraphConfig) -> np.ndarray:
+    d2 = ((lab[:, :, None, :] - bg[None, None]) ** 2).sum(-1).min(-1)
+    return d2 > cfg.auto_min_distance ** 2
+
+
+def dough_candidates(rgb: np.ndarray, cfg: GraphConfig, background: np.ndarray | None = None
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """Raw per-pixel dough and pin masks from colour alone (auto mode: ``background`` colours from
+    ``learn_background`` of the whole frame)."""
     hsv = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)
     pin = _hsv_box(hsv, cfg.pin_hsv_lo, cfg.pin_hsv_hi)
     if cfg.mode == "hsv":
         dough = _hsv_box(hsv, cfg.dough_hsv_lo, cfg.dough_hsv_hi)
     elif cfg.mode == "auto":
         lab = cv2.cvtColor(rgb, cv2.COLOR_RGB2LAB).astype(np.float32)
-        bg = background_colours(lab, cfg)
-        d2 = ((lab[:, :, None, :] - bg[None, None]) ** 2).sum(-1).min(-1)
-        dough = d2 > cfg.auto_min_distance ** 2
+        dough = _far_from(lab, learn_background(rgb, cfg) if background is None else background, cfg)
     else:
         raise ValueError(f"GraphConfig.mode must be 'hsv' or 'auto', got {cfg.mode!r}")
     return dough & ~pin, pin
@@ -87,14 +105,22 @@ def largest_filled(mask: np.ndarray) -> np.ndarray:
     return out > 0
 
 
-def _coarse_window(rgb: np.ndarray, cfg: GraphConfig, exclude_mask: np.ndarray | None) -> tuple[slice, slice] | None:
-    """Box around the dough found on a downscaled copy (large frames only), or None for the whole image."""
+def _downscale(rgb: np.ndarray, cfg: GraphConfig) -> tuple[np.ndarray, int]:
+    """A copy of about ``cfg.coarse_pixels`` pixels and its integer scale (1: the frame itself)."""
     H, W = rgb.shape[:2]
     scale = int(np.ceil(np.sqrt(H * W / cfg.coarse_pixels)))
     if scale < 2:
+        return rgb, 1
+    return cv2.resize(rgb, (W // scale, H // scale), interpolation=cv2.INTER_AREA), scale
+
+
+def _coarse_window(small: np.ndarray, scale: int, shape: tuple[int, int], cfg: GraphConfig,
+                   exclude_mask: np.ndarray | None, background: np.ndarray | None) -> tuple[slice, slice] | None:
+    """Box around the dough found on the downscaled copy (large frames only), or None for the whole image."""
+    H, W = shape
+    if scale < 2:
         return None
-    small = cv2.resize(rgb, (W // scale, H // scale), interpolation=cv2.INTER_AREA)
-    dough, pin = dough_candidates(small, cfg)
+    dough, pin = dough_candidates(small, cfg, background)
     if exclude_mask is not None:
         ex = cv2.resize(np.asarray(exclude_mask, np.uint8), (W // scale, H // scale), interpolation=cv2.INTER_NEAREST)
         pin |= ex > 0
@@ -147,15 +173,18 @@ def segment(rgb: np.ndarray, cfg: GraphConfig = GraphConfig(), exclude_mask: np.
     """The dough region of an RGB frame, or the reason there is none (``Segmentation.reason``)."""
     shape = rgb.shape[:2]
     full = (slice(0, shape[0]), slice(0, shape[1]))
-    window = _coarse_window(rgb, cfg, exclude_mask) or full
-    seg = _segment_window(rgb, cfg, exclude_mask, window, shape)
+    small, scale = _downscale(rgb, cfg)
+    # auto mode learns the background from the whole frame, never from a box around the dough
+    background = learn_background(small, cfg) if cfg.mode == "auto" else None
+    window = _coarse_window(small, scale, shape, cfg, exclude_mask, background) or full
+    seg = _segment_window(rgb, cfg, exclude_mask, window, shape, background)
     if window != full and _touches(seg.dough, window, shape)[1]:
-        seg = _segment_window(rgb, cfg, exclude_mask, full, shape)  # the coarse box cut the dough
+        seg = _segment_window(rgb, cfg, exclude_mask, full, shape, background)  # the box cut the dough
     return seg
 
 
-def _segment_window(rgb, cfg, exclude_mask, window, shape) -> Segmentation:
-    dough, excluded = dough_candidates(np.ascontiguousarray(rgb[window]), cfg)
+def _segment_window(rgb, cfg, exclude_mask, window, shape, background) -> Segmentation:
+    dough, excluded = dough_candidates(np.ascontiguousarray(rgb[window]), cfg, background)
     if exclude_mask is not None:
         excluded = excluded | np.asarray(exclude_mask, bool)[window]
         dough &= ~excluded
