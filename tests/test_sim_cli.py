@@ -36,17 +36,22 @@ def test_sim_json_prints_one_object_with_the_contract_keys(sim_cli, capsys, taic
         data["substeps_per_s"] * data["envs"] * data["particles"], rel=1e-6)
 
 
-def test_sim_bad_input_is_one_line_and_exit_2(sim_cli, capsys):
-    assert sim_cli(["sim", "--envs", "0", "--json"]) == 2
+@pytest.mark.parametrize("argv, flag", [
+    (["sim", "--envs", "0", "--json"], "--envs"),
+    (["bench", "sim", "--batch-sizes", "0", "--json"], "--batch-sizes"),
+])
+def test_bad_input_is_one_line_and_exit_2(sim_cli, capsys, argv, flag):
+    assert sim_cli(argv) == 2
     err = capsys.readouterr()
-    assert err.out == "" and len(err.err.strip().splitlines()) == 1 and "--envs" in err.err
+    assert err.out == "" and len(err.err.strip().splitlines()) == 1 and flag in err.err
 
 
 @pytest.mark.slow
-def test_bench_sim_reports_b1_b8_and_their_ratio(sim_cli, capsys, taichi_cpu):
-    rc = sim_cli(["bench", "sim", "--presets", "quick", "--seconds", "0.3", "--json"])
+def test_bench_sim_reports_rates_and_the_batching_ratio(sim_cli, capsys, taichi_cpu):
+    # B = 4 reuses the quick solvers the other sim tests compiled; the default is B = 1 and 8.
+    rc = sim_cli(["bench", "sim", "--presets", "quick", "--batch-sizes", "1", "4", "--seconds", "0.3", "--json"])
     data = json.loads(capsys.readouterr().out)
     assert rc == 0
-    assert data["quick_b1"] > 0 and data["quick_b8"] > 0
-    assert data["quick_b8_over_b1"] == pytest.approx(data["quick_b8"] / data["quick_b1"])
+    assert data["quick_b1"] > 0 and data["quick_b4"] > 0 and data["quick_b4_per_cpu_s"] > 0
+    assert data["quick_b4_over_b1"] == pytest.approx(data["quick_b4"] / data["quick_b1"])
     assert len(data["load_before"]) == 3 and data["cpus"] >= 1

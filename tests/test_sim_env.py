@@ -15,6 +15,7 @@ from dgform.sim.env import DoughEnv
 from dgform.sim.goals import Goal, GoalShape
 from dgform.sim.metrics import evaluate
 from dgform.sim.runs import run_scripted
+from dgform.sim.scene import SceneSampler
 
 POS_TOL = 1e-4
 QUICK = SimConfig.preset("quick")
@@ -43,8 +44,11 @@ def test_shapes_and_frames(env4):
     assert env4.pin_radius == pytest.approx(0.03) and env4.pin_half_length == pytest.approx(0.15)
 
 
-def test_rest_on_the_board_does_not_drift_for_1000_substeps(taichi_cpu):
-    env = DoughEnv(QUICK.replace(scene=SceneConfig()), n_envs=4, seed=3)
+def test_rest_on_the_board_does_not_drift_for_1000_substeps(env4):
+    env = env4  # the paper's box, placed with set_state (the pins restart over it)
+    sampler = SceneSampler(SceneConfig())
+    env.set_state(np.stack([sampler.particles(s, QUICK.n_particles)[1] for s in range(4)]))
+    substeps0, resets0 = env.substeps_done, env.nan_resets
     x0 = env.particles()
     env.step_lowlevel(np.zeros((4, 3)))
     x_settled = env.particles()
@@ -52,7 +56,7 @@ def test_rest_on_the_board_does_not_drift_for_1000_substeps(taichi_cpu):
     for _ in range(n_steps - 1):
         env.step_lowlevel(np.zeros((4, 3)))
     x1 = env.particles()
-    assert env.substeps_done >= 1000 and env.nan_resets == 0
+    assert env.substeps_done - substeps0 >= 1000 and env.nan_resets == resets0
     assert x1.shape == x0.shape  # particle count conserved
     # Elastic settling under gravity is a few mm; the centroid stays put and nothing flows.
     assert np.abs(x1 - x0).max() < 0.01
@@ -92,6 +96,7 @@ def test_state_equal_to_the_goal_scores_perfectly(env4):
 def test_batched_envs_match_single_env_runs(env4, env1):
     seeds = [11, 12, 13, 14]
     actions = _actions(4, 4, seed=5)
+    resets0 = env4.nan_resets, env1.nan_resets
     env4.reset(seeds=seeds)
     for a in actions:
         env4.step_lowlevel(a)
@@ -102,7 +107,7 @@ def test_batched_envs_match_single_env_runs(env4, env1):
             env1.step_lowlevel(a[i:i + 1])
         assert np.abs(env1.particles()[0] - batched[i]).max() < POS_TOL
         assert np.allclose(env1.handle_poses()[0], env4.handle_poses()[i])
-    assert env4.nan_resets == 0 and env1.nan_resets == 0
+    assert (env4.nan_resets, env1.nan_resets) == resets0
 
 
 def test_handle_actions_drive_the_same_motion_as_lowlevel(env4):
@@ -143,6 +148,8 @@ def test_bad_actions_are_refused(env4):
         env4.step(np.full((4, 2, 3), np.nan))
     with pytest.raises(InputError):
         env4.reset(env_ids=[7])
+    with pytest.raises(InputError):
+        env4.set_state(np.full((1, QUICK.n_particles, 3), 2.0), env_ids=[0])
 
 
 @pytest.mark.slow

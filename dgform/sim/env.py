@@ -95,14 +95,10 @@ class DoughEnv:
             raise InputError("DoughEnv.reset", "seeds", f"need one seed per env ({len(ids)}), got {len(seeds)}")
         x = self.solver.x.to_numpy()
         for e, s in zip(ids, seeds):
-            scene, pts = self.sampler.particles(int(s), self.cfg.n_particles)
+            self.scenes[e], pts = self.sampler.particles(int(s), self.cfg.n_particles)
+            self.scene_seeds[e] = s
             x[e] = self.to_sim(pts)
-            self.scenes[e], self.scene_seeds[e] = scene, s
-            top = float(pts[:, 2].max())
-            start_z = max(top - self.cfg.pin.start_depth_m + self.pin_radius, self.pin_radius)
-            self._pin_start[e] = (scene.centre_xy[0], scene.centre_xy[1], start_z, 0.0)
         self._load_positions(ids, x)
-        self.reset_pin(ids)
 
     def reset_pin(self, env_ids=None) -> None:
         """Put the pins back at their initial pose (the paper does this after each horizon H)."""
@@ -111,21 +107,34 @@ class DoughEnv:
         self.steps_since_reset[ids] = 0
 
     def set_state(self, particles: np.ndarray, env_ids=None) -> None:
-        """Place particles [len(env_ids), N, 3] (board frame, m) at rest with no deformation."""
+        """Place particles [len(env_ids), N, 3] (board frame, m) at rest with no deformation; the
+        pins restart over the new doughs, as after a reset."""
         ids = self._ids(env_ids)
         p = np.asarray(particles, dtype=np.float64)
         if p.shape != (len(ids), self.cfg.n_particles, 3):
             raise InputError("DoughEnv.set_state", "particles",
                              f"expected shape {(len(ids), self.cfg.n_particles, 3)}, got {p.shape}")
+        half = self.cfg.domain_half_m
+        if not (np.isfinite(p).all() and np.abs(p[..., :2]).max() < half and p[..., 2].min() >= 0
+                and p[..., 2].max() < 1.5 * half):
+            raise InputError("DoughEnv.set_state", "particles",
+                             f"must be finite, on the board (z >= 0) and within {half:.3f} m of its centre")
         x = self.solver.x.to_numpy()
         x[ids] = self.to_sim(p)
         self._load_positions(ids, x)
 
     def _load_positions(self, ids: np.ndarray, x: np.ndarray) -> None:
+        """Write positions (sim units), zero the dynamics, and start the pins over the new doughs."""
         self.solver.x.from_numpy(x)
         mask = np.zeros(self.n_envs, dtype=np.int32)
         mask[ids] = 1
         self.solver.reset_envs(mask)
+        pts = self.to_board(x[ids]).astype(np.float64)
+        top = pts[:, :, 2].max(axis=1)
+        self._pin_start[ids, :2] = 0.5 * (pts[:, :, :2].min(axis=1) + pts[:, :, :2].max(axis=1))
+        self._pin_start[ids, 2] = np.maximum(top - self.cfg.pin.start_depth_m + self.pin_radius, self.pin_radius)
+        self._pin_start[ids, 3] = 0.0
+        self.reset_pin(ids)
 
     # ------------------------------------------------------------------ step
     def step(self, handle_targets: np.ndarray) -> np.ndarray:

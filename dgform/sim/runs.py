@@ -106,9 +106,10 @@ def run_bench(cases: list[BenchCase], seconds: float, arch: str = "cpu") -> dict
         out[case.key] = r["particle_substeps_per_s"]
         out[f"{case.key}_steps"] = r["steps"]
         out[f"{case.key}_per_cpu_s"] = r["particle_substeps_per_cpu_s"]
-    for preset in {c.preset for c in cases}:
-        if f"{preset}_b1" in out and f"{preset}_b8" in out:
-            out[f"{preset}_b8_over_b1"] = out[f"{preset}_b8"] / out[f"{preset}_b1"]
+    for case in cases:
+        single = f"{case.preset}_b1"
+        if case.n_envs > 1 and single in out:
+            out[f"{case.key}_over_b1"] = out[case.key] / out[single]
     out["load_before"] = list(load_before)
     out["load_after"] = list(os.getloadavg())
     return out
