@@ -70,6 +70,7 @@ class GraphConfig:
     """Camera mode: longest board-plane join drawn between neighbouring dough pixels (longer ones
     can only come from depth outliers)."""
     plane_max_extent_m: float = 0.6
-    """Camera mode: dough points farther than this from the dough's median are depth outliers."""
+    """Camera mode: when dough points spread over more than twice this, those farther than it from
+    the dough's median are depth outliers."""
     plane_close_px: int = 1
     """Camera mode: closing radius on the rectified grid (tilted views stretch pixels apart)."""

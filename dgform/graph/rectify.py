@@ -184,15 +184,18 @@ def plane_view(region: np.ndarray, depth: np.ndarray, camera: Camera, offset: np
     # sample every k-th pixel where the grid is much coarser than the pixels (large frames)
     stride = max(1, int(mpp / (cell_per_pixel * footprint_m))) if footprint_m else 1
     P, index = board_points(region, depth, camera, offset, stride, source)
-    # depth outliers (flying pixels at edges, sensor glitches) must not stretch the grid: points
-    # implausibly far from the dough's median move to it (inside the footprint, where they are harmless)
-    centre = np.median(P[::7, :2], axis=0)
-    far = ((P[:, :2] - centre) ** 2).sum(axis=1) > max_extent_m ** 2
-    if far.any():
+    # depth outliers (flying pixels at edges, sensor glitches) must not stretch the grid: when the
+    # points spread wider than a dough can, those implausibly far from the dough's median move to it
+    # (inside the footprint, where they are harmless)
+    lo, hi = P[:, :2].min(axis=0), P[:, :2].max(axis=0)
+    if np.any(hi - lo > 2 * max_extent_m):
+        centre = np.median(P[::7, :2], axis=0)
+        far = ((P[:, :2] - centre) ** 2).sum(axis=1) > max_extent_m ** 2
         P[far, :2] = centre
         P[far, 2] = np.nan
-    x0 = float(P[:, 0].min()) - pad * mpp
-    y0 = float(P[:, 1].min()) - pad * mpp
+        lo = P[:, :2].min(axis=0)
+    x0 = float(lo[0]) - pad * mpp
+    y0 = float(lo[1]) - pad * mpp
     gx, gy = (P[:, 0] - x0) / mpp, (P[:, 1] - y0) / mpp
     Hg, Wg = int(np.ceil(gy.max())) + pad + 1, int(np.ceil(gx.max())) + pad + 1
     # joins short enough for the closing below need no drawing
