@@ -56,14 +56,25 @@ def footprint_area(x_board: np.ndarray, cell: float) -> np.ndarray:
     return occupied.sum(axis=1) * cell * cell
 
 
+def _support(m: np.ndarray, target: np.ndarray) -> tuple[slice, slice, slice]:
+    """The smallest box holding every node with mass in any env or in the target."""
+    occ = (m > 0).any(axis=0) | (target > 0)
+    box = []
+    for axis in range(3):
+        idx = np.flatnonzero(occ.any(axis=tuple(a for a in range(3) if a != axis)))
+        box.append(slice(int(idx[0]), int(idx[-1]) + 1) if idx.size else slice(0, 0))
+    return tuple(box)
+
+
 def evaluate(env, goal: Goal, weights: LossWeights = LossWeights()) -> dict[str, np.ndarray]:
     """Metrics of every env against ``goal``: a dict of float64 arrays of shape [B]."""
     cfg = env.cfg
-    x_sim = env.particles_sim()
-    m = grid_mass(x_sim, cfg.n_grid, env.particle_mass)
+    m_full = grid_mass(env.particles_sim(), cfg.n_grid, env.particle_mass)
+    box = _support(m_full, goal.grid_mass)  # nodes outside it add nothing to any metric
+    m, target, target_sdf = m_full[(slice(None),) + box], goal.grid_mass[box], goal.sdf[box]
     axes = (1, 2, 3)
-    density = np.abs(m - goal.grid_mass[None]).sum(axis=axes)
-    sdf = np.sum(m * goal.sdf[None], axis=axes)
+    density = np.abs(m - target[None]).sum(axis=axes)
+    sdf = np.sum(m * target_sdf[None], axis=axes)
     centre, yaw = env.pin_pose()
     x_board = env.particles().astype(np.float64)
     gap = capsule_sdf(x_board, centre, yaw, env.pin_radius, env.pin_half_length) / cfg.m_per_unit
@@ -75,8 +86,8 @@ def evaluate(env, goal: Goal, weights: LossWeights = LossWeights()) -> dict[str,
         "sdf": sdf,
         "contact": contact,
         "loss": loss,
-        "iou": soft_iou(m, goal.grid_mass),
-        "binary_iou": binary_iou(m >= thr, goal.grid_mass[None] >= thr),
+        "iou": soft_iou(m, target),
+        "binary_iou": binary_iou(m >= thr, target[None] >= thr),
         "area_m2": footprint_area(x_board, cfg.dx * cfg.m_per_unit),
         "max_height_m": x_board[..., 2].max(axis=1),
     }
