@@ -118,6 +118,9 @@ FIELD = st.one_of(
     st.tuples(st.just("step"), st.integers(0, 64)),
     st.tuples(st.just("encoding"), st.sampled_from(["bgra8", "rgb8", "mono8", "32FC1", "16UC1", "", "yuv422"])),
     st.tuples(st.just("data"), st.binary(max_size=300)),
+    st.tuples(st.just("header"), st.fixed_dictionaries({
+        "stamp": st.fixed_dictionaries({"sec": st.integers(0, 2 ** 31 - 1), "nanosec": st.integers(0, 10 ** 9 - 1)}),
+        "frame_id": st.text(max_size=5)})),
 )
 
 

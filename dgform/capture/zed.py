@@ -163,8 +163,9 @@ class McapSource(RGBDSource):
         tol = int(self.pair_tolerance_s * 1e9)
         pending = {"color": deque(), "depth": deque()}
         role = {v: k for k, v in self.topics.items()}
-        t0 = None
+        t0 = last = None
         index = 0
+        self.unpaired = 0
         for topic, msg in self._messages([self.topics["color"], self.topics["depth"]]):
             kind = role[topic]
             stamp = msg.stamp_ns
@@ -175,13 +176,18 @@ class McapSource(RGBDSource):
             if other and abs(other[0][0] - stamp) <= tol:
                 o_stamp, o_msg = other.popleft()
                 color, depth = (msg, o_msg) if kind == "color" else (o_msg, msg)
-                t0 = stamp if t0 is None else t0
+                t = min(stamp, o_stamp)
+                t0 = t if t0 is None else t0
+                if last is not None and t <= last:
+                    raise InputError(self.path, f"frame {index}", f"header stamp {t} ns is not after the previous "
+                                     f"frame's {last} ns; expected increasing stamps")
+                last = t
                 rgb = self._color(color, index, stride)
                 d = self._depth(depth, index, stride)
                 if d.shape != rgb.shape[:2]:
                     raise InputError(self.path, f"frame {index}", f"depth is {d.shape[1]}x{d.shape[0]} but colour "
                                      f"is {rgb.shape[1]}x{rgb.shape[0]}; expected registered images of one size")
-                yield RGBDFrame(index, (min(stamp, o_stamp) - t0) * 1e-9, rgb, d)
+                yield RGBDFrame(index, (t - t0) * 1e-9, rgb, d)
                 index += 1
             else:
                 pending[kind].append((stamp, msg))
