@@ -58,14 +58,15 @@ class Studio:
         self.refresh()
 
     # -- state changes shared by panels -------------------------------------------------------
-    def make_env(self) -> None:
-        """Switch to the chosen preset's one-env simulator and reset it to the chosen seed.
+    def make_env(self, preset: str | None = None, seed: int | None = None) -> None:
+        """Switch to a preset's one-env simulator (default: the current one) and reset it to a seed.
 
         Taichi allocates fields only on the main thread, so both presets' envs are built at start-up
         (on the main thread) and jobs only reset and step them.
         """
         from dgform.sim.config import SimConfig
         from dgform.sim.env import DoughEnv
+        from dgform.sim.goals import Goal
 
         state = self.state
         with state.lock:
@@ -73,24 +74,26 @@ class Studio:
                 for name in PRESETS:
                     self.envs[name] = DoughEnv(SimConfig.preset(name).replace(arch=state.arch), n_envs=1,
                                                seed=state.seed)
-            state.env = self.envs[state.preset]
-            state.env.reset(seeds=[state.seed])
-            if state.goal_shape is not None:
-                self._rebuild_goal()
-            state.episode = None
+            preset = state.preset if preset is None else preset
+            seed = state.seed if seed is None else int(seed)
+            env = self.envs[preset]
+            # The goal's grids depend on the preset: build it first, so a goal that does not fit the
+            # new preset's board leaves everything as it was.
+            goal = None if state.goal_shape is None else Goal.from_shape(state.goal_shape, env.cfg)
+            env.reset(seeds=[seed])
+            state.env, state.goal, state.episode = env, goal, None
+            state.preset, state.seed = preset, seed
         if hasattr(self, "pin"):
             self.refresh()
 
     def set_goal(self, shape) -> None:
-        with self.state.lock:
-            self.state.goal_shape = shape
-            self._rebuild_goal()
-        self.goal_layer.update(shape.centre, shape.radii, shape.yaw)
-
-    def _rebuild_goal(self) -> None:
+        """Make ``shape`` the goal; raises InputError (and keeps the old goal) if it does not fit."""
         from dgform.sim.goals import Goal
 
-        self.state.goal = Goal.from_shape(self.state.goal_shape, self.state.env.cfg)
+        with self.state.lock:
+            goal = Goal.from_shape(shape, self.state.env.cfg)
+            self.state.goal_shape, self.state.goal = shape, goal
+        self.goal_layer.update(shape.centre, shape.radii, shape.yaw)
 
     def refresh(self) -> None:
         with self.state.lock:

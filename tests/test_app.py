@@ -64,6 +64,13 @@ def test_clicking_the_board_moves_the_goal(studio):
     studio.goal_panel.apply((0.0, 0.0))
 
 
+def test_a_goal_that_does_not_fit_is_refused(studio):
+    before = studio.state.goal_shape
+    assert not studio.goal_panel.apply((0.0, 0.35))  # a 0.2 m disc there leaves the simulated board
+    assert studio.state.goal_shape == before
+    assert studio.goal_panel.apply((0.0, 0.0))
+
+
 def test_scripted_rolling_flattens_dough_and_records_episode(studio):
     studio.sim_panel.steps.value = 40
     assert studio.jobs.start("Scripted rolling", studio.sim_panel._rolling_job)
@@ -126,7 +133,9 @@ def test_demos_panel_plays_and_curates_a_copy(studio, tmp_path):
         shutil.copy(p, tmp_path / p.name)
     panel = DemosPanel(studio, tmp_path)
     name = shipped[0].stem
-    assert panel.choice.value == name and panel.demo is not None
+    assert panel.choice.options == ("(none)", name) and panel.demo is None
+    panel.load(name)
+    assert panel.demo is not None
     frames = panel.demo.frames
     panel.frame.value = frames // 2
     panel.show(frames // 2)

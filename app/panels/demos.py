@@ -57,14 +57,12 @@ class DemosPanel:
         self.reject_button.on_click(lambda _: self.curate(status="rejected"))
         self.trim_button.on_click(lambda _: self.curate(trim=tuple(int(v) for v in self.trim.value)))
         self.note_button.on_click(lambda _: self.curate(note=self.note.value.strip() or None))
-        if self.choice.value != NO_DEMO:
-            self.load(self.choice.value)
 
     def _names(self) -> tuple[str, ...]:
         from dgform.dataset import list_demos
 
-        names = tuple(d.name for d in list_demos(self.root)) if self.root.is_dir() else ()
-        return names or (NO_DEMO,)
+        names = tuple(d.name for d in list_demos(self.root) if d.status != "error") if self.root.is_dir() else ()
+        return (NO_DEMO, *names)
 
     def _refresh(self) -> None:
         self.choice.options = self._names()
@@ -74,6 +72,9 @@ class DemosPanel:
         from dgform.dataset import load_demo
 
         if name == NO_DEMO:
+            self.demo = None
+            self.graph_layer.update(None)
+            self.pin_layer.visible = False
             return
         try:
             self.demo = load_demo(self.root / f"{name}.mcap")

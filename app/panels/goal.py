@@ -6,7 +6,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from app.jobs import notify_all
 from app.scene import ray_hits_board
+from dgform.errors import InputError
 
 if TYPE_CHECKING:
     from app.studio import Studio
@@ -36,8 +38,11 @@ class GoalPanel:
             if hit is not None:
                 self.apply(tuple(float(v) for v in hit))
 
-    def apply(self, centre: tuple[float, float] | None) -> None:
-        """Rebuild the goal from the widgets (and a new centre when the board was clicked)."""
+    def apply(self, centre: tuple[float, float] | None) -> bool:
+        """Rebuild the goal from the widgets (and a new centre when the board was clicked).
+
+        A goal that does not fit the simulator's domain is refused with a notification; the old goal
+        stays."""
         from dgform.sim.goals import GoalShape
 
         state = self.studio.state
@@ -45,10 +50,15 @@ class GoalPanel:
         self.radius_y.disabled = disc
         rx = float(self.radius_x.value)
         ry = rx if disc else float(self.radius_y.value)
-        shape = GoalShape(kind=self.kind.value, centre=centre or tuple(state.goal_shape.centre),
-                          radii=(rx, ry), yaw=float(np.radians(self.yaw.value)))
-        self.studio.set_goal(shape)
+        try:
+            shape = GoalShape(kind=self.kind.value, centre=centre or tuple(state.goal_shape.centre),
+                              radii=(rx, ry), yaw=float(np.radians(self.yaw.value)))
+            self.studio.set_goal(shape)
+        except InputError as e:
+            notify_all(self.studio.server, "Goal not changed", str(e), "yellow")
+            return False
         self.info.content = self._describe(shape)
+        return True
 
     @staticmethod
     def _describe(shape) -> str:

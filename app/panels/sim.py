@@ -28,10 +28,7 @@ class SimPanel:
 
     def _reset_job(self, progress) -> str:
         state = self.studio.state
-        with state.lock:
-            state.preset = self.preset.value
-            state.seed = int(self.seed.value)
-        self.studio.make_env()
+        self.studio.make_env(self.preset.value, int(self.seed.value))
         return f"fresh {state.preset} scene, seed {state.seed}"
 
     def _rolling_job(self, progress) -> str:

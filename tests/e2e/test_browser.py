@@ -14,6 +14,21 @@ def test_page_shows_studio_panels(page):
 
 def test_scripted_rolling_runs_from_the_button(page, tmp_path):
     page.get_by_role("button", name="Run scripted rolling").click()
-    page.get_by_text("rolled").first.wait_for(timeout=240_000)
+    try:
+        page.get_by_text("rolled").first.wait_for(timeout=240_000)
+    finally:
+        page.screenshot(path=str(tmp_path / "after_rolling.png"))
+        print(tmp_path)
     assert "binary IoU" in page.inner_text("body")
-    page.screenshot(path=str(tmp_path / "after_rolling.png"))
+
+
+def test_clicking_the_board_places_the_goal(page):
+    info = page.get_by_text("disc at").first
+    info.wait_for(timeout=30_000)
+    before = info.inner_text()
+    canvas = page.locator("canvas").first
+    box = canvas.bounding_box()
+    # The initial camera looks at the board from the robot's right side.
+    page.mouse.click(box["x"] + box["width"] * 0.55, box["y"] + box["height"] * 0.53)  # on the dough
+    page.wait_for_function(f"() => !document.body.innerText.includes({before!r})", timeout=30_000)
+    assert "disc at" in page.get_by_text("disc at").first.inner_text()
