@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from dgform.errors import InputError
+from dgform.npio import read_numpy
 
 
 def load_rgb(path: str | Path) -> np.ndarray:
@@ -40,10 +41,9 @@ def load_depth(path: str | Path, shape: tuple[int, int]) -> np.ndarray:
         raise InputError(path, "", "file not found")
     suffix = path.suffix.lower()
     if suffix == ".npy":
-        try:
-            d = np.load(path, allow_pickle=False)
-        except (ValueError, OSError) as e:
-            raise InputError(path, "", f"not a readable .npy array ({e})") from None
+        d = read_numpy(path, ".npy array")
+        if isinstance(d, dict):
+            raise InputError(path, "", "expected a .npy depth array, got an .npz archive")
         if d.ndim == 3 and d.shape[2] == 1:
             d = d[..., 0]
         if d.ndim != 2 or not np.issubdtype(d.dtype, np.number):

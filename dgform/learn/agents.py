@@ -16,6 +16,7 @@ the effect of that motion.
 
 from __future__ import annotations
 
+import abc
 import math
 
 import torch
@@ -42,7 +43,7 @@ def mlp(d_in: int, hidden: int, d_out: int, layers: int = 2, out_gain: float = 1
     return nn.Sequential(*mods)
 
 
-class Agent(nn.Module):
+class Agent(nn.Module, metaclass=abc.ABCMeta):
     """Base: subclasses implement ``mean_value(obs) -> (mean [B,6], value [B])``."""
 
     has_dynamics = False
@@ -52,8 +53,9 @@ class Agent(nn.Module):
         self.cfg, self.norm, self.action_cfg = cfg, norm, action
         self.log_std = nn.Parameter(torch.full((ACTION_DIM,), float(cfg.log_std_init)))
 
+    @abc.abstractmethod
     def mean_value(self, obs: Obs) -> tuple[torch.Tensor, torch.Tensor]:
-        raise NotImplementedError
+        """Mean of the Gaussian over the normalised action [B,6] and the value estimate [B]."""
 
     def gaussian(self, mean: torch.Tensor) -> Normal:
         return Normal(mean, self.log_std.exp().expand_as(mean))

@@ -11,35 +11,24 @@ import numpy as np
 
 from dgform.command import Command, CommandResult, summary_lines
 from dgform.errors import InputError
+from dgform.npio import read_archive, read_numpy
 
 PLAN_KEYS = ["points", "duration_s", "solve_ms", "via_error_mm", "relative_error_mm", "max_accel"]
 
 
 def load_array(path: Path, key: str) -> np.ndarray:
     """A .npy file, or array ``key`` of a .npz file; unreadable files raise InputError."""
-    try:
-        loaded = np.load(path, allow_pickle=False)
-    except FileNotFoundError:
-        raise InputError(path, "", "file not found") from None
-    except (OSError, ValueError) as e:
-        raise InputError(path, "", f"not a readable .npy/.npz array file ({e})") from None
-    if isinstance(loaded, np.lib.npyio.NpzFile):
-        with loaded:
-            if key not in loaded.files:
-                raise InputError(path, key, f"missing array {key!r} (has {loaded.files})")
-            return loaded[key]
+    loaded = read_numpy(path)
+    if isinstance(loaded, dict):
+        if key not in loaded:
+            raise InputError(path, key, f"missing array {key!r} (has {sorted(loaded)})")
+        return loaded[key]
     return loaded
 
 
 def load_demos(path: Path) -> list[np.ndarray]:
     """Demonstrations as an .npz of handle pose sequences, one [T_i, 2, 7] array per demo."""
-    try:
-        with np.load(path, allow_pickle=False) as archive:
-            named = {k: archive[k] for k in archive.files}
-    except FileNotFoundError:
-        raise InputError(path, "", "file not found") from None
-    except (OSError, ValueError, AttributeError) as e:
-        raise InputError(path, "", f"expected an .npz of [T, 2, 7] handle pose arrays ({e})") from None
+    named = read_archive(path, "an .npz of [T, 2, 7] handle pose arrays")
     for name, demo in named.items():
         if demo.ndim != 3 or demo.shape[1:] != (2, 7) or len(demo) < 2 or not np.isfinite(demo).all():
             raise InputError(path, name, f"expected a finite [T, 2, 7] handle pose array, got {list(demo.shape)}")

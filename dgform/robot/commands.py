@@ -10,6 +10,7 @@ import numpy as np
 
 from dgform.command import Command, CommandResult, summary_lines
 from dgform.errors import InputError
+from dgform.npio import read_archive
 
 ROBOT_KEYS = ["steps", "tracking_rms_mm", "tracking_max_mm", "joint_limit_violations", "realtime_factor",
               "ik_failures"]
@@ -19,27 +20,19 @@ def load_trajectory(path: Path):
     """A ``dgform plan --out`` file: times [T], poses [T, 2, 7], velocities [T, 2, 6]."""
     from dgform.planning.bimanual import BimanualTrajectory
 
-    try:
-        archive = np.load(path, allow_pickle=False)
-    except FileNotFoundError:
-        raise InputError(path, "", "file not found") from None
-    except (OSError, ValueError) as e:
-        raise InputError(path, "", f"not a readable .npz trajectory ({e})") from None
-    if not isinstance(archive, np.lib.npyio.NpzFile):
-        raise InputError(path, "", "expected an .npz with times, poses, velocities (from dgform plan --out)")
-    with archive:
-        arrays = {}
-        for key, tail in (("times", ()), ("poses", (2, 7)), ("velocities", (2, 6))):
-            if key not in archive.files:
-                raise InputError(path, key, f"missing array {key!r}")
-            a = archive[key]
-            if a.ndim != 1 + len(tail) or a.shape[1:] != tail:
-                raise InputError(path, key, f"expected shape [T, {', '.join(map(str, tail))}], got {list(a.shape)}"
-                                 if tail else f"expected shape [T], got {list(a.shape)}")
-            bad = ~np.isfinite(a.reshape(len(a), -1)).all(axis=1)
-            if bad.any():
-                raise InputError(path, f"{key} step {int(np.argmax(bad))}", "contains NaN or infinite values")
-            arrays[key] = a.astype(float)
+    archive = read_archive(path, "an .npz with times, poses, velocities (from dgform plan --out)")
+    arrays = {}
+    for key, tail in (("times", ()), ("poses", (2, 7)), ("velocities", (2, 6))):
+        if key not in archive:
+            raise InputError(path, key, f"missing array {key!r}")
+        a = archive[key]
+        if a.ndim != 1 + len(tail) or a.shape[1:] != tail:
+            raise InputError(path, key, f"expected shape [T, {', '.join(map(str, tail))}], got {list(a.shape)}"
+                             if tail else f"expected shape [T], got {list(a.shape)}")
+        bad = ~np.isfinite(a.reshape(len(a), -1)).all(axis=1)
+        if bad.any():
+            raise InputError(path, f"{key} step {int(np.argmax(bad))}", "contains NaN or infinite values")
+        arrays[key] = a.astype(float)
     T = {len(a) for a in arrays.values()}
     if len(T) != 1 or T.pop() < 2:
         raise InputError(path, "", "times, poses and velocities must have the same length T >= 2")
