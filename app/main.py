@@ -21,7 +21,8 @@ def build(host: str = "127.0.0.1", port: int = 8080, arch: str = "cpu", demos: s
 
 def serve(host: str = "127.0.0.1", port: int = 8080, arch: str = "cpu", demos: str | Path = DEMOS) -> None:
     studio = build(host, port, arch, demos)
-    print(f"DGform Studio on http://{host}:{port}", flush=True)
+    # viser moves to the next free port when the asked one is taken: print the one in use
+    print(f"DGform Studio on http://{host}:{studio.server.get_port()}", flush=True)
     try:
         while True:
             time.sleep(3600)

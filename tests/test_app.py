@@ -209,3 +209,23 @@ def test_dragging_the_held_pin_moves_both_hands_by_ik_or_refuses(studio):
     assert not panel.move_pin(far)
     assert np.allclose(panel.curi.joint_positions(), before)  # CURI stays as it was
     assert "cannot reach" in panel.info.content
+
+
+def test_importing_a_capture_from_the_app(studio, tmp_path):
+    from app.panels.demos import DemosPanel
+
+    capture = studio.demos_panel.root / "captures" / "rolling_b"
+    panel = DemosPanel(studio, tmp_path)
+    panel.mocap_path.value = str(capture / "optitrack.csv")
+    panel.zed_path.value = str(capture / "zed")
+    panel.calib_path.value = str(capture / "camera_calib.json")
+    panel.import_name.value = "mine"
+    assert studio.jobs.start("Import capture", panel._import_job)
+    studio.jobs.wait(300)
+    assert studio.jobs.last_error is None, studio.jobs.last_error
+    assert (tmp_path / "mine.mcap").exists() and panel.demo is not None and panel.demo.name == "mine"
+    panel.mocap_path.value = str(tmp_path / "missing.csv")  # bad input: an error naming the file, nothing written
+    panel.import_name.value = "other"
+    assert studio.jobs.start("Import capture", panel._import_job)
+    studio.jobs.wait(60)
+    assert "missing.csv" in studio.jobs.last_error and not (tmp_path / "other.mcap").exists()

@@ -49,6 +49,12 @@ class DemosPanel:
                 self.trim_button = gui.add_button("Save trim", disabled=True)
                 self.note = gui.add_text("Note", initial_value="")
                 self.note_button = gui.add_button("Add note", disabled=True)
+            with gui.add_folder("Import a capture", expand_by_default=False):
+                self.mocap_path = gui.add_text("Motive CSV", initial_value="")
+                self.zed_path = gui.add_text("ZED recording", initial_value="", hint="rosbag2 folder, .mcap or frame folder")
+                self.calib_path = gui.add_text("Camera calib", initial_value="", hint="optional JSON")
+                self.import_name = gui.add_text("Name", initial_value="")
+                self.import_button = gui.add_button("Import")
         self.refresh_button.on_click(lambda _: self._refresh())
         self.choice.on_update(lambda _: self.load(self.choice.value))
         self.frame.on_update(lambda _: self.show(int(self.frame.value)))
@@ -57,6 +63,7 @@ class DemosPanel:
         self.reject_button.on_click(lambda _: self.curate(status="rejected"))
         self.trim_button.on_click(lambda _: self.curate(trim=tuple(int(v) for v in self.trim.value)))
         self.note_button.on_click(lambda _: self.curate(note=self.note.value.strip() or None))
+        self.import_button.on_click(lambda _: studio.jobs.start("Import capture", self._import_job))
 
     def _names(self) -> tuple[str, ...]:
         from dgform.dataset import list_demos
@@ -126,6 +133,23 @@ class DemosPanel:
             progress.update(t - start + 1, demo.frames - start, f"frame {t + 1}/{demo.frames}")
             time.sleep(max(0.0, float(np.diff(demo.graph.times[t:t + 2]).sum()) if t + 1 < demo.frames else 0.0))
         return f"played {demo.name}"
+
+    def _import_job(self, progress) -> str:
+        """Import a capture from paths on this machine into ``root`` (same code as ``dgform demos import``)."""
+        from dgform.capture.importer import import_capture
+
+        name = self.import_name.value.strip()
+        if not name or "/" in name or name.startswith("."):
+            raise InputError("import form", "Name", f"expected a plain dataset name, got {name!r}")
+        calib = self.calib_path.value.strip() or None
+        result = import_capture(self.mocap_path.value.strip(), self.zed_path.value.strip(), self.root / name,
+                                camera_calib=calib, progress=progress)
+        self._refresh()
+        self.choice.value = name
+        if result.unchanged:
+            return f"{name}: the same capture was imported before; nothing rewritten"
+        return (f"imported {name}: {result.frames} frames, {result.rollouts} rollouts, "
+                f"sync offset {result.sync_offset_ms:.1f} ms")
 
     def curate(self, **change) -> None:
         from dgform.dataset import save_curation
