@@ -8,8 +8,17 @@ import numpy as np
 import viser
 
 from app.jobs import JobRunner
+from app.panels.demos import DemosPanel
+from app.panels.goal import GoalPanel
+from app.panels.learn import LearnPanel
+from app.panels.robot import RobotPanel
+from app.panels.sim import SimPanel
+from app.panels.teleop import TeleopPanel
 from app.scene import BoardLayer, DoughLayer, GoalLayer, GraphLayer, PinLayer
 from app.state import PRESETS, StudioState
+from dgform.graph.abstraction import EDGES_OO
+from dgform.sim.config import SimConfig
+from dgform.sim.goals import Goal, GoalShape
 
 
 def checkpoints(demos_root: Path, runs_root: Path) -> list[Path]:
@@ -22,9 +31,6 @@ def checkpoints(demos_root: Path, runs_root: Path) -> list[Path]:
 class Studio:
     def __init__(self, server: viser.ViserServer, arch: str = "cpu", preset: str = "quick",
                  demos_root: Path = Path("demos"), runs_root: Path = Path("runs")):
-        from dgform.graph.abstraction import EDGES_OO
-        from dgform.sim.goals import GoalShape
-
         self.server = server
         self.state = StudioState(preset=preset, arch=arch)
         self.envs: dict[str, object] = {}
@@ -37,18 +43,10 @@ class Studio:
         self.dough = DoughLayer(server.scene)
         self.goal_layer = GoalLayer(server.scene)
         self.graph_layer = GraphLayer(server.scene, np.asarray(EDGES_OO))
+        self.pin = PinLayer(server.scene, SimConfig.preset(preset).pin.radius_m)
         self.jobs = JobRunner(server)
         self.make_env()
-        self.pin = PinLayer(server.scene, self.state.env.pin_radius)
         self.set_goal(GoalShape(kind="disc", centre=(0.0, 0.0), radii=(0.2, 0.2), yaw=0.0))
-
-        from app.panels.demos import DemosPanel
-        from app.panels.goal import GoalPanel
-        from app.panels.learn import LearnPanel
-        from app.panels.robot import RobotPanel
-        from app.panels.sim import SimPanel
-        from app.panels.teleop import TeleopPanel
-
         self.sim_panel = SimPanel(self)
         self.goal_panel = GoalPanel(self)
         self.teleop_panel = TeleopPanel(self)
@@ -64,9 +62,7 @@ class Studio:
         Taichi allocates fields only on the main thread, so both presets' envs are built at start-up
         (on the main thread) and jobs only reset and step them.
         """
-        from dgform.sim.config import SimConfig
         from dgform.sim.env import DoughEnv
-        from dgform.sim.goals import Goal
 
         state = self.state
         with state.lock:
@@ -83,13 +79,10 @@ class Studio:
             env.reset(seeds=[seed])
             state.env, state.goal, state.episode = env, goal, None
             state.preset, state.seed = preset, seed
-        if hasattr(self, "pin"):
-            self.refresh()
+        self.refresh()
 
     def set_goal(self, shape) -> None:
         """Make ``shape`` the goal; raises InputError (and keeps the old goal) if it does not fit."""
-        from dgform.sim.goals import Goal
-
         with self.state.lock:
             goal = Goal.from_shape(shape, self.state.env.cfg)
             self.state.goal_shape, self.state.goal = shape, goal
