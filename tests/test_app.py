@@ -195,6 +195,14 @@ def test_switching_preset_in_a_job_keeps_working(studio):
     assert studio.state.env.particles().shape[1] < 10_000
 
 
+def test_bi_rp_model_comes_from_the_demonstrations(studio):
+    model = studio.robot_panel.relative_model()
+    assert model is not None and len(model.weights) == 4
+    mean, _ = model.predict(np.linspace(0, 1, 5))
+    # the demonstrators hold the pin: the hands stay about one pin length apart
+    assert np.linalg.norm(mean, axis=1) == pytest.approx(0.30, abs=0.03)
+
+
 def test_dragging_the_held_pin_moves_both_hands_by_ik_or_refuses(studio):
     panel = studio.robot_panel
     panel.curi.reset()

@@ -27,6 +27,8 @@ class RobotPanel:
         with gui.add_folder("Robot (CURI)", order=50, expand_by_default=False):
             self.show = gui.add_checkbox("Show CURI", initial_value=True)
             self.points = gui.add_slider("Trajectory points", min=1000, max=10000, step=1000, initial_value=10000)
+            self.birp = gui.add_checkbox("Bi-RP coordination from demonstrations", initial_value=True,
+                                         hint="off: the rigid pin length is the relative reference")
             self.plan_button = gui.add_button("Plan + execute last rollout", color="violet")
             self.time = gui.add_slider("Time (s)", min=0.0, max=1.0, step=1.0 / REPLAY_HZ, initial_value=0.0,
                                        disabled=True)
@@ -46,8 +48,9 @@ class RobotPanel:
             episode = self.studio.state.episode
         if episode is None:
             return "no episode yet: run the scripted rolling or inference first"
+        model = self.relative_model() if self.birp.value else None
         progress.update(0, 2, "planning (Bi-RP + LQT)")
-        plan = plan_bimanual(episode.last_rollout, PlanConfig(points=int(self.points.value)))
+        plan = plan_bimanual(episode.last_rollout, PlanConfig(points=int(self.points.value)), relative_model=model)
         progress.update(1, 2, "tracking on CURI (1 kHz Cartesian impedance control)")
         self.tracking = track(plan, scene=self.curi, progress=progress)
         duration = float(plan.times[-1])
@@ -59,6 +62,23 @@ class RobotPanel:
                              f"{s['tracking_rms_mm']:.2f} mm, max {s['tracking_max_mm']:.2f} mm; joint-limit "
                              f"violations {s['joint_limit_violations']}; IK failures {s['ik_failures']}")
         return f"CURI tracked the plan: RMS {s['tracking_rms_mm']:.2f} mm"
+
+    def relative_model(self):
+        """Bi-RP's relative-motion GMM fitted on every rollout of the demonstrations not rejected
+        (within their trim); None when there are none (the plan then keeps the pin's length)."""
+        from dgform.dataset import list_demos, load_demo
+        from dgform.planning.relative import fit_relative_model
+
+        root = self.studio.demos_panel.root
+        rollouts = []
+        for info in list_demos(root) if root.is_dir() else []:
+            if info.status in ("rejected", "error"):
+                continue
+            demo = load_demo(info.path)
+            lo, hi = demo.curation.trim or (0, demo.frames)
+            manip = np.asarray(demo.graph.manip)
+            rollouts += [manip[max(a, lo):min(b, hi)] for a, b in demo.rollouts if min(b, hi) - max(a, lo) >= 2]
+        return fit_relative_model(rollouts) if rollouts else None
 
     def _toggle_drag(self) -> None:
         """A gizmo on the pin between CURI's hands: the hands follow it rigidly, by IK."""
