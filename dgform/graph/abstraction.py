@@ -95,7 +95,7 @@ def _inset(c, t: np.ndarray, dirs: np.ndarray, inset: float) -> np.ndarray:
 def _raw_depth(depth: np.ndarray, region: np.ndarray, pixels: np.ndarray, half: int,
                fallback: np.ndarray) -> np.ndarray:
     """Sensor depth at each node pixel: median of valid dough depths in a window, else ``fallback``."""
-    d = window_median(depth, valid_depth(depth) & region, pixels[:, ::-1], half)
+    d = window_median(depth, region, pixels[:, ::-1], half, depth=True)
     return np.where(np.isfinite(d), d, fallback)
 
 
@@ -153,8 +153,8 @@ def _with_camera(depth, seg: Segmentation, camera: Camera, cfg: GraphConfig):
     h_grid, h_ok = fill_nearby(pv.height, region & np.isfinite(pv.height), region)
     heights = window_median(h_grid, h_ok, inside[:, ::-1], cfg.depth_window_px)
     height = np.where(np.isfinite(heights), heights, 0.0)
-    pixels, _ = camera.project(np.column_stack([xy, height]))
-    inside_px, z_model = camera.project(np.column_stack([pv.to_board(inside), height]))
+    uv, z = camera.project(np.column_stack([np.vstack([xy, pv.to_board(inside)]), np.tile(height, 2)]))
+    pixels, inside_px, z_model = uv[:9], uv[9:], z[9:]
     raw = _raw_depth(d, visible, inside_px - seg.offset, cfg.depth_window_px, z_model)
     area = float(region.sum()) * pv.mpp * pv.mpp
     return xy, height, raw, pixels, area

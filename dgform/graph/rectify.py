@@ -31,18 +31,20 @@ def fill_nearby(values: np.ndarray, valid: np.ndarray, region: np.ndarray,
     Returns (filled values, bool mask of entries that now hold a valid value). Growing windows
     fill large holes; entries with no valid value anywhere near stay invalid.
     """
-    out = np.where(valid, values, 0.0).astype(np.float32)
+    out = np.where(valid, values, 0.0).astype(np.float32, copy=False)
     have = valid.copy()
+    todo = region & ~have
     for r in radii:
-        todo = region & ~have
         if not todo.any():
             break
         k = (2 * r + 1, 2 * r + 1)
-        s = cv2.boxFilter(np.where(have, out, 0.0).astype(np.float32), -1, k, normalize=False)
-        c = cv2.boxFilter(have.astype(np.float32), -1, k, normalize=False)
+        # ``out`` is 0 wherever ``have`` is False, so its box sums are the sums of the valid values
+        s = cv2.boxFilter(out, -1, k, normalize=False)
+        c = cv2.boxFilter(have.view(np.uint8), cv2.CV_32F, k, normalize=False)
         new = todo & (c > 0.5)
-        out[new] = s[new] / c[new]
+        np.divide(s, c, out=out, where=new)
         have |= new
+        todo &= ~new
     return out, have
 
 
@@ -53,18 +55,20 @@ def fill_depth(depth: np.ndarray, region: np.ndarray, source: np.ndarray | None 
     return fill_nearby(depth, valid_depth(depth) & (region if source is None else source), region)
 
 
-def window_median(values: np.ndarray, valid: np.ndarray, rc: np.ndarray, half: int) -> np.ndarray:
+def window_median(values: np.ndarray, valid: np.ndarray, rc: np.ndarray, half: int, depth: bool = False) -> np.ndarray:
     """Median of ``values`` over valid pixels in a (2 half + 1)^2 window around each (row, col) in
-    ``rc`` [L,2]; NaN where a window holds no valid pixel."""
+    ``rc`` [L,2]; NaN where a window holds no valid pixel. ``depth``: pixels must also hold a valid
+    depth (checked on the windows only, not on the whole image)."""
     H, W = values.shape
     d = np.arange(-half, half + 1)
     centre = np.rint(np.where(np.isfinite(rc), rc, -1e6)).astype(np.int64)
     r = (centre[:, :1] + d)[:, :, None]
     c = (centre[:, 1:] + d)[:, None, :]
     inside = ((r >= 0) & (r < H)) & ((c >= 0) & (c < W))
-    flat = (np.clip(r, 0, H - 1) * W + np.clip(c, 0, W - 1)).reshape(len(rc), -1)
-    ok = inside.reshape(len(rc), -1) & valid.ravel()[flat]
-    v = np.where(ok, values.ravel()[flat], np.nan)
+    r, c = np.where(inside, r, 0), np.where(inside, c, 0)  # any pixel: only read where inside
+    v = values[r, c]
+    ok = inside & valid[r, c] & (valid_depth(v) if depth else True)
+    v = np.where(ok, v, np.nan).reshape(len(rc), -1)
     v = np.sort(v, axis=1)  # NaNs sort last
     n = (~np.isnan(v)).sum(axis=1)
     rows = np.arange(len(rc))
@@ -90,11 +94,46 @@ class PlaneView:
 
 
 def _deproject(camera: Camera, u: np.ndarray, v: np.ndarray, d: np.ndarray) -> np.ndarray:
-    """Camera.deproject in float32 on flat arrays (the hot path for large frames)."""
+    """Camera.deproject in float32 on flat arrays (the hot path for large frames); rows x, y, z [3,n]."""
     K, T = camera.K, camera.T_board_camera.astype(np.float32)
     xc = (u - np.float32(K[0, 2])) * (d / np.float32(K[0, 0]))
     yc = (v - np.float32(K[1, 2])) * (d / np.float32(K[1, 1]))
-    return np.stack([T[i, 0] * xc + T[i, 1] * yc + T[i, 2] * d + T[i, 3] for i in range(3)], axis=-1)
+    return np.stack([T[i, 0] * xc + T[i, 1] * yc + T[i, 2] * d + T[i, 3] for i in range(3)])
+
+
+def _sample_depth(depth: np.ndarray, region: np.ndarray, source: np.ndarray | None, v: np.ndarray,
+                  u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Depth at the region pixels (v, u) and whether it is known; the hole filling (several passes
+    over the whole window) runs only when some of these pixels lack a valid source depth."""
+    d = depth[v, u]
+    known = valid_depth(d) & (region if source is None else source)[v, u]
+    if not known.all():
+        filled, have = fill_depth(depth, region, source)
+        d, known = filled[v, u], have[v, u]
+    return d.astype(np.float32, copy=False), known
+
+
+def _pixels(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(rows, cols) of a bool mask's pixels in row-major order, like np.nonzero but several times
+    faster on small masks."""
+    pts = cv2.findNonZero(np.ascontiguousarray(mask).view(np.uint8))
+    if pts is None:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    pts = pts.reshape(-1, 2).astype(np.int64)
+    return pts[:, 1], pts[:, 0]
+
+
+def _neighbour_pairs(vs: np.ndarray, us: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """Index pairs [2,m] of the samples (vs, us) on a [h,w] grid that are next to each other along
+    a row or a column."""
+    w = shape[1] + 1  # an extra row and column without samples: no neighbour there
+    index = np.full((shape[0] + 1) * w, -1, np.int64)
+    i = np.arange(len(vs))
+    flat = vs * w + us
+    index[flat] = i
+    b = np.concatenate([index[flat + 1], index[flat + w]])
+    keep = b >= 0
+    return np.stack([np.concatenate([i, i])[keep], b[keep]])
 
 
 def board_points(region: np.ndarray, depth: np.ndarray, camera: Camera, offset: np.ndarray,
@@ -104,47 +143,34 @@ def board_points(region: np.ndarray, depth: np.ndarray, camera: Camera, offset: 
 
     Samples every ``stride``-th row and column of the region plus, at full resolution, its outline
     pixels (so a coarse sampling of the interior never moves the outline). ``region`` and ``depth``
-    are a window of the image whose top-left pixel is ``offset`` (u, v). Returns the points [n,3]
-    and an index image [h',w'] (point index of each strided sample, -1 off the region) that keeps
-    the pixel-grid neighbourhood for rasterising. Depth is taken from ``source`` pixels only.
+    are a window of the image whose top-left pixel is ``offset`` (u, v). Returns the points as rows
+    x, y, z [3,n] and the point-index pairs [2,m] of strided samples that are neighbours on the pixel
+    grid (kept for rasterising). Depth is taken from ``source`` pixels only.
     """
-    filled, have = fill_depth(depth, region, source)
     sub = region[::stride, ::stride]
-    index = np.full(sub.shape, -1, np.int64)
-    vs, us = np.nonzero(sub)
-    index[vs, us] = np.arange(len(vs))
+    vs, us = _pixels(sub)
     v, u = vs * stride, us * stride
     if stride > 1:
         edge = region & ~(cv2.erode(region.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0)
-        ve, ue = np.nonzero(edge)
+        ve, ue = _pixels(edge)
         v, u = np.concatenate([v, ve]), np.concatenate([u, ue])
-    known = have[v, u]
+    d, known = _sample_depth(depth, region, source, v, u)
     uf = (u + offset[0]).astype(np.float32)
     vf = (v + offset[1]).astype(np.float32)
-    P = _deproject(camera, uf, vf, filled[v, u])
+    P = _deproject(camera, uf, vf, d)
     if not known.all():
-        o, d = camera.pixel_rays(np.stack([uf[~known], vf[~known]], axis=-1).astype(np.float64))
+        o, ray = camera.pixel_rays(np.stack([uf[~known], vf[~known]], axis=-1).astype(np.float64))
         with np.errstate(divide="ignore", invalid="ignore"):
-            t = -o[:, 2] / d[:, 2]
-        P[~known] = o + np.where(t > 0, t, 0.0)[:, None] * d
-    return P, index
+            t = -o[:, 2] / ray[:, 2]
+        P[:, ~known] = (o + np.where(t > 0, t, 0.0)[:, None] * ray).T
+    return P, _neighbour_pairs(vs, us, sub.shape)
 
 
-def _long_joins(index: np.ndarray, gx: np.ndarray, gy: np.ndarray, min_len: float) -> tuple[np.ndarray, np.ndarray]:
-    """Point-index pairs (a, b) of region pixels that are neighbours along image rows or columns
-    but lie more than ``min_len`` grid cells apart on the board plane."""
-    on = index >= 0
-    safe = np.where(on, index, 0)
-    X = np.where(on, gx[safe], np.nan)
-    Y = np.where(on, gy[safe], np.nan)
-    a, b = [], []
-    for sl0, sl1 in (((slice(None, -1), slice(None)), (slice(1, None), slice(None))),
-                     ((slice(None), slice(None, -1)), (slice(None), slice(1, None)))):
-        with np.errstate(invalid="ignore"):
-            far = (X[sl0] - X[sl1]) ** 2 + (Y[sl0] - Y[sl1]) ** 2 > min_len * min_len
-        a.append(index[sl0][far])
-        b.append(index[sl1][far])
-    return np.concatenate(a), np.concatenate(b)
+def _long_joins(pairs: np.ndarray, gx: np.ndarray, gy: np.ndarray, min_len: float) -> tuple[np.ndarray, np.ndarray]:
+    """The neighbour pairs (a, b) that lie more than ``min_len`` grid cells apart on the board plane."""
+    a, b = pairs
+    far = (gx[a] - gx[b]) ** 2 + (gy[a] - gy[b]) ** 2 > min_len * min_len
+    return a[far], b[far]
 
 
 def _rasterise_segments(a: np.ndarray, b: np.ndarray, shape: tuple[int, int], max_len: float) -> np.ndarray:
@@ -177,35 +203,36 @@ def plane_view(region: np.ndarray, depth: np.ndarray, camera: Camera, offset: np
     footprint_m = None
     if mpp is None:
         # the dough's pixel footprint: lateral size of one pixel at the dough's median depth
-        d = depth[(region if source is None else source) & valid_depth(depth)][::7]  # a sample is plenty for a scale
+        d = depth[region if source is None else source]
+        d = d[valid_depth(d)][::7]  # a sample is plenty for a scale
         z = float(np.median(d)) if d.size else float(camera.T_board_camera[2, 3])
         footprint_m = z / camera.K[0, 0]
         mpp = max(cell_per_pixel * footprint_m, min_mpp)
     # sample every k-th pixel where the grid is much coarser than the pixels (large frames)
     stride = max(1, int(mpp / (cell_per_pixel * footprint_m))) if footprint_m else 1
-    P, index = board_points(region, depth, camera, offset, stride, source)
+    P, pairs = board_points(region, depth, camera, offset, stride, source)
     # depth outliers (flying pixels at edges, sensor glitches) must not stretch the grid: when the
     # points spread wider than a dough can, those implausibly far from the dough's median move to it
     # (inside the footprint, where they are harmless)
-    lo, hi = P[:, :2].min(axis=0), P[:, :2].max(axis=0)
+    lo, hi = P[:2].min(axis=1), P[:2].max(axis=1)
     if np.any(hi - lo > 2 * max_extent_m):
-        centre = np.median(P[::7, :2], axis=0)
-        far = ((P[:, :2] - centre) ** 2).sum(axis=1) > max_extent_m ** 2
-        P[far, :2] = centre
-        P[far, 2] = np.nan
-        lo = P[:, :2].min(axis=0)
+        centre = np.median(P[:2, ::7], axis=1)
+        far = ((P[:2] - centre[:, None]) ** 2).sum(axis=0) > max_extent_m ** 2
+        P[:2, far] = centre[:, None]
+        P[2, far] = np.nan
+        lo = P[:2].min(axis=1)
     x0 = float(lo[0]) - pad * mpp
     y0 = float(lo[1]) - pad * mpp
-    gx, gy = (P[:, 0] - x0) / mpp, (P[:, 1] - y0) / mpp
+    gx, gy = (P[0] - x0) / mpp, (P[1] - y0) / mpp
     Hg, Wg = int(np.ceil(gy.max())) + pad + 1, int(np.ceil(gx.max())) + pad + 1
     # joins short enough for the closing below need no drawing
-    ia, ib = _long_joins(index, gx, gy, 2 * close_px + 0.5)
+    ia, ib = _long_joins(pairs, gx, gy, 2 * close_px + 0.5)
     g = np.stack([gx, gy], axis=-1)
     mask = _rasterise_segments(g[ia], g[ib], (Hg, Wg), max_gap_m / mpp)
     ci, cj = np.rint(gy).astype(np.int64), np.rint(gx).astype(np.int64)
     mask[ci, cj] = 1
     height = np.full((Hg, Wg), np.nan, np.float32)
-    height[ci, cj] = P[:, 2]
+    height[ci, cj] = P[2]
     if close_px > 0:
         k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * close_px + 1, 2 * close_px + 1))
         mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, k)
