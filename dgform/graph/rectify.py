@@ -173,19 +173,18 @@ def _long_joins(pairs: np.ndarray, gx: np.ndarray, gy: np.ndarray, min_len: floa
     return a[far], b[far]
 
 
-def _rasterise_segments(a: np.ndarray, b: np.ndarray, shape: tuple[int, int], max_len: float) -> np.ndarray:
-    """Mark every grid cell that the segments a->b (grid coordinates [m,2], (col, row)) pass over."""
-    mask = np.zeros(shape, np.uint8)
+def _rasterise_segments(mask: np.ndarray, gx: np.ndarray, gy: np.ndarray, a: np.ndarray, b: np.ndarray,
+                        max_len: float) -> None:
+    """Mark every cell of ``mask`` that the segments from points a to points b (grid coordinates
+    gx, gy: column, row) pass over."""
     if not len(a):
-        return mask
-    length = np.linalg.norm(b - a, axis=1)
-    n = np.minimum(np.ceil(length / 0.5), 2 * max_len).astype(np.int64) + 1
+        return
+    ax, ay = gx[a], gy[a]
+    dx, dy = gx[b] - ax, gy[b] - ay
+    n = np.minimum(np.ceil(np.sqrt(dx * dx + dy * dy) / 0.5), 2 * max_len).astype(np.int64) + 1
     seg = np.repeat(np.arange(len(a)), n)
-    start = np.cumsum(n) - n
-    t = (np.arange(len(seg)) - start[seg]) / np.maximum(n[seg] - 1, 1)
-    p = a[seg] + t[:, None] * (b - a)[seg]
-    mask[np.rint(p[:, 1]).astype(np.int64), np.rint(p[:, 0]).astype(np.int64)] = 1
-    return mask
+    t = (np.arange(len(seg)) - (np.cumsum(n) - n)[seg]) / np.maximum(n[seg] - 1, 1)
+    mask[np.rint(ay[seg] + t * dy[seg]).astype(np.int64), np.rint(ax[seg] + t * dx[seg]).astype(np.int64)] = 1
 
 
 def plane_view(region: np.ndarray, depth: np.ndarray, camera: Camera, offset: np.ndarray,
@@ -226,9 +225,8 @@ def plane_view(region: np.ndarray, depth: np.ndarray, camera: Camera, offset: np
     gx, gy = (P[0] - x0) / mpp, (P[1] - y0) / mpp
     Hg, Wg = int(np.ceil(gy.max())) + pad + 1, int(np.ceil(gx.max())) + pad + 1
     # joins short enough for the closing below need no drawing
-    ia, ib = _long_joins(pairs, gx, gy, 2 * close_px + 0.5)
-    g = np.stack([gx, gy], axis=-1)
-    mask = _rasterise_segments(g[ia], g[ib], (Hg, Wg), max_gap_m / mpp)
+    mask = np.zeros((Hg, Wg), np.uint8)
+    _rasterise_segments(mask, gx, gy, *_long_joins(pairs, gx, gy, 2 * close_px + 0.5), max_gap_m / mpp)
     ci, cj = np.rint(gy).astype(np.int64), np.rint(gx).astype(np.int64)
     mask[ci, cj] = 1
     height = np.full((Hg, Wg), np.nan, np.float32)
@@ -246,6 +244,9 @@ def plane_view(region: np.ndarray, depth: np.ndarray, camera: Camera, offset: np
 def footprint(mask: np.ndarray) -> np.ndarray:
     """The rectified dough region: its largest component with holes filled (pixels the tilted view
     stretched apart, occluded spots), opened so single stray points leave no spurs."""
-    solid = largest_filled(mask).astype(np.uint8)
+    solid = largest_filled(mask).view(np.uint8)
     k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))
-    return largest_filled(cv2.morphologyEx(solid, cv2.MORPH_OPEN, k))  # no spurs of stray points
+    opened = cv2.morphologyEx(solid, cv2.MORPH_OPEN, k)
+    if np.array_equal(opened, solid):  # the usual case: no spurs, so nothing to pick or fill again
+        return solid.view(bool)
+    return largest_filled(opened)
