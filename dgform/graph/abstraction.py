@@ -153,7 +153,7 @@ def _with_camera(depth, seg: Segmentation, camera: Camera, cfg: GraphConfig):
     h_grid, h_ok = fill_nearby(pv.height, region & np.isfinite(pv.height), region)
     heights = window_median(h_grid, h_ok, inside[:, ::-1], cfg.depth_window_px)
     height = np.where(np.isfinite(heights), heights, 0.0)
-    uv, z = camera.project(np.column_stack([np.vstack([xy, pv.to_board(inside)]), np.tile(height, 2)]))
+    uv, z = camera.project(np.column_stack([np.vstack([xy, pv.to_board(inside)]), np.concatenate([height, height])]))
     pixels, inside_px, z_model = uv[:9], uv[9:], z[9:]
     raw = _raw_depth(d, visible, inside_px - seg.offset, cfg.depth_window_px, z_model)
     area = float(region.sum()) * pv.mpp * pv.mpp

@@ -58,8 +58,12 @@ def centroid_of(coverage: np.ndarray) -> tuple[float, float] | None:
 
 def sample(img: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     """Bilinear samples of a float image (any channels) at float (x, y); zero outside."""
-    return cv2.remap(np.ascontiguousarray(img, dtype=np.float32), x.astype(np.float32), y.astype(np.float32),
-                     cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+    # the maps go in as one row: OpenCV splits a remap's rows over its threads, and for a few
+    # thousand samples waking them costs more than the whole remap
+    flat = cv2.remap(np.ascontiguousarray(img, dtype=np.float32), x.reshape(1, -1).astype(np.float32),
+                     y.reshape(1, -1).astype(np.float32), cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
+                     borderValue=0)
+    return flat.reshape(x.shape + img.shape[2:])
 
 
 def outermost_falling(profile: np.ndarray, s: np.ndarray, level: float = 0.5) -> np.ndarray:

@@ -203,6 +203,8 @@ def _segment_window(rgb, cfg, exclude_mask, window, shape, background) -> Segmen
         return result(f"no dough found (largest dough-coloured region {true_area} px < {cfg.min_area_px} px)")
     if _touches(region, window, shape)[0]:
         return result("dough touches the image border (outline not fully visible)")
+    if not excluded.any():  # nothing can occlude the outline
+        return result(None)
     ring = (cv2.dilate(region.astype(np.uint8), _disc(1)) > 0) & ~region
     occluded = float((ring & excluded).sum()) / max(int(ring.sum()), 1)
     if occluded > cfg.max_occluded_fraction:
