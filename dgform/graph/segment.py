@@ -96,12 +96,19 @@ def dough_candidates(rgb: np.ndarray, cfg: GraphConfig, background: np.ndarray |
 
 def largest_filled(mask: np.ndarray) -> np.ndarray:
     """The largest 8-connected region of ``mask`` with its holes filled (outer contour, drawn solid)."""
-    contours, _ = cv2.findContours(mask.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    # fill the holes first (flood the background from outside): findContours traces every hole
+    # border, and the sparse masks of rectified views have thousands of one-cell holes
+    m = np.ascontiguousarray(mask, dtype=bool).view(np.uint8)
+    padded = cv2.copyMakeBorder(m, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0)
+    cv2.floodFill(padded, None, (0, 0), 2)
+    solid = padded[1:-1, 1:-1] != 2
+    contours, _ = cv2.findContours(solid.view(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    if len(contours) <= 1:
+        return solid
+    # pixel count of a region ~ polygon area through the pixel centres + half its perimeter
+    biggest = max(contours, key=lambda c: cv2.contourArea(c) + 0.5 * cv2.arcLength(c, True))
     out = np.zeros(mask.shape, np.uint8)
-    if contours:
-        # pixel count of a region ~ polygon area through the pixel centres + half its perimeter
-        biggest = max(contours, key=lambda c: cv2.contourArea(c) + 0.5 * cv2.arcLength(c, True))
-        cv2.drawContours(out, [biggest], -1, 1, thickness=cv2.FILLED)
+    cv2.drawContours(out, [biggest], -1, 1, thickness=cv2.FILLED)
     return out > 0
 
 
