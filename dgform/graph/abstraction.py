@@ -71,6 +71,9 @@ def _directions(image_axes: bool) -> np.ndarray:
     return np.stack([np.cos(a), -np.sin(a) if image_axes else np.sin(a)], axis=-1)
 
 
+_IMAGE_DIRS, _BOARD_DIRS = _directions(image_axes=True), _directions(image_axes=False)
+
+
 def _degenerate(t: np.ndarray) -> str | None:
     missing = np.flatnonzero(~np.isfinite(t) | (t <= 0))
     if missing.size:
@@ -107,7 +110,7 @@ def _orthographic(rgb, depth, seg: Segmentation, cfg: GraphConfig):
     c = contour.centroid_of(contour.soft_coverage(rgb[seg.window], mask, 2, cfg.min_contrast))
     if (reason := _outside(mask, c)) is not None:
         return reason
-    dirs = _directions(image_axes=True)
+    dirs = _IMAGE_DIRS
     t = contour.half_line_crossings(mask.astype(np.float32), c, dirs, cfg.line_step_px)
     if (reason := _degenerate(t)) is not None:
         return reason
@@ -142,7 +145,7 @@ def _with_camera(depth, seg: Segmentation, camera: Camera, cfg: GraphConfig):
     if (reason := _outside(region, c)) is not None:
         return reason
     coverage = cv2.GaussianBlur(region.astype(np.float32), (0, 0), 0.7)
-    dirs = _directions(image_axes=False)
+    dirs = _BOARD_DIRS
     t = contour.half_line_crossings(coverage, c, dirs, cfg.line_step_px)
     if (reason := _degenerate(t)) is not None:
         return reason

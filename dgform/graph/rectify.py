@@ -55,6 +55,12 @@ def fill_depth(depth: np.ndarray, region: np.ndarray, source: np.ndarray | None 
     return fill_nearby(depth, valid_depth(depth) & (region if source is None else source), region)
 
 
+def median(x: np.ndarray) -> float:
+    """np.median of a small 1-D array without NaNs, minus its ~10 us of overhead (hot on small frames)."""
+    s = np.sort(x)
+    return float((s[(len(s) - 1) // 2] + s[len(s) // 2]) / 2)
+
+
 def window_median(values: np.ndarray, valid: np.ndarray, rc: np.ndarray, half: int, depth: bool = False) -> np.ndarray:
     """Median of ``values`` over valid pixels in a (2 half + 1)^2 window around each (row, col) in
     ``rc`` [L,2]; NaN where a window holds no valid pixel. ``depth``: pixels must also hold a valid
@@ -62,15 +68,13 @@ def window_median(values: np.ndarray, valid: np.ndarray, rc: np.ndarray, half: i
     H, W = values.shape
     d = np.arange(-half, half + 1)
     centre = np.rint(np.where(np.isfinite(rc), rc, -1e6)).astype(np.int64)
-    r = (centre[:, :1] + d)[:, :, None]
-    c = (centre[:, 1:] + d)[:, None, :]
-    inside = ((r >= 0) & (r < H)) & ((c >= 0) & (c < W))
-    r, c = np.where(inside, r, 0), np.where(inside, c, 0)  # any pixel: only read where inside
+    r, c = centre[:, :1] + d, centre[:, 1:] + d  # [L,k] window rows and columns
+    r_in, c_in = (r >= 0) & (r < H), (c >= 0) & (c < W)
+    r, c = np.where(r_in, r, 0)[:, :, None], np.where(c_in, c, 0)[:, None, :]  # any pixel: read only where inside
     v = values[r, c]
-    ok = inside & valid[r, c] & (valid_depth(v) if depth else True)
-    v = np.where(ok, v, np.nan).reshape(len(rc), -1)
-    v = np.sort(v, axis=1)  # NaNs sort last
-    n = (~np.isnan(v)).sum(axis=1)
+    ok = (r_in[:, :, None] & c_in[:, None, :] & valid[r, c] & (valid_depth(v) if depth else True)).reshape(len(rc), -1)
+    v = np.sort(np.where(ok, v.reshape(len(rc), -1), np.nan), axis=1)  # NaNs sort last
+    n = ok.sum(axis=1)
     rows = np.arange(len(rc))
     lo, hi = v[rows, np.maximum(n - 1, 0) // 2], v[rows, np.minimum(n // 2, v.shape[1] - 1)]
     return np.where(n > 0, 0.5 * (lo + hi), np.nan)
@@ -90,7 +94,7 @@ class PlaneView:
     mpp: float
 
     def to_board(self, col_row: np.ndarray) -> np.ndarray:
-        return np.stack([self.x0 + col_row[..., 0] * self.mpp, self.y0 + col_row[..., 1] * self.mpp], axis=-1)
+        return np.asarray(col_row) * self.mpp + np.array([self.x0, self.y0])
 
 
 def _deproject(camera: Camera, u: np.ndarray, v: np.ndarray, d: np.ndarray) -> np.ndarray:
@@ -98,7 +102,10 @@ def _deproject(camera: Camera, u: np.ndarray, v: np.ndarray, d: np.ndarray) -> n
     K, T = camera.K, camera.T_board_camera.astype(np.float32)
     xc = (u - np.float32(K[0, 2])) * (d / np.float32(K[0, 0]))
     yc = (v - np.float32(K[1, 2])) * (d / np.float32(K[1, 1]))
-    return np.stack([T[i, 0] * xc + T[i, 1] * yc + T[i, 2] * d + T[i, 3] for i in range(3)])
+    P = np.empty((3, len(d)), np.float32)
+    for i in range(3):
+        P[i] = T[i, 0] * xc + T[i, 1] * yc + T[i, 2] * d + T[i, 3]
+    return P
 
 
 def _sample_depth(depth: np.ndarray, region: np.ndarray, source: np.ndarray | None, v: np.ndarray,
@@ -123,8 +130,8 @@ def _pixels(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return pts[:, 1], pts[:, 0]
 
 
-def _neighbour_pairs(vs: np.ndarray, us: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
-    """Index pairs [2,m] of the samples (vs, us) on a [h,w] grid that are next to each other along
+def _neighbour_pairs(vs: np.ndarray, us: np.ndarray, shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """Index pairs (a, b) of the samples (vs, us) on a [h,w] grid that are next to each other along
     a row or a column."""
     w = shape[1] + 1  # an extra row and column without samples: no neighbour there
     index = np.full((shape[0] + 1) * w, -1, np.int64)
@@ -133,18 +140,18 @@ def _neighbour_pairs(vs: np.ndarray, us: np.ndarray, shape: tuple[int, int]) -> 
     index[flat] = i
     b = np.concatenate([index[flat + 1], index[flat + w]])
     keep = b >= 0
-    return np.stack([np.concatenate([i, i])[keep], b[keep]])
+    return np.concatenate([i, i])[keep], b[keep]
 
 
 def board_points(region: np.ndarray, depth: np.ndarray, camera: Camera, offset: np.ndarray,
-                 stride: int = 1, source: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+                 stride: int = 1, source: np.ndarray | None = None) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray]]:
     """Board-frame points of the region's pixels, deprojected with hole-filled depth, or the ray's
     hit on the board plane z = 0 where no depth is known nearby.
 
     Samples every ``stride``-th row and column of the region plus, at full resolution, its outline
     pixels (so a coarse sampling of the interior never moves the outline). ``region`` and ``depth``
     are a window of the image whose top-left pixel is ``offset`` (u, v). Returns the points as rows
-    x, y, z [3,n] and the point-index pairs [2,m] of strided samples that are neighbours on the pixel
+    x, y, z [3,n] and the point-index pairs (a, b) of strided samples that are neighbours on the pixel
     grid (kept for rasterising). Depth is taken from ``source`` pixels only.
     """
     sub = region[::stride, ::stride]
@@ -166,7 +173,7 @@ def board_points(region: np.ndarray, depth: np.ndarray, camera: Camera, offset: 
     return P, _neighbour_pairs(vs, us, sub.shape)
 
 
-def _long_joins(pairs: np.ndarray, gx: np.ndarray, gy: np.ndarray, min_len: float) -> tuple[np.ndarray, np.ndarray]:
+def _long_joins(pairs: tuple[np.ndarray, np.ndarray], gx: np.ndarray, gy: np.ndarray, min_len: float) -> tuple[np.ndarray, np.ndarray]:
     """The neighbour pairs (a, b) that lie more than ``min_len`` grid cells apart on the board plane."""
     a, b = pairs
     far = (gx[a] - gx[b]) ** 2 + (gy[a] - gy[b]) ** 2 > min_len * min_len
@@ -204,7 +211,7 @@ def plane_view(region: np.ndarray, depth: np.ndarray, camera: Camera, offset: np
         # the dough's pixel footprint: lateral size of one pixel at the dough's median depth
         d = depth[region if source is None else source]
         d = d[valid_depth(d)][::7]  # a sample is plenty for a scale
-        z = float(np.median(d)) if d.size else float(camera.T_board_camera[2, 3])
+        z = median(d) if d.size else float(camera.T_board_camera[2, 3])
         footprint_m = z / camera.K[0, 0]
         mpp = max(cell_per_pixel * footprint_m, min_mpp)
     # sample every k-th pixel where the grid is much coarser than the pixels (large frames)
