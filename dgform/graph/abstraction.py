@@ -130,7 +130,7 @@ def _orthographic(rgb, depth, seg: Segmentation, cfg: GraphConfig):
         board_depth = CameraConfig().height_m
     raw = _raw_depth(d, mask & ~seg.excluded, inside, cfg.depth_window_px, np.full(9, board_depth))
     height = board_depth - raw
-    area = float(mask.sum()) * mpp * mpp
+    area = float(np.count_nonzero(mask)) * mpp * mpp
     return xy, height, raw, pixels, area
 
 
@@ -159,7 +159,7 @@ def _with_camera(depth, seg: Segmentation, camera: Camera, cfg: GraphConfig):
     uv, z = camera.project(np.column_stack([np.vstack([xy, pv.to_board(inside)]), np.concatenate([height, height])]))
     pixels, inside_px, z_model = uv[:9], uv[9:], z[9:]
     raw = _raw_depth(d, visible, inside_px - seg.offset, cfg.depth_window_px, z_model)
-    area = float(region.sum()) * pv.mpp * pv.mpp
+    area = float(np.count_nonzero(region)) * pv.mpp * pv.mpp
     return xy, height, raw, pixels, area
 
 

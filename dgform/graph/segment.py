@@ -96,20 +96,24 @@ def dough_candidates(rgb: np.ndarray, cfg: GraphConfig, background: np.ndarray |
 
 def largest_filled(mask: np.ndarray) -> np.ndarray:
     """The largest 8-connected region of ``mask`` with its holes filled (outer contour, drawn solid)."""
-    # fill the holes first (flood the background from outside): findContours traces every hole
-    # border, and the sparse masks of rectified views have thousands of one-cell holes
     m = np.ascontiguousarray(mask, dtype=bool).view(np.uint8)
-    padded = cv2.copyMakeBorder(m, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0)
+    out = np.zeros(mask.shape, np.uint8)
+    x, y, w, h = cv2.boundingRect(m)  # all the work is done in the box around the mask's pixels
+    if w == 0:
+        return out.view(bool)
+    # fill the holes first (flood the background from around the box): findContours traces every
+    # hole border, and the sparse masks of rectified views have thousands of one-cell holes
+    padded = cv2.copyMakeBorder(m[y:y + h, x:x + w], 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0)
     cv2.floodFill(padded, None, (0, 0), 2)
     solid = padded[1:-1, 1:-1] != 2
     contours, _ = cv2.findContours(solid.view(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-    if len(contours) <= 1:
-        return solid
-    # pixel count of a region ~ polygon area through the pixel centres + half its perimeter
-    biggest = max(contours, key=lambda c: cv2.contourArea(c) + 0.5 * cv2.arcLength(c, True))
-    out = np.zeros(mask.shape, np.uint8)
-    cv2.drawContours(out, [biggest], -1, 1, thickness=cv2.FILLED)
-    return out > 0
+    if len(contours) == 1:
+        out[y:y + h, x:x + w] = solid
+    else:
+        # pixel count of a region ~ polygon area through the pixel centres + half its perimeter
+        biggest = max(contours, key=lambda c: cv2.contourArea(c) + 0.5 * cv2.arcLength(c, True))
+        cv2.drawContours(out[y:y + h, x:x + w], [biggest], -1, 1, thickness=cv2.FILLED)
+    return out.view(bool)
 
 
 def _downscale(rgb: np.ndarray, cfg: GraphConfig) -> tuple[np.ndarray, int]:
@@ -205,7 +209,7 @@ def _segment_window(rgb, cfg, exclude_mask, window, shape, background) -> Segmen
     def result(reason: str | None) -> Segmentation:
         return Segmentation(region, excluded, reason, window, shape)
 
-    true_area = int((region & dough).sum())
+    true_area = np.count_nonzero(region & dough)
     if true_area < cfg.min_area_px:
         return result(f"no dough found (largest dough-coloured region {true_area} px < {cfg.min_area_px} px)")
     if _touches(region, window, shape)[0]:
