@@ -18,7 +18,8 @@ NODE_ANGLES_DEG = np.arange(8) * 45.0
 
 def centroid(mask: np.ndarray) -> tuple[float, float] | None:
     """(x, y) = (column, row) centre of a binary region from its image moments."""
-    m = cv2.moments(mask.astype(np.uint8), binaryImage=True)
+    # 0/1 pixels: the same moments as binaryImage=True, which is several times slower
+    m = cv2.moments(np.ascontiguousarray(mask, dtype=bool).view(np.uint8))
     if m["m00"] <= 0:
         return None
     return m["m10"] / m["m00"], m["m01"] / m["m00"]
