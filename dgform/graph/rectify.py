@@ -42,7 +42,7 @@ def fill_nearby(values: np.ndarray, valid: np.ndarray, region: np.ndarray,
         s = cv2.boxFilter(out, -1, k, normalize=False)
         c = cv2.boxFilter(have.view(np.uint8), cv2.CV_32F, k, normalize=False)
         new = todo & (c > 0.5)
-        np.divide(s, c, out=out, where=new)
+        out = np.where(new, s / np.maximum(c, 1.0), out)  # c >= 1 wherever new; a masked divide is slower
         have |= new
         todo &= ~new
     return out, have
