@@ -42,7 +42,7 @@ def fill_nearby(values: np.ndarray, valid: np.ndarray, region: np.ndarray,
         s = cv2.boxFilter(out, -1, k, normalize=False)
         c = cv2.boxFilter(have.view(np.uint8), cv2.CV_32F, k, normalize=False)
         new = todo & (c > 0.5)
-        out = np.where(new, s / np.maximum(c, 1.0), out)  # c >= 1 wherever new; a masked divide is slower
+        out = np.where(new, s / np.maximum(c, 1.0), out)  # c >= 1 wherever new (a masked divide is slower)
         have |= new
         todo &= ~new
     return out, have
@@ -55,13 +55,14 @@ def fill_depth(depth: np.ndarray, region: np.ndarray, source: np.ndarray | None 
     return fill_nearby(depth, valid_depth(depth) & (region if source is None else source), region)
 
 
-def median(x: np.ndarray) -> float:
+def _median(x: np.ndarray) -> float:
     """np.median of a small 1-D array without NaNs, minus its ~10 us of overhead (hot on small frames)."""
     s = np.sort(x)
     return float((s[(len(s) - 1) // 2] + s[len(s) // 2]) / 2)
 
 
-def window_median(values: np.ndarray, valid: np.ndarray, rc: np.ndarray, half: int, depth: bool = False) -> np.ndarray:
+def window_median(values: np.ndarray, valid: np.ndarray, rc: np.ndarray, half: int,
+                  depth: bool = False) -> np.ndarray:
     """Median of ``values`` over valid pixels in a (2 half + 1)^2 window around each (row, col) in
     ``rc`` [L,2]; NaN where a window holds no valid pixel. ``depth``: pixels must also hold a valid
     depth (checked on the windows only, not on the whole image)."""
@@ -71,9 +72,11 @@ def window_median(values: np.ndarray, valid: np.ndarray, rc: np.ndarray, half: i
     r, c = centre[:, :1] + d, centre[:, 1:] + d  # [L,k] window rows and columns
     r_in, c_in = (r >= 0) & (r < H), (c >= 0) & (c < W)
     r, c = np.where(r_in, r, 0)[:, :, None], np.where(c_in, c, 0)[:, None, :]  # any pixel: read only where inside
-    v = values[r, c]
-    ok = (r_in[:, :, None] & c_in[:, None, :] & valid[r, c] & (valid_depth(v) if depth else True)).reshape(len(rc), -1)
-    v = np.sort(np.where(ok, v.reshape(len(rc), -1), np.nan), axis=1)  # NaNs sort last
+    v = values[r, c].reshape(len(rc), -1)
+    ok = (r_in[:, :, None] & c_in[:, None, :] & valid[r, c]).reshape(len(rc), -1)
+    if depth:
+        ok &= valid_depth(v)
+    v = np.sort(np.where(ok, v, np.nan), axis=1)  # NaNs sort last
     n = ok.sum(axis=1)
     rows = np.arange(len(rc))
     lo, hi = v[rows, np.maximum(n - 1, 0) // 2], v[rows, np.minimum(n // 2, v.shape[1] - 1)]
@@ -173,7 +176,8 @@ def board_points(region: np.ndarray, depth: np.ndarray, camera: Camera, offset: 
     return P, _neighbour_pairs(vs, us, sub.shape)
 
 
-def _long_joins(pairs: tuple[np.ndarray, np.ndarray], gx: np.ndarray, gy: np.ndarray, min_len: float) -> tuple[np.ndarray, np.ndarray]:
+def _long_joins(pairs: tuple[np.ndarray, np.ndarray], gx: np.ndarray, gy: np.ndarray,
+                min_len: float) -> tuple[np.ndarray, np.ndarray]:
     """The neighbour pairs (a, b) that lie more than ``min_len`` grid cells apart on the board plane."""
     a, b = pairs
     far = (gx[a] - gx[b]) ** 2 + (gy[a] - gy[b]) ** 2 > min_len * min_len
@@ -211,7 +215,7 @@ def plane_view(region: np.ndarray, depth: np.ndarray, camera: Camera, offset: np
         # the dough's pixel footprint: lateral size of one pixel at the dough's median depth
         d = depth[region if source is None else source]
         d = d[valid_depth(d)][::7]  # a sample is plenty for a scale
-        z = median(d) if d.size else float(camera.T_board_camera[2, 3])
+        z = _median(d) if d.size else float(camera.T_board_camera[2, 3])
         footprint_m = z / camera.K[0, 0]
         mpp = max(cell_per_pixel * footprint_m, min_mpp)
     # sample every k-th pixel where the grid is much coarser than the pixels (large frames)
