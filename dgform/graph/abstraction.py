@@ -33,7 +33,8 @@ import numpy as np
 from dgform.camera import Camera
 from dgform.graph import contour
 from dgform.graph.config import GraphConfig
-from dgform.graph.rectify import PlaneView, fill_nearby, footprint, plane_view, valid_depth, window_median
+from dgform.graph.rectify import (PlaneView, footprint, growing_window_median, plane_view, valid_depth,
+                                  window_median)
 from dgform.graph.segment import Segmentation, segment
 
 __all__ = ["GraphConfig", "ObjectGraph", "extract_object_graph", "extract_object_graphs", "EDGES_OO",
@@ -153,8 +154,8 @@ def _with_camera(depth, seg: Segmentation, camera: Camera, cfg: GraphConfig):
     xy = pv.to_board(grid)
     inside = _inset(c, t, dirs, cfg.edge_inset_m / pv.mpp)
     # cells no point landed on (a pin hides the dough behind it from a tilted view) take nearby heights
-    h_grid, h_ok = fill_nearby(pv.height, region & np.isfinite(pv.height), region)
-    heights = window_median(h_grid, h_ok, inside[:, ::-1], cfg.depth_window_px)
+    heights = growing_window_median(pv.height, region & np.isfinite(pv.height), inside[:, ::-1],
+                                    (cfg.depth_window_px, 8, 32))
     height = np.where(np.isfinite(heights), heights, 0.0)
     uv, z = camera.project(np.column_stack([np.vstack([xy, pv.to_board(inside)]), np.concatenate([height, height])]))
     pixels, inside_px, z_model = uv[:9], uv[9:], z[9:]

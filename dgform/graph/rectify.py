@@ -83,6 +83,20 @@ def window_median(values: np.ndarray, valid: np.ndarray, rc: np.ndarray, half: i
     return np.where(n > 0, 0.5 * (lo + hi), np.nan)
 
 
+def growing_window_median(values: np.ndarray, valid: np.ndarray, rc: np.ndarray,
+                          halves: tuple[int, ...]) -> np.ndarray:
+    """``window_median`` whose window grows through ``halves`` for points with no valid value in it
+    yet: nodes in cells no point landed on (a pin hides the dough behind it from a tilted view) take
+    the heights around them, and only the nodes' windows are read, not a filled copy of the grid."""
+    out = window_median(values, valid, rc, halves[0])
+    for half in halves[1:]:
+        missing = np.isnan(out)
+        if not missing.any():
+            break
+        out[missing] = window_median(values, valid, rc[missing], half)
+    return out
+
+
 @dataclass
 class PlaneView:
     """The dough's footprint on a board-plane grid: cell (row i, col j) is board point
