@@ -84,6 +84,8 @@ class Infer(Command):
     """Scene seed set of the initial dough."""
     out: Path | None = None
     """Write the waypoints [K,H,2,7] here (.npy) for ``dgform plan``."""
+    record: Path | None = None
+    """Write a rerun recording (.rrd) of the rollouts here: simulated vs predicted graphs, pin, metrics."""
 
     def run(self) -> CommandResult:
         import numpy as np
@@ -97,6 +99,8 @@ class Infer(Command):
 
         if self.out is not None and self.out.suffix != ".npy":
             raise InputError(self.out, "", "waypoints are written as .npy; give a path ending in .npy")
+        if self.record is not None and self.record.suffix != ".rrd":
+            raise InputError(self.record, "", "recordings are rerun .rrd files; give a path ending in .rrd")
         policy = load_policy(self.checkpoint)
         sim = sim_config(policy.cfg, random_scenes=True)
         goal = Goal.from_shape(GoalShape("disc", radii=(self.goal_radius, self.goal_radius)), sim)
@@ -107,11 +111,17 @@ class Infer(Command):
         if self.out is not None:
             with atomic.atomic_path(self.out) as tmp, open(tmp, "wb") as f:
                 np.save(f, wp)
+        if self.record is not None:
+            from dgform.record import record_inference
+
+            record_inference(res, self.record)
         last = res.rollouts[-1].metrics
         data = {"algo": policy.algo, "rollouts": len(res.rollouts), "waypoints_shape": list(wp.shape),
                 "reward": last["reward"], "binary_iou": last["binary_iou"],
                 "prediction_error_m": res.prediction_error_m,
                 "per_rollout": [r.metrics for r in res.rollouts],
-                "waypoints": str(self.out) if self.out is not None else None}
-        keys = ["algo", "rollouts", "waypoints_shape", "reward", "binary_iou", "prediction_error_m", "waypoints"]
+                "waypoints": str(self.out) if self.out is not None else None,
+                "recording": str(self.record) if self.record is not None else None}
+        keys = ["algo", "rollouts", "waypoints_shape", "reward", "binary_iou", "prediction_error_m", "waypoints",
+                "recording"]
         return CommandResult(data, summary_lines(f"dgform infer ({policy.algo})", data, keys))
