@@ -21,3 +21,9 @@ class InputError(ValueError):
 
 class Cancelled(Exception):
     """Raised inside a long job when the user asked to stop it."""
+
+
+def require(ok: bool, owner: str, field: str, problem: str) -> None:
+    """Config validation: raise InputError naming the config and the field when ``ok`` is false."""
+    if not ok:
+        raise InputError(owner, field, problem)

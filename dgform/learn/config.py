@@ -14,12 +14,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
-from dgform.errors import InputError
-
-
-def _check(ok: bool, owner: str, name: str, problem: str) -> None:
-    if not ok:
-        raise InputError(owner, name, problem)
+from dgform.errors import InputError, require
 
 
 @dataclass(frozen=True)
@@ -57,8 +52,8 @@ class ActionConfig:
     """Demonstrated displacements are clipped to +-clip (demos may be recorded at a lower rate)."""
 
     def __post_init__(self) -> None:
-        _check(self.xy_m > 0 and self.z_m > 0, "ActionConfig", "xy_m/z_m", "must be > 0")
-        _check(self.clip > 0, "ActionConfig", "clip", "must be > 0")
+        require(self.xy_m > 0 and self.z_m > 0, "ActionConfig", "xy_m/z_m", "must be > 0")
+        require(self.clip > 0, "ActionConfig", "clip", "must be > 0")
 
 
 @dataclass(frozen=True)
@@ -85,12 +80,12 @@ class PPOConfig:
 
     def __post_init__(self) -> None:
         o = "PPOConfig"
-        _check(self.learning_rate > 0, o, "learning_rate", "must be > 0")
-        _check(0 < self.gamma <= 1 and 0 <= self.gae_lambda <= 1, o, "gamma/gae_lambda", "must lie in (0, 1]")
-        _check(self.clip > 0, o, "clip", "must be > 0")
-        _check(self.epochs >= 1 and self.minibatches >= 1, o, "epochs/minibatches", "must be >= 1")
+        require(self.learning_rate > 0, o, "learning_rate", "must be > 0")
+        require(0 < self.gamma <= 1 and 0 <= self.gae_lambda <= 1, o, "gamma/gae_lambda", "must lie in (0, 1]")
+        require(self.clip > 0, o, "clip", "must be > 0")
+        require(self.epochs >= 1 and self.minibatches >= 1, o, "epochs/minibatches", "must be >= 1")
         for name in ("vf_coef", "dyn_coef", "ent_coef", "max_grad_norm", "reward_scale"):
-            _check(getattr(self, name) >= 0, o, name, "must be >= 0")
+            require(getattr(self, name) >= 0, o, name, "must be >= 0")
 
 
 @dataclass(frozen=True)
@@ -117,10 +112,10 @@ class ImitationConfig:
 
     def __post_init__(self) -> None:
         o = "ImitationConfig"
-        _check(self.weight >= 0 and self.alpha_init >= 0 and self.alpha_lr >= 0, o, "weight/alpha",
+        require(self.weight >= 0 and self.alpha_init >= 0 and self.alpha_lr >= 0, o, "weight/alpha",
                "must be >= 0")
-        _check(math.isfinite(self.tau), o, "tau", "must be finite")
-        _check(self.batch_size >= 1, o, "batch_size", "must be >= 1")
+        require(math.isfinite(self.tau), o, "tau", "must be finite")
+        require(self.batch_size >= 1, o, "batch_size", "must be >= 1")
 
 
 @dataclass(frozen=True)
@@ -161,17 +156,17 @@ class TrainConfig:
         from dgform.learn.policies import POLICIES, policy_config
 
         o = "TrainConfig"
-        _check(self.algo in POLICIES, o, "algo", f"unknown algorithm {self.algo!r}; expected one of {sorted(POLICIES)}")
-        _check(self.preset in ("quick", "paper"), o, "preset", f"must be quick or paper, got {self.preset!r}")
-        _check(isinstance(self.iterations, int) and self.iterations >= 1, o, "iterations", "must be an int >= 1")
-        _check(isinstance(self.envs, int) and self.envs >= 1, o, "envs", "must be an int >= 1")
-        _check(self.horizon is None or self.horizon >= 1, o, "horizon", "must be >= 1")
-        _check(self.episode_horizons >= 1, o, "episode_horizons", "must be >= 1")
-        _check(0.05 <= self.goal_radius_m <= 0.28, o, "goal_radius_m", "must lie in [0.05, 0.28] m")
-        _check(self.threads >= 1, o, "threads", "must be >= 1")
+        require(self.algo in POLICIES, o, "algo", f"unknown algorithm {self.algo!r}; expected one of {sorted(POLICIES)}")
+        require(self.preset in ("quick", "paper"), o, "preset", f"must be quick or paper, got {self.preset!r}")
+        require(isinstance(self.iterations, int) and self.iterations >= 1, o, "iterations", "must be an int >= 1")
+        require(isinstance(self.envs, int) and self.envs >= 1, o, "envs", "must be an int >= 1")
+        require(self.horizon is None or self.horizon >= 1, o, "horizon", "must be >= 1")
+        require(self.episode_horizons >= 1, o, "episode_horizons", "must be >= 1")
+        require(0.05 <= self.goal_radius_m <= 0.28, o, "goal_radius_m", "must lie in [0.05, 0.28] m")
+        require(self.threads >= 1, o, "threads", "must be >= 1")
         if self.policy is None:
             object.__setattr__(self, "policy", policy_config(self.algo))
-        _check(self.policy.name == self.algo, o, "policy", f"config is for {self.policy.name!r}, not {self.algo!r}")
+        require(self.policy.name == self.algo, o, "policy", f"config is for {self.policy.name!r}, not {self.algo!r}")
 
     def sim_horizon(self, sim_horizon: int) -> int:
         return self.horizon if self.horizon is not None else sim_horizon

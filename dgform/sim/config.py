@@ -13,22 +13,17 @@ import math
 from dataclasses import dataclass, field
 from typing import Literal
 
-from dgform.errors import InputError
+from dgform.errors import InputError, require
 
 ShapeKind = Literal["box", "cylinder", "ball"]
 KernelKind = Literal["auto", "env_serial", "parallel"]
 
 
-def _check(ok: bool, owner: str, name: str, problem: str) -> None:
-    if not ok:
-        raise InputError(owner, name, problem)
-
-
 def _check_range(owner: str, name: str, lo_hi: tuple[float, float], lo: float = -math.inf) -> None:
     a, b = lo_hi
-    _check(len(lo_hi) == 2 and math.isfinite(a) and math.isfinite(b) and a <= b, owner, name,
+    require(len(lo_hi) == 2 and math.isfinite(a) and math.isfinite(b) and a <= b, owner, name,
            f"must be a finite (low, high) pair with low <= high, got {lo_hi}")
-    _check(a >= lo, owner, name, f"low end must be >= {lo}, got {a}")
+    require(a >= lo, owner, name, f"low end must be >= {lo}, got {a}")
 
 
 @dataclass(frozen=True)
@@ -44,11 +39,11 @@ class MaterialConfig:
 
     def __post_init__(self) -> None:
         o = "MaterialConfig"
-        _check(self.youngs_modulus > 0, o, "youngs_modulus", "must be > 0")
-        _check(0.0 <= self.poisson_ratio < 0.5, o, "poisson_ratio", "must be in [0, 0.5)")
-        _check(self.yield_stress > 0, o, "yield_stress", "must be > 0")
-        _check(self.density > 0, o, "density", "must be > 0")
-        _check(0 < self.min_singular_value < 1, o, "min_singular_value", "must be in (0, 1)")
+        require(self.youngs_modulus > 0, o, "youngs_modulus", "must be > 0")
+        require(0.0 <= self.poisson_ratio < 0.5, o, "poisson_ratio", "must be in [0, 0.5)")
+        require(self.yield_stress > 0, o, "yield_stress", "must be > 0")
+        require(self.density > 0, o, "density", "must be > 0")
+        require(0 < self.min_singular_value < 1, o, "min_singular_value", "must be in (0, 1)")
 
     @property
     def mu(self) -> float:
@@ -90,11 +85,11 @@ class PinConfig:
         o = "PinConfig"
         for name in ("radius_m", "half_length_m", "max_roll", "max_yaw", "max_dz_m",
                      "workspace_half_m", "max_height_m"):
-            _check(getattr(self, name) > 0, o, name, "must be > 0")
-        _check(self.friction >= 0, o, "friction", "must be >= 0")
-        _check(self.softness >= 0, o, "softness", "must be >= 0")
-        _check(self.start_depth_m >= 0, o, "start_depth_m", "must be >= 0")
-        _check(self.max_height_m > self.radius_m, o, "max_height_m", "must exceed radius_m")
+            require(getattr(self, name) > 0, o, name, "must be > 0")
+        require(self.friction >= 0, o, "friction", "must be >= 0")
+        require(self.softness >= 0, o, "softness", "must be >= 0")
+        require(self.start_depth_m >= 0, o, "start_depth_m", "must be >= 0")
+        require(self.max_height_m > self.radius_m, o, "max_height_m", "must exceed radius_m")
 
 
 @dataclass(frozen=True)
@@ -118,9 +113,9 @@ class SceneConfig:
 
     def __post_init__(self) -> None:
         o = "SceneConfig"
-        _check(len(self.kinds) > 0 and all(k in ("box", "cylinder", "ball") for k in self.kinds),
+        require(len(self.kinds) > 0 and all(k in ("box", "cylinder", "ball") for k in self.kinds),
                o, "kinds", f"must be a non-empty subset of box, cylinder, ball, got {self.kinds}")
-        _check(self.volume_m3 > 0, o, "volume_m3", "must be > 0")
+        require(self.volume_m3 > 0, o, "volume_m3", "must be > 0")
         _check_range(o, "height_m", self.height_m, lo=1e-3)
         _check_range(o, "aspect", self.aspect, lo=1e-2)
         _check_range(o, "centre_xy_m", self.centre_xy_m)
@@ -167,28 +162,28 @@ class SimConfig:
 
     def __post_init__(self) -> None:
         o = "SimConfig"
-        _check(isinstance(self.n_particles, int) and self.n_particles > 0, o, "n_particles", "must be an int > 0")
-        _check(isinstance(self.n_grid, int) and 16 <= self.n_grid <= 256, o, "n_grid", "must be an int in [16, 256]")
-        _check(0 < self.dt <= 1e-2, o, "dt", "must be in (0, 0.01]")
-        _check(isinstance(self.substeps, int) and self.substeps > 0, o, "substeps", "must be an int > 0")
-        _check(isinstance(self.horizon, int) and self.horizon > 0, o, "horizon", "must be an int > 0")
-        _check(self.gravity >= 0, o, "gravity", "must be >= 0")
-        _check(self.floor_friction >= 0, o, "floor_friction", "must be >= 0")
-        _check(isinstance(self.bound, int) and 2 <= self.bound < self.n_grid // 4, o, "bound",
+        require(isinstance(self.n_particles, int) and self.n_particles > 0, o, "n_particles", "must be an int > 0")
+        require(isinstance(self.n_grid, int) and 16 <= self.n_grid <= 256, o, "n_grid", "must be an int in [16, 256]")
+        require(0 < self.dt <= 1e-2, o, "dt", "must be in (0, 0.01]")
+        require(isinstance(self.substeps, int) and self.substeps > 0, o, "substeps", "must be an int > 0")
+        require(isinstance(self.horizon, int) and self.horizon > 0, o, "horizon", "must be an int > 0")
+        require(self.gravity >= 0, o, "gravity", "must be >= 0")
+        require(self.floor_friction >= 0, o, "floor_friction", "must be >= 0")
+        require(isinstance(self.bound, int) and 2 <= self.bound < self.n_grid // 4, o, "bound",
                "must be an int >= 2 and well below n_grid")
-        _check(self.m_per_unit > 0, o, "m_per_unit", "must be > 0")
-        _check(self.arch in ("cpu", "cuda"), o, "arch", f"must be cpu or cuda, got {self.arch!r}")
-        _check(self.kernel in ("auto", "env_serial", "parallel"), o, "kernel",
+        require(self.m_per_unit > 0, o, "m_per_unit", "must be > 0")
+        require(self.arch in ("cpu", "cuda"), o, "arch", f"must be cpu or cuda, got {self.arch!r}")
+        require(self.kernel in ("auto", "env_serial", "parallel"), o, "kernel",
                f"must be auto, env_serial or parallel, got {self.kernel!r}")
         # Elastic wave CFL: dt * sqrt(E / rho) must stay well below one cell.
         c = math.sqrt(self.material.youngs_modulus / self.material.density)
-        _check(self.dt * c * self.n_grid < 0.6, o, "dt",
+        require(self.dt * c * self.n_grid < 0.6, o, "dt",
                f"too large for n_grid={self.n_grid} (CFL number {self.dt * c * self.n_grid:.2f} >= 0.6)")
         half = self.domain_half_m
         extent = max(abs(c) for c in self.scene.centre_xy_m) * math.sqrt(2) + self.scene.max_footprint_radius_m
-        _check(extent < half, o, "scene",
+        require(extent < half, o, "scene",
                f"the dough reaches {extent:.3f} m from the board centre; the domain half-width is {half:.3f} m")
-        _check(self.pin.workspace_half_m < half, o, "pin",
+        require(self.pin.workspace_half_m < half, o, "pin",
                f"workspace_half_m {self.pin.workspace_half_m} exceeds the domain half-width {half:.3f} m")
 
     @property
