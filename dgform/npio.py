@@ -9,7 +9,7 @@ import numpy as np
 from dgform.errors import InputError
 
 
-def read_numpy(path: str | Path, what: str = ".npy/.npz array file") -> np.ndarray | dict[str, np.ndarray]:
+def read_numpy(path: str | Path, what: str = "a .npy/.npz array file") -> np.ndarray | dict[str, np.ndarray]:
     """A .npy file as an array, or a .npz archive as a dict of arrays (loaded, file closed)."""
     try:
         loaded = np.load(path, allow_pickle=False)
@@ -20,7 +20,7 @@ def read_numpy(path: str | Path, what: str = ".npy/.npz array file") -> np.ndarr
     except FileNotFoundError:
         raise InputError(path, "", "file not found") from None
     except (OSError, ValueError, EOFError) as e:
-        raise InputError(path, "", f"not a readable {what} ({e})") from None
+        raise InputError(path, "", f"cannot be read as {what} ({e})") from None
 
 
 def read_archive(path: str | Path, what: str) -> dict[str, np.ndarray]:

@@ -41,7 +41,7 @@ def load_depth(path: str | Path, shape: tuple[int, int]) -> np.ndarray:
         raise InputError(path, "", "file not found")
     suffix = path.suffix.lower()
     if suffix == ".npy":
-        d = read_numpy(path, ".npy array")
+        d = read_numpy(path, "a .npy array")
         if isinstance(d, dict):
             raise InputError(path, "", "expected a .npy depth array, got an .npz archive")
         if d.ndim == 3 and d.shape[2] == 1:
