@@ -29,6 +29,7 @@ COMMANDS: list[tuple[str, Any]] = [
     ("train", ("dgform.learn.commands", "Train")),
     ("eval", ("dgform.learn.commands", "Eval")),
     ("infer", ("dgform.learn.commands", "Infer")),
+    ("experiment", ("dgform.learn.commands", "Experiment")),
     ("demos", [
         ("inspect", ("dgform.capture.commands", "DemosInspect")),
         ("import", ("dgform.capture.commands", "DemosImport")),
@@ -67,7 +68,11 @@ def _union(entries: list[tuple[str, Any]]) -> Any:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parsed = tyro.cli(_union(COMMANDS), args=argv, config=(tyro.conf.OmitArgPrefixes,))
+    try:  # configs validate themselves while tyro builds them
+        parsed = tyro.cli(_union(COMMANDS), args=argv, config=(tyro.conf.OmitArgPrefixes,))
+    except InputError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
     command = parsed if hasattr(parsed, "run") else parsed.command
     try:
         result: CommandResult = command.run()

@@ -13,11 +13,12 @@ _lock = threading.Lock()
 _taichi_arch: str | None = None
 
 
-def init_taichi(arch: Arch = "cpu", *, debug: bool = False) -> str:
+def init_taichi(arch: Arch = "cpu", *, debug: bool = False, threads: int | None = None) -> str:
     """Initialise Taichi once for this process and return the arch in use.
 
     Later calls with the same arch are free; asking for another arch after init is an error,
     because Taichi fields and kernels compiled for one arch cannot be moved to another.
+    ``threads`` caps Taichi's CPU threads (parallel experiment runs get one core each).
     """
     global _taichi_arch
     with _lock:
@@ -30,8 +31,9 @@ def init_taichi(arch: Arch = "cpu", *, debug: bool = False) -> str:
             import taichi as ti
 
             ti_arch = {"cpu": ti.cpu, "cuda": ti.cuda}[arch]
+            extra = {"cpu_max_num_threads": threads} if threads else {}
             ti.init(arch=ti_arch, debug=debug, default_fp=ti.f32, fast_math=True,
-                    offline_cache=True, log_level=ti.WARN)
+                    offline_cache=True, log_level=ti.WARN, **extra)
         _taichi_arch = arch
         return arch
 

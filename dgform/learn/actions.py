@@ -15,7 +15,7 @@ ACTION_DIM = 6
 
 
 def _scale(cfg: ActionConfig, like: torch.Tensor) -> torch.Tensor:
-    return like.new_tensor([cfg.xy_m, cfg.xy_m, cfg.z_m])
+    return like.new_tensor([cfg.step_xy_m, cfg.step_xy_m, cfg.step_z_m])
 
 
 def yaw_quaternion(left: torch.Tensor, right: torch.Tensor) -> torch.Tensor:
@@ -36,4 +36,4 @@ def handles_from_action(manip: torch.Tensor, action: torch.Tensor, cfg: ActionCo
 def action_from_handles(manip: torch.Tensor, next_manip: torch.Tensor, cfg: ActionConfig) -> torch.Tensor:
     """The (clipped) action [B,6] that moves handles from ``manip`` to ``next_manip`` (demonstrations)."""
     a = (next_manip[..., :3] - manip[..., :3]) / _scale(cfg, manip)
-    return a.clamp(-cfg.clip, cfg.clip).reshape(*manip.shape[:-2], ACTION_DIM)
+    return a.clamp(-cfg.demo_clip, cfg.demo_clip).reshape(*manip.shape[:-2], ACTION_DIM)

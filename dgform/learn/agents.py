@@ -23,7 +23,7 @@ import torch
 from torch import nn
 from torch.distributions import Normal
 
-from dgform.learn.actions import ACTION_DIM
+from dgform.learn.actions import ACTION_DIM, handles_from_action
 from dgform.learn.config import ActionConfig, FeatureNorm
 from dgform.learn.gcn import GCN, HeteroGCN
 from dgform.learn.obs import Obs, denorm_obj, norm_manip, norm_obj, norm_points
@@ -96,16 +96,25 @@ class HeteroAgent(Agent):
     def mean_value(self, obs: Obs) -> tuple[torch.Tensor, torch.Tensor]:
         h_obj, h_manip = self.hidden(obs)
         mean = self.policy_head(h_manip).flatten(-2)  # [B,2,3] -> [B,6]
+        if self.has_dynamics and self.cfg.value_head == "paper":
+            # the next state pi and Tr predict: pi's handle features, Tr's object features (commanded
+            # poses of the mean action; the value needs no exact kinematics and stays differentiable)
+            nxt = handles_from_action(obs.manip, mean.detach(), self.action_cfg)
+            h_obj = self._tr_hidden(obs.obj, obs.manip, nxt)[0]
         pooled = torch.cat([h_obj, h_manip], dim=-2).mean(dim=-2)
         return mean, self.value_head(pooled).squeeze(-1)
 
-    def transition(self, obj: torch.Tensor, manip: torch.Tensor, next_manip: torch.Tensor) -> torch.Tensor:
-        """Tr: next object node features [B,9,4] (metres) when the handles move manip -> next_manip."""
+    def _tr_hidden(self, obj: torch.Tensor, manip: torch.Tensor, next_manip: torch.Tensor):
+        """Tr's hidden object features [B,9,h] and the normalised object features it starts from."""
         a = self.action_cfg
-        disp = (next_manip[..., :3] - manip[..., :3]) / obj.new_tensor([a.xy_m, a.xy_m, a.z_m])
+        disp = (next_manip[..., :3] - manip[..., :3]) / obj.new_tensor([a.step_xy_m, a.step_xy_m, a.step_z_m])
         x_manip = torch.cat([norm_manip(next_manip, self.norm), disp], dim=-1)
         z = norm_obj(obj, self.norm)
-        h_obj, _ = self.tr_encoder(z, x_manip)
+        return self.tr_encoder(z, x_manip)[0], z
+
+    def transition(self, obj: torch.Tensor, manip: torch.Tensor, next_manip: torch.Tensor) -> torch.Tensor:
+        """Tr: next object node features [B,9,4] (metres) when the handles move manip -> next_manip."""
+        h_obj, z = self._tr_hidden(obj, manip, next_manip)
         return denorm_obj(z + self.tr_head(h_obj), self.norm)
 
 
@@ -126,17 +135,19 @@ class HomoAgent(Agent):
 
 
 class ParticleAgent(Agent):
-    """PPO-f: an MLP on every particle's position (fixed particle order) plus the goal graph."""
+    """PPO-f: an MLP on the full state, every particle's position and velocity (fixed particle order),
+    plus the pin's handle poses and the goal graph."""
 
     def __init__(self, cfg, norm: FeatureNorm, action: ActionConfig, n_particles: int):
         super().__init__(cfg, norm, action)
         h = cfg.hidden
-        self.trunk = mlp(3 * n_particles + 9 * OBJ_F, h, h, 2)
+        self.trunk = mlp(6 * n_particles + 2 * MANIP_F + 9 * OBJ_F, h, h, 2)
         self.policy_head = nn.Sequential(nn.Tanh(), mlp(h, h, ACTION_DIM, 1, out_gain=0.01))
         self.value_head = nn.Sequential(nn.Tanh(), mlp(h, h, 1, 1))
 
     def mean_value(self, obs: Obs) -> tuple[torch.Tensor, torch.Tensor]:
-        x = torch.cat([norm_points(obs.particles, self.norm).flatten(1), norm_obj(obs.goal, self.norm).flatten(1)], 1)
+        x = torch.cat([norm_points(obs.particles, self.norm).flatten(1), norm_manip(obs.manip, self.norm).flatten(1),
+                       norm_obj(obs.goal, self.norm).flatten(1)], 1)
         z = self.trunk(x)
         return self.policy_head(z), self.value_head(z).squeeze(-1)
 

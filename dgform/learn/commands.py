@@ -2,73 +2,71 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import dataclasses
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import Annotated, Literal
+
+import tyro
 
 from dgform.command import Command, CommandResult, summary_lines
 from dgform.errors import InputError
+from dgform.learn.config import TrainConfig
+from dgform.learn.evaluate import Split
 from dgform.progress import stderr_progress
 
 
 @dataclass
 class Train(Command):
-    """Train DGform (or a baseline) in the simulator; writes config.json, metrics.jsonl, checkpoint.pt."""
+    """Train DGform (or a baseline) in the simulator; writes config.json, metrics.jsonl, checkpoint.pt.
 
-    algo: Literal["dgform", "dgform-i", "dgform-il", "ppo-he", "ppo-ho", "ppo-f", "diffskill"] = "dgform-il"
-    preset: Literal["quick", "paper"] = "quick"
-    iterations: int = 20
-    """Short horizons per env (one PPO update each)."""
-    envs: int = 4
-    seed: int = 0
-    horizon: int | None = None
-    """Steps per short horizon; default: the preset's (quick 25, paper 50)."""
-    goal_radius: float = 0.2
-    """Radius (m) of the disc goal centred on the board."""
-    demos: Path = Path("demos")
-    """Demonstrations for dgform-i / dgform-il."""
+    Every field of the training config is an option (``--ppo.learning-rate``, ``--goals.disc-radius-m``,
+    ...); ``--algo`` takes any registered policy (``dgform.learn.policies.POLICIES``)."""
+
+    config: Annotated[TrainConfig, tyro.conf.arg(name="")] = field(default_factory=TrainConfig)
     out: Path = Path("runs/dgform")
     resume: bool = False
     """Continue the run in --out from its checkpoint."""
-    occlusion: bool = False
-    """Observe the graph with the pin in view (held where it hides the outline), as a real camera."""
-    threads: int = 1
-    arch: Literal["cpu", "cuda"] = "cpu"
 
     def run(self) -> CommandResult:
-        from dgform.learn.config import TrainConfig
         from dgform.learn.train import train
 
-        cfg = TrainConfig(algo=self.algo, preset=self.preset, iterations=self.iterations, envs=self.envs,
-                          seed=self.seed, horizon=self.horizon, goal_radius_m=self.goal_radius,
-                          demos=str(self.demos), occlusion=self.occlusion, threads=self.threads, arch=self.arch)
+        cfg = self.config
+        if cfg.policy.imitation != "off" and cfg.demos is None:
+            cfg = dataclasses.replace(cfg, demos="demos")
         r = train(cfg, stderr_progress(), out=self.out, resume=self.resume)
         data = {"algo": r.algo, "iterations": r.iterations, "env_steps": r.env_steps, "wall_s": r.wall_s,
-                "final_reward": r.final_reward, "final_binary_iou": r.final_binary_iou, "alpha": r.alpha,
-                "checkpoint": r.checkpoint}
-        return CommandResult(data, summary_lines(f"dgform train ({r.algo}, {self.preset})", data))
+                "final_reward": r.final_reward, "final_iou": r.final_iou, "final_binary_iou": r.final_binary_iou,
+                "alpha": r.alpha, "checkpoint": r.checkpoint}
+        return CommandResult(data, summary_lines(f"dgform train ({r.algo}, {cfg.preset})", data))
 
 
 @dataclass
 class Eval(Command):
-    """Table 2 metrics of a checkpoint on test scenes with random initial shapes and camera poses."""
+    """Table 2 metrics of a checkpoint on held-out scenes (mean and std over scenes).
+
+    Splits change one thing from a reference setup: ``initial`` random initial shapes, ``camera``
+    random camera poses, ``goal`` held-out goals, ``all`` everything at once."""
 
     checkpoint: Path = Path("demos/checkpoints/dgform-il-quick.pt")
-    scenes: int = 4
-    rollouts: int = 2
-    """Short horizons per scene (the pin is reset after each)."""
+    split: Split = "all"
+    scenes: int = 8
+    rollouts: int | None = None
+    """Short horizons per scene (the pin is reset after each); default: the K the policy trained with."""
     seed: int = 0
-    goal_radius: float | None = None
-    """Disc goal radius (m); default: the one the policy was trained for."""
+    goal: str | None = None
+    """One goal for every scene: ``disc:R[:X:Y]`` or ``ellipse:A:B:YAW_DEG[:X:Y]`` (m, degrees)."""
 
     def run(self) -> CommandResult:
         from dgform.learn.checkpoint import load_policy
-        from dgform.learn.evaluate import evaluate_policy
+        from dgform.learn.evaluate import evaluate_split
 
         policy = load_policy(self.checkpoint)
-        data = evaluate_policy(policy, self.scenes, self.rollouts, self.seed, self.goal_radius, stderr_progress())
-        keys = ["algo", "reward", "iou", "binary_iou", "sdf", "density", "scenes", "rollouts"]
-        return CommandResult({k: data[k] for k in keys}, summary_lines(f"dgform eval ({policy.algo})", data, keys))
+        data = evaluate_split(policy, self.split, self.scenes, self.rollouts, self.seed, self.goal,
+                              progress=stderr_progress())
+        lines = [f"dgform eval ({policy.algo}, split {self.split}, {self.scenes} scenes x {data['rollouts']} rollouts)"]
+        lines += [f"  {k}: {v['mean']:.4g} +- {v['std']:.3g}" for k, v in data.items() if isinstance(v, dict)]
+        return CommandResult(data, "\n".join(lines))
 
 
 @dataclass
@@ -76,7 +74,8 @@ class Infer(Command):
     """The deployment loop in the simulator: observe -> H waypoints -> execute -> reset pin, K times."""
 
     checkpoint: Path = Path("demos/checkpoints/dgform-il-quick.pt")
-    goal_radius: float = 0.2
+    goal: str = "disc:0.23"
+    """``disc:R[:X:Y]`` or ``ellipse:A:B:YAW_DEG[:X:Y]`` (m, degrees)."""
     rollouts: int = 5
     """The paper's real-robot experiment uses 5 rollouts."""
     seed: int = 0
@@ -94,8 +93,8 @@ class Infer(Command):
         from dgform.learn.checkpoint import load_policy, sim_config
         from dgform.learn.evaluate import run_inference
         from dgform.sim.env import DoughEnv
-        from dgform.sim.goals import Goal, GoalShape
         from dgform.sim.scene import scene_seeds
+        from dgform.task.goals import parse_goal
 
         if self.out is not None and self.out.suffix != ".npy":
             raise InputError(self.out, "", "waypoints are written as .npy; give a path ending in .npy")
@@ -103,7 +102,7 @@ class Infer(Command):
             raise InputError(self.record, "", "recordings are rerun .rrd files; give a path ending in .rrd")
         policy = load_policy(self.checkpoint)
         sim = sim_config(policy.cfg, random_scenes=True)
-        goal = Goal.from_shape(GoalShape("disc", radii=(self.goal_radius, self.goal_radius)), sim)
+        goal = parse_goal(self.goal)
         env = DoughEnv(sim, 1)
         env.reset(seeds=scene_seeds(self.split, 1, start=self.seed))
         res = run_inference(policy, env, goal, self.rollouts, stderr_progress())
@@ -125,3 +124,39 @@ class Infer(Command):
         keys = ["algo", "rollouts", "waypoints_shape", "reward", "binary_iou", "prediction_error_m", "waypoints",
                 "recording"]
         return CommandResult(data, summary_lines(f"dgform infer ({policy.algo})", data, keys))
+
+
+@dataclass
+class Experiment(Command):
+    """Every method x seed as a resumable training run (Ray tasks), evaluated on the held-out splits;
+    writes table.json, table.md (the paper's Table 2) and curves.png (Fig. 4). Re-running the same
+    command continues an interrupted experiment."""
+
+    methods: tuple[str, ...] = ("dgform-il", "dgform-i", "dgform", "ppo-he", "ppo-ho", "ppo-f", "diffskill")
+    seeds: int = 3
+    steps: int = 30_000
+    """Env steps per run."""
+    preset: Literal["quick", "paper"] = "quick"
+    envs: int = 16
+    scenes: int = 8
+    """Held-out scenes per split."""
+    splits: tuple[Split, ...] = ("initial", "camera", "goal", "all")
+    demos: Path = Path("demos")
+    address: str | None = None
+    """Ray cluster address; default: a local Ray on this machine's cores."""
+    out: Path = Path("exp/quick")
+
+    def run(self) -> CommandResult:
+        from dgform.learn.experiment import ExperimentConfig, run_experiment
+
+        train = TrainConfig(preset=self.preset, envs=self.envs, demos=str(self.demos))
+        cfg = ExperimentConfig(methods=self.methods, seeds=self.seeds, steps=self.steps, train=train,
+                               splits=self.splits, scenes=self.scenes, address=self.address)
+        data = run_experiment(cfg, self.out, stderr_progress())
+        lines = [f"dgform experiment -> {self.out} ({data['wall_s']:.0f} s, {data['env_steps_per_run']} env steps per run)"]
+        for method, per_split in data["table"].items():
+            row = per_split[self.splits[-1]]
+            lines.append(f"  {method:28s} binary IoU {row['binary_iou']['mean']:.3f} +- {row['binary_iou']['std']:.3f}"
+                         f"  reward {row['reward']['mean']:.3g}  ({self.splits[-1]})")
+        lines.append(f"  table: {self.out / 'table.md'}  plot: {data['plot']}")
+        return CommandResult(data, "\n".join(lines))

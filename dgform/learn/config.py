@@ -14,7 +14,11 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
+import tyro
+
 from dgform.errors import InputError, require
+from dgform.task.goals import GoalDistribution, parse_goal
+
 
 
 @dataclass(frozen=True)
@@ -33,6 +37,8 @@ class FeatureNorm:
     """Raw camera depth is centred on the top-down camera's height..."""
     depth_m: float = 0.1
     """...and divided by this (the camera height jitter is +-0.1 m)."""
+    velocity_mps: float = 5.0
+    """Particle velocities (PPO-f's full state); the pin moves up to 10 m/s in sim time."""
 
 
 @dataclass(frozen=True)
@@ -44,16 +50,16 @@ class ActionConfig:
     ``action * scale``; their orientation is the yaw of the left -> right span.
     """
 
-    xy_m: float = 0.02
+    step_xy_m: float = 0.02
     """PinConfig.max_roll * radius_m: the farthest the pin rolls in one step."""
-    z_m: float = 0.001
+    step_z_m: float = 0.005
     """PinConfig.max_dz_m."""
-    clip: float = 3.0
+    demo_clip: float = 3.0
     """Demonstrated displacements are clipped to +-clip (demos may be recorded at a lower rate)."""
 
     def __post_init__(self) -> None:
-        require(self.xy_m > 0 and self.z_m > 0, "ActionConfig", "xy_m/z_m", "must be > 0")
-        require(self.clip > 0, "ActionConfig", "clip", "must be > 0")
+        require(self.step_xy_m > 0 and self.step_z_m > 0, "ActionConfig", "step_xy_m/step_z_m", "must be > 0")
+        require(self.demo_clip > 0, "ActionConfig", "demo_clip", "must be > 0")
 
 
 @dataclass(frozen=True)
@@ -64,19 +70,19 @@ class PPOConfig:
     gamma: float = 0.99
     gae_lambda: float = 0.95
     clip: float = 0.2
-    epochs: int = 4
+    epochs: int = 5
     minibatches: int = 4
     vf_coef: float = 0.5
     """c1."""
     dyn_coef: float = 1.0
     """c2 (only models with a transition head use it)."""
-    ent_coef: float = 1e-3
+    ent_coef: float = 0.0
     """c3."""
     max_grad_norm: float = 0.5
     norm_adv: bool = True
-    reward_scale: float = 100.0
-    """Rewards r_t = L_0 - L_t are multiplied by this for learning and reporting: the simulator's
-    losses are O(0.05) in sim units, so improvements are O(1e-3) unscaled."""
+    episodes_per_update: int = 3
+    """Episodes (of ``TrainConfig.horizons`` short horizons in every env) collected per PPO update:
+    16 envs x 25 steps x 2 horizons x 3 = 2,400 transitions per update on ``quick``."""
 
     def __post_init__(self) -> None:
         o = "PPOConfig"
@@ -84,7 +90,8 @@ class PPOConfig:
         require(0 < self.gamma <= 1 and 0 <= self.gae_lambda <= 1, o, "gamma/gae_lambda", "must lie in (0, 1]")
         require(self.clip > 0, o, "clip", "must be > 0")
         require(self.epochs >= 1 and self.minibatches >= 1, o, "epochs/minibatches", "must be >= 1")
-        for name in ("vf_coef", "dyn_coef", "ent_coef", "max_grad_norm", "reward_scale"):
+        require(self.episodes_per_update >= 1, o, "episodes_per_update", "must be >= 1")
+        for name in ("vf_coef", "dyn_coef", "ent_coef", "max_grad_norm"):
             require(getattr(self, name) >= 0, o, name, "must be >= 0")
 
 
@@ -102,10 +109,11 @@ class ImitationConfig:
 
     weight: float = 1.0
     """DGform-i's fixed weight."""
-    tau: float = 6.0
-    """Imitation threshold (nats per demonstrated 6-D action, about 1 per coordinate): demonstrated
-    strokes go both ways from similar states, so the likelihood cannot be made arbitrarily high and
-    a tau below that floor would let alpha grow without bound."""
+    tau: float | None = None
+    """Imitation threshold (nats per demonstrated 6-D action). None: set from the data
+    (``DemoSampler.baseline_nll``), as the NLL of the demonstrated actions under the initial policy's
+    spread centred on their average: alpha rises while the policy imitates worse than moving the
+    average demonstrated way everywhere, and decays to 0 once its state-conditioned actions beat that."""
     alpha_init: float = 1.0
     alpha_lr: float = 0.05
     batch_size: int = 64
@@ -114,7 +122,7 @@ class ImitationConfig:
         o = "ImitationConfig"
         require(self.weight >= 0 and self.alpha_init >= 0 and self.alpha_lr >= 0, o, "weight/alpha",
                "must be >= 0")
-        require(math.isfinite(self.tau), o, "tau", "must be finite")
+        require(self.tau is None or math.isfinite(self.tau), o, "tau", "must be finite")
         require(self.batch_size >= 1, o, "batch_size", "must be >= 1")
 
 
@@ -125,20 +133,23 @@ class TrainConfig:
     algo: str = "dgform-il"
     preset: Literal["quick", "paper"] = "quick"
     iterations: int = 20
-    envs: int = 4
+    """PPO updates (each collects ``ppo.episodes_per_update`` episodes in every env)."""
+    envs: int = 16
     seed: int = 0
     horizon: int | None = None
     """Steps per short horizon H (paper: 50); None = the sim preset's horizon (quick: 25)."""
-    episode_horizons: int = 2
-    """Short horizons per scene before a fresh scene is drawn (the pin is reset after each)."""
-    goal_radius_m: float = 0.2
-    """Radius of the disc goal centred on the board (the dough's volume)."""
+    horizons: int = 2
+    """Short horizons K per episode (the pin is reset after each), as in evaluation and inference."""
+    goal: str | None = None
+    """A fixed goal for every episode (``disc:R[:X:Y]`` or ``ellipse:A:B:YAW_DEG[:X:Y]``); None =
+    a goal per env and episode from ``goals`` (train seeds)."""
+    goals: GoalDistribution = field(default_factory=GoalDistribution)
     random_scenes: bool = True
     """Random initial shapes from the train seed set (test seeds are disjoint)."""
     camera_jitter: bool = True
     """Random top-down camera pose per scene (the paper's camera-position generalisation)."""
-    occlusion: bool = False
-    """Graph observations see the pin too (see ``World``); by default the dough alone is abstracted."""
+    occlusion: bool = True
+    """Image and graph observations see the pin in view, as a real camera does (see ``World``)."""
     demos: str | None = None
     """Folder with demonstration MCAPs; needed by the imitation variants."""
     threads: int = 1
@@ -149,7 +160,7 @@ class TrainConfig:
     imitation: ImitationConfig = field(default_factory=ImitationConfig)
     action: ActionConfig = field(default_factory=ActionConfig)
     norm: FeatureNorm = field(default_factory=FeatureNorm)
-    policy: Any = None
+    policy: tyro.conf.Suppress[Any] = None
     """The policy config (a registered dataclass); None = the registered default for ``algo``."""
 
     def __post_init__(self) -> None:
@@ -161,8 +172,9 @@ class TrainConfig:
         require(isinstance(self.iterations, int) and self.iterations >= 1, o, "iterations", "must be an int >= 1")
         require(isinstance(self.envs, int) and self.envs >= 1, o, "envs", "must be an int >= 1")
         require(self.horizon is None or self.horizon >= 1, o, "horizon", "must be >= 1")
-        require(self.episode_horizons >= 1, o, "episode_horizons", "must be >= 1")
-        require(0.05 <= self.goal_radius_m <= 0.28, o, "goal_radius_m", "must lie in [0.05, 0.28] m")
+        require(self.horizons >= 1, o, "horizons", "must be >= 1")
+        if self.goal is not None:
+            parse_goal(self.goal)
         require(self.threads >= 1, o, "threads", "must be >= 1")
         if self.policy is None:
             object.__setattr__(self, "policy", policy_config(self.algo))
@@ -185,8 +197,14 @@ class TrainConfig:
             d = dict(d)
             pol = dict(d.pop("policy"))
             policy = policy_config(pol.pop("name"), **pol)
-            subs = {"ppo": PPOConfig, "imitation": ImitationConfig, "action": ActionConfig, "norm": FeatureNorm}
-            kw = {k: (subs[k](**v) if k in subs else v) for k, v in d.items()}
+            subs = {"ppo": PPOConfig, "imitation": ImitationConfig, "action": ActionConfig, "norm": FeatureNorm,
+                    "goals": GoalDistribution}
+            kw = {k: (subs[k](**_tuples(v)) if k in subs else v) for k, v in d.items()}
             return cls(policy=policy, **kw)
-        except (KeyError, TypeError) as e:
+        except (KeyError, TypeError, AttributeError) as e:
             raise InputError(source, "config", f"not a DGform training config ({type(e).__name__}: {e})") from None
+
+
+def _tuples(d: dict) -> dict:
+    """JSON turns tuples into lists; frozen configs (hashable, compared by value) want them back."""
+    return {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}

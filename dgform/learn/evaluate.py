@@ -4,15 +4,22 @@ Both run the same loop: observe (render -> graph) -> one short horizon (DGform: 
 own predictions; baselines: step by step) -> execute in the simulator -> reset the pin -> next
 rollout. Actions are the policy's means (deterministic).
 
-``evaluate_policy``: test scenes (random initial shapes from the test seed set, disjoint from
-training) seen by randomly placed cameras, K rollouts each; reward = the return summed over all
-K x H steps (r_t = L_0 - L_t times the run's ``reward_scale``), and IoU, binary IoU, SDF and
-density of the final state, means over scenes.
+``evaluate_policy`` runs held-out sets that each change one thing from a reference setup (the
+paper's 0.3 x 0.3 x 0.1 m box, the unjittered camera, a 0.23 m disc goal at the board centre):
+``initial`` random initial shapes (test scene seeds), ``camera`` random camera poses, ``goal``
+held-out goals (test goal seeds), ``all`` the three at once. Every metric is reported as mean and
+std over the scenes. ``reward`` is the episode's return (percent of the initial loss removed,
+``World``); ``paper_reward``, ``sdf_paper`` and ``density_paper`` are PlasticineLab's reward
+(sum over steps of L_0 - L_t) and losses on its particle-mass scale, to sit beside Table 2.
+
+``SCRIPTED`` evaluates the scripted back-and-forth stroke (``dgform.sim.scripted``) through the same
+loop: the bar a learned policy must clear.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Callable, Literal
 
 import numpy as np
 import torch
@@ -20,44 +27,104 @@ import torch
 from dgform.errors import InputError
 from dgform.learn.checkpoint import Policy, sim_config
 from dgform.learn.rollout import collect
-from dgform.learn.train import goal_for
-from dgform.learn.world import World, cameras_for
 from dgform.progress import Progress, silent
+from dgform.sim.config import SceneConfig
 from dgform.sim.env import DoughEnv
 from dgform.sim.goals import Goal, GoalShape
 from dgform.sim.scene import scene_seeds
+from dgform.sim.scripted import RollingScript, scripted_rolling_targets
+from dgform.task.goals import parse_goal
+from dgform.task.world import World, cameras_for
 
+Split = Literal["initial", "camera", "goal", "all"]
+SPLITS: tuple[Split, ...] = ("initial", "camera", "goal", "all")
 TABLE_KEYS = ("reward", "iou", "binary_iou", "sdf", "density")
+REPORT_KEYS = TABLE_KEYS + ("binary_iou_gain", "paper_reward", "sdf_paper", "density_paper")
+REFERENCE_GOAL = GoalShape("disc", radii=(0.23, 0.23))
+SCRIPTED = "scripted"
 
 
-def evaluate_policy(policy: Policy, scenes: int = 4, rollouts: int = 2, seed: int = 0,
-                    goal_radius_m: float | None = None, progress: Progress | None = None) -> dict:
-    """Table 2 metrics of ``policy`` over ``scenes`` test scenes (batched), ``rollouts`` horizons each."""
-    if scenes < 1 or rollouts < 1:
+def split_world(cfg, obs_kind: str, split: Split, scenes: int, seed: int, goal: str | None) -> World:
+    """The held-out scenes, cameras and goals of one split (test seeds only), ready to roll."""
+    if split not in SPLITS:
+        raise InputError("evaluate", "split", f"must be one of {SPLITS}, got {split!r}")
+    varied_scene, varied_camera, varied_goal = (split in (s, "all") for s in ("initial", "camera", "goal"))
+    sim = sim_config(cfg, random_scenes=False)
+    if varied_scene:
+        sim = sim.replace(scene=SceneConfig.random())
+    if goal is not None:
+        goals = [parse_goal(goal)] * scenes
+    elif varied_goal:
+        goals = cfg.goals.sample_split("test", scenes, start=seed * scenes)
+    else:
+        goals = [REFERENCE_GOAL] * scenes
+    world = World(DoughEnv(sim, scenes), goals, obs_kind, occlusion=cfg.occlusion)
+    world.reset(scene_seeds("test", scenes, start=seed * scenes),
+                cameras_for(scenes, varied_camera, np.random.default_rng([seed, 0xE7A1])))
+    return world
+
+
+def scripted_horizon(world: World, horizon: int, step0: int) -> tuple[np.ndarray, dict]:
+    """One short horizon of the scripted stroke, centred on each env's goal and pressing down at the
+    pin's per-step limit to the goal's thickness; (rewards [H,B], metrics at the end)."""
+    pin = world.env.cfg.pin
+    centres = np.array([g.shape.centre for g in world.goals])
+    bottom = min(g.shape.height(g.volume_m3) for g in world.goals)
+    script = RollingScript(descent_m=pin.max_dz_m, bottom_m=bottom)
+    rewards, m = [], {}
+    for t in range(horizon):
+        targets = scripted_rolling_targets(world.env.handle_poses(), step0 + t, pin.radius_m, centres, script)
+        r, m = world.step(targets)
+        rewards.append(r)
+    return np.stack(rewards), m
+
+
+def _summarise(world: World, start: dict, end: dict, returns: np.ndarray) -> dict[str, np.ndarray]:
+    per_scene = {"reward": returns, "paper_reward": world.paper_return.copy(),
+                 "binary_iou_gain": end["binary_iou"] - start["binary_iou"],
+                 "sdf_paper": end["sdf"] * world.paper_scale, "density_paper": end["density"] * world.paper_scale}
+    per_scene.update({k: end[k] for k in TABLE_KEYS[1:]})
+    return per_scene
+
+
+def mean_std(per_scene: dict[str, np.ndarray]) -> dict[str, dict[str, float]]:
+    return {k: {"mean": float(np.mean(v)), "std": float(np.std(v))} for k, v in per_scene.items()}
+
+
+def evaluate_split(policy: Policy | str, split: Split = "all", scenes: int = 8, rollouts: int | None = None,
+                   seed: int = 0, goal: str | None = None, cfg=None, progress: Progress | None = None) -> dict:
+    """Table 2 metrics (mean and std over ``scenes``) of ``policy`` (or ``SCRIPTED`` with a ``cfg``)
+    on one held-out split, ``rollouts`` short horizons per scene (default: the K it trained with)."""
+    if scenes < 1 or (rollouts is not None and rollouts < 1):
         raise InputError("evaluate", "scenes/rollouts", f"must be >= 1, got {scenes}/{rollouts}")
     progress = progress or silent()
-    torch.set_num_threads(policy.cfg.threads)
-    cfg = policy.cfg
-    sim = sim_config(cfg, random_scenes=True)
-    goal = goal_for(cfg, sim) if goal_radius_m is None else Goal.from_shape(
-        GoalShape("disc", radii=(goal_radius_m, goal_radius_m)), sim)
-    world = World(DoughEnv(sim, scenes), goal, cfg.policy.obs, occlusion=cfg.occlusion)
-    world.reset(scene_seeds("test", scenes, start=seed * scenes),
-                cameras_for(scenes, True, np.random.default_rng([seed, 0xE7A1])))
-    horizon = cfg.sim_horizon(sim.horizon)
-    ret = np.zeros(scenes)
-    metrics: dict[str, np.ndarray] = {}
+    scripted = isinstance(policy, str)
+    cfg = cfg if scripted else policy.cfg
+    torch.set_num_threads(cfg.threads)
+    rollouts = rollouts or cfg.horizons
+    world = split_world(cfg, "hetero" if scripted else cfg.policy.obs, split, scenes, seed, goal)
+    horizon = cfg.sim_horizon(world.env.cfg.horizon)
+    start, end = world.metrics(), {}
+    returns = np.zeros(scenes)
     for k in range(rollouts):
-        seg = collect(policy.agent, world, horizon, policy.model_based, deterministic=True, record_graphs=False,
-                      on_step=lambda s, n: progress.update(k + s / n, rollouts, f"rollout {k + 1}/{rollouts}"))
-        ret += seg.rewards.sum(axis=0) * cfg.ppo.reward_scale
-        metrics = seg.metrics
+        if scripted:
+            rewards, end = scripted_horizon(world, horizon, k * horizon)
+        else:
+            seg = collect(policy.agent, world, horizon, policy.model_based, deterministic=True, record_graphs=False,
+                          on_step=lambda s, n: progress.update(k + s / n, rollouts, f"{split}: rollout {k + 1}"))
+            rewards, end = seg.rewards, seg.metrics
+        returns += rewards.sum(axis=0)
         world.reset_pin()
-    out = {"algo": cfg.algo, "reward": float(ret.mean()), "scenes": scenes, "rollouts": rollouts}
-    for key in TABLE_KEYS[1:]:
-        out[key] = float(metrics[key].mean())
-    out["per_scene_reward"] = ret.tolist()
+    out = {"algo": SCRIPTED if scripted else cfg.algo, "split": split, "scenes": scenes, "rollouts": rollouts}
+    out.update(mean_std(_summarise(world, start, end, returns)))
     return out
+
+
+def evaluate_policy(policy: Policy | str, splits: tuple[Split, ...] = SPLITS, scenes: int = 8,
+                    rollouts: int | None = None, seed: int = 0, goal: str | None = None, cfg=None,
+                    progress: Progress | None = None) -> dict[str, dict]:
+    """``evaluate_split`` for each split: split -> metric -> {mean, std}."""
+    return {s: evaluate_split(policy, s, scenes, rollouts, seed, goal, cfg, progress) for s in splits}
 
 
 @dataclass
@@ -98,7 +165,7 @@ def node_error(pred: np.ndarray, obs: np.ndarray, ok: np.ndarray) -> float | Non
     return float(np.linalg.norm(pred[ok, :, :3] - obs[ok, :, :3], axis=-1).mean())
 
 
-def run_inference(policy: Policy, env: DoughEnv, goal: Goal, rollouts: int, progress: Progress | None = None,
+def run_inference(policy: Policy, env: DoughEnv, goal: GoalShape, rollouts: int, progress: Progress | None = None,
                   camera=None) -> InferenceResult:
     """The deployment loop on a single-env ``env`` in its current state; the reward counts from here."""
     if env.n_envs != 1:
@@ -120,7 +187,7 @@ def run_inference(policy: Policy, env: DoughEnv, goal: Goal, rollouts: int, prog
         seg = collect(policy.agent, world, horizon, policy.model_based, deterministic=True,
                       on_step=lambda s, n: progress.update(k + s / n, rollouts, f"rollout {k + 1}/{rollouts}"))
         world.reset_pin()
-        total += float(seg.rewards[:, 0].sum()) * policy.cfg.ppo.reward_scale
+        total += float(seg.rewards[:, 0].sum())
         pred = None if seg.pred_obj is None else seg.pred_obj[:, 0]
         m = {key: float(seg.metrics[key][0]) for key in TABLE_KEYS[1:]}
         m["reward"] = total

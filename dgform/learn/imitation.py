@@ -1,8 +1,7 @@
 """Demonstration guidance: batches of demonstrated (state graph, next handle pose) pairs and their
 log-likelihood under the current policy (paper Eq. 3: L_imi = -sum pi(zeta_t | SXG_zeta_t)).
 
-Demonstrations carry no goal graph: the demonstrator rolled toward a large disc (paper Section IV-B),
-so the run's own goal graph is the condition.
+Each demonstration's goal is its own final shape (see ``DemoSampler``).
 """
 
 from __future__ import annotations
@@ -11,8 +10,9 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from torch.distributions import Normal
 
-from dgform.dataset import Demo, demo_batches, list_demos, load_demo, transitions
+from dgform.dataset import Demo, list_demos, load_demo, transitions
 from dgform.errors import InputError
 from dgform.learn.actions import action_from_handles
 from dgform.learn.agents import Agent
@@ -33,23 +33,43 @@ def load_demos(root: str | Path) -> list[Demo]:
 
 
 class DemoSampler:
-    """Endless shuffled minibatches over all demonstrated transitions (reshuffled every epoch)."""
+    """Random minibatches over every demonstrated transition (state graph, handle poses -> next poses).
+
+    Each demonstration is conditioned on its own final shape (the last good graph inside its trim):
+    the demonstrator rolled toward it, so it is the goal those actions pursue (hindsight relabelling,
+    which keeps imitation consistent with a goal-conditioned policy).
+    """
 
     def __init__(self, demos: list[Demo], batch_size: int, seed: int, action: ActionConfig):
-        self.demos, self.batch_size, self.action = demos, batch_size, action
+        self.batch_size = batch_size
         self.rng = np.random.default_rng([seed, 0xDE30])
-        self.n_pairs = sum(len(transitions(d)) for d in demos)
-        self._it = iter(())
+        objs, manips, nexts, goals = [], [], [], []
+        for d in demos:
+            idx = transitions(d)
+            obj, manip, ok = (np.asarray(a) for a in (d.graph.obj, d.graph.manip, d.graph.ok))
+            last = idx[-1] + 1  # the last frame a usable transition reaches
+            final = obj[np.flatnonzero(ok[:last + 1])[-1]]
+            objs.append(obj[idx]), manips.append(manip[idx]), nexts.append(manip[idx + 1])
+            goals.append(np.repeat(final[None], len(idx), axis=0))
+        obj, manip, nxt, goal = (torch.as_tensor(np.concatenate(a), dtype=torch.float32)
+                                 for a in (objs, manips, nexts, goals))
+        self.obs = Obs(obj=obj, manip=manip, goal=goal)
+        self.actions = action_from_handles(manip, nxt, action)
+        self.n_pairs = len(obj)
 
-    def sample(self, goal: torch.Tensor) -> tuple[Obs, torch.Tensor]:
-        """(demonstrated states with ``goal`` [9,4] as condition, demonstrated actions [B,6])."""
-        batch = next(self._it, None)
-        if batch is None:
-            self._it = demo_batches(self.demos, self.batch_size, self.rng)
-            batch = next(self._it)
-        state, next_handles = batch
-        obs = Obs(obj=state.obj, manip=state.manip, goal=goal.expand(len(state.obj), -1, -1))
-        return obs, action_from_handles(state.manip, next_handles, self.action)
+    def sample(self) -> tuple[Obs, torch.Tensor]:
+        """(demonstrated states with their goal, demonstrated actions [b,6])."""
+        i = torch.as_tensor(self.rng.integers(0, self.n_pairs, min(self.batch_size, self.n_pairs)))
+        return self.obs[i], self.actions[i]
+
+    def baseline_nll(self, std: float) -> float:
+        """Mean NLL (nats per action) of the demonstrated actions under a Gaussian of the policy's
+        initial spread ``std`` centred on the average demonstrated action: what a policy achieves that
+        moves the average demonstrated way in every state. Demonstrated actions are recorded at the
+        camera's frame rate, not one per simulator step, so their own spread says little about the
+        policy's; its own initial spread does."""
+        a = self.actions.double()
+        return float(Normal(a.mean(dim=0), torch.full_like(a[0], std)).log_prob(a).sum(-1).mean().neg())
 
 
 def demo_log_prob(agent: Agent, obs: Obs, actions: torch.Tensor) -> torch.Tensor:

@@ -2,7 +2,7 @@
 
 One ``Obs`` type for every representation of Table 2 so the PPO buffer and the update are shared:
 ``obj`` [B,9,4] object graph, ``manip`` [B,2,7] handle poses, ``goal`` [B,9,4] goal graph (every
-policy is goal-conditioned), ``particles`` [B,N,3] (PPO-f), ``rgbd`` [B,4,H,W] and ``goal_rgbd``
+policy is goal-conditioned), ``particles`` [B,N,6] positions and velocities (PPO-f), ``rgbd`` [B,4,H,W] and ``goal_rgbd``
 [B,4,H,W] (DiffSkill). Fields a representation does not use are None. Raw units: board frame, metres.
 """
 
@@ -67,4 +67,6 @@ def norm_manip(x: torch.Tensor, n: FeatureNorm) -> torch.Tensor:
 
 
 def norm_points(x: torch.Tensor, n: FeatureNorm) -> torch.Tensor:
-    return x / x.new_tensor([n.xy_m, n.xy_m, n.height_m])
+    """Particle states [B,N,6] (position, velocity) -> O(1)."""
+    v = n.velocity_mps
+    return x / x.new_tensor([n.xy_m, n.xy_m, n.height_m, v, v, v])

@@ -40,6 +40,10 @@ class GraphPolicyConfig(PolicyConfig):
     """The paper's two-layer heterogeneous GCN."""
     mlp_layers: int = 2
     """The paper's two-layer MLP heads."""
+    value_head: Literal["paper", "pooled"] = "paper"
+    """DGform's value (paper Eq. 1c): the mean of the hidden features of the next state that pi and
+    Tr predict. ``pooled``: the mean of the current state's hidden features (the ablation; models
+    without a transition head always use it)."""
 
 
 @register

@@ -22,7 +22,9 @@ import torch
 from dgform.learn.actions import handles_from_action
 from dgform.learn.agents import Agent
 from dgform.learn.obs import Obs
-from dgform.learn.world import World
+from dgform.sim.config import PinConfig
+from dgform.sim.pin import executed_handle_poses
+from dgform.task.world import World
 
 
 @dataclass
@@ -34,17 +36,25 @@ class Imagined:
     actions: torch.Tensor  # [H,B,6]
     logp: torch.Tensor  # [H,B]
     values: torch.Tensor  # [H,B]
-    waypoints: torch.Tensor  # [H,B,2,7] commanded next handle poses
+    waypoints: torch.Tensor  # [H,B,2,7] executed next handle poses
     pred_obj: torch.Tensor  # [H,B,9,4] predicted object graph after each step
 
 
+def next_handles(manip: torch.Tensor, action: torch.Tensor, agent: Agent, pin: PinConfig) -> torch.Tensor:
+    """Handle poses [B,2,7] the pin reaches under ``action`` from ``manip``: the commanded poses
+    passed through the simulator's own executed-pose function (rigid pin, no slip, per-step limits)."""
+    cmd = handles_from_action(manip, action, agent.action_cfg)
+    done = executed_handle_poses(manip.double().numpy(), cmd[..., :3].double().numpy(), pin)
+    return torch.as_tensor(done, dtype=manip.dtype)
+
+
 @torch.no_grad()
-def imagine(agent: Agent, obs0: Obs, horizon: int, deterministic: bool = False) -> Imagined:
-    """pi and Tr alternately from ``obs0`` for ``horizon`` steps (paper Eq. 5a-5b)."""
+def imagine(agent: Agent, obs0: Obs, horizon: int, pin: PinConfig, deterministic: bool = False) -> Imagined:
+    """pi and Tr alternately from ``obs0`` for ``horizon`` steps (paper Eq. 5a-5b), on executed poses."""
     obs, states, acts, logps, vals, wps, preds = obs0, [], [], [], [], [], []
     for _ in range(horizon):
         a, logp, _, v = agent.act(obs, deterministic=deterministic)
-        nxt = handles_from_action(obs.manip, a, agent.action_cfg)
+        nxt = next_handles(obs.manip, a, agent, pin)
         pred = agent.transition(obs.obj, obs.manip, nxt)
         states.append(obs)
         acts.append(a), logps.append(logp), vals.append(v), wps.append(nxt), preds.append(pred)
@@ -61,7 +71,7 @@ class Segment:
     actions: torch.Tensor  # [H,B,6]
     logp: torch.Tensor  # [H,B]
     values: torch.Tensor  # [H,B]
-    rewards: np.ndarray  # [H,B] raw L_0 - L_t
+    rewards: np.ndarray  # [H,B] per-step rewards (``World.step``)
     waypoints: np.ndarray  # [H,B,2,7]
     handles: np.ndarray  # [H+1,B,2,7] actual handle poses before and after each step
     obs_obj: np.ndarray | None  # [H+1,B,9,4] observed graphs (held where extraction failed)
@@ -87,7 +97,8 @@ def collect(agent: Agent, world: World, horizon: int, model_based: bool, determi
     obs, g, ok = observe(True)
     handles, graphs, oks, rewards = [world.env.handle_poses()], [g], [ok], []
     states, acts, logps, vals, wps = [], [], [], [], []
-    imagined = imagine(agent, obs, horizon, deterministic) if model_based else None
+    pin = world.env.cfg.pin
+    imagined = imagine(agent, obs, horizon, pin, deterministic) if model_based else None
     metrics: dict[str, np.ndarray] = {}
     for t in range(horizon):
         if imagined is not None:
@@ -95,7 +106,7 @@ def collect(agent: Agent, world: World, horizon: int, model_based: bool, determi
         else:
             with torch.no_grad():
                 a, logp, _, v = agent.act(obs, deterministic=deterministic)
-            target = handles_from_action(obs.manip, a, agent.action_cfg)
+            target = next_handles(obs.manip, a, agent, pin)
             states.append(obs), acts.append(a), logps.append(logp), vals.append(v), wps.append(target)
         r, metrics = world.step(target[..., :3].numpy())
         rewards.append(r)

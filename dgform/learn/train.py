@@ -1,10 +1,11 @@
 """Training DGform and the PPO baselines, top to bottom (CleanRL ``ppo_continuous_action.py`` style).
 
-One iteration = one short horizon of H steps in each of B envs:
-  1. collect: model-based (DGform: predict H waypoints from one observation, then execute them) or
-     step by step (baselines); the pin is reset to its initial pose afterwards, and a fresh scene is
-     drawn every ``episode_horizons`` horizons;
-  2. advantages by GAE, bootstrapped from the value of the state after the pin reset;
+One iteration = one PPO update on ``ppo.episodes_per_update`` episodes in each of B envs. An episode is
+a fresh scene, camera and goal (train seeds) and K short horizons of H steps:
+  1. collect each horizon: model-based (DGform: predict H waypoints from one observation, then execute
+     them) or step by step (baselines); the pin is reset over the dough after every horizon;
+  2. advantages by GAE over the whole episode (K x H steps: values bootstrap across the pin resets,
+     the episode's end is terminal);
   3. ``epochs`` x ``minibatches`` gradient steps on L_clip + c1 L_vf + c2 L_dyn - c3 S (+ w L_imi);
   4. DGform-il: one dual-ascent step on alpha;
   5. checkpoint (atomic), one metrics line, progress.
@@ -30,13 +31,15 @@ from dgform.learn import losses
 from dgform.learn.checkpoint import build_agent, read_checkpoint, save_checkpoint, sim_config
 from dgform.learn.config import TrainConfig
 from dgform.learn.imitation import DemoSampler, demo_log_prob, load_demos
-from dgform.learn.obs import norm_obj
+from dgform.learn.actions import ACTION_DIM
+from dgform.learn.obs import Obs, norm_obj
 from dgform.learn.rollout import Segment, collect
-from dgform.learn.world import World, cameras_for
 from dgform.progress import Progress, silent
 from dgform.sim.env import DoughEnv
-from dgform.sim.goals import Goal, GoalShape
+from dgform.sim.goals import GoalShape
 from dgform.sim.scene import scene_seeds
+from dgform.task.goals import parse_goal
+from dgform.task.world import World, cameras_for
 
 CONFIG, METRICS, CHECKPOINT = "config.json", "metrics.jsonl", "checkpoint.pt"
 
@@ -48,22 +51,29 @@ class TrainResult:
     env_steps: int
     wall_s: float
     final_reward: float
+    final_iou: float
     final_binary_iou: float
     alpha: float | None
     checkpoint: str | None
     metrics: list[dict]
 
 
-def goal_for(cfg: TrainConfig, sim) -> Goal:
-    r = cfg.goal_radius_m
-    return Goal.from_shape(GoalShape("disc", radii=(r, r)), sim)
+def episode_goals(cfg: TrainConfig, episode: int) -> list[GoalShape]:
+    """The goal of every env in one training episode: the fixed ``--goal``, or train-seed samples."""
+    if cfg.goal is not None:
+        return [parse_goal(cfg.goal)] * cfg.envs
+    return cfg.goals.sample_split("train", cfg.envs, start=_episode_start(cfg, episode))
+
+
+def _episode_start(cfg: TrainConfig, episode: int) -> int:
+    return (cfg.seed * 100_003 + episode * cfg.envs) % (1 << 29)
 
 
 def _scene_reset(world: World, cfg: TrainConfig, episode: int) -> None:
-    """Deterministic train scenes and cameras per episode, so a resumed run draws what it would have."""
-    seeds = scene_seeds("train", cfg.envs, start=(cfg.seed * 100_003 + episode * cfg.envs) % (1 << 29))
+    """Deterministic train scenes, cameras and goals per episode, so a resumed run draws what it would have."""
+    seeds = scene_seeds("train", cfg.envs, start=_episode_start(cfg, episode))
     rng = np.random.default_rng([cfg.seed, episode, 0xCA3])
-    world.reset(seeds, cameras_for(cfg.envs, cfg.camera_jitter, rng))
+    world.reset(seeds, cameras_for(cfg.envs, cfg.camera_jitter, rng), episode_goals(cfg, episode))
 
 
 def _dyn_targets(seg: Segment, norm):
@@ -76,6 +86,53 @@ def _dyn_targets(seg: Segment, norm):
     ok = torch.as_tensor((seg.obs_ok[:H] & seg.obs_ok[1:]).reshape(-1))
     return (flat(seg.obs_obj[:H]), flat(seg.handles[:H]), flat(seg.handles[1:]),
             norm_obj(flat(seg.obs_obj[1:]), norm), ok)
+
+
+@dataclass
+class Batch:
+    """One update's experience, flattened episode-major: (episode, step, env)."""
+
+    obs: Obs
+    actions: torch.Tensor
+    logp: torch.Tensor
+    adv: torch.Tensor
+    returns: torch.Tensor
+    dyn: tuple | None
+
+
+def collect_episode(agent, world: World, cfg: TrainConfig, horizon: int, on_step) -> tuple[list[Segment], dict]:
+    """K short horizons in the current scenes, the pin reset over the dough after each."""
+    start = world.metrics()
+    segs = []
+    for k in range(cfg.horizons):
+        segs.append(collect(agent, world, horizon, cfg.policy.model_based, record_graphs=agent.has_dynamics,
+                            on_step=lambda s, n, k=k: on_step(k * n + s, cfg.horizons * n)))
+        world.reset_pin()
+    end = segs[-1].metrics
+    summary = {"return": np.sum([s.rewards.sum(0) for s in segs], axis=0), "paper_reward": world.paper_return.copy(),
+               "binary_iou_start": start["binary_iou"], **{k: end[k] for k in ("binary_iou", "iou", "sdf", "density")}}
+    return segs, summary
+
+
+def _episode_batch(segs: list[Segment], p, norm, with_dyn: bool) -> Batch:
+    """GAE over one episode's K x H steps; the last step is terminal."""
+    rewards = torch.as_tensor(np.concatenate([s.rewards for s in segs]), dtype=torch.float32)
+    values = torch.cat([s.values for s in segs])
+    dones = torch.zeros_like(rewards)
+    dones[-1] = 1.0
+    adv, returns = losses.gae(rewards, values, dones, torch.zeros(rewards.shape[1]), p.gamma, p.gae_lambda)
+    dyn = None
+    if with_dyn:
+        parts = [_dyn_targets(s, norm) for s in segs]
+        dyn = tuple(torch.cat(x) for x in zip(*parts))
+    return Batch(Obs.stack([s.obs for s in segs]), torch.cat([s.actions for s in segs]).reshape(-1, ACTION_DIM),
+                 torch.cat([s.logp for s in segs]).reshape(-1), adv.reshape(-1), returns.reshape(-1), dyn)
+
+
+def _concat(batches: list[Batch]) -> Batch:
+    dyn = None if batches[0].dyn is None else tuple(torch.cat(x) for x in zip(*(b.dyn for b in batches)))
+    return Batch(Obs.stack([b.obs for b in batches]), *(torch.cat([getattr(b, f) for b in batches])
+                 for f in ("actions", "logp", "adv", "returns")), dyn)
 
 
 def _open_run(out: Path | None, cfg: TrainConfig, resume: bool) -> dict | None:
@@ -121,14 +178,16 @@ def train(cfg: TrainConfig, progress: Progress | None = None, on_metrics: Callab
 
     # ---- task, agent, optimiser
     sim = sim_config(cfg)
-    goal = goal_for(cfg, sim)
-    world = World(DoughEnv(sim, cfg.envs, seed=0), goal, cfg.policy.obs, occlusion=cfg.occlusion)
+    world = World(DoughEnv(sim, cfg.envs, seed=0), episode_goals(cfg, 0), cfg.policy.obs, occlusion=cfg.occlusion)
     horizon = cfg.sim_horizon(sim.horizon)
     agent = build_agent(cfg)
     opt = torch.optim.Adam(agent.parameters(), lr=cfg.ppo.learning_rate, eps=1e-5)
     imitation = cfg.policy.imitation
     demos = DemoSampler(load_demos(cfg.demos if cfg.demos else "demos"), cfg.imitation.batch_size, cfg.seed,
                         cfg.action) if imitation != "off" else None
+    tau = cfg.imitation.tau
+    if tau is None and demos is not None:
+        tau = demos.baseline_nll(float(np.exp(cfg.policy.log_std_init)))
     state = {"iteration": 0, "env_steps": 0, "alpha": cfg.imitation.alpha_init, "wall_s": 0.0}
     history: list[dict] = []
     if blob is not None:
@@ -138,30 +197,22 @@ def train(cfg: TrainConfig, progress: Progress | None = None, on_metrics: Callab
         state.update(blob["state"])
         history = _metrics_upto(out / METRICS, state["iteration"])
     p = cfg.ppo
+    E = p.episodes_per_update
     t_start = time.perf_counter() - state["wall_s"]
 
     for it in range(state["iteration"], cfg.iterations):
-        # ---- 1. collect one short horizon (a fresh scene at episode starts and after resuming)
-        if it % cfg.episode_horizons == 0 or it == state["iteration"]:
-            _scene_reset(world, cfg, it // cfg.episode_horizons)
-        seg = collect(agent, world, horizon, cfg.policy.model_based, record_graphs=agent.has_dynamics,
-                      on_step=lambda s, n: progress.update(it + s / n, cfg.iterations, f"iteration {it + 1}"))
-        world.reset_pin()
-        episode_end = (it + 1) % cfg.episode_horizons == 0
+        # ---- 1. collect E episodes of K short horizons in every env
+        batches, summaries = [], []
+        for e in range(E):
+            _scene_reset(world, cfg, it * E + e)
+            segs, summary = collect_episode(agent, world, cfg, horizon, lambda s, n, e=e: progress.update(
+                it + (e + s / n) / E, cfg.iterations, f"iteration {it + 1}"))
+            batches.append(_episode_batch(segs, p, cfg.norm, agent.has_dynamics))
+            summaries.append(summary)
+        b = _concat(batches)
 
-        # ---- 2. advantages
-        rewards = torch.as_tensor(seg.rewards * p.reward_scale, dtype=torch.float32)
-        dones = torch.zeros_like(rewards)
-        dones[-1] = float(episode_end)
-        with torch.no_grad():
-            last_value = torch.zeros(cfg.envs) if episode_end else agent.value(world.observe()[0])
-        adv, returns = losses.gae(rewards, seg.values, dones, last_value, p.gamma, p.gae_lambda)
-        b_obs, b_act = seg.obs, seg.actions.reshape(-1, seg.actions.shape[-1])
-        b_logp, b_adv, b_ret = seg.logp.reshape(-1), adv.reshape(-1), returns.reshape(-1)
-        dyn = _dyn_targets(seg, cfg.norm) if agent.has_dynamics else None
-
-        # ---- 3. PPO epochs over minibatches
-        n = len(b_logp)
+        # ---- 2./3. PPO epochs over minibatches
+        n = len(b.logp)
         mb = max(1, n // p.minibatches)
         weight = cfg.imitation.weight if imitation == "fixed" else state["alpha"]
         sums: dict[str, list[float]] = {k: [] for k in ("clip", "value", "dyn", "entropy", "imi", "kl")}
@@ -169,21 +220,20 @@ def train(cfg: TrainConfig, progress: Progress | None = None, on_metrics: Callab
             order = torch.randperm(n)
             for s in range(0, n, mb):
                 i = order[s:s + mb]
-                _, logp, ent, value = agent.act(b_obs[i], b_act[i])
-                a = b_adv[i]
+                _, logp, ent, value = agent.act(b.obs[i], b.actions[i])
+                a = b.adv[i]
                 if p.norm_adv and len(i) > 1:
                     a = (a - a.mean()) / (a.std() + 1e-8)
-                l_clip = losses.ppo_clip_loss(logp, b_logp[i], a, p.clip)
-                l_vf = losses.value_loss(value, b_ret[i])
+                l_clip = losses.ppo_clip_loss(logp, b.logp[i], a, p.clip)
+                l_vf = losses.value_loss(value, b.returns[i])
                 zero = l_clip.new_zeros(())
                 l_dyn = zero
-                if dyn is not None:
-                    obj, m0, m1, target, ok = (x[i] for x in dyn)
+                if b.dyn is not None:
+                    obj, m0, m1, target, ok = (x[i] for x in b.dyn)
                     l_dyn = losses.dynamics_loss(norm_obj(agent.transition(obj, m0, m1), cfg.norm), target, ok)
                 l_imi = zero
                 if demos is not None:
-                    d_obs, d_act = demos.sample(world.goal_obj[0])
-                    l_imi = losses.imitation_loss(demo_log_prob(agent, d_obs, d_act))
+                    l_imi = losses.imitation_loss(demo_log_prob(agent, *demos.sample()))
                 terms = losses.total_loss(l_clip, l_vf, l_dyn, ent.mean(), l_imi, p.vf_coef, p.dyn_coef,
                                           p.ent_coef, weight)
                 opt.zero_grad()
@@ -191,25 +241,28 @@ def train(cfg: TrainConfig, progress: Progress | None = None, on_metrics: Callab
                 torch.nn.utils.clip_grad_norm_(agent.parameters(), p.max_grad_norm)
                 opt.step()
                 with torch.no_grad():
-                    kl = ((logp - b_logp[i]).exp() - 1 - (logp - b_logp[i])).mean()
+                    kl = ((logp - b.logp[i]).exp() - 1 - (logp - b.logp[i])).mean()
                 for k, v in zip(("clip", "value", "dyn", "entropy", "imi", "kl"),
                                 (l_clip, l_vf, l_dyn, ent.mean(), l_imi, kl)):
                     sums[k].append(float(v.detach()))
 
         # ---- 4. dual ascent on the Lagrange multiplier
         if imitation == "lagrange":
-            state["alpha"] = losses.dual_ascent(state["alpha"], float(np.mean(sums["imi"])), cfg.imitation.tau,
+            state["alpha"] = losses.dual_ascent(state["alpha"], float(np.mean(sums["imi"])), tau,
                                                 cfg.imitation.alpha_lr)
 
         # ---- 5. bookkeeping
         state["iteration"] = it + 1
-        state["env_steps"] += horizon * cfg.envs
+        state["env_steps"] += horizon * cfg.horizons * cfg.envs * E
         state["wall_s"] = time.perf_counter() - t_start
+        ep = {k: np.concatenate([sm[k] for sm in summaries]) for k in summaries[0]}
         row = {"iteration": it, "env_steps": state["env_steps"], "wall_s": state["wall_s"],
-               "reward": float(rewards.sum(0).mean()), "binary_iou": float(seg.metrics["binary_iou"].mean()),
-               "iou": float(seg.metrics["iou"].mean()), "sdf": float(seg.metrics["sdf"].mean()),
-               "density": float(seg.metrics["density"].mean()),
+               "reward": float(ep["return"].mean()), "paper_reward": float(ep["paper_reward"].mean()),
+               "binary_iou": float(ep["binary_iou"].mean()),
+               "binary_iou_gain": float((ep["binary_iou"] - ep["binary_iou_start"]).mean()),
+               "iou": float(ep["iou"].mean()), "sdf": float(ep["sdf"].mean()), "density": float(ep["density"].mean()),
                "alpha": state["alpha"] if imitation == "lagrange" else (weight if imitation == "fixed" else None),
+               "tau": tau if imitation == "lagrange" else None, "action_std": float(agent.log_std.detach().exp().mean()),
                **{f"loss_{k}": float(np.mean(v)) for k, v in sums.items() if k != "kl"},
                "approx_kl": float(np.mean(sums["kl"]))}
         history.append(row)
@@ -218,10 +271,12 @@ def train(cfg: TrainConfig, progress: Progress | None = None, on_metrics: Callab
             save_checkpoint(out / CHECKPOINT, cfg, agent, opt, state)
         if on_metrics is not None:
             on_metrics(row)
-        progress.update(it + 1, cfg.iterations, f"iteration {it + 1}: reward {row['reward']:.3g}")
+        progress.update(it + 1, cfg.iterations, f"iteration {it + 1}: reward {row['reward']:.3g}, "
+                                                f"binary IoU {row['binary_iou']:.3f}")
 
     last = history[-1] if history else {}
     return TrainResult(cfg.algo, state["iteration"], state["env_steps"], state["wall_s"],
-                       float(last.get("reward", float("nan"))), float(last.get("binary_iou", float("nan"))),
+                       float(last.get("reward", float("nan"))), float(last.get("iou", float("nan"))),
+                       float(last.get("binary_iou", float("nan"))),
                        state["alpha"] if imitation == "lagrange" else None,
                        str(out / CHECKPOINT) if out is not None else None, history)

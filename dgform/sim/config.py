@@ -74,8 +74,11 @@ class PinConfig:
     """Barrel rotation per step (rad); the pin translates max_roll * radius per step at most."""
     max_yaw: float = 0.0667
     """Rotation about the board's z axis per step (rad)."""
-    max_dz_m: float = 0.001
-    """Vertical motion per step (m)."""
+    max_dz_m: float = 0.005
+    """Vertical motion per step (m). PlasticineLab's scale is 1 mm; at that rate a pin that starts on a
+    10 cm dough needs ~30 of a 25-step horizon's steps just to reach a 7 cm goal's thickness, so no
+    policy can gain much in one episode (measured: +0.02 binary IoU for the scripted stroke on random
+    scenes, vs +0.19 at 5 mm; see README "The task")."""
     workspace_half_m: float = 0.3
     """The pin centre stays within |x|, |y| <= this on the board."""
     max_height_m: float = 0.4

@@ -63,7 +63,6 @@ class DoughEnv:
         self.scenes: list[Scene | None] = [None] * self.n_envs
         self.scene_seeds = np.zeros(self.n_envs, dtype=np.int64)
         self._next_seed = int(seed)
-        self._pin_start = np.zeros((self.n_envs, 4))  # centre (3), yaw
         self.solver.p_vol.fill(cfg.particle_volume_m3 / cfg.m_per_unit ** 3)
         self.solver.p_mass.fill(self.particle_mass)
         self.reset()
@@ -101,9 +100,20 @@ class DoughEnv:
         self._load_positions(ids, x)
 
     def reset_pin(self, env_ids=None) -> None:
-        """Put the pins back at their initial pose (the paper does this after each horizon H)."""
+        """Put the pins back in their initial pose over the dough as it is now (the paper does this after
+        each short horizon H): centred over its footprint, yaw 0, ``start_depth_m`` into its top.
+
+        Measured against the current dough rather than the one at reset, a flattened dough is not
+        rolled from above its new top: every horizon starts in contact, as a person starts a stroke."""
         ids = self._ids(env_ids)
-        self.pin.set(ids, self._pin_start[ids, :3], self._pin_start[ids, 3])
+        self._place_pins(ids, self.particles()[ids].astype(np.float64))
+
+    def _place_pins(self, ids: np.ndarray, pts: np.ndarray) -> None:
+        top = pts[:, :, 2].max(axis=1)
+        centre = np.zeros((len(ids), 3))
+        centre[:, :2] = 0.5 * (pts[:, :, :2].min(axis=1) + pts[:, :, :2].max(axis=1))
+        centre[:, 2] = np.maximum(top - self.cfg.pin.start_depth_m + self.pin_radius, self.pin_radius)
+        self.pin.set(ids, centre, np.zeros(len(ids)))
         self.steps_since_reset[ids] = 0
 
     def set_state(self, particles: np.ndarray, env_ids=None) -> None:
@@ -129,12 +139,7 @@ class DoughEnv:
         mask = np.zeros(self.n_envs, dtype=np.int32)
         mask[ids] = 1
         self.solver.reset_envs(mask)
-        pts = self.to_board(x[ids]).astype(np.float64)
-        top = pts[:, :, 2].max(axis=1)
-        self._pin_start[ids, :2] = 0.5 * (pts[:, :, :2].min(axis=1) + pts[:, :, :2].max(axis=1))
-        self._pin_start[ids, 2] = np.maximum(top - self.cfg.pin.start_depth_m + self.pin_radius, self.pin_radius)
-        self._pin_start[ids, 3] = 0.0
-        self.reset_pin(ids)
+        self._place_pins(ids, self.to_board(x[ids]).astype(np.float64))
 
     # ------------------------------------------------------------------ step
     def step(self, handle_targets: np.ndarray) -> np.ndarray:

@@ -12,6 +12,7 @@ holds at least half the mass of a node deep inside uniform dough (``occupancy * 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Sequence
 
 import numpy as np
 
@@ -29,12 +30,14 @@ class LossWeights:
 
 
 def soft_iou(m: np.ndarray, target: np.ndarray) -> np.ndarray:
-    """PlasticineLab's IoU of grid masses [B, ...] with one target grid."""
+    """PlasticineLab's IoU of grid masses [B, ...] with target grids [B or 1, ...]."""
     axes = tuple(range(1, m.ndim))
     mmax = np.maximum(m.max(axis=axes), 1e-12)
-    tmax = max(float(target.max()), 1e-12)
+    if target.ndim < m.ndim:
+        target = target[None]
+    tmax = np.maximum(target.max(axis=axes), 1e-12)
     inter = np.sum(m * target, axis=axes) / (mmax * tmax)
-    union = np.sum(m, axis=axes) / mmax + target.sum() / tmax
+    union = np.sum(m, axis=axes) / mmax + target.sum(axis=axes) / tmax
     return inter / (union - inter)
 
 
@@ -57,8 +60,8 @@ def footprint_area(x_board: np.ndarray, cell: float) -> np.ndarray:
 
 
 def _support(m: np.ndarray, target: np.ndarray) -> tuple[slice, slice, slice]:
-    """The smallest box holding every node with mass in any env or in the target."""
-    occ = (m > 0).any(axis=0) | (target > 0)
+    """The smallest box holding every node with mass in any env or in any target."""
+    occ = (m > 0).any(axis=0) | (target > 0).any(axis=0)
     box = []
     for axis in range(3):
         idx = np.flatnonzero(occ.any(axis=tuple(a for a in range(3) if a != axis)))
@@ -66,15 +69,23 @@ def _support(m: np.ndarray, target: np.ndarray) -> tuple[slice, slice, slice]:
     return tuple(box)
 
 
-def evaluate(env, goal: Goal, weights: LossWeights = LossWeights()) -> dict[str, np.ndarray]:
-    """Metrics of every env against ``goal``: a dict of float64 arrays of shape [B]."""
+def goal_targets(goals: Goal | Sequence[Goal]) -> tuple[np.ndarray, np.ndarray]:
+    """Target grid mass and SDF stacked [G, n, n, n] (G = 1 for one goal shared by every env)."""
+    goals = [goals] if isinstance(goals, Goal) else list(goals)
+    return np.stack([g.grid_mass for g in goals]), np.stack([g.sdf for g in goals])
+
+
+def evaluate(env, goal: Goal | Sequence[Goal], weights: LossWeights = LossWeights()) -> dict[str, np.ndarray]:
+    """Metrics of every env against ``goal`` (one for all envs, or one per env): float64 arrays [B]."""
     cfg = env.cfg
     m_full = grid_mass(env.particles_sim(), cfg.n_grid, env.particle_mass)
-    box = _support(m_full, goal.grid_mass)  # nodes outside it add nothing to any metric
-    m, target, target_sdf = m_full[(slice(None),) + box], goal.grid_mass[box], goal.sdf[box]
+    target_full, sdf_full = goal_targets(goal)
+    box = _support(m_full, target_full)  # nodes outside it add nothing to any metric
+    sl = (slice(None),) + box
+    m, target, target_sdf = m_full[sl], target_full[sl], sdf_full[sl]
     axes = (1, 2, 3)
-    density = np.abs(m - target[None]).sum(axis=axes)
-    sdf = np.sum(m * target_sdf[None], axis=axes)
+    density = np.abs(m - target).sum(axis=axes)
+    sdf = np.sum(m * target_sdf, axis=axes)
     centre, yaw = env.pin_pose()
     x_board = env.particles().astype(np.float64)
     gap = capsule_sdf(x_board, centre, yaw, env.pin_radius, env.pin_half_length) / cfg.m_per_unit
@@ -87,7 +98,7 @@ def evaluate(env, goal: Goal, weights: LossWeights = LossWeights()) -> dict[str,
         "contact": contact,
         "loss": loss,
         "iou": soft_iou(m, target),
-        "binary_iou": binary_iou(m >= thr, target[None] >= thr),
+        "binary_iou": binary_iou(m >= thr, target >= thr),
         "area_m2": footprint_area(x_board, cfg.dx * cfg.m_per_unit),
         "max_height_m": x_board[..., 2].max(axis=1),
     }

@@ -48,6 +48,63 @@ class PinMotion:
     d_roll: np.ndarray  # [B]
 
 
+def handle_poses_of(centre: np.ndarray, yaw: np.ndarray, cfg: PinConfig) -> np.ndarray:
+    """[B, 2, 7]: left/right handle positions (centre -/+ half_length * axis) + the yaw's wxyz quaternion
+    (handles do not spin with the barrel)."""
+    yaw = np.asarray(yaw, dtype=float)
+    off = cfg.half_length_m * pin_axis(yaw)
+    pos = np.stack([centre - off, centre + off], axis=1)
+    z = np.zeros_like(yaw)
+    q = np.stack([np.cos(yaw / 2), z, z, np.sin(yaw / 2)], axis=-1)
+    return np.concatenate([pos, np.repeat(q[:, None, :], 2, axis=1)], axis=-1)
+
+
+def pin_from_handles(handle_poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Centre [B, 3] and yaw [B] of pins whose handles are at ``handle_poses`` [B, 2, >=3]."""
+    pos = np.asarray(handle_poses, dtype=np.float64)[..., :3]
+    span = pos[:, 1] - pos[:, 0]
+    return pos.mean(axis=1), np.arctan2(span[:, 1], span[:, 0])
+
+
+def lowlevel_from_targets(centre: np.ndarray, yaw: np.ndarray, targets: np.ndarray, cfg: PinConfig) -> np.ndarray:
+    """Project handle targets [B, 2, 3] onto the pin's (roll, yaw, height) action [B, 3], unclipped."""
+    mid = targets.mean(axis=1)
+    span = targets[:, 1] - targets[:, 0]
+    d_yaw = wrap_angle(np.arctan2(span[:, 1], span[:, 0]) - yaw)
+    yaw_mid = yaw + 0.5 * np.clip(d_yaw, -cfg.max_yaw, cfg.max_yaw)
+    d = mid - centre
+    along = np.einsum("bi,bi->b", d, roll_direction(yaw_mid))
+    return np.stack([along / (cfg.max_roll * cfg.radius_m), d_yaw / cfg.max_yaw, d[:, 2] / cfg.max_dz_m], axis=-1)
+
+
+def move_pin(centre: np.ndarray, yaw: np.ndarray, actions: np.ndarray, cfg: PinConfig) -> PinMotion:
+    """The motion one (roll, yaw, height) action [B, 3] makes: clipped to [-1, 1] and the per-step
+    limits, the centre kept in the workspace and above the board, the roll recomputed from the
+    translation that happened (no slip)."""
+    a = np.clip(actions, -1.0, 1.0)
+    d_yaw = a[:, 1] * cfg.max_yaw
+    direction = roll_direction(yaw + 0.5 * d_yaw)
+    want = centre + direction * (a[:, 0] * cfg.max_roll * cfg.radius_m)[:, None]
+    want[:, 2] += a[:, 2] * cfg.max_dz_m
+    new = want.copy()
+    new[:, :2] = np.clip(want[:, :2], -cfg.workspace_half_m, cfg.workspace_half_m)
+    new[:, 2] = np.clip(want[:, 2], cfg.radius_m, cfg.max_height_m)
+    d_centre = new - centre
+    return PinMotion(d_centre=d_centre, d_yaw=d_yaw, d_roll=np.einsum("bi,bi->b", d_centre, direction) / cfg.radius_m)
+
+
+def executed_handle_poses(handle_poses: np.ndarray, targets: np.ndarray, cfg: PinConfig) -> np.ndarray:
+    """The one action semantics: handle poses [B, 2, 7] the pin reaches when commanded to handle
+    targets [B, 2, 3] from ``handle_poses`` (rigid pin, rolling without slipping, per-step limits).
+
+    ``DoughEnv.step`` executes exactly this; the model-based rollout calls it on its imagined poses,
+    so the transition model is trained and queried on poses the pin can take.
+    """
+    centre, yaw = pin_from_handles(handle_poses)
+    m = move_pin(centre, yaw, lowlevel_from_targets(centre, yaw, np.asarray(targets, np.float64), cfg), cfg)
+    return handle_poses_of(centre + m.d_centre, yaw + m.d_yaw, cfg)
+
+
 class PinState:
     """Poses of B pins, with the per-step limits of one ``PinConfig``."""
 
@@ -64,44 +121,28 @@ class PinState:
 
     def handle_positions(self) -> np.ndarray:
         """[B, 2, 3]: left (centre - half_length * axis) and right handle positions."""
-        off = self.cfg.half_length_m * pin_axis(self.yaw)
-        return np.stack([self.centre - off, self.centre + off], axis=1)
+        return self.handle_poses()[..., :3]
 
     def handle_poses(self) -> np.ndarray:
         """[B, 2, 7]: handle positions + quaternion wxyz of the pin's yaw (handles do not spin)."""
-        pos = self.handle_positions()
-        q = np.stack([np.cos(self.yaw / 2), np.zeros_like(self.yaw), np.zeros_like(self.yaw),
-                      np.sin(self.yaw / 2)], axis=-1)
-        return np.concatenate([pos, np.repeat(q[:, None, :], 2, axis=1)], axis=-1)
+        return handle_poses_of(self.centre, self.yaw, self.cfg)
 
     def lowlevel_from_handles(self, targets: np.ndarray) -> np.ndarray:
-        """Project handle targets [B, 2, 3] onto the pin's (roll, yaw, height) action, unclipped."""
-        c = self.cfg
-        mid = targets.mean(axis=1)
-        span = targets[:, 1] - targets[:, 0]
-        d_yaw = wrap_angle(np.arctan2(span[:, 1], span[:, 0]) - self.yaw)
-        yaw_mid = self.yaw + 0.5 * np.clip(d_yaw, -c.max_yaw, c.max_yaw)
-        d = mid - self.centre
-        along = np.einsum("bi,bi->b", d, roll_direction(yaw_mid))
-        return np.stack([along / (c.max_roll * c.radius_m), d_yaw / c.max_yaw, d[:, 2] / c.max_dz_m], axis=-1)
+        """Project handle targets [B, 2, 3] onto the pin's (roll, yaw, height) action, unclipped.
+
+        The projection reads the pin's pose from its handle poses, exactly as ``executed_handle_poses``
+        does, so the env and the imagined rollout execute the same numbers."""
+        centre, yaw = pin_from_handles(self.handle_poses())
+        return lowlevel_from_targets(centre, yaw, targets, self.cfg)
 
     def apply(self, actions: np.ndarray) -> PinMotion:
         """Clip low-level actions to [-1, 1], move the pins and return the motion that happened."""
-        c = self.cfg
-        a = np.clip(actions, -1.0, 1.0)
-        d_yaw = a[:, 1] * c.max_yaw
-        direction = roll_direction(self.yaw + 0.5 * d_yaw)
-        want = self.centre + direction * (a[:, 0] * c.max_roll * c.radius_m)[:, None]
-        want[:, 2] += a[:, 2] * c.max_dz_m
-        new = want.copy()
-        new[:, :2] = np.clip(want[:, :2], -c.workspace_half_m, c.workspace_half_m)
-        new[:, 2] = np.clip(want[:, 2], c.radius_m, c.max_height_m)
-        d_centre = new - self.centre
-        d_roll = np.einsum("bi,bi->b", d_centre, direction) / c.radius_m
-        self.centre = new
-        self.yaw = self.yaw + d_yaw
-        self.roll = self.roll + d_roll
-        return PinMotion(d_centre=d_centre, d_yaw=d_yaw, d_roll=d_roll)
+        centre, yaw = pin_from_handles(self.handle_poses())
+        m = move_pin(centre, yaw, actions, self.cfg)
+        self.centre = centre + m.d_centre
+        self.yaw = yaw + m.d_yaw
+        self.roll = self.roll + m.d_roll
+        return m
 
 
 def capsule_sdf(points: np.ndarray, centre: np.ndarray, yaw: np.ndarray, radius: float,

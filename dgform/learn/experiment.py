@@ -1,0 +1,272 @@
+"""Experiments: every (method, seed) trained as a resumable run, evaluated on the held-out splits, and
+summarised as the paper's Table 2 and Fig. 4 (learning curves).
+
+Runs are Ray tasks (a local Ray on this machine's cores by default; ``address`` joins a cluster),
+one CPU each. Each task is a ``dgform train`` run directory ``OUT/runs/METHOD-sSEED`` followed by its
+evaluation ``OUT/runs/METHOD-sSEED/eval.json``; both are skipped when already complete, so an
+interrupted experiment continues where it stopped when the same command runs again.
+Beside the trained methods the table holds each method's untrained policy (same seeds, iteration 0)
+and the scripted back-and-forth stroke: the bars a learned policy must clear.
+
+``OUT/table.json``: method -> split -> metric -> {mean, std} over seeds (each seed's value is its
+mean over the evaluation scenes). ``OUT/table.md`` the same as Markdown; ``OUT/curves.png`` the
+training metrics against env steps, mean and std band over seeds per method.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from dgform import atomic
+from dgform.errors import InputError, require
+from dgform.learn.config import TrainConfig
+from dgform.learn.evaluate import REPORT_KEYS, SCRIPTED, SPLITS, Split
+from dgform.learn.policies import POLICIES
+from dgform.progress import Progress, silent
+
+EVAL_FILE = "eval.json"
+UNTRAINED = "untrained"
+CURVE_KEYS = ("reward", "binary_iou", "iou", "sdf", "density", "alpha")
+
+
+@dataclass(frozen=True)
+class ExperimentConfig:
+    methods: tuple[str, ...] = ("dgform-il", "dgform-i", "dgform", "ppo-he", "ppo-ho", "ppo-f", "diffskill")
+    seeds: int = 3
+    steps: int = 30_000
+    """Env steps per run (rounded up to whole PPO updates)."""
+    train: TrainConfig = field(default_factory=TrainConfig)
+    """The template every run starts from (algo and seed are set per run)."""
+    splits: tuple[Split, ...] = SPLITS
+    scenes: int = 8
+    """Held-out scenes per split."""
+    address: str | None = None
+    """Ray cluster to join; None = a local Ray on this machine's cores."""
+
+    def __post_init__(self) -> None:
+        o = "ExperimentConfig"
+        require(len(self.methods) > 0, o, "methods", "name at least one method")
+        for m in self.methods:
+            require(m in POLICIES, o, "methods", f"unknown method {m!r}; expected some of {sorted(POLICIES)}")
+        require(self.seeds >= 1 and self.steps >= 1 and self.scenes >= 1, o, "seeds/steps/scenes", "must be >= 1")
+        for s in self.splits:
+            require(s in SPLITS, o, "splits", f"unknown split {s!r}; expected some of {SPLITS}")
+
+    def run_config(self, method: str, seed: int) -> TrainConfig:
+        t = self.train
+        per_update = t.envs * t.sim_horizon(_preset_horizon(t.preset)) * t.horizons * t.ppo.episodes_per_update
+        return dataclasses.replace(t, algo=method, seed=seed, policy=None,
+                                   iterations=max(1, math.ceil(self.steps / per_update)))
+
+
+def _preset_horizon(preset: str) -> int:
+    from dgform.sim.config import SimConfig
+
+    return SimConfig.preset(preset).horizon
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One unit of work: a trained run, an untrained policy, or the scripted stroke."""
+
+    kind: str  # "train" | UNTRAINED | SCRIPTED
+    method: str
+    seed: int
+    folder: str
+    config: dict
+
+
+def _specs(cfg: ExperimentConfig, out: Path) -> list[RunSpec]:
+    specs = []
+    for m in cfg.methods:
+        for s in range(cfg.seeds):
+            rc = cfg.run_config(m, s).to_dict()
+            specs.append(RunSpec("train", m, s, str(out / "runs" / f"{m}-s{s}"), rc))
+            specs.append(RunSpec(UNTRAINED, m, s, str(out / UNTRAINED / f"{m}-s{s}"), rc))
+    specs.append(RunSpec(SCRIPTED, SCRIPTED, 0, str(out / SCRIPTED), cfg.run_config(cfg.methods[0], 0).to_dict()))
+    return specs
+
+
+def execute(spec: RunSpec, splits: tuple[str, ...], scenes: int, threads: int = 1) -> dict:
+    """Train (resuming) and evaluate one spec; returns its evaluation (split -> metric -> {mean, std}).
+
+    Runs in a Ray worker (or in-process): initialises Taichi itself, on ``threads`` CPU threads."""
+    from dgform.learn.checkpoint import Policy, build_agent, load_policy
+    from dgform.learn.evaluate import evaluate_policy
+    from dgform.learn.train import CHECKPOINT, train
+    from dgform.runtime import init_taichi
+
+    import torch
+
+    cfg = TrainConfig.from_dict(spec.config)
+    init_taichi(cfg.arch, threads=threads)
+    folder = Path(spec.folder)
+    done = folder / EVAL_FILE
+    if done.exists():
+        cached = json.loads(done.read_text())
+        if cached.get("config") == spec.config and cached.get("splits") == list(splits) \
+                and cached.get("scenes") == scenes:
+            return cached["results"]
+    if spec.kind == "train":
+        have = (folder / CHECKPOINT).exists()
+        train(cfg, out=folder, resume=have)
+        policy: Any = load_policy(folder / CHECKPOINT)
+    elif spec.kind == UNTRAINED:
+        torch.manual_seed(cfg.seed)
+        agent = build_agent(cfg)
+        agent.eval()
+        policy = Policy(agent, cfg, {"iteration": 0}, folder)
+    else:
+        policy = SCRIPTED
+    results = evaluate_policy(policy, tuple(splits), scenes, seed=0, cfg=cfg)
+    folder.mkdir(parents=True, exist_ok=True)
+    atomic.write_json(done, {"config": spec.config, "splits": list(splits), "scenes": scenes, "results": results})
+    return results
+
+
+def _label(spec: RunSpec) -> str:
+    return spec.method if spec.kind == "train" else (f"{spec.method} ({UNTRAINED})" if spec.kind == UNTRAINED
+                                                      else SCRIPTED)
+
+
+def table_from(results: list[tuple[RunSpec, dict]], splits: tuple[str, ...]) -> dict:
+    """method -> split -> metric -> {mean, std} over seeds of each seed's scene mean."""
+    by_label: dict[str, list[dict]] = {}
+    for spec, res in results:
+        by_label.setdefault(_label(spec), []).append(res)
+    table: dict = {}
+    for label, runs in by_label.items():
+        table[label] = {}
+        for split in splits:
+            table[label][split] = {}
+            for k in REPORT_KEYS:
+                vals = [r[split][k]["mean"] for r in runs]
+                table[label][split][k] = {"mean": float(np.mean(vals)), "std": float(np.std(vals)), "n": len(vals)}
+    return table
+
+
+def table_markdown(table: dict, splits: tuple[str, ...], title: str) -> str:
+    cols = ("reward", "iou", "binary_iou", "binary_iou_gain", "sdf_paper", "density_paper", "paper_reward")
+    lines = [f"# {title}", ""]
+    for split in splits:
+        lines += [f"## split: {split}", "", "| method | " + " | ".join(cols) + " |",
+                  "|---|" + "---|" * len(cols)]
+        for label, per_split in table.items():
+            row = per_split[split]
+            cells = [f"{row[c]['mean']:.4g} ± {row[c]['std']:.2g}" for c in cols]
+            lines.append(f"| {label} | " + " | ".join(cells) + " |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def plot_curves(run_folders: dict[str, list[Path]], path: Path) -> Path:
+    """Fig. 4-style curves: each metric against env steps, mean and std band over seeds per method."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(2, 3, figsize=(14, 7.5))
+    for method, folders in run_folders.items():
+        rows = [[json.loads(line) for line in (f / "metrics.jsonl").read_text().splitlines() if line.strip()]
+                for f in folders if (f / "metrics.jsonl").exists()]
+        rows = [r for r in rows if r]
+        if not rows:
+            continue
+        n = min(len(r) for r in rows)
+        steps = np.array([r["env_steps"] for r in rows[0][:n]])
+        for ax, key in zip(axes.flat, CURVE_KEYS):
+            vals = np.array([[np.nan if row.get(key) is None else row[key] for row in r[:n]] for r in rows], float)
+            if np.isnan(vals).all():
+                continue
+            mean, std = np.nanmean(vals, axis=0), np.nanstd(vals, axis=0)
+            ax.plot(steps, mean, label=method)
+            ax.fill_between(steps, mean - std, mean + std, alpha=0.2)
+    for ax, key in zip(axes.flat, CURVE_KEYS):
+        ax.set_title(key)
+        ax.set_xlabel("env steps")
+        ax.grid(alpha=0.3)
+    axes.flat[0].legend(fontsize=8)
+    fig.tight_layout()
+    with atomic.atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=90)
+    plt.close(fig)
+    return path
+
+
+def run_experiment(cfg: ExperimentConfig, out: str | Path, progress: Progress | None = None,
+                   use_ray: bool = True) -> dict:
+    """Run (or continue) an experiment in ``out``; returns the ``dgform experiment --json`` object."""
+    progress = progress or silent()
+    out = Path(out)
+    t0 = time.perf_counter()
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise InputError(out, "", f"cannot create the experiment folder ({e.strerror})") from None
+    atomic.write_json(out / "experiment.json", {"methods": list(cfg.methods), "seeds": cfg.seeds, "steps": cfg.steps,
+                                                "splits": list(cfg.splits), "scenes": cfg.scenes,
+                                                "train": cfg.train.to_dict()})
+    specs = _specs(cfg, out)
+    results = _run_all(specs, cfg, progress) if use_ray else [
+        (s, execute(s, cfg.splits, cfg.scenes)) for s in _progressing(specs, progress)]
+    table = table_from(results, cfg.splits)
+    atomic.write_json(out / "table.json", table)
+    title = (f"{', '.join(cfg.methods)}: {cfg.seeds} seeds x {cfg.steps} env steps, preset {cfg.train.preset}, "
+             f"{cfg.scenes} held-out scenes per split")
+    atomic.write_text(out / "table.md", table_markdown(table, cfg.splits, title))
+    folders: dict[str, list[Path]] = {}
+    for s in specs:
+        if s.kind == "train":
+            folders.setdefault(s.method, []).append(Path(s.folder))
+    plot = plot_curves(folders, out / "curves.png")
+    steps = [json.loads((Path(s.folder) / "metrics.jsonl").read_text().splitlines()[-1])["env_steps"]
+             for s in specs if s.kind == "train"]
+    return {"table": table, "runs": [s.folder for s in specs if s.kind == "train"], "plot": str(plot),
+            "wall_s": time.perf_counter() - t0, "env_steps_per_run": int(max(steps))}
+
+
+def _progressing(specs, progress: Progress):
+    for i, s in enumerate(specs):
+        progress.update(i, len(specs), f"{_label(s)} seed {s.seed}")
+        yield s
+
+
+def _run_all(specs: list[RunSpec], cfg: ExperimentConfig, progress: Progress) -> list[tuple[RunSpec, dict]]:
+    """Every spec as a Ray task of one CPU; results in spec order. Cancelling cancels what is in flight."""
+    import ray
+
+    started_here = not ray.is_initialized()
+    if started_here:
+        ray.init(address=cfg.address, include_dashboard=False, log_to_driver=False, configure_logging=False)
+    try:
+        task = ray.remote(num_cpus=1, max_retries=0)(execute)
+        refs = {task.remote(s, cfg.splits, cfg.scenes): s for s in specs}
+        pending, done = list(refs), {}
+        while pending:
+            ready, pending = ray.wait(pending, num_returns=1, timeout=1.0)
+            for r in ready:
+                try:
+                    done[r] = ray.get(r)
+                except ray.exceptions.RayTaskError as e:  # a user error inside a run stays one
+                    if isinstance(e.cause, InputError):
+                        raise e.cause from None
+                    raise
+            try:
+                progress.update(len(done), len(refs), f"{len(done)}/{len(refs)} runs done")
+            except BaseException:
+                for r in pending:
+                    ray.cancel(r, force=True)
+                raise
+        return [(refs[r], done[r]) for r in refs]
+    finally:
+        if started_here:
+            ray.shutdown()

@@ -1,0 +1,182 @@
+"""The task as a learner sees it: a batched ``DoughEnv``, one goal per env, cameras, observations, rewards.
+
+Observations go through the paper's pipeline: the top-down 128 x 128 RGB-D render -> the 9-node
+object graph; DiffSkill reads the image itself. By default (``occlusion``) every method sees the pin
+in view, as a real camera does: where it hides too much of the outline the abstraction fails and the
+env's last good graph is held (``ok`` False); an env with no good graph yet (just after a reset) is
+looked at once more without the pin. PPO-f reads the full state instead (particle positions and
+velocities; the pin pose is in ``manip`` for everyone).
+
+``observe_graph`` is the dough's graph without the pin in view (what the simulator, unlike a
+camera, can always see): the training target of the transition model and the app's "simulated" graph.
+
+Rewards: ``r_t = 100 (L_{t-1} - L_t) / L_0``, the share of the initial loss (PlasticineLab's
+``10 density + 10 sdf + contact``) that step t removed, in percent. Summed over an episode it is
+``100 (L_0 - L_T) / L_0``: what the policy achieved, on the same scale for every scene and goal.
+PlasticineLab's own ``L_0 - L_t`` summed over the steps (the reward of the paper's Table 2) mostly
+measures how far a scene starts from its goal (README "The task" has the measurement); it is still
+reported, on the paper's particle-mass scale, as ``paper_reward``.
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+import torch
+
+from dgform.camera import Camera
+from dgform.errors import InputError
+from dgform.graph.abstraction import N_FEATURES, N_OBJECT_NODES, extract_object_graphs
+from dgform.learn.obs import Obs
+from dgform.sim.env import DoughEnv
+from dgform.sim.goals import Goal, GoalShape
+from dgform.sim.metrics import evaluate
+from dgform.sim.render import CameraConfig, render_rgbd, topdown_camera
+
+PLB_PARTICLE_MASS = (1.0 / 64 / 2) ** 2
+"""PlasticineLab's particle mass in sim units ((dx/2)^2 on its 64^3 grid), the scale of Table 2's numbers."""
+
+
+def cameras_for(n: int, jitter: bool, rng: np.random.Generator | None) -> list[Camera]:
+    """One top-down camera per env, jittered (the paper's random camera positions) when asked."""
+    return [topdown_camera(CameraConfig(), rng if jitter else None) for _ in range(n)]
+
+
+def _rgbd_array(rgb: np.ndarray, depth: np.ndarray) -> np.ndarray:
+    return np.concatenate([np.moveaxis(rgb, -1, 1).astype(np.float32), depth[:, None].astype(np.float32)], axis=1)
+
+
+class World:
+    """B envs, each with its own goal and camera; ``reset`` draws new scenes, cameras and goals."""
+
+    def __init__(self, env: DoughEnv, goals: GoalShape | Sequence[GoalShape], obs_kind: str,
+                 cameras: Sequence[Camera] | None = None, occlusion: bool = True):
+        self.env, self.obs_kind, self.occlusion = env, obs_kind, occlusion
+        self.cameras = list(cameras) if cameras is not None else cameras_for(env.n_envs, False, None)
+        self._goal_cache: dict[GoalShape, tuple[Goal, np.ndarray]] = {}
+        B = env.n_envs
+        # the last good graph per view (camera with the pin in view, and the simulator's pin-free one)
+        self.last_obj = {v: np.zeros((B, N_OBJECT_NODES, N_FEATURES), np.float32) for v in (True, False)}
+        self.have_obj = {v: np.zeros(B, bool) for v in (True, False)}
+        self.set_goals(goals)
+
+    @property
+    def n_envs(self) -> int:
+        return self.env.n_envs
+
+    # ------------------------------------------------------------------ goals
+    def _goal(self, shape: GoalShape) -> tuple[Goal, np.ndarray]:
+        """The simulator target and object graph [9,4] of a shape (seen by the unjittered camera)."""
+        if shape not in self._goal_cache:
+            goal = Goal.from_shape(shape, self.env.cfg)
+            cam = topdown_camera()
+            r = render_rgbd(goal.particles[None], cam)
+            feats, ok, graphs = extract_object_graphs(r.rgb, r.depth, cam)
+            if not ok[0]:
+                raise InputError("goal", shape.kind, f"the goal shape's graph could not be extracted: {graphs[0].reason}")
+            if len(self._goal_cache) > 256:
+                self._goal_cache.clear()
+            self._goal_cache[shape] = (goal, feats[0])
+        return self._goal_cache[shape]
+
+    def set_goals(self, goals: GoalShape | Sequence[GoalShape]) -> None:
+        """One goal for every env, or one per env; the episode's reference loss L_0 is measured here."""
+        shapes = [goals] * self.n_envs if isinstance(goals, GoalShape) else list(goals)
+        if len(shapes) != self.n_envs:
+            raise InputError("World", "goals", f"need one goal per env ({self.n_envs}), got {len(shapes)}")
+        made = [self._goal(s) for s in shapes]
+        self.goal_shapes = shapes
+        self.goals = [g for g, _ in made]
+        self.goal_obj = torch.as_tensor(np.stack([f for _, f in made]))
+        self.goal_rgbd = None
+        if self.obs_kind == "rgbd":  # the goal as the observing camera sees it
+            r = render_rgbd(np.stack([g.particles for g in self.goals]), self.cameras)
+            self.goal_rgbd = torch.as_tensor(_rgbd_array(r.rgb, r.depth))
+        self._start_episode()
+
+    def _start_episode(self, ids: np.ndarray | None = None) -> None:
+        loss = self.metrics()["loss"]
+        if ids is None:
+            self.l0, self.l_prev = loss.copy(), loss.copy()
+            self.paper_return = np.zeros(self.n_envs)
+        else:
+            self.l0[ids], self.l_prev[ids], self.paper_return[ids] = loss[ids], loss[ids], 0.0
+
+    # ------------------------------------------------------------------ episode
+    def reset(self, seeds: np.ndarray, cameras: Sequence[Camera] | None = None,
+              goals: GoalShape | Sequence[GoalShape] | None = None) -> None:
+        """Fresh scenes (and cameras, goals) for every env; L_0 is measured here."""
+        self.env.reset(seeds=np.asarray(seeds, np.int64))
+        if cameras is not None:
+            self.cameras = list(cameras)
+        for have in self.have_obj.values():
+            have[:] = False
+        self.set_goals(self.goal_shapes if goals is None else goals)
+
+    def reset_pin(self) -> None:
+        """The paper's pin reset between short horizons; the loss it changes (contact) is no one's reward."""
+        self.env.reset_pin()
+        self.l_prev = self.metrics()["loss"]
+
+    def metrics(self) -> dict[str, np.ndarray]:
+        return evaluate(self.env, self.goals)
+
+    @property
+    def paper_scale(self) -> float:
+        """Factor from this simulator's particle mass to PlasticineLab's (Table 2's loss scale)."""
+        return PLB_PARTICLE_MASS / self.env.particle_mass
+
+    def step(self, handle_targets: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        """Move the pins toward handle targets [B,2,3]; returns (rewards [B], metrics after the step)."""
+        faulted = self.env.step(np.asarray(handle_targets, np.float64))
+        m = self.metrics()
+        if faulted.size:  # the env restarted these from fresh scenes: their episode starts over
+            self.l0[faulted] = self.l_prev[faulted] = m["loss"][faulted]
+            for have in self.have_obj.values():
+                have[faulted] = False
+        reward = 100.0 * (self.l_prev - m["loss"]) / np.maximum(self.l0, 1e-12)
+        self.paper_return += (self.l0 - m["loss"]) * self.paper_scale
+        self.l_prev = m["loss"].copy()
+        return reward, m
+
+    # ------------------------------------------------------------------ observations
+    def _graphs(self, with_pin: bool) -> tuple[np.ndarray, np.ndarray]:
+        """Object graphs [B,9,4] and ok [B]; the last good graph is held where extraction fails."""
+        particles = self.env.particles()
+        pin = dict(pin_ends=self.env.handle_poses()[:, :, :3], pin_radius=self.env.pin_radius) if with_pin else {}
+        r = render_rgbd(particles, self.cameras, **pin)
+        feats, ok, _ = extract_object_graphs(r.rgb, r.depth, self.cameras)
+        last, have = self.last_obj[with_pin], self.have_obj[with_pin]
+        retry = np.flatnonzero(~ok & ~have) if with_pin else np.zeros(0, np.int64)
+        if retry.size:  # no earlier graph to hold: look once more without the pin in the way
+            cams = [self.cameras[i] for i in retry]
+            r = render_rgbd(particles[retry], cams)
+            feats[retry], ok[retry], _ = extract_object_graphs(r.rgb, r.depth, cams)
+        last[ok] = feats[ok]
+        have |= ok
+        return last.copy(), ok
+
+    def observe(self) -> tuple[Obs, np.ndarray]:
+        """The current observation of every env and ok [B] (False where the graph was held or failed)."""
+        handles = self.env.handle_poses().astype(np.float32)
+        B = self.n_envs
+        rgbd_t = parts = None
+        ok = np.ones(B, bool)
+        obj = np.zeros((B, N_OBJECT_NODES, N_FEATURES), np.float32)
+        if self.obs_kind == "rgbd":
+            pin = dict(pin_ends=handles[:, :, :3], pin_radius=self.env.pin_radius) if self.occlusion else {}
+            r = render_rgbd(self.env.particles(), self.cameras, **pin)
+            rgbd_t = torch.as_tensor(_rgbd_array(r.rgb, r.depth))
+        elif self.obs_kind in ("hetero", "homo"):
+            obj, ok = self._graphs(with_pin=self.occlusion)
+        if self.obs_kind == "particles":
+            parts = torch.as_tensor(np.concatenate([self.env.particles(), self.env.velocities()], axis=-1))
+        obs = Obs(obj=torch.as_tensor(obj), manip=torch.as_tensor(handles), goal=self.goal_obj,
+                  particles=parts, rgbd=rgbd_t, goal_rgbd=self.goal_rgbd)
+        return obs, ok
+
+    def observe_graph(self) -> tuple[np.ndarray, np.ndarray]:
+        """The dough's own object graphs [B,9,4] and ok [B], rendered without the pin (the simulator
+        can look past it): the supervision target of L_dyn and the "simulated" graph of the app."""
+        return self._graphs(with_pin=False)
