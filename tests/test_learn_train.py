@@ -15,15 +15,15 @@ from dgform.errors import Cancelled, InputError
 from dgform.learn import losses
 from dgform.learn.checkpoint import load_policy, read_checkpoint, sim_config
 from dgform.learn.commands import Eval, Infer, Train
-from dgform.learn.config import TrainConfig
-from dgform.learn.evaluate import run_inference
+from dgform.learn.config import PPOConfig, TrainConfig
+from dgform.learn.evaluate import REFERENCE_GOAL, REPORT_KEYS, run_inference
 from dgform.learn.obs import norm_obj
 from dgform.learn.policies import make_agent
-from dgform.learn.train import goal_for, train
-from dgform.learn.world import World
+from dgform.learn.train import train
 from dgform.progress import Progress
 from dgform.sim.env import DoughEnv
 from dgform.sim.scripted import RollingScript, scripted_rolling_targets
+from dgform.task.world import World
 
 SHIPPED = Path(__file__).resolve().parents[1] / "demos" / "checkpoints" / "dgform-il-quick.pt"
 pytestmark = pytest.mark.slow
@@ -42,7 +42,7 @@ def _scripted_world(envs: int, steps: int):
     """Scripted rolling in the quick sim: observed graphs [T+1,B,9,4], ok, handle poses [T+1,B,2,7]."""
     cfg = TrainConfig(algo="dgform", envs=envs, random_scenes=False)
     sim = sim_config(cfg)
-    world = World(DoughEnv(sim, envs, seed=3), goal_for(cfg, sim), "hetero")
+    world = World(DoughEnv(sim, envs, seed=3), REFERENCE_GOAL, "hetero")
     script = RollingScript(bottom_m=0.03)
     graphs, oks, handles = [], [], []
     for t in range(steps + 1):
@@ -95,27 +95,37 @@ def test_short_train_run_writes_resumes_and_evaluates(taichi_cpu, tmp_path):
     demos = tmp_path / "demos"
     _write_scripted_demo(demos)
     out = tmp_path / "run"
-    common = dict(algo="dgform-il", envs=2, horizon=4, demos=demos, out=out, json=True)
-    first = Train(iterations=2, **common).run().data
-    assert first["iterations"] == 2 and first["env_steps"] == 2 * 2 * 4
+    def run(iterations: int, resume: bool = False):
+        cfg = TrainConfig(algo="dgform-il", envs=2, horizon=4, horizons=2, iterations=iterations, demos=str(demos),
+                          ppo=PPOConfig(episodes_per_update=1))
+        return Train(config=cfg, out=out, resume=resume, json=True).run().data
+
+    first = run(2)
+    assert first["iterations"] == 2 and first["env_steps"] == 2 * 2 * 4 * 2
     assert first["alpha"] is not None and first["alpha"] >= 0
     assert np.isfinite(first["final_reward"]) and 0 <= first["final_binary_iou"] <= 1
     assert sorted(p.name for p in out.iterdir()) == ["checkpoint.pt", "config.json", "metrics.jsonl"]
     with pytest.raises(InputError, match="--resume"):
-        Train(iterations=3, **common).run()
-    resumed = Train(iterations=3, resume=True, **common).run().data
+        run(3)
+    resumed = run(3, resume=True)
     rows = [json.loads(line) for line in (out / "metrics.jsonl").read_text().splitlines()]
     assert [r["iteration"] for r in rows] == [0, 1, 2]
-    assert resumed["iterations"] == 3 and resumed["env_steps"] == 3 * 2 * 4
+    assert resumed["iterations"] == 3 and resumed["env_steps"] == 3 * 2 * 4 * 2
     assert rows[-1]["wall_s"] >= rows[1]["wall_s"]
-    assert TrainConfig.from_dict(json.loads((out / "config.json").read_text())).algo == "dgform-il"
-    ev = Eval(checkpoint=out / "checkpoint.pt", scenes=2, rollouts=1, json=True).run().data
-    assert set(ev) == {"algo", "reward", "iou", "binary_iou", "sdf", "density", "scenes", "rollouts"}
-    assert all(np.isfinite(ev[k]) for k in ("reward", "iou", "binary_iou", "sdf", "density"))
+    assert TrainConfig.from_dict(json.loads((out / "config.json").read_text())) == TrainConfig(
+        algo="dgform-il", envs=2, horizon=4, horizons=2, iterations=3, demos=str(demos),
+        ppo=PPOConfig(episodes_per_update=1))
+    ev = Eval(checkpoint=out / "checkpoint.pt", split="goal", scenes=2, rollouts=1, json=True).run().data
+    assert ev["split"] == "goal" and ev["rollouts"] == 1 and ev["scenes"] == 2
+    for k in REPORT_KEYS:
+        assert np.isfinite(ev[k]["mean"]) and ev[k]["std"] >= 0
+    fixed = Eval(checkpoint=out / "checkpoint.pt", split="initial", scenes=2, rollouts=1, goal="ellipse:0.27:0.18:30",
+                 json=True).run().data
+    assert fixed["binary_iou"]["mean"] != ev["binary_iou"]["mean"]
 
 
 def test_cancelled_run_keeps_its_last_iteration_and_resumes(taichi_cpu, tmp_path):
-    cfg = TrainConfig(algo="ppo-he", iterations=3, envs=2, horizon=2)
+    cfg = TrainConfig(algo="ppo-he", iterations=3, envs=2, horizon=2, horizons=1, ppo=PPOConfig(episodes_per_update=1))
     progress, rows = Progress(), []
 
     def on_metrics(row):
@@ -131,12 +141,16 @@ def test_cancelled_run_keeps_its_last_iteration_and_resumes(taichi_cpu, tmp_path
 
 def test_imitation_variants_need_demonstrations(taichi_cpu, tmp_path):
     with pytest.raises(InputError, match="demonstration"):
-        Train(algo="dgform-i", iterations=1, envs=2, horizon=2, demos=tmp_path / "none", out=tmp_path / "r").run()
+        Train(config=TrainConfig(algo="dgform-i", iterations=1, envs=2, horizon=2, demos=str(tmp_path / "none")),
+              out=tmp_path / "r").run()
 
 
-def test_baseline_trains_step_by_step(taichi_cpu, tmp_path):
-    data = Train(algo="ppo-ho", iterations=1, envs=2, horizon=3, out=tmp_path / "ho", json=True).run().data
+@pytest.mark.parametrize("algo", ["ppo-ho", "ppo-f", "diffskill"])
+def test_baselines_train_step_by_step(taichi_cpu, tmp_path, algo):
+    cfg = TrainConfig(algo=algo, iterations=1, envs=2, horizon=3, horizons=1, ppo=PPOConfig(episodes_per_update=1))
+    data = Train(config=cfg, out=tmp_path / algo, json=True).run().data
     assert data["alpha"] is None and data["env_steps"] == 6 and np.isfinite(data["final_reward"])
+    assert 0 <= data["final_iou"] <= 1
 
 
 @pytest.mark.skipif(not SHIPPED.exists(), reason="shipped checkpoint not built")
@@ -145,7 +159,7 @@ def test_shipped_checkpoint_drives_the_deployment_loop(taichi_cpu, tmp_path):
     assert policy.model_based
     sim = sim_config(policy.cfg, random_scenes=True)
     env = DoughEnv(sim, 1, seed=1 << 30)
-    res = run_inference(policy, env, goal_for(policy.cfg, sim), rollouts=2)
+    res = run_inference(policy, env, REFERENCE_GOAL, rollouts=2)
     H = policy.cfg.sim_horizon(sim.horizon)
     wp = res.waypoints
     assert wp.shape == (2, H, 2, 7) and np.isfinite(wp).all()

@@ -110,10 +110,11 @@ class ImitationConfig:
     weight: float = 1.0
     """DGform-i's fixed weight."""
     tau: float | None = None
-    """Imitation threshold (nats per demonstrated 6-D action). None: set from the data
-    (``DemoSampler.baseline_nll``), as the NLL of the demonstrated actions under the initial policy's
-    spread centred on their average: alpha rises while the policy imitates worse than moving the
-    average demonstrated way everywhere, and decays to 0 once its state-conditioned actions beat that."""
+    """Imitation threshold (nats per demonstrated 6-D action). None: set from the data when training
+    starts (``DemoSampler.threshold``): the NLL the demonstrations have once the policy's error on them
+    is ``tau_fraction`` of the untrained policy's. alpha rises while the policy imitates worse than
+    that and decays to 0 once it imitates better."""
+    tau_fraction: float = 0.5
     alpha_init: float = 1.0
     alpha_lr: float = 0.05
     batch_size: int = 64
@@ -123,6 +124,7 @@ class ImitationConfig:
         require(self.weight >= 0 and self.alpha_init >= 0 and self.alpha_lr >= 0, o, "weight/alpha",
                "must be >= 0")
         require(self.tau is None or math.isfinite(self.tau), o, "tau", "must be finite")
+        require(0 < self.tau_fraction < 1, o, "tau_fraction", "must lie in (0, 1)")
         require(self.batch_size >= 1, o, "batch_size", "must be >= 1")
 
 

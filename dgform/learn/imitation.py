@@ -40,36 +40,41 @@ class DemoSampler:
     which keeps imitation consistent with a goal-conditioned policy).
     """
 
-    def __init__(self, demos: list[Demo], batch_size: int, seed: int, action: ActionConfig):
-        self.batch_size = batch_size
+    def __init__(self, obs: Obs, actions: torch.Tensor, batch_size: int, seed: int):
+        self.obs, self.actions, self.batch_size = obs, actions, batch_size
+        self.n_pairs = len(actions)
         self.rng = np.random.default_rng([seed, 0xDE30])
+
+    @classmethod
+    def from_demos(cls, demos: list[Demo], batch_size: int, seed: int, action: ActionConfig) -> "DemoSampler":
         objs, manips, nexts, goals = [], [], [], []
         for d in demos:
             idx = transitions(d)
             obj, manip, ok = (np.asarray(a) for a in (d.graph.obj, d.graph.manip, d.graph.ok))
-            last = idx[-1] + 1  # the last frame a usable transition reaches
-            final = obj[np.flatnonzero(ok[:last + 1])[-1]]
+            final = obj[np.flatnonzero(ok[:idx[-1] + 2])[-1]]  # the last good frame a transition reaches
             objs.append(obj[idx]), manips.append(manip[idx]), nexts.append(manip[idx + 1])
             goals.append(np.repeat(final[None], len(idx), axis=0))
         obj, manip, nxt, goal = (torch.as_tensor(np.concatenate(a), dtype=torch.float32)
                                  for a in (objs, manips, nexts, goals))
-        self.obs = Obs(obj=obj, manip=manip, goal=goal)
-        self.actions = action_from_handles(manip, nxt, action)
-        self.n_pairs = len(obj)
+        return cls(Obs(obj=obj, manip=manip, goal=goal), action_from_handles(manip, nxt, action), batch_size, seed)
 
     def sample(self) -> tuple[Obs, torch.Tensor]:
         """(demonstrated states with their goal, demonstrated actions [b,6])."""
         i = torch.as_tensor(self.rng.integers(0, self.n_pairs, min(self.batch_size, self.n_pairs)))
         return self.obs[i], self.actions[i]
 
-    def baseline_nll(self, std: float) -> float:
-        """Mean NLL (nats per action) of the demonstrated actions under a Gaussian of the policy's
-        initial spread ``std`` centred on the average demonstrated action: what a policy achieves that
-        moves the average demonstrated way in every state. Demonstrated actions are recorded at the
-        camera's frame rate, not one per simulator step, so their own spread says little about the
-        policy's; its own initial spread does."""
-        a = self.actions.double()
-        return float(Normal(a.mean(dim=0), torch.full_like(a[0], std)).log_prob(a).sum(-1).mean().neg())
+    def threshold(self, agent: Agent, fraction: float) -> float:
+        """The data's Lagrange threshold tau for ``agent`` (untrained): the NLL of the demonstrated
+        actions once the policy's squared (std-scaled) error on them is ``fraction`` of what it is now.
+
+        With a Gaussian policy NLL = const(std) + sum (a - mu)^2 / (2 std^2); tau keeps the const of the
+        initial std and scales the error part, so it lies between the untrained policy (error as now)
+        and a perfect imitator (no error), wherever the demonstrations' actions happen to lie."""
+        with torch.no_grad():
+            now = -float(demo_log_prob(agent, self.obs, self.actions).mean())
+            std = agent.log_std.exp()
+            perfect = -float(Normal(torch.zeros_like(std), std).log_prob(torch.zeros_like(std)).sum())
+        return perfect + fraction * (now - perfect)
 
 
 def demo_log_prob(agent: Agent, obs: Obs, actions: torch.Tensor) -> torch.Tensor:

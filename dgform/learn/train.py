@@ -183,18 +183,19 @@ def train(cfg: TrainConfig, progress: Progress | None = None, on_metrics: Callab
     agent = build_agent(cfg)
     opt = torch.optim.Adam(agent.parameters(), lr=cfg.ppo.learning_rate, eps=1e-5)
     imitation = cfg.policy.imitation
-    demos = DemoSampler(load_demos(cfg.demos if cfg.demos else "demos"), cfg.imitation.batch_size, cfg.seed,
+    demos = DemoSampler.from_demos(load_demos(cfg.demos if cfg.demos else "demos"), cfg.imitation.batch_size, cfg.seed,
                         cfg.action) if imitation != "off" else None
     tau = cfg.imitation.tau
     if tau is None and demos is not None:
-        tau = demos.baseline_nll(float(np.exp(cfg.policy.log_std_init)))
-    state = {"iteration": 0, "env_steps": 0, "alpha": cfg.imitation.alpha_init, "wall_s": 0.0}
+        tau = demos.threshold(agent, cfg.imitation.tau_fraction)
+    state = {"iteration": 0, "env_steps": 0, "alpha": cfg.imitation.alpha_init, "wall_s": 0.0, "tau": tau}
     history: list[dict] = []
     if blob is not None:
         agent.load_state_dict(blob["model"])
         opt.load_state_dict(blob["optimizer"])
         torch.set_rng_state(blob["torch_rng"])
         state.update(blob["state"])
+        tau = state["tau"]
         history = _metrics_upto(out / METRICS, state["iteration"])
     p = cfg.ppo
     E = p.episodes_per_update

@@ -1,0 +1,103 @@
+"""The goal-conditioned task: one action semantics for sim and model, seeded goals, per-env goals and rewards."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from dgform.errors import InputError
+from dgform.learn.config import ActionConfig, FeatureNorm
+from dgform.learn.policies import make_agent, policy_config
+from dgform.learn.rollout import next_handles
+from dgform.sim.config import SimConfig
+from dgform.sim.env import DoughEnv
+from dgform.sim.goals import Goal, GoalShape
+from dgform.sim.pin import executed_handle_poses
+from dgform.task.goals import GoalDistribution, goal_seeds, parse_goal
+from dgform.task.world import World
+
+
+@pytest.fixture(scope="module")
+def env(taichi_cpu):
+    return DoughEnv(SimConfig.preset("quick"), 3, seed=5)
+
+
+def test_simulator_executes_exactly_the_shared_executed_poses(env):
+    """Commands far beyond the per-step limits, sideways and twisting: the function the model-based
+    rollout calls predicts the simulator's handle poses to the last bit."""
+    env.reset(seeds=np.arange(3))
+    rng = np.random.default_rng(0)
+    pin = env.cfg.pin
+    for _ in range(8):
+        now = env.handle_poses()
+        targets = now[..., :3] + rng.normal(0.0, 0.05, (3, 2, 3))
+        predicted = executed_handle_poses(now, targets, pin)
+        env.step(targets)
+        assert np.array_equal(predicted, env.handle_poses())
+    # the limits were hit, so the projection did real work
+    assert np.abs(predicted[..., :3] - targets).max() > 0.01
+
+
+def test_imagined_poses_are_the_executed_ones(env):
+    env.reset(seeds=np.arange(3))
+    agent = make_agent(policy_config("dgform"), env.cfg.n_particles, FeatureNorm(), ActionConfig())
+    manip = torch.as_tensor(env.handle_poses())  # float64: the exact state
+    action = torch.randn(3, 6, dtype=torch.float64) * 3
+    imagined = next_handles(manip, action, agent, env.cfg.pin)
+    commanded = manip[..., :3] + action.reshape(3, 2, 3) * manip.new_tensor([0.02, 0.02, 0.005])
+    env.step(commanded.numpy())
+    assert torch.equal(imagined, torch.as_tensor(env.handle_poses()))
+
+
+def test_goal_sampler_is_seeded_split_and_fits_the_board():
+    dist = GoalDistribution()
+    cfg = SimConfig.preset("quick")
+    train, again = dist.sample_split("train", 40), dist.sample_split("train", 40)
+    assert train == again
+    assert set(goal_seeds("train", 1000).tolist()).isdisjoint(goal_seeds("test", 1000).tolist())
+    test = dist.sample_split("test", 40)
+    assert not set(train) & set(test)
+    assert {g.kind for g in train} == {"disc", "ellipse"}
+    for shape in train + test:
+        dist.check(shape)
+        assert math.hypot(*shape.centre) + max(shape.radii) <= dist.max_reach_m < cfg.domain_half_m
+        goal = Goal.from_shape(shape, cfg)
+        area = math.pi * shape.radii[0] * shape.radii[1]
+        assert area * shape.height(goal.volume_m3) == pytest.approx(cfg.scene.volume_m3)
+        assert goal.grid_mass.sum() == pytest.approx(cfg.material.density * cfg.scene.volume_m3, rel=1e-6)
+
+
+def test_goal_specs_parse_and_bad_ones_name_the_option():
+    assert parse_goal("disc:0.22") == GoalShape("disc", radii=(0.22, 0.22))
+    e = parse_goal("ellipse:0.28:0.18:90:0.02:-0.01")
+    assert e.radii == (0.28, 0.18) and e.centre == (0.02, -0.01) and e.yaw == pytest.approx(math.pi / 2)
+    for bad in ("disc", "disc:x", "square:0.2", "ellipse:0.3:0.2", "disc:nan", "disc:0.2:0.1"):
+        with pytest.raises(InputError, match="--goal"):
+            parse_goal(bad)
+    with pytest.raises(InputError, match="trained range"):
+        GoalDistribution().check(parse_goal("disc:0.1"))
+    with pytest.raises(InputError, match="reach"):
+        GoalDistribution().check(parse_goal("disc:0.25:0.2:0.0"))
+
+
+def test_each_env_is_scored_against_its_own_goal(env):
+    env.reset(seeds=np.zeros(3, np.int64))  # the same dough three times
+    shapes = [GoalShape("disc", radii=(0.2, 0.2)), GoalShape("disc", radii=(0.26, 0.26)),
+              GoalShape("disc", radii=(0.2, 0.2))]
+    world = World(env, shapes, "hetero")
+    m = world.metrics()
+    assert m["loss"][0] == pytest.approx(m["loss"][2]) and m["loss"][0] != pytest.approx(m["loss"][1])
+    assert world.goal_obj[1, 1:, 0].abs().max() > world.goal_obj[0, 1:, 0].abs().max()  # the wider goal's graph
+    start = m["loss"].copy()
+    total = np.zeros(3)
+    for _ in range(6):
+        h = env.handle_poses()[..., :3]
+        h[..., 2] -= 0.01
+        h[..., 1] += 0.02
+        r, m = world.step(h)
+        total += r
+    # per-step improvements telescope to the share of the initial loss removed, in percent
+    assert total == pytest.approx(100 * (start - m["loss"]) / start, rel=1e-9, abs=1e-9)
