@@ -8,10 +8,11 @@ import pytest
 import torch
 
 from dgform.learn import losses
-from dgform.learn.config import ActionConfig, FeatureNorm
+from dgform.learn.config import FeatureNorm
 from dgform.learn.imitation import DemoSampler, demo_log_prob
-from dgform.learn.obs import Obs
 from dgform.learn.policies import make_agent, policy_config
+from dgform.task.actions import ActionConfig
+from dgform.task.obs import Obs
 
 
 def _demo_sampler(n: int = 256) -> DemoSampler:

@@ -8,9 +8,10 @@ import pytest
 import torch
 
 from dgform.learn import losses
-from dgform.learn.config import ActionConfig, FeatureNorm
+from dgform.learn.config import FeatureNorm
+from dgform.task.actions import ActionConfig
 from dgform.learn.imitation import demo_log_prob
-from dgform.learn.obs import Obs
+from dgform.task.obs import Obs
 from dgform.learn.policies import make_agent, policy_config
 
 

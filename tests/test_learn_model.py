@@ -6,11 +6,11 @@ import pytest
 import torch
 
 from dgform.errors import InputError
-from dgform.learn.actions import action_from_handles, handles_from_action
 from dgform.learn.agents import HeteroAgent
-from dgform.learn.config import ActionConfig, FeatureNorm, TrainConfig
+from dgform.learn.config import FeatureNorm, TrainConfig
+from dgform.task.actions import ActionConfig, action_from_handles, handles_from_action
 from dgform.learn.gcn import GCNLayer, HeteroGCNLayer
-from dgform.learn.obs import Obs
+from dgform.task.obs import Obs
 from dgform.learn.policies import POLICIES, make_agent, policy_config
 
 B, N = 3, 50
@@ -23,7 +23,7 @@ def _obs(gen: torch.Generator) -> Obs:
     manip[:, :, 3] = 1.0
     rgbd = torch.rand(B, 4, 128, 128, generator=gen) * torch.tensor([255.0, 255, 255, 1]).view(1, 4, 1, 1)
     rgbd[:, 3, :4] = float("nan")  # depth holes
-    return Obs(obj=obj, manip=manip, goal=obj[:1].expand(B, -1, -1), particles=torch.randn(B, N, 3, generator=gen) * 0.1,
+    return Obs(obj=obj, manip=manip, goal=obj[:1].expand(B, -1, -1), particles=torch.randn(B, N, 6, generator=gen) * 0.1,
                rgbd=rgbd, goal_rgbd=rgbd[:1].expand(B, -1, -1, -1))
 
 
@@ -89,14 +89,14 @@ def test_actions_and_handle_poses_round_trip():
     a = torch.tensor([[0.0, 1.0, -1.0, 0.0, 1.0, -1.0], [0.5, 0.2, 0.0, -0.5, 0.4, 0.0],
                       [0.0, 0.0, 0.0, 0.0, 0.0, 0.0], [2.0, -1.0, 1.0, 1.0, -1.0, 1.0]])
     nxt = handles_from_action(manip, a, cfg)
-    assert torch.allclose(nxt[0, :, :3], torch.tensor([[-0.15, 0.02, 0.099], [0.15, 0.02, 0.099]]))
+    assert torch.allclose(nxt[0, :, :3], torch.tensor([[-0.15, 0.02, 0.095], [0.15, 0.02, 0.095]]))
     assert torch.allclose(nxt[..., 3:].norm(dim=-1), torch.ones(4, 2))
     assert torch.allclose(action_from_handles(manip, nxt, cfg), a, atol=1e-5)
     # a yawed span gets the yaw quaternion (qw, 0, 0, qz)
     assert nxt[1, 0, 6].item() > 0 and nxt[1, 0, 4:6].abs().max().item() == 0
     far = manip.clone()
     far[:, :, 1] += 1.0
-    assert action_from_handles(manip, far, cfg).abs().max().item() == cfg.clip
+    assert action_from_handles(manip, far, cfg).abs().max().item() == cfg.demo_clip
 
 
 def test_configs_validate_and_round_trip():

@@ -9,7 +9,8 @@ import pytest
 import torch
 
 from dgform.errors import InputError
-from dgform.learn.config import ActionConfig, FeatureNorm
+from dgform.learn.config import FeatureNorm
+from dgform.task.actions import ActionConfig
 from dgform.learn.policies import make_agent, policy_config
 from dgform.learn.rollout import next_handles
 from dgform.sim.config import SimConfig

@@ -17,6 +17,7 @@ from typing import Any, Literal
 import tyro
 
 from dgform.errors import InputError, require
+from dgform.task.actions import ActionConfig
 from dgform.task.goals import GoalDistribution, parse_goal
 
 
@@ -39,27 +40,6 @@ class FeatureNorm:
     """...and divided by this (the camera height jitter is +-0.1 m)."""
     velocity_mps: float = 5.0
     """Particle velocities (PPO-f's full state); the pin moves up to 10 m/s in sim time."""
-
-
-@dataclass(frozen=True)
-class ActionConfig:
-    """The action is a displacement of the two handles (left, right: dx, dy, dz each), in units of
-    the pin's per-step limits, so a unit-variance Gaussian explores about one step's reach.
-
-    The next handle poses (the paper's next manipulator node features) are the current ones plus
-    ``action * scale``; their orientation is the yaw of the left -> right span.
-    """
-
-    step_xy_m: float = 0.02
-    """PinConfig.max_roll * radius_m: the farthest the pin rolls in one step."""
-    step_z_m: float = 0.005
-    """PinConfig.max_dz_m."""
-    demo_clip: float = 3.0
-    """Demonstrated displacements are clipped to +-clip (demos may be recorded at a lower rate)."""
-
-    def __post_init__(self) -> None:
-        require(self.step_xy_m > 0 and self.step_z_m > 0, "ActionConfig", "step_xy_m/step_z_m", "must be > 0")
-        require(self.demo_clip > 0, "ActionConfig", "demo_clip", "must be > 0")
 
 
 @dataclass(frozen=True)

@@ -14,10 +14,9 @@ from torch.distributions import Normal
 
 from dgform.dataset import Demo, list_demos, load_demo, transitions
 from dgform.errors import InputError
-from dgform.learn.actions import action_from_handles
 from dgform.learn.agents import Agent
-from dgform.learn.config import ActionConfig
-from dgform.learn.obs import Obs
+from dgform.task.actions import ActionConfig, action_from_handles
+from dgform.task.obs import Obs
 
 
 def load_demos(root: str | Path) -> list[Demo]:

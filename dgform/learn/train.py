@@ -31,14 +31,15 @@ from dgform.learn import losses
 from dgform.learn.checkpoint import build_agent, read_checkpoint, save_checkpoint, sim_config
 from dgform.learn.config import TrainConfig
 from dgform.learn.imitation import DemoSampler, demo_log_prob, load_demos
-from dgform.learn.actions import ACTION_DIM
-from dgform.learn.obs import Obs, norm_obj
+from dgform.learn.obs import norm_obj
 from dgform.learn.rollout import Segment, collect
 from dgform.progress import Progress, silent
 from dgform.sim.env import DoughEnv
 from dgform.sim.goals import GoalShape
 from dgform.sim.scene import scene_seeds
+from dgform.task.actions import ACTION_DIM
 from dgform.task.goals import parse_goal
+from dgform.task.obs import Obs
 from dgform.task.world import World, cameras_for
 
 CONFIG, METRICS, CHECKPOINT = "config.json", "metrics.jsonl", "checkpoint.pt"

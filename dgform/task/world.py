@@ -28,11 +28,11 @@ import torch
 from dgform.camera import Camera
 from dgform.errors import InputError
 from dgform.graph.abstraction import N_FEATURES, N_OBJECT_NODES, extract_object_graphs
-from dgform.learn.obs import Obs
 from dgform.sim.env import DoughEnv
 from dgform.sim.goals import Goal, GoalShape
 from dgform.sim.metrics import evaluate
 from dgform.sim.render import CameraConfig, render_rgbd, topdown_camera
+from dgform.task.obs import Obs
 
 PLB_PARTICLE_MASS = (1.0 / 64 / 2) ** 2
 """PlasticineLab's particle mass in sim units ((dx/2)^2 on its 64^3 grid), the scale of Table 2's numbers."""

@@ -1,0 +1,130 @@
+"""The task as a gymnasium vector env, so CleanRL or Stable-Baselines3 users can train on it without
+this project's learner: ``import dgform.task.gym_env`` (it registers the id), then
+``gymnasium.make_vec("DGform/DoughRolling-v0", num_envs=B)`` or ``gymnasium.make(...)`` for one env.
+
+Batched NumPy in and out. Observation per env: the object graph, the two handle poses and the goal
+graph, flattened (9 x 4 + 2 x 7 + 9 x 4 = 86 floats, board frame, metres; the graph comes from the
+top-down camera with the pin in view, as ``World`` observes it). Action per env: the 6-D handle
+displacement in units of the pin's per-step reach (``ActionConfig``), in [-1, 1]; the simulator
+projects it onto the rigid pin. Reward: ``World``'s per-step share of the initial loss removed (%).
+An episode is ``horizons`` short horizons of ``horizon`` steps (the pin reset over the dough between
+them) and then truncates; envs reset on the next step (gymnasium's next-step autoreset), with a
+fresh train-seed scene, camera and goal each.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import gymnasium as gym
+import numpy as np
+
+from dgform.sim.config import SceneConfig, SimConfig
+from dgform.sim.env import DoughEnv
+from dgform.sim.scene import scene_seeds
+from dgform.task.actions import ActionConfig
+from dgform.task.goals import GoalDistribution
+from dgform.task.world import World, cameras_for
+
+ENV_ID = "DGform/DoughRolling-v0"
+OBS_DIM = 9 * 4 + 2 * 7 + 9 * 4
+OBS_BOUND = 5.0
+"""Every feature is a board coordinate or height (|x| < 0.5 m), a camera depth (< 2 m) or a quaternion entry."""
+
+
+@dataclass(frozen=True)
+class GymTaskConfig:
+    preset: str = "quick"
+    horizon: int | None = None
+    """Steps per short horizon; None = the preset's."""
+    horizons: int = 2
+    random_scenes: bool = True
+    camera_jitter: bool = True
+    occlusion: bool = True
+    goals: GoalDistribution = field(default_factory=GoalDistribution)
+    action: ActionConfig = field(default_factory=ActionConfig)
+
+
+def flat_observation(world: World) -> np.ndarray:
+    obs, _ = world.observe()
+    B = world.n_envs
+    return np.concatenate([obs.obj.reshape(B, -1), obs.manip.reshape(B, -1), obs.goal.reshape(B, -1)],
+                          axis=1).astype(np.float32)
+
+
+def episode_draw(rng: np.random.Generator, n: int, cfg: GymTaskConfig):
+    """Scene seeds, cameras and goals of one episode for n envs, all from ``rng``."""
+    start = int(rng.integers(0, 1 << 29))
+    cams = cameras_for(n, cfg.camera_jitter, rng)
+    return scene_seeds("train", n, start=start), cams, cfg.goals.sample_split("train", n, start=start)
+
+
+class DoughRollingVectorEnv(gym.vector.VectorEnv):
+    metadata = {"autoreset_mode": gym.vector.AutoresetMode.NEXT_STEP}
+
+    def __init__(self, num_envs: int = 4, config: GymTaskConfig = GymTaskConfig(), arch: str = "cpu"):
+        sim = SimConfig.preset(config.preset).replace(arch=arch)
+        if config.random_scenes:
+            sim = sim.replace(scene=SceneConfig.random())
+        self.cfg, self.num_envs = config, int(num_envs)
+        self.horizon = config.horizon or sim.horizon
+        self.world = World(DoughEnv(sim, self.num_envs), config.goals.sample_split("train", self.num_envs), "hetero",
+                           occlusion=config.occlusion)
+        self.single_observation_space = gym.spaces.Box(-OBS_BOUND, OBS_BOUND, (OBS_DIM,), np.float32)
+        self.single_action_space = gym.spaces.Box(-1.0, 1.0, (6,), np.float32)
+        self.observation_space = gym.vector.utils.batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = gym.vector.utils.batch_space(self.single_action_space, self.num_envs)
+        self._t = 0
+        self._needs_reset = False
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        seeds, cams, goals = episode_draw(self.np_random, self.num_envs, self.cfg)
+        self.world.reset(seeds, cams, goals)
+        self._t, self._needs_reset = 0, False
+        return flat_observation(self.world), {}
+
+    def step(self, actions):
+        if self._needs_reset:  # next-step autoreset: this step's action is ignored
+            obs, info = self.reset()
+            zeros = np.zeros(self.num_envs, bool)
+            return obs, np.zeros(self.num_envs), zeros, zeros, info
+        a = np.clip(np.asarray(actions, np.float64).reshape(self.num_envs, 2, 3), -1.0, 1.0)
+        scale = np.array([self.cfg.action.step_xy_m, self.cfg.action.step_xy_m, self.cfg.action.step_z_m])
+        reward, metrics = self.world.step(self.world.env.handle_poses()[..., :3] + a * scale)
+        self._t += 1
+        if self._t % self.horizon == 0:
+            self.world.reset_pin()
+        truncated = np.full(self.num_envs, self._t >= self.horizon * self.cfg.horizons)
+        self._needs_reset = bool(truncated[0])
+        info = {"binary_iou": metrics["binary_iou"], "iou": metrics["iou"]}
+        return flat_observation(self.world), reward, np.zeros(self.num_envs, bool), truncated, info
+
+
+class DoughRollingEnv(gym.Env):
+    """One env of the vector env (for ``gymnasium.utils.env_checker.check_env`` and single-env users)."""
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, config: GymTaskConfig = GymTaskConfig(), arch: str = "cpu"):
+        self.vec = DoughRollingVectorEnv(1, config, arch)
+        self.observation_space = self.vec.single_observation_space
+        self.action_space = self.vec.single_action_space
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        obs, info = self.vec.reset(seed=None if seed is None else int(self.np_random.integers(1 << 31)))
+        return obs[0], info
+
+    def step(self, action):
+        obs, r, term, trunc, info = self.vec.step(np.asarray(action)[None])
+        return obs[0], float(r[0]), bool(term[0]), bool(trunc[0]), {k: v[0] for k, v in info.items()}
+
+
+def register() -> None:
+    """Make ``DGform/DoughRolling-v0`` known to gymnasium (idempotent)."""
+    if ENV_ID not in gym.registry:
+        gym.register(ENV_ID, entry_point=DoughRollingEnv, vector_entry_point=DoughRollingVectorEnv)
+
+
+register()
