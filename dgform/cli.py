@@ -45,6 +45,7 @@ COMMANDS: list[tuple[str, Any]] = [
         ("demos", ("dgform.capture.commands", "BenchDemos")),
         ("lqt", ("dgform.planning.commands", "BenchLqt")),
         ("robot", ("dgform.robot.commands", "BenchRobot")),
+        ("task", ("dgform.task.commands", "BenchTask")),
     ]),
 ]
 

@@ -12,8 +12,8 @@ std over the scenes. ``reward`` is the episode's return (percent of the initial 
 ``World``); ``paper_reward``, ``sdf_paper`` and ``density_paper`` are PlasticineLab's reward
 (sum over steps of L_0 - L_t) and losses on its particle-mass scale, to sit beside Table 2.
 
-``SCRIPTED`` evaluates the scripted back-and-forth stroke (``dgform.sim.scripted``) through the same
-loop: the bar a learned policy must clear.
+``SCRIPTED`` evaluates the scripted back-and-forth stroke (``dgform.task.baselines``) through the
+same loop: the bar a learned policy must clear.
 """
 
 from __future__ import annotations
@@ -30,9 +30,9 @@ from dgform.learn.rollout import collect
 from dgform.progress import Progress, silent
 from dgform.sim.config import SceneConfig
 from dgform.sim.env import DoughEnv
-from dgform.sim.goals import Goal, GoalShape
+from dgform.sim.goals import GoalShape
 from dgform.sim.scene import scene_seeds
-from dgform.sim.scripted import RollingScript, scripted_rolling_targets
+from dgform.task.baselines import run_horizon, scripted
 from dgform.task.goals import parse_goal
 from dgform.task.world import World, cameras_for
 
@@ -64,21 +64,6 @@ def split_world(cfg, obs_kind: str, split: Split, scenes: int, seed: int, goal: 
     return world
 
 
-def scripted_horizon(world: World, horizon: int, step0: int) -> tuple[np.ndarray, dict]:
-    """One short horizon of the scripted stroke, centred on each env's goal and pressing down at the
-    pin's per-step limit to the goal's thickness; (rewards [H,B], metrics at the end)."""
-    pin = world.env.cfg.pin
-    centres = np.array([g.shape.centre for g in world.goals])
-    bottom = min(g.shape.height(g.volume_m3) for g in world.goals)
-    script = RollingScript(descent_m=pin.max_dz_m, bottom_m=bottom)
-    rewards, m = [], {}
-    for t in range(horizon):
-        targets = scripted_rolling_targets(world.env.handle_poses(), step0 + t, pin.radius_m, centres, script)
-        r, m = world.step(targets)
-        rewards.append(r)
-    return np.stack(rewards), m
-
-
 def _summarise(world: World, start: dict, end: dict, returns: np.ndarray) -> dict[str, np.ndarray]:
     per_scene = {"reward": returns, "paper_reward": world.paper_return.copy(),
                  "binary_iou_gain": end["binary_iou"] - start["binary_iou"],
@@ -108,7 +93,7 @@ def evaluate_split(policy: Policy | str, split: Split = "all", scenes: int = 8, 
     returns = np.zeros(scenes)
     for k in range(rollouts):
         if scripted:
-            rewards, end = scripted_horizon(world, horizon, k * horizon)
+            rewards, end = run_horizon(scripted, world, horizon, k * horizon, np.random.default_rng(seed))
         else:
             seg = collect(policy.agent, world, horizon, policy.model_based, deterministic=True, record_graphs=False,
                           on_step=lambda s, n: progress.update(k + s / n, rollouts, f"{split}: rollout {k + 1}"))

@@ -63,6 +63,7 @@ class DoughEnv:
         self.scenes: list[Scene | None] = [None] * self.n_envs
         self.scene_seeds = np.zeros(self.n_envs, dtype=np.int64)
         self._next_seed = int(seed)
+        self._scene_pin_start = np.zeros((self.n_envs, 3))
         self.solver.p_vol.fill(cfg.particle_volume_m3 / cfg.m_per_unit ** 3)
         self.solver.p_mass.fill(self.particle_mass)
         self.reset()
@@ -106,15 +107,20 @@ class DoughEnv:
         Measured against the current dough rather than the one at reset, a flattened dough is not
         rolled from above its new top: every horizon starts in contact, as a person starts a stroke."""
         ids = self._ids(env_ids)
-        self._place_pins(ids, self.particles()[ids].astype(np.float64))
+        if self.cfg.pin.reset_over_dough:
+            self._place_pins(ids, self.particles()[ids].astype(np.float64))
+        else:
+            self.pin.set(ids, self._scene_pin_start[ids], np.zeros(len(ids)))
+            self.steps_since_reset[ids] = 0
 
-    def _place_pins(self, ids: np.ndarray, pts: np.ndarray) -> None:
+    def _place_pins(self, ids: np.ndarray, pts: np.ndarray) -> np.ndarray:
         top = pts[:, :, 2].max(axis=1)
         centre = np.zeros((len(ids), 3))
         centre[:, :2] = 0.5 * (pts[:, :, :2].min(axis=1) + pts[:, :, :2].max(axis=1))
         centre[:, 2] = np.maximum(top - self.cfg.pin.start_depth_m + self.pin_radius, self.pin_radius)
         self.pin.set(ids, centre, np.zeros(len(ids)))
         self.steps_since_reset[ids] = 0
+        return centre
 
     def set_state(self, particles: np.ndarray, env_ids=None) -> None:
         """Place particles [len(env_ids), N, 3] (board frame, m) at rest with no deformation; the
@@ -139,7 +145,7 @@ class DoughEnv:
         mask = np.zeros(self.n_envs, dtype=np.int32)
         mask[ids] = 1
         self.solver.reset_envs(mask)
-        self._place_pins(ids, self.to_board(x[ids]).astype(np.float64))
+        self._scene_pin_start[ids] = self._place_pins(ids, self.to_board(x[ids]).astype(np.float64))
 
     # ------------------------------------------------------------------ step
     def step(self, handle_targets: np.ndarray) -> np.ndarray:

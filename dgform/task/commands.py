@@ -1,0 +1,71 @@
+"""CLI: ``dgform bench task``: how much a hand-written policy can gain within one training episode.
+
+The learning signal of the task is what a good policy can win over a bad one in one episode (K short
+horizons of H steps on held-out scenes and goals). This measures it for the scripted stroke, random
+commands and a still pin, under the task's pin limits and under PlasticineLab's (1 mm of height per
+step, the pin restarted at its initial pose after each horizon), in the same run.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import time
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from dgform.command import Command, CommandResult, summary_lines
+from dgform.errors import InputError
+
+
+def task_gains(preset: str, scenes: int, horizons: int, seed: int, pin_changes: dict) -> dict[str, float]:
+    """Mean binary-IoU gain per controller over one episode of held-out scenes/goals."""
+    from dgform.sim.config import SceneConfig, SimConfig
+    from dgform.sim.env import DoughEnv
+    from dgform.sim.scene import scene_seeds
+    from dgform.task.baselines import CONTROLLERS, run_horizon
+    from dgform.task.goals import GoalDistribution
+    from dgform.task.world import World, cameras_for
+
+    sim = SimConfig.preset(preset).replace(scene=SceneConfig.random())
+    sim = sim.replace(pin=dataclasses.replace(sim.pin, **pin_changes))
+    goals = GoalDistribution().sample_split("test", scenes, start=seed * scenes)
+    world = World(DoughEnv(sim, scenes), goals, "hetero")
+    out = {}
+    for name, controller in CONTROLLERS.items():
+        rng = np.random.default_rng([seed, 0xBE7C])
+        world.reset(scene_seeds("test", scenes, start=seed * scenes), cameras_for(scenes, True, rng), goals)
+        start = world.metrics()["binary_iou"]
+        end = start
+        for k in range(horizons):
+            _, m = run_horizon(controller, world, sim.horizon, k * sim.horizon, rng)
+            end = m["binary_iou"]
+            world.reset_pin()
+        out[name] = float(np.mean(end - start))
+    return out
+
+
+@dataclass
+class BenchTask(Command):
+    """Binary-IoU gain in one training episode: scripted vs random vs still, task vs PlasticineLab pin limits."""
+
+    preset: Literal["quick", "paper"] = "quick"
+    scenes: int = 8
+    horizons: int = 2
+    seed: int = 0
+
+    def run(self) -> CommandResult:
+        if self.scenes < 1 or self.horizons < 1:
+            raise InputError("dgform bench task", "--scenes/--horizons", "must be >= 1")
+        t0 = time.perf_counter()
+        task = task_gains(self.preset, self.scenes, self.horizons, self.seed, {})
+        plb = task_gains(self.preset, self.scenes, self.horizons, self.seed,
+                         {"max_dz_m": 0.001, "reset_over_dough": False})
+        data = {f"{k}_gain": v for k, v in task.items()}
+        data.update({f"{k}_gain_plb_limits": v for k, v in plb.items()})
+        data["scripted_over_random"] = task["scripted"] - task["random"]
+        data.update(preset=self.preset, scenes=self.scenes, horizons=self.horizons,
+                    wall_s=time.perf_counter() - t0, load_avg=os.getloadavg()[0])
+        return CommandResult(data, summary_lines("dgform bench task (binary IoU gain in one episode)", data))
