@@ -24,7 +24,7 @@ occluded outline, degenerate contour), and the node arrays are zeros.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Sequence
 
 import cv2
@@ -32,9 +32,10 @@ import numpy as np
 
 from dgform.camera import Camera
 from dgform.graph import contour
-from dgform.graph.config import GraphConfig
-from dgform.graph.rectify import (PlaneView, footprint, growing_window_median, plane_view, valid_depth,
-                                  window_median)
+from dgform.graph.config import TOPDOWN_HEIGHT_M, TOPDOWN_METERS_PER_PIXEL, GraphConfig
+from dgform.graph.height import heights, segment_by_height
+from dgform.graph.outline import board_outline, polygon_centroid, ray_crossings, refine
+from dgform.graph.rectify import growing_window_median, valid_depth, window_median
 from dgform.graph.segment import Segmentation, segment
 
 __all__ = ["GraphConfig", "ObjectGraph", "extract_object_graph", "extract_object_graphs", "EDGES_OO",
@@ -104,9 +105,7 @@ def _raw_depth(depth: np.ndarray, region: np.ndarray, pixels: np.ndarray, half: 
 
 
 def _orthographic(rgb, depth, seg: Segmentation, cfg: GraphConfig):
-    from dgform.sim.render import CameraConfig
-
-    mpp = cfg.meters_per_pixel or CameraConfig().meters_per_pixel
+    mpp = cfg.meters_per_pixel or TOPDOWN_METERS_PER_PIXEL
     mask, off = seg.dough, seg.offset
     c = contour.centroid_of(contour.soft_coverage(rgb[seg.window], mask, 2, cfg.min_contrast))
     if (reason := _outside(mask, c)) is not None:
@@ -128,40 +127,61 @@ def _orthographic(rgb, depth, seg: Segmentation, cfg: GraphConfig):
     elif board.any():
         board_depth = float(np.median(d[board]))
     else:
-        board_depth = CameraConfig().height_m
+        board_depth = TOPDOWN_HEIGHT_M
     raw = _raw_depth(d, mask & ~seg.excluded, inside, cfg.depth_window_px, np.full(9, board_depth))
     height = board_depth - raw
     area = float(np.count_nonzero(mask)) * mpp * mpp
     return xy, height, raw, pixels, area
 
 
-def _with_camera(depth, seg: Segmentation, camera: Camera, cfg: GraphConfig):
+def _with_camera(rgb, depth, seg: Segmentation, camera: Camera, cfg: GraphConfig):
     d = depth[seg.window]
-    visible = seg.dough & ~seg.excluded  # depth of the dough itself, not of a pin lying on it
-    pv: PlaneView = plane_view(seg.dough, d, camera, seg.offset, visible, cfg.plane_mpp, cfg.plane_min_mpp,
-                               cfg.plane_cell_per_pixel, cfg.plane_close_px, max_gap_m=cfg.plane_max_gap_m,
-                               max_extent_m=cfg.plane_max_extent_m)
-    region = footprint(pv.mask)
-    c = contour.centroid(region)
-    if (reason := _outside(region, c)) is not None:
-        return reason
-    coverage = cv2.GaussianBlur(region.astype(np.float32), (0, 0), 0.7)
+    z = seg.height if seg.height is not None else heights(d, camera, seg.offset)
+    visible = seg.dough & ~seg.excluded & np.isfinite(z)  # the dough itself, not a pin lying on it
+    out = board_outline(seg.dough, z if visible.any() else None, visible, camera, seg.offset)
+    c = None if out is None else polygon_centroid(out.board)
+    if c is None:
+        return "degenerate contour: the outline encloses no area on the board plane"
+    if cv2.pointPolygonTest(out.board.astype(np.float32), (float(c[0]), float(c[1])), False) < 0:
+        return "degenerate contour: the contour centre lies outside the dough (ring or crescent shape)"
     dirs = _BOARD_DIRS
-    t = contour.half_line_crossings(coverage, c, dirs, cfg.line_step_px)
+    t, edge = ray_crossings(out.board, c, dirs)
     if (reason := _degenerate(t)) is not None:
         return reason
-    grid = np.vstack([c, np.asarray(c) + t[:, None] * dirs])
-    xy = pv.to_board(grid)
-    inside = _inset(c, t, dirs, cfg.edge_inset_m / pv.mpp)
-    # cells no point landed on (a pin hides the dough behind it from a tilted view) take nearby heights
-    heights = growing_window_median(pv.height, region & np.isfinite(pv.height), inside[:, ::-1],
-                                    (cfg.depth_window_px, 8, 32))
-    height = np.where(np.isfinite(heights), heights, 0.0)
-    uv, z = camera.project(np.column_stack([np.vstack([xy, pv.to_board(inside)]), np.concatenate([height, height])]))
-    pixels, inside_px, z_model = uv[:9], uv[9:], z[9:]
+    i, frac = edge[:, 0].astype(np.int64), np.nan_to_num(edge[:, 1])
+    z_edge = out.z[i] * (1 - frac) + out.z[(i + 1) % len(out.z)] * frac
+    t = refine(np.ascontiguousarray(rgb[seg.window]), camera, seg.offset, c, dirs, t, z_edge,
+               cfg.colour_band_px, cfg.line_step_px, cfg.min_contrast)
+    xy = np.vstack([c, c + t[:, None] * dirs])
+    inside = np.vstack([c, c + np.maximum(t - cfg.edge_inset_m, 0.0)[:, None] * dirs])
+    top = float(np.median(z[visible])) if visible.any() else 0.0
+    uv_in, _ = camera.project(np.column_stack([inside, np.full(9, top)]))
+    # nodes whose window holds no dough depth (under a pin) take the heights around them
+    h = growing_window_median(z, visible, (uv_in - seg.offset)[:, ::-1], (cfg.depth_window_px, 8, 32))
+    height = np.where(np.isfinite(h), h, 0.0)
+    uv, zc = camera.project(np.column_stack([np.vstack([xy, inside]), np.concatenate([height, height])]))
+    pixels, inside_px, z_model = uv[:9], uv[9:], zc[9:]
     raw = _raw_depth(d, visible, inside_px - seg.offset, cfg.depth_window_px, z_model)
-    area = float(np.count_nonzero(region)) * pv.mpp * pv.mpp
+    area = abs(float(cv2.contourArea(out.board.astype(np.float32))))
     return xy, height, raw, pixels, area
+
+
+def _segment(rgb, depth, camera, cfg: GraphConfig, exclude_mask) -> Segmentation:
+    """Segmentation in the configured mode; ``best``: by height with a camera and depth, else by
+    colours learned from the frame."""
+    mode = cfg.mode
+    if mode == "best":
+        mode = "height" if camera is not None and _has_depth(depth, cfg) else "auto"
+    if mode == "height":
+        if camera is None:
+            raise ValueError("GraphConfig.mode 'height' needs a calibrated camera (K, T_board_camera)")
+        return segment_by_height(rgb, depth, camera, cfg, exclude_mask)
+    return segment(rgb, replace(cfg, mode=mode), exclude_mask)
+
+
+def _has_depth(depth: np.ndarray, cfg: GraphConfig) -> bool:
+    s = max(1, int(np.sqrt(depth.size / 4096)))
+    return valid_depth(depth[::s, ::s]).mean() >= cfg.min_depth_fraction
 
 
 def extract_object_graph(rgb: np.ndarray, depth: np.ndarray, camera: Camera | None = None,
@@ -175,10 +195,10 @@ def extract_object_graph(rgb: np.ndarray, depth: np.ndarray, camera: Camera | No
         raise ValueError(f"depth shape {depth.shape} does not match the image {rgb.shape[:2]}")
     if camera is not None and (camera.width, camera.height) != (rgb.shape[1], rgb.shape[0]):
         raise ValueError(f"camera is {camera.width}x{camera.height} but the image is {rgb.shape[1]}x{rgb.shape[0]}")
-    seg = segment(rgb, cfg, exclude_mask)
+    seg = _segment(rgb, depth, camera, cfg, exclude_mask)
     if seg.reason is not None:
         return ObjectGraph.failed(seg.reason, seg.full_mask())
-    out = _orthographic(rgb, depth, seg, cfg) if camera is None else _with_camera(depth, seg, camera, cfg)
+    out = _orthographic(rgb, depth, seg, cfg) if camera is None else _with_camera(rgb, depth, seg, camera, cfg)
     if isinstance(out, str):
         return ObjectGraph.failed(out, seg.full_mask())
     xy, height, raw, pixels, area = out

@@ -3,15 +3,40 @@ contour centre, four lines through it, eight crossings)."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Literal
+
+MODES = ("best", "height", "auto", "hsv")
+TOPDOWN_HEIGHT_M = 1.0
+TOPDOWN_METERS_PER_PIXEL = 2.0 * TOPDOWN_HEIGHT_M * math.tan(math.radians(25.0)) / 128
+"""The sim's top-down camera (1 m above the board, 50 deg, 128 px), the orthographic default
+without a camera; tests/test_graph_sim.py holds it to the simulator's CameraConfig."""
 
 
 @dataclass(frozen=True)
 class GraphConfig:
-    mode: Literal["hsv", "auto"] = "hsv"
-    """``hsv``: dough is the HSV box below. ``auto``: the board colours are learned from the image
-    border (k-means in Lab) and dough is whatever differs from all of them by ``auto_min_distance``."""
+    mode: Literal["best", "height", "auto", "hsv"] = "best"
+    """``height``: dough is what stands above the board plane (needs a camera and depth), the pin
+    and hands what stands above the dough's top; colour only refines the outline. ``auto``: the
+    board colours are learned from the image border (k-means in Lab) and dough is whatever differs
+    from all of them by ``auto_min_distance``. ``hsv``: dough is the HSV box below (the simulator's
+    colours). ``best``: ``height`` where a camera is given and the frame has depth, else ``auto``."""
+    height_min_m: float = 0.004
+    """Height mode: a pixel this far above the board plane is dough (depth noise stays below it)."""
+    height_low_m: float = 0.0015
+    """Height mode: the outline may grow by colour into pixels this far above the board (the foot
+    of a wall)."""
+    height_max_m: float = 0.5
+    """Height mode: nothing higher is taken for the dough's top."""
+    height_bin_m: float = 0.002
+    """Height mode: histogram bin of the dough-top estimate."""
+    above_top_m: float = 0.015
+    """Height mode: pixels this far above the dough's top are the pin or hands (excluded)."""
+    board_reach_m: float = 1.0
+    """Height mode: points farther than this from the board origin in x or y are not dough."""
+    min_depth_fraction: float = 0.3
+    """Mode ``best``: a frame with less valid depth than this is segmented by colour."""
     dough_hsv_lo: tuple[int, int, int] = (10, 60, 80)
     """OpenCV HSV (H 0..180): warm yellow-beige dough, including its shaded sides."""
     dough_hsv_hi: tuple[int, int, int] = (32, 230, 255)
@@ -55,7 +80,7 @@ class GraphConfig:
     """Boundary nodes read height and depth this far inside the outline along their half-line: at
     the outline itself depth jumps between dough and board, a few mm inside it is the dough's."""
     meters_per_pixel: float | None = None
-    """Top-down orthographic scale used without a camera; None = the sim top-down camera's."""
+    """Top-down orthographic scale used without a camera; None = ``TOPDOWN_METERS_PER_PIXEL``."""
     board_depth_m: float | None = None
     """Orthographic mode: depth of the board plane; None = median depth of the non-dough pixels."""
     plane_mpp: float | None = None

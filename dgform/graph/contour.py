@@ -93,9 +93,10 @@ def half_line_crossings(coverage: np.ndarray, centre: tuple[float, float], dirs:
     return outermost_falling(sample(coverage, x, y), s)
 
 
-def refine_by_colour(rgb: np.ndarray, centre: tuple[float, float], dirs: np.ndarray, t0: np.ndarray,
+def refine_by_colour(rgb: np.ndarray, centre, dirs: np.ndarray, t0: np.ndarray,
                      band: float, step: float, min_contrast: float) -> np.ndarray:
-    """Sub-pixel crossings from the colours around each coarse crossing ``t0``.
+    """Sub-pixel crossings from the colours around each coarse crossing ``t0`` (lines from one
+    ``centre`` (x, y), or from one centre per line [L,2]).
 
     Along the line, pixels near the edge are linear mixtures of the dough colour just inside and
     the background colour just outside (anti-aliasing, optics); unmixing gives a coverage profile
@@ -103,8 +104,9 @@ def refine_by_colour(rgb: np.ndarray, centre: tuple[float, float], dirs: np.ndar
     """
     offs = np.arange(-band, band + step / 2, step)
     s = t0[:, None] + offs
-    x = centre[0] + dirs[:, :1] * s
-    y = centre[1] + dirs[:, 1:] * s
+    c = np.broadcast_to(np.asarray(centre, float), dirs.shape)
+    x = c[:, :1] + dirs[:, :1] * s
+    y = c[:, 1:] + dirs[:, 1:] * s
     col = sample(rgb.astype(np.float32), x, y)  # [L,S,3]
     inner = offs <= -1.0
     outer = offs >= 1.0

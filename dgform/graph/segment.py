@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from dgform.graph.config import GraphConfig
+from dgform.graph.config import MODES, GraphConfig
 
 
 @dataclass
@@ -29,6 +29,9 @@ class Segmentation:
     images, found on a downscaled copy first)."""
     shape: tuple[int, int]
     """Full image size (H, W)."""
+    height: np.ndarray | None = None
+    """float32 [h,w] within ``window``: board-frame height of each pixel (NaN: unknown), when the
+    segmentation measured it."""
 
     @property
     def offset(self) -> np.ndarray:
@@ -41,7 +44,7 @@ class Segmentation:
         return m
 
 
-def _disc(radius: int) -> np.ndarray:
+def disc(radius: int) -> np.ndarray:
     return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
 
 
@@ -90,7 +93,7 @@ def dough_candidates(rgb: np.ndarray, cfg: GraphConfig, background: np.ndarray |
         lab = cv2.cvtColor(rgb, cv2.COLOR_RGB2LAB).astype(np.float32)
         dough = _far_from(lab, learn_background(rgb, cfg) if background is None else background, cfg)
     else:
-        raise ValueError(f"GraphConfig.mode must be 'hsv' or 'auto', got {cfg.mode!r}")
+        raise ValueError(f"GraphConfig.mode must be one of {MODES}, got {cfg.mode!r}")
     return dough & ~pin, pin
 
 
@@ -135,7 +138,7 @@ def _coarse_window(small: np.ndarray, scale: int, shape: tuple[int, int], cfg: G
     if exclude_mask is not None:
         ex = cv2.resize(np.asarray(exclude_mask, np.uint8), (W // scale, H // scale), interpolation=cv2.INTER_NEAREST)
         pin |= ex > 0
-    region = largest_filled(_bridged(dough, pin, max(cfg.bridge_px // scale, 1)))
+    region = largest_filled(bridged(dough, pin, max(cfg.bridge_px // scale, 1)))
     if not region.any():
         return None
     rows, cols = np.flatnonzero(region.any(axis=1)), np.flatnonzero(region.any(axis=0))
@@ -163,17 +166,17 @@ def _between(dough: np.ndarray, excluded: np.ndarray) -> np.ndarray:
     return out
 
 
-def _bridged(dough: np.ndarray, excluded: np.ndarray, bridge_px: int) -> np.ndarray:
+def bridged(dough: np.ndarray, excluded: np.ndarray, bridge_px: int) -> np.ndarray:
     """Dough plus the excluded pixels that hide dough: those next to it and those lying across it."""
     if not excluded.any():
         return dough
     hidden = _between(dough, excluded) | _between(dough.T, excluded.T).T
     if bridge_px > 0:
-        hidden |= cv2.dilate(dough.astype(np.uint8), _disc(bridge_px)) > 0
+        hidden |= cv2.dilate(dough.astype(np.uint8), disc(bridge_px)) > 0
     return dough | (excluded & hidden)
 
 
-def _touches(region: np.ndarray, window: tuple[slice, slice], shape: tuple[int, int]) -> tuple[bool, bool]:
+def touches(region: np.ndarray, window: tuple[slice, slice], shape: tuple[int, int]) -> tuple[bool, bool]:
     """(touches the image border, touches a window edge that is not the image border)."""
     edges = [(region[0].any(), window[0].start == 0), (region[-1].any(), window[0].stop == shape[0]),
              (region[:, 0].any(), window[1].start == 0), (region[:, -1].any(), window[1].stop == shape[1])]
@@ -189,7 +192,7 @@ def segment(rgb: np.ndarray, cfg: GraphConfig = GraphConfig(), exclude_mask: np.
     background = learn_background(small, cfg) if cfg.mode == "auto" else None
     window = _coarse_window(small, scale, shape, cfg, exclude_mask, background) or full
     seg = _segment_window(rgb, cfg, exclude_mask, window, shape, background)
-    if window != full and _touches(seg.dough, window, shape)[1]:
+    if window != full and touches(seg.dough, window, shape)[1]:
         seg = _segment_window(rgb, cfg, exclude_mask, full, shape, background)  # the box cut the dough
     return seg
 
@@ -201,10 +204,10 @@ def _segment_window(rgb, cfg, exclude_mask, window, shape, background) -> Segmen
         dough &= ~excluded
     m = dough.astype(np.uint8)
     if cfg.open_px > 0:
-        m = cv2.morphologyEx(m, cv2.MORPH_OPEN, _disc(cfg.open_px))
+        m = cv2.morphologyEx(m, cv2.MORPH_OPEN, disc(cfg.open_px))
     if cfg.close_px > 0:
-        m = cv2.morphologyEx(m, cv2.MORPH_CLOSE, _disc(cfg.close_px))
-    region = largest_filled(_bridged(m > 0, excluded, cfg.bridge_px))  # holes count as dough
+        m = cv2.morphologyEx(m, cv2.MORPH_CLOSE, disc(cfg.close_px))
+    region = largest_filled(bridged(m > 0, excluded, cfg.bridge_px))  # holes count as dough
 
     def result(reason: str | None) -> Segmentation:
         return Segmentation(region, excluded, reason, window, shape)
@@ -212,13 +215,22 @@ def _segment_window(rgb, cfg, exclude_mask, window, shape, background) -> Segmen
     true_area = np.count_nonzero(region & dough)
     if true_area < cfg.min_area_px:
         return result(f"no dough found (largest dough-coloured region {true_area} px < {cfg.min_area_px} px)")
-    if _touches(region, window, shape)[0]:
-        return result("dough touches the image border (outline not fully visible)")
+    return result(outline_check(region, excluded, window, shape, cfg, "the dough-coloured region"))
+
+
+def outline_check(region: np.ndarray, excluded: np.ndarray, window: tuple[slice, slice],
+                  shape: tuple[int, int], cfg: GraphConfig, what: str) -> str | None:
+    """Why ``region``'s outline cannot give the graph (it touches the image border, or the pin hides
+    too much of it), saying what was seen; None when it can."""
+    if touches(region, window, shape)[0]:
+        share = np.count_nonzero(region) / float(shape[0] * shape[1])
+        return (f"dough touches the image border (outline not fully visible): {what} covers "
+                f"{share:.0%} of the frame")
     if not excluded.any():  # nothing can occlude the outline
-        return result(None)
-    ring = (cv2.dilate(region.astype(np.uint8), _disc(1)) > 0) & ~region
+        return None
+    ring = (cv2.dilate(region.astype(np.uint8), disc(1)) > 0) & ~region
     occluded = float((ring & excluded).sum()) / max(int(ring.sum()), 1)
     if occluded > cfg.max_occluded_fraction:
-        return result(f"dough outline occluded: {occluded:.0%} of it borders the pin or excluded pixels "
-                      f"(limit {cfg.max_occluded_fraction:.0%})")
-    return result(None)
+        return (f"dough outline occluded: {occluded:.0%} of it borders the pin or excluded pixels "
+                f"(limit {cfg.max_occluded_fraction:.0%})")
+    return None

@@ -1,0 +1,147 @@
+"""Segmentation by geometry: with a calibrated camera and metric depth the dough is what stands
+above the board plane, and the pin and hands are what stand above the dough's top, whatever their
+colours. Colour only moves the outline onto the visible edge (a per-frame two-colour model learned
+from the pixels geometry already labelled), because depth at an outline is the least reliable.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from dgform.camera import Camera
+from dgform.graph.config import GraphConfig
+from dgform.graph.segment import Segmentation, bridged, disc, largest_filled, outline_check, touches
+
+
+def heights(depth: np.ndarray, camera: Camera, offset=(0, 0), stride: int = 1) -> np.ndarray:
+    """Board-frame height z of every pixel of a depth window (NaN where depth is unknown).
+
+    ``depth`` holds the image's pixels (offset_v + stride i, offset_u + stride j); z is linear in
+    depth along each pixel's ray, so one multiply-add per pixel with separable ray terms.
+    """
+    K, T = camera.K, camera.T_board_camera
+    h, w = depth.shape
+    u = (offset[0] + stride * np.arange(w) - K[0, 2]) / K[0, 0]
+    v = (offset[1] + stride * np.arange(h) - K[1, 2]) / K[1, 1]
+    ray_z = (T[2, 0] * u[None, :] + (T[2, 1] * v[:, None] + T[2, 2])).astype(np.float32)
+    with np.errstate(invalid="ignore"):
+        z = ray_z * depth + np.float32(T[2, 3])
+        z[~((depth > 0) & np.isfinite(depth))] = np.nan
+    return z
+
+
+def board_xy_far(z: np.ndarray, depth: np.ndarray, camera: Camera, offset, stride: int, limit: float) -> np.ndarray:
+    """Pixels whose board point lies more than ``limit`` from the board origin in x or y (the room
+    beyond the table can stand above the board plane too, but holds no dough)."""
+    K, T = camera.K, camera.T_board_camera
+    h, w = depth.shape
+    u = ((offset[0] + stride * np.arange(w) - K[0, 2]) / K[0, 0])[None, :]
+    v = ((offset[1] + stride * np.arange(h) - K[1, 2]) / K[1, 1])[:, None]
+    with np.errstate(invalid="ignore"):
+        x = (T[0, 0] * u + T[0, 1] * v + T[0, 2]) * depth + T[0, 3]
+        y = (T[1, 0] * u + T[1, 1] * v + T[1, 2]) * depth + T[1, 3]
+        return (np.abs(x) > limit) | (np.abs(y) > limit)
+
+
+def dough_top(z: np.ndarray, cfg: GraphConfig) -> float | None:
+    """Height of the dough's top face: the most common height above the board (the top outnumbers
+    the sides, the pin and the hands); None when nothing stands above the board."""
+    with np.errstate(invalid="ignore"):
+        above = z[(z > cfg.height_min_m) & (z < cfg.height_max_m)]
+    if above.size < cfg.min_area_px:
+        return None
+    bins = np.bincount((above / cfg.height_bin_m).astype(np.int64))
+    return float((np.argmax(bins) + 0.5) * cfg.height_bin_m)
+
+
+def _masks(z: np.ndarray, far: np.ndarray, top: float, cfg: GraphConfig) -> tuple[np.ndarray, np.ndarray]:
+    """(dough candidates, raised) of a height window; unknown depth next to dough counts as dough."""
+    with np.errstate(invalid="ignore"):
+        raised = (z > top + cfg.above_top_m) & ~far
+        dough = (z > cfg.height_min_m) & ~raised & ~far
+    unknown = np.isnan(z)
+    if unknown.any():
+        dough |= unknown & (cv2.dilate(dough.view(np.uint8), disc(1)) > 0)
+    return dough, raised
+
+
+def _colour_grow(rgb: np.ndarray, region: np.ndarray, low: np.ndarray, excluded: np.ndarray,
+                 cfg: GraphConfig) -> np.ndarray:
+    """The region grown, within ``cfg.colour_band_px``, into pixels that stand a little above the
+    board (``low``) and look like the dough near the outline rather than the board around it (the
+    foot of a wall a tilted camera sees, below the height threshold)."""
+    r8 = region.view(np.uint8)
+    band = int(np.ceil(cfg.colour_band_px))
+    grown = cv2.dilate(r8, disc(band)) > 0
+    ring_in = region & ~(cv2.erode(r8, disc(band)) > 0) & ~excluded
+    ring_out = (cv2.dilate(r8, disc(2 * band)) > 0) & ~grown & ~excluded & ~low
+    if ring_in.sum() < cfg.min_area_px or ring_out.sum() < cfg.min_area_px:
+        return region
+    c_in = np.median(rgb[ring_in], axis=0).astype(np.float32)
+    c_out = np.median(rgb[ring_out], axis=0).astype(np.float32)
+    diff = c_in - c_out
+    contrast2 = float(diff @ diff)
+    cand = grown & ~region & low & ~excluded
+    if contrast2 < cfg.min_contrast ** 2 or not cand.any():
+        return region
+    alpha = ((rgb[cand].astype(np.float32) - c_out) @ diff) / contrast2
+    out = region.copy()
+    out[cand] = alpha > 0.5
+    return largest_filled(out)
+
+
+def segment_by_height(rgb: np.ndarray, depth: np.ndarray, camera: Camera, cfg: GraphConfig,
+                      exclude_mask: np.ndarray | None = None) -> Segmentation:
+    """The dough region from the height map (coarse pass on every k-th pixel, then full resolution
+    in a box around the dough), or the reason there is none."""
+    shape = depth.shape
+    H, W = shape
+    full = (slice(0, H), slice(0, W))
+    s = max(1, int(np.ceil(np.sqrt(H * W / cfg.coarse_pixels))))
+    zc = heights(depth[::s, ::s], camera, (0, 0), s)
+    far_c = board_xy_far(zc, depth[::s, ::s], camera, (0, 0), s, cfg.board_reach_m)
+    top = dough_top(np.where(far_c, np.nan, zc), cfg)
+    if top is None:
+        return Segmentation(np.zeros(shape, bool), np.zeros(shape, bool),
+                            f"no region above the board plane (fewer than {cfg.min_area_px} pixels stand "
+                            f"{cfg.height_min_m * 1e3:.0f}-{cfg.height_max_m * 1e3:.0f} mm above it)", full, shape)
+    window = full
+    if s > 1:
+        dough_c, raised_c = _masks(zc, far_c, top, cfg)
+        region_c = largest_filled(bridged(dough_c, raised_c, 1))
+        if region_c.any():
+            rows, cols = np.flatnonzero(region_c.any(axis=1)), np.flatnonzero(region_c.any(axis=0))
+            m = cfg.coarse_margin_px
+            window = (slice(max(rows[0] * s - m, 0), min((rows[-1] + 1) * s + m, H)),
+                      slice(max(cols[0] * s - m, 0), min((cols[-1] + 1) * s + m, W)))
+    seg = _segment_window(rgb, depth, camera, cfg, exclude_mask, window, shape, top)
+    if window != full and touches(seg.dough, window, shape)[1]:
+        seg = _segment_window(rgb, depth, camera, cfg, exclude_mask, full, shape, top)
+    return seg
+
+
+def _segment_window(rgb, depth, camera, cfg, exclude_mask, window, shape, top) -> Segmentation:
+    off = (window[1].start, window[0].start)
+    d = depth[window]
+    z = heights(d, camera, off)
+    far = board_xy_far(z, d, camera, off, 1, cfg.board_reach_m)
+    dough, excluded = _masks(z, far, top, cfg)
+    if exclude_mask is not None:
+        excluded = excluded | np.asarray(exclude_mask, bool)[window]
+        dough &= ~excluded
+    m = dough.view(np.uint8)
+    if cfg.open_px > 0:
+        m = cv2.morphologyEx(m, cv2.MORPH_OPEN, disc(cfg.open_px))
+    if cfg.close_px > 0:
+        m = cv2.morphologyEx(m, cv2.MORPH_CLOSE, disc(cfg.close_px))
+    region = largest_filled(bridged(m > 0, excluded, cfg.bridge_px))
+    area = int(np.count_nonzero(region & dough))
+    if area < cfg.min_area_px:
+        return Segmentation(region, excluded, f"no dough above the board plane (largest region standing "
+                            f"above it {area} px < {cfg.min_area_px} px)", window, shape)
+    with np.errstate(invalid="ignore"):
+        low = ((z > cfg.height_low_m) | np.isnan(z)) & ~far
+    region = _colour_grow(np.ascontiguousarray(rgb[window]), region, low, excluded, cfg)
+    reason = outline_check(region, excluded, window, shape, cfg, "the region above the board plane")
+    return Segmentation(region, excluded, reason, window, shape, z)

@@ -1,0 +1,134 @@
+"""The dough's outline on the board plane from any calibrated camera, to sub-pixel accuracy.
+
+The image outline of a slab mixes two edges: where the camera looks down past the dough (its far
+side, and every side from straight above) the outline is the top edge, at the top's height; where
+it sees a wall (the near side of a tilted view) the outline is the wall's foot, on the board. Each
+outline pixel's ray is therefore cut with both planes (the board, z = 0, and the local top height
+read from the depth just inside), and of the two points the one nearer the dough's centre is the
+footprint: the other lies further out along the ray in both cases. The footprint is then a polygon
+in the board plane: the centre is its centroid, the crossings are exact ray-segment intersections,
+and each crossing is moved onto the visible edge by colour unmixing along the line's image.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from dgform.camera import Camera
+from dgform.graph import contour
+from dgform.graph.rectify import window_median
+
+
+@dataclass
+class Outline:
+    board: np.ndarray
+    """[n,2] footprint polygon (board x, y)."""
+    z: np.ndarray
+    """[n] height of the plane each vertex was taken on (0: the board, else the top)."""
+    image: np.ndarray
+    """[n,2] the vertices' (u, v) in the image."""
+
+
+def image_outline(region: np.ndarray) -> np.ndarray | None:
+    """Outer contour of a mask, [n,2] (u, v) window coordinates moved half a pixel outwards (the
+    edge lies between the last dough pixel centre and the first board one)."""
+    cs, _ = cv2.findContours(region.view(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    if not cs:
+        return None
+    c = max(cs, key=len).reshape(-1, 2).astype(np.float64)
+    if len(c) < 8:
+        return None
+    tangent = np.roll(c, -2, axis=0) - np.roll(c, 2, axis=0)
+    normal = np.column_stack([tangent[:, 1], -tangent[:, 0]])
+    normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-9)
+    if np.sum(normal * (c - c.mean(axis=0))) < 0:
+        normal = -normal
+    return c + 0.5 * normal
+
+
+def _plane_hits(camera: Camera, uv: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """Board (x, y) where the rays through pixels ``uv`` [n,2] meet the planes at heights ``z`` [n]."""
+    o, d = camera.pixel_rays(uv)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (z - o[:, 2]) / d[:, 2]
+    return o[:, :2] + t[:, None] * d[:, :2]
+
+
+def polygon_centroid(p: np.ndarray) -> np.ndarray | None:
+    x, y = p[:, 0], p[:, 1]
+    xn, yn = np.roll(x, -1), np.roll(y, -1)
+    cross = x * yn - xn * y
+    a = cross.sum() / 2
+    if abs(a) < 1e-12:
+        return None
+    return np.array([((x + xn) * cross).sum(), ((y + yn) * cross).sum()]) / (6 * a)
+
+
+def board_outline(region: np.ndarray, height: np.ndarray | None, visible: np.ndarray, camera: Camera,
+                  offset: np.ndarray, inset_px: float = 3.0, window_px: int = 2) -> Outline | None:
+    """The footprint polygon of an image region (window at ``offset``), from its image outline and
+    the heights (``height`` [h,w], board frame; None: no depth, every vertex on the board)."""
+    local = image_outline(region)
+    if local is None:
+        return None
+    uv = local + offset
+    on_board = _plane_hits(camera, uv, np.zeros(len(uv)))
+    if height is None:
+        return Outline(on_board, np.zeros(len(uv)), uv)
+    # the local top height, read a few pixels inside the outline (sparse along it: heights vary slowly)
+    k = max(1, len(local) // 256)
+    c_img = local.mean(axis=0)
+    inward = c_img - local[::k]
+    inward /= np.maximum(np.linalg.norm(inward, axis=1, keepdims=True), 1e-9)
+    probe = local[::k] + inset_px * inward
+    h = window_median(height, visible, probe[:, ::-1], window_px)
+    idx = np.arange(0, len(local), k)
+    ok = np.isfinite(h) & (h > 0)
+    if not ok.any():
+        return Outline(on_board, np.zeros(len(uv)), uv)
+    top = np.interp(np.arange(len(local)), idx[ok], h[ok], period=len(local))
+    on_top = _plane_hits(camera, uv, top)
+    centre = polygon_centroid(on_board)
+    if centre is None or not np.all(np.isfinite(on_top)):
+        return Outline(on_board, np.zeros(len(uv)), uv)
+    use_top = np.linalg.norm(on_top - centre, axis=1) < np.linalg.norm(on_board - centre, axis=1)
+    return Outline(np.where(use_top[:, None], on_top, on_board), np.where(use_top, top, 0.0), uv)
+
+
+def ray_crossings(poly: np.ndarray, centre: np.ndarray, dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Outermost crossing of each half-line (unit ``dirs`` [L,2] from ``centre``) with the closed
+    polygon [n,2]: distance t [L] (NaN: none) and the crossed edge's index and fraction [L,2]."""
+    a = poly - centre
+    e = np.roll(poly, -1, axis=0) - poly
+    denom = dirs[:, None, 0] * e[None, :, 1] - dirs[:, None, 1] * e[None, :, 0]  # [L,n]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (a[None, :, 0] * e[None, :, 1] - a[None, :, 1] * e[None, :, 0]) / denom
+        s = (a[None, :, 0] * dirs[:, None, 1] - a[None, :, 1] * dirs[:, None, 0]) / denom
+    hit = (s >= 0) & (s < 1) & (t > 0) & np.isfinite(t)
+    t = np.where(hit, t, -np.inf)
+    i = np.argmax(t, axis=1)
+    rows = np.arange(len(dirs))
+    best = t[rows, i]
+    return np.where(np.isfinite(best), best, np.nan), np.column_stack([i, s[rows, i]])
+
+
+def refine(rgb: np.ndarray, camera: Camera, offset: np.ndarray, centre: np.ndarray, dirs: np.ndarray,
+           t: np.ndarray, z: np.ndarray, band: float, step: float, min_contrast: float,
+           rounds: int = 2) -> np.ndarray:
+    """Crossings ``t`` moved onto the colour edge: each board half-line, in its plane z, is a line
+    in the image; along it the colours are unmixed around the crossing (``contour.refine_by_colour``)
+    and the sub-pixel shift is carried back to the board at the line's local pixel scale."""
+    eps = 1e-3
+    for _ in range(rounds):
+        ends = np.concatenate([centre + (t - eps)[:, None] * dirs, centre + (t + eps)[:, None] * dirs])
+        uv, _ = camera.project(np.column_stack([ends, np.concatenate([z, z])]))
+        a, b = uv[:len(t)], uv[len(t):]
+        px_per_m = np.linalg.norm(b - a, axis=1) / (2 * eps)
+        img_dir = (b - a) / np.maximum(np.linalg.norm(b - a, axis=1, keepdims=True), 1e-12)
+        at = 0.5 * (a + b) - offset
+        shift = contour.refine_by_colour(rgb, at, img_dir, np.zeros(len(t)), band, step, min_contrast)
+        t = t + shift / np.maximum(px_per_m, 1e-9)
+    return t
