@@ -24,9 +24,6 @@ class GraphConfig:
     colours). ``best``: ``height`` where a camera is given and the frame has depth, else ``auto``."""
     height_min_m: float = 0.004
     """Height mode: a pixel this far above the board plane is dough (depth noise stays below it)."""
-    height_low_m: float = 0.0015
-    """Height mode: the outline may grow by colour into pixels this far above the board (the foot
-    of a wall)."""
     height_max_m: float = 0.5
     """Height mode: nothing higher is taken for the dough's top."""
     height_bin_m: float = 0.002

@@ -58,13 +58,15 @@ def centroid_of(coverage: np.ndarray) -> tuple[float, float] | None:
 
 
 def sample(img: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """Bilinear samples of a float image (any channels) at float (x, y); zero outside."""
+    """Bilinear samples (float32) of an image (any channels) at float (x, y); zero outside."""
     # the maps go in as one row: OpenCV splits a remap's rows over its threads, and for a few
     # thousand samples waking them costs more than the whole remap
-    flat = cv2.remap(np.ascontiguousarray(img, dtype=np.float32), x.reshape(1, -1).astype(np.float32),
+    if img.dtype != np.uint8:  # uint8 images are read as they are (OpenCV interpolates them at 1/32 px)
+        img = np.ascontiguousarray(img, dtype=np.float32)
+    flat = cv2.remap(np.ascontiguousarray(img), x.reshape(1, -1).astype(np.float32),
                      y.reshape(1, -1).astype(np.float32), cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
                      borderValue=0)
-    return flat.reshape(x.shape + img.shape[2:])
+    return flat.reshape(x.shape + img.shape[2:]).astype(np.float32, copy=False)
 
 
 def outermost_falling(profile: np.ndarray, s: np.ndarray, level: float = 0.5) -> np.ndarray:
@@ -107,7 +109,7 @@ def refine_by_colour(rgb: np.ndarray, centre, dirs: np.ndarray, t0: np.ndarray,
     c = np.broadcast_to(np.asarray(centre, float), dirs.shape)
     x = c[:, :1] + dirs[:, :1] * s
     y = c[:, 1:] + dirs[:, 1:] * s
-    col = sample(rgb.astype(np.float32), x, y)  # [L,S,3]
+    col = sample(rgb, x, y)  # [L,S,3]
     inner = offs <= -1.0
     outer = offs >= 1.0
     c_in = col[:, inner].mean(axis=1)

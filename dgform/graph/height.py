@@ -66,28 +66,29 @@ def _masks(z: np.ndarray, far: np.ndarray, top: float, cfg: GraphConfig) -> tupl
     return dough, raised
 
 
-def _colour_grow(rgb: np.ndarray, region: np.ndarray, low: np.ndarray, excluded: np.ndarray,
-                 cfg: GraphConfig) -> np.ndarray:
-    """The region grown, within ``cfg.colour_band_px``, into pixels that stand a little above the
-    board (``low``) and look like the dough near the outline rather than the board around it (the
-    foot of a wall a tilted camera sees, below the height threshold)."""
+def colour_edge(rgb: np.ndarray, region: np.ndarray, excluded: np.ndarray, cfg: GraphConfig) -> np.ndarray:
+    """The region's edge moved onto the colour edge: within ``cfg.colour_band_px`` of the outline a
+    pixel is dough when its colour is nearer the dough's just inside than the board's just outside
+    (linear unmixing). Depth is least reliable at an outline (mixed pixels, and the foot of a wall
+    a tilted camera sees stands less than ``height_min_m`` above the board); colour is not."""
     r8 = region.view(np.uint8)
     band = int(np.ceil(cfg.colour_band_px))
     grown = cv2.dilate(r8, disc(band)) > 0
-    ring_in = region & ~(cv2.erode(r8, disc(band)) > 0) & ~excluded
-    ring_out = (cv2.dilate(r8, disc(2 * band)) > 0) & ~grown & ~excluded & ~low
+    core = cv2.erode(r8, disc(band)) > 0
+    ring_in = region & ~core & ~excluded
+    ring_out = (cv2.dilate(r8, disc(2 * band)) > 0) & ~grown & ~excluded
     if ring_in.sum() < cfg.min_area_px or ring_out.sum() < cfg.min_area_px:
         return region
     c_in = np.median(rgb[ring_in], axis=0).astype(np.float32)
     c_out = np.median(rgb[ring_out], axis=0).astype(np.float32)
     diff = c_in - c_out
     contrast2 = float(diff @ diff)
-    cand = grown & ~region & low & ~excluded
-    if contrast2 < cfg.min_contrast ** 2 or not cand.any():
+    band_px = grown & ~core & ~excluded
+    if contrast2 < cfg.min_contrast ** 2:
         return region
-    alpha = ((rgb[cand].astype(np.float32) - c_out) @ diff) / contrast2
+    alpha = ((rgb[band_px].astype(np.float32) - c_out) @ diff) / contrast2
     out = region.copy()
-    out[cand] = alpha > 0.5
+    out[band_px] = alpha > 0.5
     return largest_filled(out)
 
 
@@ -106,8 +107,10 @@ def segment_by_height(rgb: np.ndarray, depth: np.ndarray, camera: Camera, cfg: G
         return Segmentation(np.zeros(shape, bool), np.zeros(shape, bool),
                             f"no region above the board plane (fewer than {cfg.min_area_px} pixels stand "
                             f"{cfg.height_min_m * 1e3:.0f}-{cfg.height_max_m * 1e3:.0f} mm above it)", full, shape)
-    window = full
-    if s > 1:
+    window, z, far = full, None, None
+    if s == 1:
+        z, far = zc, far_c
+    else:
         dough_c, raised_c = _masks(zc, far_c, top, cfg)
         region_c = largest_filled(bridged(dough_c, raised_c, 1))
         if region_c.any():
@@ -115,17 +118,30 @@ def segment_by_height(rgb: np.ndarray, depth: np.ndarray, camera: Camera, cfg: G
             m = cfg.coarse_margin_px
             window = (slice(max(rows[0] * s - m, 0), min((rows[-1] + 1) * s + m, H)),
                       slice(max(cols[0] * s - m, 0), min((cols[-1] + 1) * s + m, W)))
-    seg = _segment_window(rgb, depth, camera, cfg, exclude_mask, window, shape, top)
+    seg = _segment_window(rgb, depth, camera, cfg, exclude_mask, window, shape, top, z,
+                          far if s == 1 else _far_in(far_c, s, window))
     if window != full and touches(seg.dough, window, shape)[1]:
-        seg = _segment_window(rgb, depth, camera, cfg, exclude_mask, full, shape, top)
+        seg = _segment_window(rgb, depth, camera, cfg, exclude_mask, full, shape, top, None, _far_in(far_c, s, full))
     return seg
 
 
-def _segment_window(rgb, depth, camera, cfg, exclude_mask, window, shape, top) -> Segmentation:
-    off = (window[1].start, window[0].start)
-    d = depth[window]
-    z = heights(d, camera, off)
-    far = board_xy_far(z, d, camera, off, 1, cfg.board_reach_m)
+def _far_in(far_c: np.ndarray, s: int, window: tuple[slice, slice]) -> np.ndarray | None:
+    """The coarse far-away mask at full resolution in ``window`` (None when there is none: the
+    usual case, the whole view within reach of the board)."""
+    if not far_c.any():
+        return None
+    rows = np.arange(window[0].start, window[0].stop) // s
+    cols = np.arange(window[1].start, window[1].stop) // s
+    return far_c[np.minimum(rows, far_c.shape[0] - 1)][:, np.minimum(cols, far_c.shape[1] - 1)]
+
+
+def _segment_window(rgb, depth, camera, cfg, exclude_mask, window, shape, top, z=None, far=None) -> Segmentation:
+    """Full-resolution segmentation in ``window`` (``z``: the window's heights when the coarse pass
+    has them at full resolution; ``far``: pixels out of the board's reach, None for none)."""
+    if z is None:
+        z = heights(depth[window], camera, (window[1].start, window[0].start))
+    if far is None:
+        far = np.zeros(z.shape, bool)
     dough, excluded = _masks(z, far, top, cfg)
     if exclude_mask is not None:
         excluded = excluded | np.asarray(exclude_mask, bool)[window]
@@ -140,8 +156,6 @@ def _segment_window(rgb, depth, camera, cfg, exclude_mask, window, shape, top) -
     if area < cfg.min_area_px:
         return Segmentation(region, excluded, f"no dough above the board plane (largest region standing "
                             f"above it {area} px < {cfg.min_area_px} px)", window, shape)
-    with np.errstate(invalid="ignore"):
-        low = ((z > cfg.height_low_m) | np.isnan(z)) & ~far
-    region = _colour_grow(np.ascontiguousarray(rgb[window]), region, low, excluded, cfg)
+    region = colour_edge(np.ascontiguousarray(rgb[window]), region, excluded | far, cfg)
     reason = outline_check(region, excluded, window, shape, cfg, "the region above the board plane")
     return Segmentation(region, excluded, reason, window, shape, z)

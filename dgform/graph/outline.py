@@ -5,7 +5,8 @@ side, and every side from straight above) the outline is the top edge, at the to
 it sees a wall (the near side of a tilted view) the outline is the wall's foot, on the board. Each
 outline pixel's ray is therefore cut with both planes (the board, z = 0, and the local top height
 read from the depth just inside), and of the two points the one nearer the dough's centre is the
-footprint: the other lies further out along the ray in both cases. The footprint is then a polygon
+footprint: the other lies further out along the ray in both cases (and where the ray runs along the
+outline, at a wall's limb, the point between them nearest the centre is where it grazes). The footprint is then a polygon
 in the board plane: the centre is its centroid, the crossings are exact ray-segment intersections,
 and each crossing is moved onto the visible edge by colour unmixing along the line's image.
 """
@@ -94,8 +95,11 @@ def board_outline(region: np.ndarray, height: np.ndarray | None, visible: np.nda
     centre = polygon_centroid(on_board)
     if centre is None or not np.all(np.isfinite(on_top)):
         return Outline(on_board, np.zeros(len(uv)), uv)
-    use_top = np.linalg.norm(on_top - centre, axis=1) < np.linalg.norm(on_board - centre, axis=1)
-    return Outline(np.where(use_top[:, None], on_top, on_board), np.where(use_top, top, 0.0), uv)
+    # the point of the ray's stretch between the two planes nearest the centre: an end of it for the
+    # top and foot edges, the grazing point where the ray runs along the outline (a wall's limb)
+    seg = on_top - on_board
+    tau = np.clip(np.sum((centre - on_board) * seg, axis=1) / np.maximum(np.sum(seg * seg, axis=1), 1e-18), 0.0, 1.0)
+    return Outline(on_board + tau[:, None] * seg, tau * top, uv)
 
 
 def ray_crossings(poly: np.ndarray, centre: np.ndarray, dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
