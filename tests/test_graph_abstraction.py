@@ -196,10 +196,12 @@ def test_auto_mode_learns_the_board_colour():
     # a board colour the HSV box has never seen, and a dough that is not beige
     recoloured = np.rint(np.array([60, 110, 70]) * (1 - cov[..., None]) + np.array([240, 240, 235]) * cov[..., None])
     recoloured = recoloured.astype(np.uint8)
-    assert not extract_object_graph(recoloured, depth_for(128, 128, cov), None).ok
-    g = extract_object_graph(recoloured, depth_for(128, 128, cov), None, GraphConfig(mode="auto"))
-    assert g.ok, g.reason
-    assert np.linalg.norm(g.pixels - truth(inside, centre), axis=1).max() < 0.5
+    hsv = extract_object_graph(recoloured, depth_for(128, 128, cov), None, GraphConfig(mode="hsv"))
+    assert not hsv.ok and hsv.segmentation == "hsv"
+    for mode in ("auto", "best"):  # without a camera the default learns the colours too
+        g = extract_object_graph(recoloured, depth_for(128, 128, cov), None, GraphConfig(mode=mode))
+        assert g.ok and g.segmentation == "auto", g.reason
+        assert np.linalg.norm(g.pixels - truth(inside, centre), axis=1).max() < 0.5
 
 
 def test_failures_are_explicit():
@@ -210,8 +212,8 @@ def test_failures_are_explicit():
 
     inside, _ = ellipse(20.0, 64.0, 30, 20, 0.0)  # runs off the left edge
     rgb, _ = render(inside, 128, 128)
-    g = extract_object_graph(rgb, depth, None)
-    assert not g.ok and "border" in g.reason
+    g = extract_object_graph(rgb, depth, None, GraphConfig(mode="hsv"))
+    assert not g.ok and "border" in g.reason and "dough-coloured region covers 10% of the frame" in g.reason
 
     outer, _ = ellipse(64.0, 64.0, 40, 40, 0.0)
     inner, _ = ellipse(64.0, 64.0, 28, 28, 0.0)

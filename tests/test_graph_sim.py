@@ -157,7 +157,7 @@ def test_auto_colour_mode_finds_the_same_dough(camera):
     goal = Goal.from_shape(GoalShape(kind="ellipse", centre=(0.02, 0.01), radii=(0.22, 0.16), yaw=-0.4), cfg)
     cam = topdown_camera() if camera == "topdown" else CAMERAS["head"]
     frame = render_rgbd(goal.particles, cam)
-    hsv = extract_object_graph(frame.rgb, frame.depth, cam)
+    hsv = extract_object_graph(frame.rgb, frame.depth, cam, GraphConfig(mode="hsv"))
     auto = extract_object_graph(frame.rgb, frame.depth, cam, GraphConfig(mode="auto"))
     assert hsv.ok and auto.ok, auto.reason
     assert np.abs(auto.nodes - hsv.nodes).max() < 1e-3

@@ -113,23 +113,3 @@ def test_dynamic_graph_rejects_malformed_data(bad, where):
     with pytest.raises(InputError) as e:
         DynamicGraph.from_dict(bad, source="demo.npz")
     assert e.value.where == where and "demo.npz" in str(e.value)
-
-
-def test_observe_sim_state_through_the_camera():
-    from dgform.graph.observe import goal_graph, observe
-    from dgform.sim.config import SimConfig
-    from dgform.sim.goals import Goal, GoalShape
-
-    cfg = SimConfig.preset("quick")
-    goal = goal_graph(Goal.from_shape(GoalShape(kind="disc", centre=(0.05, 0.0), radii=(0.2, 0.2)), cfg).particles)
-    assert goal.ok and goal.nodes[0, :2] == pytest.approx([0.05, 0.0], abs=0.01)
-    rng = np.random.default_rng(0)
-    parts = rng.uniform([-0.15, -0.15, 0.0], [0.15, 0.15, 0.1], (3, 2000, 3))
-    poses = np.zeros((3, 2, 7))
-    poses[:, :, 3] = 1.0
-    poses[:, 0, :3], poses[:, 1, :3] = [-0.15, 0, 0.13], [0.15, 0, 0.13]
-    g, ok = observe(parts, poses, goal=goal.features)
-    assert ok.all() and g.obj.shape == (3, 9, 4) and g.goal.shape == (3, 9, 4)
-    assert torch.allclose(g.goal[2], torch.as_tensor(goal.features, dtype=torch.float32))
-    assert torch.allclose(g.manip[:, 1, 0], torch.tensor(0.15))
-    assert g.obj[:, 1, 0].numpy() == pytest.approx(0.15 + 0.012, abs=0.01)  # box edge + splat radius

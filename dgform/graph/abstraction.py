@@ -1,8 +1,9 @@
 """RGB-D frame -> the paper's 9-node object graph, in the board frame (paper Section III-A).
 
-Pipeline: colour segmentation of the dough (``segment``), its footprint on the board plane, the
-centre from moments, four lines through it at 0/45/90/135 deg IN THE BOARD PLANE and their eight
-outermost crossings with the outline (``contour``), then heights and raw depths from the depth image.
+Pipeline: segmentation of the dough (``height``: what stands above the board plane, colour moving
+the outline onto the visible edge; or by colour: ``segment``), its footprint on the board plane,
+the centre, four lines through it at 0/45/90/135 deg IN THE BOARD PLANE and their eight outermost
+crossings with the outline, then heights and raw depths from the depth image.
 
 Node order (DESIGN.md): node 0 the centre, nodes 1..8 the crossings counter-clockwise from board +x
 (0, 45, ..., 315 deg). Features per node: x, y (board frame, m), height above the board (m), and
@@ -12,8 +13,9 @@ filled from the median of the valid dough depths around; with none valid the hei
 board plane.
 
 Two ways to read an image:
-- with a ``Camera`` (sim renders, real ZED frames): dough pixels are deprojected with their depth and
-  rasterised onto a board-plane grid (``rectify``), so top-down and tilted views give the same nodes.
+- with a ``Camera`` (sim renders, real ZED frames): the image outline's rays are cut with the board
+  and the dough's top (``outline``): a footprint polygon in the board plane, the same for top-down
+  and tilted views; its centroid and exact crossings, refined by colour along each line's image.
 - without one, the image is a top-down orthographic view at ``cfg.meters_per_pixel``, image centre
   at the board origin, image right = board +x, image up = board +y. Crossings are then refined to
   sub-pixel accuracy from the colours across the edge.
@@ -61,10 +63,12 @@ class ObjectGraph:
     centre_px: tuple[float, float] = (0.0, 0.0)
     mask: np.ndarray | None = None
     """bool [H,W] dough region in the image (None when segmentation found nothing)."""
+    segmentation: str = ""
+    """The segmentation mode that ran (``height``, ``auto`` or ``hsv``; ``best`` picks one)."""
 
     @classmethod
-    def failed(cls, reason: str, mask: np.ndarray | None = None) -> "ObjectGraph":
-        return cls(False, reason, mask=mask)
+    def failed(cls, reason: str, mask: np.ndarray | None = None, segmentation: str = "") -> "ObjectGraph":
+        return cls(False, reason, mask=mask, segmentation=segmentation)
 
 
 def _directions(image_axes: bool) -> np.ndarray:
@@ -138,7 +142,7 @@ def _with_camera(rgb, depth, seg: Segmentation, camera: Camera, cfg: GraphConfig
     d = depth[seg.window]
     z = seg.height if seg.height is not None else heights(d, camera, seg.offset)
     visible = seg.dough & ~seg.excluded & np.isfinite(z)  # the dough itself, not a pin lying on it
-    out = board_outline(seg.dough, z if visible.any() else None, visible, camera, seg.offset)
+    out = board_outline(seg.dough, z if visible.any() else None, d, visible, camera, seg.offset)
     c = None if out is None else polygon_centroid(out.board)
     if c is None:
         return "degenerate contour: the outline encloses no area on the board plane"
@@ -166,17 +170,17 @@ def _with_camera(rgb, depth, seg: Segmentation, camera: Camera, cfg: GraphConfig
     return xy, height, raw, pixels, area
 
 
-def _segment(rgb, depth, camera, cfg: GraphConfig, exclude_mask) -> Segmentation:
-    """Segmentation in the configured mode; ``best``: by height with a camera and depth, else by
-    colours learned from the frame."""
+def _segment(rgb, depth, camera, cfg: GraphConfig, exclude_mask) -> tuple[Segmentation, str]:
+    """Segmentation in the configured mode, and the mode; ``best``: by height with a camera and
+    depth, else by colours learned from the frame."""
     mode = cfg.mode
     if mode == "best":
         mode = "height" if camera is not None and _has_depth(depth, cfg) else "auto"
     if mode == "height":
         if camera is None:
             raise ValueError("GraphConfig.mode 'height' needs a calibrated camera (K, T_board_camera)")
-        return segment_by_height(rgb, depth, camera, cfg, exclude_mask)
-    return segment(rgb, replace(cfg, mode=mode), exclude_mask)
+        return segment_by_height(rgb, depth, camera, cfg, exclude_mask), mode
+    return segment(rgb, replace(cfg, mode=mode), exclude_mask), mode
 
 
 def _has_depth(depth: np.ndarray, cfg: GraphConfig) -> bool:
@@ -195,19 +199,19 @@ def extract_object_graph(rgb: np.ndarray, depth: np.ndarray, camera: Camera | No
         raise ValueError(f"depth shape {depth.shape} does not match the image {rgb.shape[:2]}")
     if camera is not None and (camera.width, camera.height) != (rgb.shape[1], rgb.shape[0]):
         raise ValueError(f"camera is {camera.width}x{camera.height} but the image is {rgb.shape[1]}x{rgb.shape[0]}")
-    seg = _segment(rgb, depth, camera, cfg, exclude_mask)
+    seg, mode = _segment(rgb, depth, camera, cfg, exclude_mask)
     if seg.reason is not None:
-        return ObjectGraph.failed(seg.reason, seg.full_mask())
+        return ObjectGraph.failed(seg.reason, seg.full_mask(), mode)
     out = _orthographic(rgb, depth, seg, cfg) if camera is None else _with_camera(rgb, depth, seg, camera, cfg)
     if isinstance(out, str):
-        return ObjectGraph.failed(out, seg.full_mask())
+        return ObjectGraph.failed(out, seg.full_mask(), mode)
     xy, height, raw, pixels, area = out
     nodes = np.column_stack([xy, height])
     features = np.column_stack([nodes, raw])
     if not np.all(np.isfinite(features)) or not np.all(np.isfinite(pixels)):
-        return ObjectGraph.failed("degenerate contour: non-finite node coordinates", seg.full_mask())
+        return ObjectGraph.failed("degenerate contour: non-finite node coordinates", seg.full_mask(), mode)
     return ObjectGraph(True, "", nodes, features, pixels, area, (float(pixels[0, 0]), float(pixels[0, 1])),
-                       seg.full_mask())
+                       seg.full_mask(), mode)
 
 
 def extract_object_graphs(rgb: np.ndarray, depth: np.ndarray, cameras: Camera | Sequence[Camera] | None = None,

@@ -27,8 +27,10 @@ class Graph(Command):
     orthographic at --meters-per-pixel, image centre at the board origin."""
     meters_per_pixel: float | None = None
     """Orthographic scale without --camera (default: the sim top-down camera's, 7.29 mm)."""
-    mode: Literal["hsv", "auto"] = "hsv"
-    """Segmentation: fixed HSV dough colour, or board colour learned from the image border."""
+    mode: Literal["best", "height", "auto", "hsv"] = "best"
+    """Segmentation: ``height`` = what stands above the board plane (needs --camera and depth),
+    colour refining the outline; ``auto`` = board colours learned from the image border; ``hsv`` =
+    the simulator's fixed dough colour; ``best`` = height with --camera and depth, else auto."""
 
     def run(self) -> CommandResult:
         from dgform.camera import Camera
@@ -46,6 +48,8 @@ class Graph(Command):
                                                               f"{self.rgb} is {rgb.shape[1]}x{rgb.shape[0]}")
         if self.meters_per_pixel is not None and self.meters_per_pixel <= 0:
             raise InputError("--meters-per-pixel", "", "must be positive")
+        if self.mode == "height" and camera is None:
+            raise InputError("--mode height", "", "needs --camera (K and T_board_camera of the frame)")
         cfg = GraphConfig(mode=self.mode, meters_per_pixel=self.meters_per_pixel)
         g = extract_object_graph(rgb, depth, camera, cfg)
         data = {
@@ -57,6 +61,7 @@ class Graph(Command):
             "area_m2": g.area_m2 if g.ok else None,
             "centre_px": list(g.centre_px) if g.ok else None,
             "mode": "camera" if camera is not None else "orthographic",
+            "segmentation": g.segmentation,
         }
         if g.ok:
             lines = [f"object graph of {self.rgb.name} ({data['mode']}): area {g.area_m2 * 1e4:.1f} cm^2, "

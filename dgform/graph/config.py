@@ -28,8 +28,9 @@ class GraphConfig:
     """Height mode: nothing higher is taken for the dough's top."""
     height_bin_m: float = 0.002
     """Height mode: histogram bin of the dough-top estimate."""
-    above_top_m: float = 0.015
-    """Height mode: pixels this far above the dough's top are the pin or hands (excluded)."""
+    above_top_m: float = 0.03
+    """Height mode: pixels this far above the dough's top are the pin or hands (excluded); rolled
+    dough is uneven by a good part of this (one pin radius)."""
     board_reach_m: float = 1.0
     """Height mode: points farther than this from the board origin in x or y are not dough."""
     min_depth_fraction: float = 0.3

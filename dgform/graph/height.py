@@ -45,12 +45,14 @@ def board_xy_far(z: np.ndarray, depth: np.ndarray, camera: Camera, offset, strid
 
 
 def dough_top(z: np.ndarray, cfg: GraphConfig) -> float | None:
-    """Height of the dough's top face: the most common height above the board (the top outnumbers
-    the sides, the pin and the hands); None when nothing stands above the board."""
+    """Height of the dough's top face: the most common height in the largest region above the
+    board (the top outnumbers the sides, a pin lying on it and the hands; a pin held clear of the
+    dough is a region of its own); None when nothing stands above the board."""
     with np.errstate(invalid="ignore"):
-        above = z[(z > cfg.height_min_m) & (z < cfg.height_max_m)]
-    if above.size < cfg.min_area_px:
+        above = (z > cfg.height_min_m) & (z < cfg.height_max_m)
+    if np.count_nonzero(above) < cfg.min_area_px:
         return None
+    above = z[largest_filled(above) & above]
     bins = np.bincount((above / cfg.height_bin_m).astype(np.int64))
     return float((np.argmax(bins) + 0.5) * cfg.height_bin_m)
 

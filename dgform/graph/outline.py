@@ -1,14 +1,14 @@
 """The dough's outline on the board plane from any calibrated camera, to sub-pixel accuracy.
 
-The image outline of a slab mixes two edges: where the camera looks down past the dough (its far
+The image outline of a slab mixes edges: where the camera looks down past the dough (its far
 side, and every side from straight above) the outline is the top edge, at the top's height; where
-it sees a wall (the near side of a tilted view) the outline is the wall's foot, on the board. Each
-outline pixel's ray is therefore cut with both planes (the board, z = 0, and the local top height
-read from the depth just inside), and of the two points the one nearer the dough's centre is the
-footprint: the other lies further out along the ray in both cases (and where the ray runs along the
-outline, at a wall's limb, the point between them nearest the centre is where it grazes). The footprint is then a polygon
-in the board plane: the centre is its centroid, the crossings are exact ray-segment intersections,
-and each crossing is moved onto the visible edge by colour unmixing along the line's image.
+it sees a wall (the near side of a tilted view) the outline is the wall's foot, on the board; in
+between the ray grazes the wall. Each outline pixel's ray is therefore cut with the board (z = 0)
+and with the local top height read from the depth just inside, and of the stretch between the two
+the point nearest the dough seen just inside (deprojected with its own depth) is the footprint's.
+The footprint is then a polygon in the board plane: the centre is its centroid, the crossings are
+exact ray-segment intersections, and each crossing is moved onto the visible edge by colour
+unmixing along the line's image.
 """
 
 from __future__ import annotations
@@ -68,8 +68,8 @@ def polygon_centroid(p: np.ndarray) -> np.ndarray | None:
     return np.array([((x + xn) * cross).sum(), ((y + yn) * cross).sum()]) / (6 * a)
 
 
-def board_outline(region: np.ndarray, height: np.ndarray | None, visible: np.ndarray, camera: Camera,
-                  offset: np.ndarray, inset_px: float = 3.0, window_px: int = 2) -> Outline | None:
+def board_outline(region: np.ndarray, height: np.ndarray | None, depth: np.ndarray, visible: np.ndarray,
+                  camera: Camera, offset: np.ndarray, inset_px: float = 3.0, window_px: int = 2) -> Outline | None:
     """The footprint polygon of an image region (window at ``offset``), from its image outline and
     the heights (``height`` [h,w], board frame; None: no depth, every vertex on the board)."""
     local = image_outline(region)
@@ -86,19 +86,25 @@ def board_outline(region: np.ndarray, height: np.ndarray | None, visible: np.nda
     inward /= np.maximum(np.linalg.norm(inward, axis=1, keepdims=True), 1e-9)
     probe = local[::k] + inset_px * inward
     h = window_median(height, visible, probe[:, ::-1], window_px)
+    d = window_median(depth, visible, probe[:, ::-1], window_px, depth=True)
     idx = np.arange(0, len(local), k)
-    ok = np.isfinite(h) & (h > 0)
+    ok = np.isfinite(h) & (h > 0) & np.isfinite(d)
     if not ok.any():
         return Outline(on_board, np.zeros(len(uv)), uv)
-    top = np.interp(np.arange(len(local)), idx[ok], h[ok], period=len(local))
+    n = np.arange(len(local))
+    top = np.interp(n, idx[ok], h[ok], period=len(local))
+    # the dough seen just inside, where it is (deprojected with its own depth)
+    seen = camera.deproject(probe[ok] + offset, d[ok])[:, :2]
+    seen = np.column_stack([np.interp(n, idx[ok], seen[:, j], period=len(local)) for j in range(2)])
     on_top = _plane_hits(camera, uv, top)
-    centre = polygon_centroid(on_board)
-    if centre is None or not np.all(np.isfinite(on_top)):
+    if not np.all(np.isfinite(on_top)):
         return Outline(on_board, np.zeros(len(uv)), uv)
-    # the point of the ray's stretch between the two planes nearest the centre: an end of it for the
-    # top and foot edges, the grazing point where the ray runs along the outline (a wall's limb)
+    # of the ray's stretch between the two planes, the point nearest (in the board plane) to the dough
+    # seen just inside: the top end at a top edge, the board end at a wall's foot, the grazing point
+    # where the ray runs along the outline (a wall's limb), and where a bulge hides the foot the point
+    # under the bulge
     seg = on_top - on_board
-    tau = np.clip(np.sum((centre - on_board) * seg, axis=1) / np.maximum(np.sum(seg * seg, axis=1), 1e-18), 0.0, 1.0)
+    tau = np.clip(np.sum((seen - on_board) * seg, axis=1) / np.maximum(np.sum(seg * seg, axis=1), 1e-18), 0.0, 1.0)
     return Outline(on_board + tau[:, None] * seg, tau * top, uv)
 
 
@@ -121,11 +127,14 @@ def ray_crossings(poly: np.ndarray, centre: np.ndarray, dirs: np.ndarray) -> tup
 
 def refine(rgb: np.ndarray, camera: Camera, offset: np.ndarray, centre: np.ndarray, dirs: np.ndarray,
            t: np.ndarray, z: np.ndarray, band: float, step: float, min_contrast: float,
-           rounds: int = 2) -> np.ndarray:
+           rounds: int = 2, max_shift_px: float = 1.5) -> np.ndarray:
     """Crossings ``t`` moved onto the colour edge: each board half-line, in its plane z, is a line
     in the image; along it the colours are unmixed around the crossing (``contour.refine_by_colour``)
-    and the sub-pixel shift is carried back to the board at the line's local pixel scale."""
+    and the sub-pixel shift is carried back to the board at the line's local pixel scale. The
+    outline is already within a pixel of the edge: a colour edge further than ``max_shift_px``
+    away is another one (shading on the dough, a mark on the board), and the crossing stays."""
     eps = 1e-3
+    t0, moved = t, np.zeros(len(t))
     for _ in range(rounds):
         ends = np.concatenate([centre + (t - eps)[:, None] * dirs, centre + (t + eps)[:, None] * dirs])
         uv, _ = camera.project(np.column_stack([ends, np.concatenate([z, z])]))
@@ -134,5 +143,6 @@ def refine(rgb: np.ndarray, camera: Camera, offset: np.ndarray, centre: np.ndarr
         img_dir = (b - a) / np.maximum(np.linalg.norm(b - a, axis=1, keepdims=True), 1e-12)
         at = 0.5 * (a + b) - offset
         shift = contour.refine_by_colour(rgb, at, img_dir, np.zeros(len(t)), band, step, min_contrast)
+        moved = moved + shift
         t = t + shift / np.maximum(px_per_m, 1e-9)
-    return t
+    return np.where(np.abs(moved) <= max_shift_px, t, t0)
