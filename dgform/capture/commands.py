@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Literal
 
 import tyro
 
@@ -51,6 +51,10 @@ class DemosImport(Command):
     right_wrist: str = "RightWrist"
     overwrite: bool = False
     """Replace a dataset imported from a different capture (its curation is reset)."""
+    mode: Literal["best", "height", "auto", "hsv"] = "best"
+    """Dough segmentation: ``height`` = what stands above the board plane (colour refines the
+    outline); ``auto`` = colours learned per frame; ``hsv`` = the simulator's dough colour;
+    ``best`` = height in frames with depth, else auto."""
 
     def run(self) -> CommandResult:
         from dgform.capture.config import ImportConfig
@@ -62,6 +66,7 @@ class DemosImport(Command):
         cfg.sync.auto = not self.no_auto_sync
         cfg.board.marker_names = tuple(self.board_markers)
         cfg.wrists.left_name, cfg.wrists.right_name = self.left_wrist, self.right_wrist
+        cfg.rgbd.graph_mode = self.mode
         r = import_capture(self.optitrack, self.zed, self.out, self.camera_calib, cfg, self.overwrite,
                            stderr_progress() if not self.json else None)
         data = asdict(r)

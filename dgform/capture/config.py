@@ -80,8 +80,12 @@ class RolloutConfig:
 class RGBDConfig:
     """Per-frame processing of the RGB-D stream."""
 
-    graph_width: int = 320
-    """Frames are downscaled (integer stride) to at most this width before graph extraction."""
+    graph_width: int = 640
+    """Frames are downscaled (integer stride) to at most this width before graph extraction (at
+    320 px a tilted view's near-side crossings drift by up to 1 cm; at 640 they stay within 3 mm)."""
+    graph_mode: str = "best"
+    """Dough segmentation (``GraphConfig.mode``): ``height`` above the board plane, ``auto``
+    learned colours, ``hsv`` the simulator's colours; ``best`` = height where a frame has depth."""
     thumbnail_width: int = 160
     thumbnail_every: int = 3
     thumbnail_quality: int = 70

@@ -53,7 +53,7 @@ class FrameProcessor:
         # A pin lying across the dough splits its outline in two unless the graph's bridging spans the
         # pin's width in pixels (head-camera views see the pin much thicker than the sim's top view).
         pin_px = 2 * cfg.pin_radius_m * K[0, 0] / max(float(np.linalg.norm(T_board_camera[:3, 3])), 1e-3)
-        base = GraphConfig()
+        base = GraphConfig(mode=cfg.rgbd.graph_mode)
         self.graph_cfg = dataclasses.replace(base, bridge_px=max(base.bridge_px, math.ceil(pin_px)))
         v, u = np.mgrid[0:h, 0:w].astype(float)
         rays = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones_like(u)], axis=-1)

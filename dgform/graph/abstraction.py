@@ -141,7 +141,8 @@ def _orthographic(rgb, depth, seg: Segmentation, cfg: GraphConfig):
 def _with_camera(rgb, depth, seg: Segmentation, camera: Camera, cfg: GraphConfig):
     d = depth[seg.window]
     z = seg.height if seg.height is not None else heights(d, camera, seg.offset)
-    visible = seg.dough & ~seg.excluded & np.isfinite(z)  # the dough itself, not a pin lying on it
+    with np.errstate(invalid="ignore"):  # the dough itself: not a pin lying on it, nor board pixels
+        visible = seg.dough & ~seg.excluded & (z > cfg.height_min_m)  # the mask took in at its edge
     out = board_outline(seg.dough, z if visible.any() else None, d, visible, camera, seg.offset)
     c = None if out is None else polygon_centroid(out.board)
     if c is None:
@@ -164,8 +165,9 @@ def _with_camera(rgb, depth, seg: Segmentation, camera: Camera, cfg: GraphConfig
     h = growing_window_median(z, visible, (uv_in - seg.offset)[:, ::-1], (cfg.depth_window_px, 8, 32))
     height = np.where(np.isfinite(h), h, 0.0)
     uv, zc = camera.project(np.column_stack([np.vstack([xy, inside]), np.concatenate([height, height])]))
-    pixels, inside_px, z_model = uv[:9], uv[9:], zc[9:]
-    raw = _raw_depth(d, visible, inside_px - seg.offset, cfg.depth_window_px, z_model)
+    # the depth at which the camera sees each node's surface point: at a grazing far side the sensor
+    # depth changes by centimetres per pixel, so a window read there is only as good as its position
+    pixels, raw = uv[:9], zc[9:]
     area = abs(float(cv2.contourArea(out.board.astype(np.float32))))
     return xy, height, raw, pixels, area
 

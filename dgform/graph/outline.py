@@ -69,7 +69,7 @@ def polygon_centroid(p: np.ndarray) -> np.ndarray | None:
 
 
 def board_outline(region: np.ndarray, height: np.ndarray | None, depth: np.ndarray, visible: np.ndarray,
-                  camera: Camera, offset: np.ndarray, inset_px: float = 3.0, window_px: int = 2) -> Outline | None:
+                  camera: Camera, offset: np.ndarray, inset_px: float = 1.5, window_px: int = 2) -> Outline | None:
     """The footprint polygon of an image region (window at ``offset``), from its image outline and
     the heights (``height`` [h,w], board frame; None: no depth, every vertex on the board)."""
     local = image_outline(region)
@@ -104,8 +104,13 @@ def board_outline(region: np.ndarray, height: np.ndarray | None, depth: np.ndarr
     # where the ray runs along the outline (a wall's limb), and where a bulge hides the foot the point
     # under the bulge
     seg = on_top - on_board
-    tau = np.clip(np.sum((seen - on_board) * seg, axis=1) / np.maximum(np.sum(seg * seg, axis=1), 1e-18), 0.0, 1.0)
+    tau = _nearest_on(on_board, seg, seen)
     return Outline(on_board + tau[:, None] * seg, tau * top, uv)
+
+
+def _nearest_on(start: np.ndarray, seg: np.ndarray, p) -> np.ndarray:
+    """Fraction along each segment (start, start + seg) of its point nearest ``p``."""
+    return np.clip(np.sum((p - start) * seg, axis=1) / np.maximum(np.sum(seg * seg, axis=1), 1e-18), 0.0, 1.0)
 
 
 def ray_crossings(poly: np.ndarray, centre: np.ndarray, dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
