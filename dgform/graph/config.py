@@ -81,19 +81,3 @@ class GraphConfig:
     """Top-down orthographic scale used without a camera; None = ``TOPDOWN_METERS_PER_PIXEL``."""
     board_depth_m: float | None = None
     """Orthographic mode: depth of the board plane; None = median depth of the non-dough pixels."""
-    plane_mpp: float | None = None
-    """Camera mode: cell size of the board-plane grid the mask is rectified onto; None = the
-    dough's pixel footprint."""
-    plane_cell_per_pixel: float = 0.5
-    """Camera mode with plane_mpp None: grid cell size as a fraction of the dough's pixel footprint."""
-    plane_min_mpp: float = 0.002
-    """Camera mode: the grid is never finer than this; finer views are sampled every k-th pixel
-    (720p views need no sub-millimetre grid)."""
-    plane_max_gap_m: float = 0.05
-    """Camera mode: longest board-plane join drawn between neighbouring dough pixels (longer ones
-    can only come from depth outliers)."""
-    plane_max_extent_m: float = 0.6
-    """Camera mode: when dough points spread over more than twice this, those farther than it from
-    the dough's median are depth outliers."""
-    plane_close_px: int = 1
-    """Camera mode: closing radius on the rectified grid (tilted views stretch pixels apart)."""

@@ -1,7 +1,5 @@
-"""Contour centre and the crossings of four lines through it (0, 45, 90, 135 deg) with the outline.
-
-Works on any planar grid (the image itself for top-down orthographic frames, or the board-plane grid
-a tilted view is rectified onto). Along each of the eight half-lines from the centre the coverage
+"""Contour centre and the crossings of four lines through it (0, 45, 90, 135 deg) with the outline,
+on the image of a top-down orthographic frame; colour unmixing along any image line. Along each of the eight half-lines from the centre the coverage
 profile is sampled every ``step`` cells and the crossing is where it falls through 0.5, linearly
 interpolated, so positions are sub-pixel. For non-convex outlines a half-line can leave and re-enter
 the dough; the OUTERMOST crossing is kept, so a bay in the outline never pulls a node inwards.
@@ -14,15 +12,6 @@ import numpy as np
 
 NODE_ANGLES_DEG = np.arange(8) * 45.0
 """Directions of boundary nodes 1..8 in the board frame, counter-clockwise from +x."""
-
-
-def centroid(mask: np.ndarray) -> tuple[float, float] | None:
-    """(x, y) = (column, row) centre of a binary region from its image moments."""
-    # 0/1 pixels: the same moments as binaryImage=True, which is several times slower
-    m = cv2.moments(np.ascontiguousarray(mask, dtype=bool).view(np.uint8))
-    if m["m00"] <= 0:
-        return None
-    return m["m10"] / m["m00"], m["m01"] / m["m00"]
 
 
 def soft_coverage(rgb: np.ndarray, mask: np.ndarray, band: int, min_contrast: float) -> np.ndarray:
