@@ -1,7 +1,5 @@
-"""Contour centre and the crossings of four lines through it (0, 45, 90, 135 deg) with the outline.
-
-Works on any planar grid (the image itself for top-down orthographic frames, or the board-plane grid
-a tilted view is rectified onto). Along each of the eight half-lines from the centre the coverage
+"""Contour centre and the crossings of four lines through it (0, 45, 90, 135 deg) with the outline,
+on the image of a top-down orthographic frame; colour unmixing along any image line. Along each of the eight half-lines from the centre the coverage
 profile is sampled every ``step`` cells and the crossing is where it falls through 0.5, linearly
 interpolated, so positions are sub-pixel. For non-convex outlines a half-line can leave and re-enter
 the dough; the OUTERMOST crossing is kept, so a bay in the outline never pulls a node inwards.
@@ -14,15 +12,6 @@ import numpy as np
 
 NODE_ANGLES_DEG = np.arange(8) * 45.0
 """Directions of boundary nodes 1..8 in the board frame, counter-clockwise from +x."""
-
-
-def centroid(mask: np.ndarray) -> tuple[float, float] | None:
-    """(x, y) = (column, row) centre of a binary region from its image moments."""
-    # 0/1 pixels: the same moments as binaryImage=True, which is several times slower
-    m = cv2.moments(np.ascontiguousarray(mask, dtype=bool).view(np.uint8))
-    if m["m00"] <= 0:
-        return None
-    return m["m10"] / m["m00"], m["m01"] / m["m00"]
 
 
 def soft_coverage(rgb: np.ndarray, mask: np.ndarray, band: int, min_contrast: float) -> np.ndarray:
@@ -58,13 +47,15 @@ def centroid_of(coverage: np.ndarray) -> tuple[float, float] | None:
 
 
 def sample(img: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """Bilinear samples of a float image (any channels) at float (x, y); zero outside."""
+    """Bilinear samples (float32) of an image (any channels) at float (x, y); zero outside."""
     # the maps go in as one row: OpenCV splits a remap's rows over its threads, and for a few
     # thousand samples waking them costs more than the whole remap
-    flat = cv2.remap(np.ascontiguousarray(img, dtype=np.float32), x.reshape(1, -1).astype(np.float32),
+    if img.dtype != np.uint8:  # uint8 images are read as they are (OpenCV interpolates them at 1/32 px)
+        img = np.ascontiguousarray(img, dtype=np.float32)
+    flat = cv2.remap(np.ascontiguousarray(img), x.reshape(1, -1).astype(np.float32),
                      y.reshape(1, -1).astype(np.float32), cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
                      borderValue=0)
-    return flat.reshape(x.shape + img.shape[2:])
+    return flat.reshape(x.shape + img.shape[2:]).astype(np.float32, copy=False)
 
 
 def outermost_falling(profile: np.ndarray, s: np.ndarray, level: float = 0.5) -> np.ndarray:
@@ -93,9 +84,10 @@ def half_line_crossings(coverage: np.ndarray, centre: tuple[float, float], dirs:
     return outermost_falling(sample(coverage, x, y), s)
 
 
-def refine_by_colour(rgb: np.ndarray, centre: tuple[float, float], dirs: np.ndarray, t0: np.ndarray,
+def refine_by_colour(rgb: np.ndarray, centre, dirs: np.ndarray, t0: np.ndarray,
                      band: float, step: float, min_contrast: float) -> np.ndarray:
-    """Sub-pixel crossings from the colours around each coarse crossing ``t0``.
+    """Sub-pixel crossings from the colours around each coarse crossing ``t0`` (lines from one
+    ``centre`` (x, y), or from one centre per line [L,2]).
 
     Along the line, pixels near the edge are linear mixtures of the dough colour just inside and
     the background colour just outside (anti-aliasing, optics); unmixing gives a coverage profile
@@ -103,9 +95,10 @@ def refine_by_colour(rgb: np.ndarray, centre: tuple[float, float], dirs: np.ndar
     """
     offs = np.arange(-band, band + step / 2, step)
     s = t0[:, None] + offs
-    x = centre[0] + dirs[:, :1] * s
-    y = centre[1] + dirs[:, 1:] * s
-    col = sample(rgb.astype(np.float32), x, y)  # [L,S,3]
+    c = np.broadcast_to(np.asarray(centre, float), dirs.shape)
+    x = c[:, :1] + dirs[:, :1] * s
+    y = c[:, 1:] + dirs[:, 1:] * s
+    col = sample(rgb, x, y)  # [L,S,3]
     inner = offs <= -1.0
     outer = offs >= 1.0
     c_in = col[:, inner].mean(axis=1)
