@@ -28,11 +28,16 @@ import torch
 from dgform.camera import Camera
 from dgform.errors import InputError
 from dgform.graph.abstraction import N_FEATURES, N_OBJECT_NODES, extract_object_graphs
+from dgform.graph.config import GraphConfig
 from dgform.sim.env import DoughEnv
 from dgform.sim.goals import Goal, GoalShape
 from dgform.sim.metrics import evaluate
 from dgform.sim.render import CameraConfig, render_rgbd, topdown_camera
 from dgform.task.obs import Obs
+
+TASK_GRAPH = GraphConfig(mode="height")
+"""The task's camera is calibrated and gives metric depth, so the dough is what stands above the board:
+the segmentation real head-camera frames use, without the colour fallback's cost."""
 
 PLB_PARTICLE_MASS = (1.0 / 64 / 2) ** 2
 """PlasticineLab's particle mass in sim units ((dx/2)^2 on its 64^3 grid), the scale of Table 2's numbers."""
@@ -72,7 +77,7 @@ class World:
             goal = Goal.from_shape(shape, self.env.cfg)
             cam = topdown_camera()
             r = render_rgbd(goal.particles[None], cam)
-            feats, ok, graphs = extract_object_graphs(r.rgb, r.depth, cam)
+            feats, ok, graphs = extract_object_graphs(r.rgb, r.depth, cam, TASK_GRAPH)
             if not ok[0]:
                 raise InputError("goal", shape.kind, f"the goal shape's graph could not be extracted: {graphs[0].reason}")
             if len(self._goal_cache) > 256:
@@ -146,13 +151,13 @@ class World:
         particles = self.env.particles()
         pin = dict(pin_ends=self.env.handle_poses()[:, :, :3], pin_radius=self.env.pin_radius) if with_pin else {}
         r = render_rgbd(particles, self.cameras, **pin)
-        feats, ok, _ = extract_object_graphs(r.rgb, r.depth, self.cameras)
+        feats, ok, _ = extract_object_graphs(r.rgb, r.depth, self.cameras, TASK_GRAPH)
         last, have = self.last_obj[with_pin], self.have_obj[with_pin]
         retry = np.flatnonzero(~ok & ~have) if with_pin else np.zeros(0, np.int64)
         if retry.size:  # no earlier graph to hold: look once more without the pin in the way
             cams = [self.cameras[i] for i in retry]
             r = render_rgbd(particles[retry], cams)
-            feats[retry], ok[retry], _ = extract_object_graphs(r.rgb, r.depth, cams)
+            feats[retry], ok[retry], _ = extract_object_graphs(r.rgb, r.depth, cams, TASK_GRAPH)
         last[ok] = feats[ok]
         have |= ok
         return last.copy(), ok
