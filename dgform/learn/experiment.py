@@ -5,7 +5,7 @@ Runs are Ray tasks (a local Ray on this machine's cores by default; ``address`` 
 one CPU each. Each task is a ``dgform train`` run directory ``OUT/runs/METHOD-sSEED`` followed by its
 evaluation ``OUT/runs/METHOD-sSEED/eval.json``; both are skipped when already complete, so an
 interrupted experiment continues where it stopped when the same command runs again.
-Beside the trained methods the table holds each method's untrained policy (same seeds, iteration 0)
+Beside the trained methods the table holds each method's untrained policy (seed 0, iteration 0)
 and the scripted back-and-forth stroke: the bars a learned policy must clear.
 
 ``OUT/table.json``: method -> split -> metric -> {mean, std} over seeds (each seed's value is its
@@ -90,7 +90,8 @@ def _specs(cfg: ExperimentConfig, out: Path) -> list[RunSpec]:
         for s in range(cfg.seeds):
             rc = cfg.run_config(m, s).to_dict()
             specs.append(RunSpec("train", m, s, str(out / "runs" / f"{m}-s{s}"), rc))
-            specs.append(RunSpec(UNTRAINED, m, s, str(out / UNTRAINED / f"{m}-s{s}"), rc))
+            if s == 0:  # an untrained policy acts by its initial means (about zero): one seed says it
+                specs.append(RunSpec(UNTRAINED, m, s, str(out / UNTRAINED / f"{m}-s{s}"), rc))
     specs.append(RunSpec(SCRIPTED, SCRIPTED, 0, str(out / SCRIPTED), cfg.run_config(cfg.methods[0], 0).to_dict()))
     return specs
 
