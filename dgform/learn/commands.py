@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated, Literal
@@ -16,6 +17,18 @@ from dgform.learn.evaluate import Split
 from dgform.progress import stderr_progress
 
 
+def read_train_config(path: Path) -> TrainConfig:
+    try:
+        data = json.loads(Path(path).read_text())
+    except FileNotFoundError:
+        raise InputError(path, "", "config file not found") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise InputError(path, "", f"not a JSON training config ({e})") from None
+    if not isinstance(data, dict):
+        raise InputError(path, "", "expected a JSON object")
+    return TrainConfig.from_dict(data, str(path))
+
+
 @dataclass
 class Train(Command):
     """Train DGform (or a baseline) in the simulator; writes config.json, metrics.jsonl, checkpoint.pt.
@@ -24,6 +37,9 @@ class Train(Command):
     ...); ``--algo`` takes any registered policy (``dgform.learn.policies.POLICIES``)."""
 
     config: Annotated[TrainConfig, tyro.conf.arg(name="")] = field(default_factory=TrainConfig)
+    config_file: Path | None = None
+    """A training config as JSON (what a run folder's config.json holds; the app hands its child
+    process one): used instead of the options above."""
     out: Path = Path("runs/dgform")
     resume: bool = False
     """Continue the run in --out from its checkpoint."""
@@ -31,7 +47,7 @@ class Train(Command):
     def run(self) -> CommandResult:
         from dgform.learn.train import train
 
-        cfg = self.config
+        cfg = self.config if self.config_file is None else read_train_config(self.config_file)
         if cfg.policy.imitation != "off" and cfg.demos is None:
             cfg = dataclasses.replace(cfg, demos="demos")
         r = train(cfg, stderr_progress(), out=self.out, resume=self.resume)

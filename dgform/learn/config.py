@@ -177,8 +177,9 @@ class TrainConfig:
 
         try:
             d = dict(d)
-            pol = dict(d.pop("policy"))
-            policy = policy_config(pol.pop("name"), **pol)
+            pol = d.pop("policy", None)  # a hand-written config may leave the algorithm's defaults
+            policy = None if pol is None else policy_config(dict(pol).pop("name"), **{k: v for k, v in pol.items()
+                                                                                    if k != "name"})
             subs = {"ppo": PPOConfig, "imitation": ImitationConfig, "action": ActionConfig, "norm": FeatureNorm,
                     "goals": GoalDistribution}
             kw = {k: (subs[k](**_tuples(v)) if k in subs else v) for k, v in d.items()}
