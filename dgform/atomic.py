@@ -1,11 +1,16 @@
 """Atomic file writes: write to a temp file in the same folder, fsync, then rename.
 
-Stored data is never half-written: a reader sees the old file or the new one, never a mix.
+Stored data is never half-written: a reader sees the old file or the new one, never a mix. A write
+the OS refuses (unwritable folder, a folder in the way) is an InputError naming the path; temp files
+that a killed process left behind are removed by ``remove_stale_temps``. ``locked`` serialises
+read-modify-write updates of one file across processes.
 """
 
 from __future__ import annotations
 
 import contextlib
+import fcntl
+import glob
 import io
 import json
 import os
@@ -15,13 +20,20 @@ from typing import Any, Iterator
 
 import numpy as np
 
+from dgform.errors import InputError
+
 
 @contextlib.contextmanager
 def atomic_path(path: str | Path) -> Iterator[Path]:
     """Yield a temp path beside ``path``; on success rename it over ``path``, else delete it."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    if path.is_dir():
+        raise InputError(path, "", "is a folder; expected a file path to write")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=_temp_prefix(path), suffix=".tmp", dir=path.parent)
+    except OSError as e:
+        raise InputError(path, "", f"cannot be written ({e.strerror or e})") from None
     os.close(fd)
     tmp_path = Path(tmp)
     try:
@@ -33,6 +45,36 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     finally:
         if tmp_path.exists():
             tmp_path.unlink()
+
+
+def _temp_prefix(path: Path) -> str:
+    return f".{path.name}."
+
+
+def remove_stale_temps(path: str | Path) -> list[Path]:
+    """Delete temp files of ``path`` left by an interrupted write (a killed process skips cleanup)."""
+    path = Path(path)
+    stale = list(path.parent.glob(f"{glob.escape(_temp_prefix(path))}*.tmp"))
+    for p in stale:
+        p.unlink(missing_ok=True)
+    return stale
+
+
+@contextlib.contextmanager
+def locked(path: str | Path) -> Iterator[None]:
+    """Hold an exclusive lock for updating ``path`` (a sidecar ``.NAME.lock`` beside it, because the
+    atomic rename gives ``path`` a new inode on every write, which a lock on ``path`` itself would miss)."""
+    path = Path(path)
+    lock_path = path.with_name(f".{path.name}.lock")
+    try:
+        fd = os.open(lock_path, os.O_RDWR | os.O_CREAT, 0o666 & ~_UMASK)
+    except OSError as e:
+        raise InputError(path, "", f"cannot be locked for writing ({e.strerror or e})") from None
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)  # closing releases the lock
 
 
 def _read_umask() -> int:

@@ -2,14 +2,19 @@
 
 Subcommands are dataclasses defined next to the code they drive (``dgform/<area>/commands.py``);
 this module only assembles them into one tyro CLI and handles output and errors:
-``--json`` prints one JSON object on stdout; bad input prints one line on stderr and exits with 2.
+``--json`` prints one JSON object on stdout; bad input prints one line on stderr and exits with 2
+(so does a file the OS refuses to read or write); SIGTERM stops a command as Ctrl-C does (exit 130),
+so atomic writes in flight clean up their temp files.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import importlib
+import math
+import signal
 import sys
+import threading
 from typing import Annotated, Any, Union
 
 import tyro
@@ -66,22 +71,54 @@ def _union(entries: list[tuple[str, Any]]) -> Any:
     return Union[tuple(options)]  # type: ignore[valid-type]
 
 
-def main(argv: list[str] | None = None) -> int:
-    parsed = tyro.cli(_union(COMMANDS), args=argv, config=(tyro.conf.OmitArgPrefixes,))
-    command = parsed if hasattr(parsed, "run") else parsed.command
+def check_numbers(command: Any) -> None:
+    """Refuse NaN and infinite float arguments: no command has a use for them, and ``nan <= 0`` is
+    False, so they would slip past every range check downstream."""
+    for f in dataclasses.fields(command):
+        values = getattr(command, f.name)
+        for v in values if isinstance(values, (tuple, list)) else (values,):
+            if isinstance(v, float) and not math.isfinite(v):
+                raise InputError(f"--{f.name.replace('_', '-')}", "", f"{v} is not a finite number")
+
+
+def one_line(text: str) -> str:
+    return " ".join(text.split())
+
+
+def _interrupt(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt(signal.Signals(signum).name)
+
+
+def run_command(command: Any) -> int:
+    """Run a parsed subcommand: print its result, or one line for bad input; the exit code."""
+    main_thread = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, _interrupt) if main_thread else None
     try:
+        check_numbers(command)
         result: CommandResult = command.run()
     except InputError as e:
-        print(f"error: {e}", file=sys.stderr)
+        print(f"error: {one_line(str(e))}", file=sys.stderr)
         return 2
-    except Cancelled as e:
-        print(f"cancelled: {e}", file=sys.stderr)
+    except OSError as e:  # a file the OS refuses (permissions, a folder where a file was expected, full disk)
+        place = f"{e.filename}: " if e.filename else ""
+        print(f"error: {place}{one_line(e.strerror or str(e))}", file=sys.stderr)
+        return 2
+    except (Cancelled, KeyboardInterrupt) as e:
+        print(f"cancelled: {one_line(str(e)) or 'interrupted'}", file=sys.stderr)
         return 130
+    finally:
+        if main_thread:
+            signal.signal(signal.SIGTERM, previous)
     if command.json:
         print(result.to_json())
     else:
         print(result.summary)
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parsed = tyro.cli(_union(COMMANDS), args=argv, config=(tyro.conf.OmitArgPrefixes,))
+    return run_command(parsed if hasattr(parsed, "run") else parsed.command)
 
 
 if __name__ == "__main__":

@@ -2,11 +2,16 @@
 
 ``load_policy`` gives what evaluation, inference and the app need: the agent (eval mode) and the
 config it was trained with (sim preset, goal, action and feature scaling).
+
+A checkpoint holds only tensors and plain data (the config as a JSON-able dict), and is read with
+``torch.load(weights_only=True)``: a file carrying anything else (a pickled object whose loading
+would run code) is refused, never executed.
 """
 
 from __future__ import annotations
 
 import io
+import pickle
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -50,12 +55,28 @@ def read_checkpoint(path: str | Path) -> dict:
     if not path.is_file():
         raise InputError(path, "", "checkpoint not found")
     try:
-        blob = torch.load(path, map_location="cpu", weights_only=False)
+        blob = torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError:  # weights_only refused an object: its code did not run
+        raise InputError(path, "", "refused: holds Python objects besides tensors and plain data "
+                                   "(not a DGform checkpoint, or a crafted one)") from None
     except Exception as e:  # truncated or foreign files raise many types
-        raise InputError(path, "", f"unreadable checkpoint ({type(e).__name__}: {e})") from None
+        raise InputError(path, "", f"unreadable checkpoint ({type(e).__name__})") from None
     if not isinstance(blob, dict) or blob.get("format") != FORMAT:
         raise InputError(path, "format", f"not a DGform checkpoint (expected format {FORMAT!r})")
+    _check_layout(blob, path)
     return blob
+
+
+def _check_layout(blob: dict, path: Path) -> None:
+    """The entries resuming and loading read, with the types they expect."""
+    parts = {"config": dict, "model": dict, "state": dict, "torch_rng": torch.Tensor, "optimizer": (dict, type(None))}
+    for key, kind in parts.items():
+        if not isinstance(blob.get(key), kind):
+            raise InputError(path, key, "missing or of the wrong type")
+    if not all(isinstance(v, torch.Tensor) for v in blob["model"].values()):
+        raise InputError(path, "model", "expected a dict of tensors")
+    if not isinstance(blob["config"].get("algo"), str):
+        raise InputError(path, "config.algo", "missing")
 
 
 @dataclass

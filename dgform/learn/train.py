@@ -83,6 +83,9 @@ def _open_run(out: Path | None, cfg: TrainConfig, resume: bool) -> dict | None:
     if out is None:
         return None
     ckpt = out / CHECKPOINT
+    atomic.remove_stale_temps(ckpt)  # a checkpoint write the process was killed in
+    if resume and not ckpt.exists():
+        raise InputError(out, "", "no checkpoint to resume from; train without --resume to start this run")
     if ckpt.exists():
         if not resume:
             raise InputError(out, "", "run folder already has a checkpoint; pass --resume to continue it "
@@ -99,8 +102,21 @@ def _open_run(out: Path | None, cfg: TrainConfig, resume: bool) -> dict | None:
 
 
 def _metrics_upto(path: Path, iteration: int) -> list[dict]:
-    """Metrics lines of iterations < ``iteration`` (lines past the checkpoint are dropped on resume)."""
-    rows = [json.loads(line) for line in path.read_text().splitlines() if line.strip()] if path.exists() else []
+    """Metrics lines of iterations < ``iteration`` (lines past the checkpoint are dropped on resume, and so
+    is a last line cut short by a crash)."""
+    lines = path.read_text(errors="replace").splitlines() if path.exists() else []
+    rows = []
+    for n, line in enumerate(lines, 1):
+        try:
+            row = json.loads(line) if line.strip() else None
+        except json.JSONDecodeError:
+            if n == len(lines):
+                break
+            raise InputError(path, f"line {n}", "not a JSON metrics row") from None
+        if row is not None:
+            if not isinstance(row, dict) or not isinstance(row.get("iteration"), int):
+                raise InputError(path, f"line {n}", "expected a metrics row with an integer iteration")
+            rows.append(row)
     rows = [r for r in rows if r["iteration"] < iteration]
     atomic.write_text(path, "".join(json.dumps(r, sort_keys=True) + "\n" for r in rows))
     return rows
