@@ -13,6 +13,7 @@ from __future__ import annotations
 import base64
 import datetime as _dt
 import json
+import re
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Iterator
@@ -113,6 +114,18 @@ class Demo:
         return len(self.graph.times)
 
 
+NAME_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,127}")
+
+
+def named_path(root: str | Path, name: str, what: str = "dataset") -> Path:
+    """``root / name`` for a plain name (letters, digits, ``._-``; no separators, no leading dot), so
+    a name from the browser cannot reach outside ``root`` (``../../x`` is refused)."""
+    if not isinstance(name, str) or not NAME_PATTERN.fullmatch(name) or ".." in name:
+        raise InputError(f"{what} name", repr(name)[:80], "expected a plain name: letters, digits, '.', '_' or "
+                                                          "'-', not starting with '.', at most 128 characters")
+    return Path(root) / name
+
+
 def demo_paths(path: str | Path) -> tuple[Path, Path]:
     """(``NAME.mcap``, ``NAME.curation.json``) for ``demos/NAME`` or ``demos/NAME.mcap``."""
     p = Path(path)
@@ -201,26 +214,31 @@ def load_curation(path: str | Path) -> Curation:
 
 def save_curation(path: str | Path, *, status: str | None = None, trim: tuple[int, int] | None = None,
                   clear_trim: bool = False, note: str | None = None) -> Curation:
-    """Update a demonstration's curation (only the given fields) and write it atomically."""
+    """Update a demonstration's curation (only the given fields) and write it atomically.
+
+    The read-modify-write runs under a file lock, so concurrent curations (two CLI calls, the app and
+    the CLI) each see the other's change: no note is lost.
+    """
     mcap_path, cur_path = demo_paths(path)
     info = read_info(mcap_path)
-    cur = load_curation(path)
-    if status is not None:
-        if status not in STATUSES:
-            raise InputError(cur_path, "status", f"{status!r}; expected one of {STATUSES}")
-        cur.status = status
-    if clear_trim:
-        cur.trim = None
-    if trim is not None:
-        a, b = int(trim[0]), int(trim[1])
-        if not 0 <= a < b <= info["frames"]:
-            raise InputError(mcap_path, "trim", f"[{a}, {b}) outside the {info['frames']} frames; "
-                             "expected 0 <= start < end <= frames")
-        cur.trim = (a, b)
-    if note:
-        cur.notes.append(note)
-    cur.updated_utc = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
-    atomic.write_json(cur_path, cur.to_json())
+    with atomic.locked(cur_path):
+        cur = load_curation(mcap_path)
+        if status is not None:
+            if status not in STATUSES:
+                raise InputError(cur_path, "status", f"{status!r}; expected one of {STATUSES}")
+            cur.status = status
+        if clear_trim:
+            cur.trim = None
+        if trim is not None:
+            a, b = int(trim[0]), int(trim[1])
+            if not 0 <= a < b <= info["frames"]:
+                raise InputError(mcap_path, "trim", f"[{a}, {b}) outside the {info['frames']} frames; "
+                                 "expected 0 <= start < end <= frames")
+            cur.trim = (a, b)
+        if note:
+            cur.notes.append(note)
+        cur.updated_utc = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+        atomic.write_json(cur_path, cur.to_json())
     return cur
 
 

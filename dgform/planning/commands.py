@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -13,6 +14,9 @@ from dgform.command import Command, CommandResult, summary_lines
 from dgform.errors import InputError
 from dgform.npio import read_archive, read_numpy
 
+MAX_POINTS = 1_000_000
+"""100 x the paper's 10,000 points (about 1 GB of solver state)."""
+PIN_LENGTH_TOL_M = 0.01
 PLAN_KEYS = ["points", "duration_s", "solve_ms", "via_error_mm", "relative_error_mm", "max_accel"]
 
 
@@ -37,6 +41,22 @@ def load_demos(path: Path) -> list[np.ndarray]:
     return list(named.values())
 
 
+def check_pin_length(waypoints: np.ndarray, cfg, source: Path, from_waypoints: bool):
+    """The plan config to use: with ``from_waypoints`` the pin takes the waypoints' median handle
+    distance; otherwise waypoints more than ``PIN_LENGTH_TOL_M`` off the pin's length are refused
+    (the rigid coupling would pull the hands to the pin's length, off the via-points)."""
+    distance = np.linalg.norm(waypoints[:, 1, :3] - waypoints[:, 0, :3], axis=-1)
+    if from_waypoints:
+        return dataclasses.replace(cfg, pin_length_m=float(np.median(distance)))
+    off = np.abs(distance - cfg.pin_length_m)
+    if off.max() > PIN_LENGTH_TOL_M:
+        i = int(np.argmax(off))
+        raise InputError(source, f"waypoint {i}", f"handles are {distance[i]:.3f} m apart but the pin is "
+                         f"{cfg.pin_length_m:.3f} m long; pass --pin-length-from-waypoints to plan with "
+                         "the waypoints' length")
+    return cfg
+
+
 @dataclass
 class Plan(Command):
     """Turn the policy's handle waypoints into a smooth dual-arm trajectory (Bi-RP + LQT)."""
@@ -53,15 +73,21 @@ class Plan(Command):
     """Learn the Bi-RP relative motion from these demonstrations (.npz of [T, 2, 7]); default: rigid pin."""
     uncoupled: bool = False
     """Plan each hand on its own (no Bi-RP coupling), for comparison."""
+    pin_length_from_waypoints: bool = False
+    """Take the rigid pin's length from the waypoints' handle distance instead of refusing waypoints
+    whose handles are not the pin's length apart."""
 
     def run(self) -> CommandResult:
         from dgform.planning.bimanual import PlanConfig, plan_bimanual, validate_waypoints, warm_up
         from dgform.planning.relative import fit_relative_model
 
-        if self.points < 2 or not self.rate > 0:
-            raise InputError("dgform plan", "--points/--rate", "need points >= 2 and rate > 0")
+        if not 2 <= self.points <= MAX_POINTS or not 0 < self.rate < float("inf"):
+            raise InputError("dgform plan", "--points/--rate", f"need 2 <= points <= {MAX_POINTS} and a finite "
+                                                               "rate > 0")
         cfg = PlanConfig(points=self.points, rate_hz=self.rate, order=self.order, couple=not self.uncoupled)
         waypoints = validate_waypoints(load_array(self.waypoints, "waypoints"), self.waypoints, cfg)
+        if not self.demos:  # the rigid pin model: its length must be the one the waypoints hold
+            cfg = check_pin_length(waypoints, cfg, self.waypoints, self.pin_length_from_waypoints)
         if self.points < len(waypoints):
             raise InputError(self.waypoints, "shape", f"{len(waypoints)} waypoints need at least as many points")
         model = fit_relative_model(load_demos(self.demos)) if self.demos else None
