@@ -1,8 +1,8 @@
-"""``python server.py [--host H] [--port P]`` is ``dgform serve``: the DGform Studio browser app."""
+"""``python server.py [--host H] [--port P] ...`` is ``dgform serve``: the DGform Studio browser app."""
 
-import tyro
+import sys
 
-from dgform.serve_command import Serve
+from dgform.cli import main
 
 if __name__ == "__main__":
-    tyro.cli(Serve).run()
+    sys.exit(main(["serve", *sys.argv[1:]]))

@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 import viser
 
+from app.handshake import Access
 from app.jobs import JobRunner
 from app.panels.demos import DemosPanel
 from app.panels.goal import GoalPanel
@@ -29,12 +30,22 @@ def checkpoints(demos_root: Path, runs_root: Path) -> list[Path]:
 
 
 class Studio:
+    """All connected browsers share this one studio (a lab tool): one state, one job at a time."""
+
     def __init__(self, server: viser.ViserServer, arch: str = "cpu", preset: str = "quick",
-                 demos_root: Path = Path("demos"), runs_root: Path = Path("runs")):
+                 demos_root: Path = Path("demos"), runs_root: Path = Path("runs"),
+                 import_roots: tuple[Path, ...] = (), access: Access | None = None):
         self.server = server
+        self.access = access
+        """How clients are admitted (``app.handshake``); its token, if any, is in the printed URL."""
+        self.import_roots = import_roots
         self.state = StudioState(preset=preset, arch=arch)
         self.envs: dict[str, object] = {}
         server.gui.configure_theme(control_width="large", dark_mode=False)
+        self.clients = server.gui.add_markdown("", order=-1)
+        server.on_client_connect(lambda _: self._show_clients())
+        server.on_client_disconnect(lambda _: self._show_clients())
+        self._show_clients()
         server.scene.set_up_direction("+z")
         server.initial_camera.position = (0.85, -0.55, 0.65)
         server.initial_camera.look_at = (0.0, -0.15, 0.1)
@@ -54,6 +65,17 @@ class Studio:
         self.robot_panel = RobotPanel(self)
         self.learn_panel = LearnPanel(self, checkpoints(demos_root, runs_root), runs_root)
         self.refresh()
+
+    def _show_clients(self) -> None:
+        n = len(self.server.get_clients())
+        self.clients.content = (f"**{n} client{'s' if n != 1 else ''} connected**: all share this studio "
+                                "(goal, simulator, jobs).")
+
+    def shutdown(self, timeout_s: float = 60.0) -> None:
+        """Cancel the running job (a training child is stopped, its run folder resumable), then stop."""
+        self.jobs.cancel()
+        self.jobs.wait(timeout_s)
+        self.server.stop()
 
     # -- state changes shared by panels -------------------------------------------------------
     def make_env(self, preset: str | None = None, seed: int | None = None) -> None:

@@ -47,6 +47,19 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
             tmp_path.unlink()
 
 
+def check_writable(path: str | Path) -> None:
+    """Refuse an output path that cannot be created (an ancestor is a file, or the nearest existing
+    folder is read-only), so a command fails before its work rather than after it."""
+    path = Path(path)
+    for parent in path.absolute().parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise InputError(path, "", f"cannot be written: {parent} is a file, not a folder")
+            if not os.access(parent, os.W_OK):
+                raise InputError(path, "", f"cannot be written: folder {parent} is read-only")
+            return
+
+
 def _temp_prefix(path: Path) -> str:
     return f".{path.name}."
 

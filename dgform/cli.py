@@ -15,10 +15,12 @@ import math
 import signal
 import sys
 import threading
+from pathlib import Path
 from typing import Annotated, Any, Union
 
 import tyro
 
+from dgform import atomic
 from dgform.command import CommandResult
 from dgform.errors import Cancelled, InputError
 
@@ -81,6 +83,17 @@ def check_numbers(command: Any) -> None:
                 raise InputError(f"--{f.name.replace('_', '-')}", "", f"{v} is not a finite number")
 
 
+OUTPUTS = ("out", "record")
+"""Argument names of the files and folders commands write."""
+
+
+def check_outputs(command: Any) -> None:
+    for name in OUTPUTS:
+        path = getattr(command, name, None)
+        if isinstance(path, Path):
+            atomic.check_writable(path)
+
+
 def one_line(text: str) -> str:
     return " ".join(text.split())
 
@@ -95,6 +108,7 @@ def run_command(command: Any) -> int:
     previous = signal.signal(signal.SIGTERM, _interrupt) if main_thread else None
     try:
         check_numbers(command)
+        check_outputs(command)
         result: CommandResult = command.run()
     except InputError as e:
         print(f"error: {one_line(str(e))}", file=sys.stderr)

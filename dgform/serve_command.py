@@ -4,23 +4,33 @@ from __future__ import annotations
 
 import importlib
 from dataclasses import dataclass
+from pathlib import Path
 
 from dgform.command import Command, CommandResult
 
 
 @dataclass
 class Serve(Command):
-    """Start the browser app (viser) on HOST:PORT."""
+    """Start the browser app (viser) on HOST:PORT. All browsers connected share one studio state."""
 
     host: str = "127.0.0.1"
+    """Any host other than loopback warns and requires the token printed in the URL."""
     port: int = 8080
     arch: str = "cpu"
     """Taichi arch for the simulator: cpu or cuda."""
-    demos: str | None = None
-    """Folder of demonstration datasets to browse (default: the repository's demos/)."""
+    demos: Path | None = None
+    """Folder of demonstration datasets to browse (default: ./demos)."""
+    allow_origin: tuple[str, ...] = ()
+    """Web origins besides the app's own whose pages may connect, e.g. http://lab-pc:8080."""
+    no_auth: bool = False
+    """Serve a non-loopback host without the token (anyone on the network can use the studio)."""
+    import_root: tuple[Path, ...] = ()
+    """Folders the browser may import captures from (default: the current directory and your home)."""
 
     def run(self) -> CommandResult:
         # The app depends on dgform, never the reverse: it is looked up by name only when serving.
         app_main = importlib.import_module("app.main")
-        app_main.serve(host=self.host, port=self.port, arch=self.arch, demos=self.demos or app_main.DEMOS)
+        app_main.serve(host=self.host, port=self.port, arch=self.arch, demos=self.demos,
+                       allow_origins=self.allow_origin, auth=not self.no_auth,
+                       import_roots=self.import_root or None)
         return CommandResult({"host": self.host, "port": self.port}, "server stopped")

@@ -219,9 +219,10 @@ def test_dragging_the_held_pin_moves_both_hands_by_ik_or_refuses(studio):
     assert "cannot reach" in panel.info.content
 
 
-def test_importing_a_capture_from_the_app(studio, tmp_path):
+def test_importing_a_capture_from_the_app(studio, tmp_path, monkeypatch):
     from app.panels.demos import DemosPanel
 
+    monkeypatch.setattr(studio, "import_roots", (*studio.import_roots, tmp_path))
     capture = studio.demos_panel.root / "captures" / "rolling_b"
     panel = DemosPanel(studio, tmp_path)
     panel.mocap_path.value = str(capture / "optitrack.csv")

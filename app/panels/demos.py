@@ -15,12 +15,27 @@ import numpy as np
 
 from app.jobs import notify_all
 from app.scene import GraphLayer, PinLayer
+from dgform.dataset import named_path
 from dgform.errors import InputError
 
 if TYPE_CHECKING:
     from app.studio import Studio
 
 NO_DEMO = "(none)"
+
+
+def import_path(text: str, roots: tuple[Path, ...], field: str) -> Path:
+    """A path typed in the import form, if it lies under one of ``roots`` (symlinks resolved).
+
+    Paths outside get the same answer whether or not anything exists there, so the form cannot be
+    used to probe the machine's files.
+    """
+    path = Path(text).expanduser()
+    resolved = (path if path.is_absolute() else Path.cwd() / path).resolve()
+    if not any(resolved.is_relative_to(root.resolve()) for root in roots):
+        raise InputError("import form", field, "outside the folders this server imports from "
+                                               "(dgform serve --import-root)")
+    return resolved
 
 
 class DemosPanel:
@@ -84,7 +99,7 @@ class DemosPanel:
             self.pin_layer.visible = False
             return
         try:
-            self.demo = load_demo(self.root / f"{name}.mcap")
+            self.demo = load_demo(named_path(self.root, f"{name}.mcap"))
         except InputError as e:  # a corrupt or foreign file: report it, keep serving
             notify_all(self.studio.server, f"Cannot load {name}", str(e), "red")
             return
@@ -139,11 +154,13 @@ class DemosPanel:
         from dgform.capture.importer import import_capture
 
         name = self.import_name.value.strip()
-        if not name or "/" in name or name.startswith("."):
-            raise InputError("import form", "Name", f"expected a plain dataset name, got {name!r}")
-        calib = self.calib_path.value.strip() or None
-        result = import_capture(self.mocap_path.value.strip(), self.zed_path.value.strip(), self.root / name,
-                                camera_calib=calib, progress=progress)
+        target = named_path(self.root, name)
+        roots = self.studio.import_roots
+        mocap = import_path(self.mocap_path.value.strip(), roots, "Motive CSV")
+        zed = import_path(self.zed_path.value.strip(), roots, "ZED recording")
+        calib_text = self.calib_path.value.strip()
+        calib = import_path(calib_text, roots, "Camera calib") if calib_text else None
+        result = import_capture(mocap, zed, target, camera_calib=calib, progress=progress)
         self._refresh()
         self.choice.value = name
         if result.unchanged:

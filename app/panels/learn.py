@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -19,6 +20,7 @@ from viser import uplot
 
 from app.scene import GraphLayer, PinLayer
 from app.state import Episode
+from dgform.dataset import named_path
 
 if TYPE_CHECKING:
     from app.studio import Studio
@@ -41,6 +43,16 @@ class MetricsTail:
         complete = data[: data.rfind(b"\n") + 1]
         self.offset += len(complete)
         return [json.loads(line) for line in complete.decode("utf-8").splitlines() if line.strip()]
+
+
+def stop_child(proc: subprocess.Popen, grace_s: float = 30.0) -> None:
+    """SIGTERM (the child's CLI turns it into a clean cancel), then SIGKILL if it does not exit."""
+    proc.terminate()
+    try:
+        proc.wait(grace_s)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
 
 
 class LearnPanel:
@@ -103,25 +115,30 @@ class LearnPanel:
 
         state = self.studio.state
         algo, iterations = self.algo.value, int(self.iterations.value)
-        out = self.runs_root / f"{algo}-{time.strftime('%Y%m%d-%H%M%S')}"
+        out = named_path(self.runs_root, f"{algo}-{time.strftime('%Y%m%d-%H%M%S')}", "run")
         cmd = [sys.executable, "-m", "dgform.cli", "train", "--algo", algo, "--preset", state.preset,
                "--iterations", str(iterations), "--envs", str(int(self.envs.value)),
                "--goal-radius", str(float(state.goal_shape.radii[0])), "--demos", str(self.studio.demos_panel.root),
                "--arch", state.arch, "--out", str(out), "--json"]
         self.history = []
-        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        metrics = MetricsTail(out / "metrics.jsonl")
-        try:
-            while proc.poll() is None:
-                for row in metrics.new_rows():
-                    self._on_metrics(row)
-                progress.update(len(self.history), iterations, f"iteration {len(self.history)}/{iterations}")
-                time.sleep(0.3)
-        except Cancelled:
-            proc.terminate()
-            proc.wait(30)
-            raise
-        stdout, stderr = proc.communicate()
+        # Its own session: Ctrl-C on the server's terminal reaches the server only, which then stops
+        # the child here (SIGTERM: the child finishes no partial checkpoint; the run stays resumable).
+        # Its stderr goes to a file, not a pipe nobody drains.
+        with tempfile.TemporaryFile("w+") as err:
+            proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=err, text=True, start_new_session=True)
+            metrics = MetricsTail(out / "metrics.jsonl")
+            try:
+                while proc.poll() is None:
+                    for row in metrics.new_rows():
+                        self._on_metrics(row)
+                    progress.update(len(self.history), iterations, f"iteration {len(self.history)}/{iterations}")
+                    time.sleep(0.3)
+            except Cancelled:
+                stop_child(proc)
+                raise
+            stdout = proc.stdout.read()
+            err.seek(0)
+            stderr = err.read()
         for row in metrics.new_rows():
             self._on_metrics(row)
         if proc.returncode != 0:
@@ -141,7 +158,11 @@ class LearnPanel:
 
         if self.checkpoint.value == "(none)":
             raise InputError("inference", "checkpoint", "no checkpoint: train one first")
-        policy = load_policy(self.checkpoint.value)
+        path = Path(self.checkpoint.value).resolve()
+        roots = (self.studio.demos_panel.root / "checkpoints", self.runs_root)
+        if not any(path.is_relative_to(root.resolve()) for root in roots):
+            raise InputError("inference", "checkpoint", "not under demos/checkpoints or the runs folder")
+        policy = load_policy(path)
         state = self.studio.state
         with state.lock:
             state.env.reset_pin()

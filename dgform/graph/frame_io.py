@@ -24,8 +24,9 @@ def _check_image_size(path: Path) -> None:
     try:
         with Image.open(path) as im:
             width, height = im.size
-    except Image.DecompressionBombError:
-        width = height = MAX_PIXELS  # Pillow's own bomb check fires at 179 Mpx: above our limit anyway
+    except Image.DecompressionBombError:  # Pillow's own check, at 2 x its MAX_IMAGE_PIXELS
+        raise InputError(path, "header", f"image of over {2 * Image.MAX_IMAGE_PIXELS / 1e6:.0f} Mpx is larger "
+                                         f"than the limit of {MAX_PIXELS / 1e6:.0f} Mpx") from None
     except (UnidentifiedImageError, OSError, ValueError, SyntaxError):
         return  # not an image Pillow knows: OpenCV decides below
     if width * height > MAX_PIXELS:
