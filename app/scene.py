@@ -146,6 +146,8 @@ class GraphLayer:
 def ray_hits_board(origin, direction, board=BOARD_SIZE) -> np.ndarray | None:
     """Where a click ray meets the board plane z = 0, or None if it misses the board."""
     o, d = np.asarray(origin, float), np.asarray(direction, float)
+    if o.shape != (3,) or d.shape != (3,) or not (np.isfinite(o).all() and np.isfinite(d).all()):
+        return None  # a crafted click: no ray
     if abs(d[2]) < 1e-9:
         return None
     t = -o[2] / d[2]

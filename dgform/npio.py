@@ -6,6 +6,7 @@ Headers are checked before any data is read: an array whose header claims more b
 
 from __future__ import annotations
 
+import tokenize
 import zipfile
 import zlib
 from pathlib import Path
@@ -19,7 +20,8 @@ MAX_BYTES = 2 << 30
 """Largest array accepted (2 GiB): far above any trajectory, depth frame or waypoint file."""
 
 _NPZ_MAGIC = b"PK"
-_READ_ERRORS = (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error)
+# numpy's header parser raises tokenize/syntax errors on mangled headers
+_READ_ERRORS = (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error, tokenize.TokenError, SyntaxError)
 
 
 _HEADER_READERS = {(1, 0): np.lib.format.read_array_header_1_0, (2, 0): np.lib.format.read_array_header_2_0}

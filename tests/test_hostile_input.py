@@ -209,3 +209,29 @@ def test_concurrent_curations_lose_no_note(tmp_path):
         expected += [f"round {r} a", f"round {r} b"]
     notes = json.loads((tmp_path / "d.curation.json").read_text())["notes"]
     assert sorted(notes) == sorted(expected)
+
+
+def test_sigterm_cancels_a_command_and_cleans_its_temp_files(tmp_path):
+    """What stopping the server does to its training child: SIGTERM ends the command like Ctrl-C,
+    exit 130, and an atomic write in flight leaves no temp file."""
+    import signal
+    from dataclasses import dataclass
+
+    from dgform import atomic
+    from dgform.command import Command
+
+    @dataclass
+    class Slow(Command):
+        def run(self):
+            with atomic.atomic_path(tmp_path / "checkpoint.pt") as tmp:
+                tmp.write_bytes(b"partial")
+                os.kill(os.getpid(), signal.SIGTERM)
+                raise AssertionError("SIGTERM did not stop the command")
+
+    before = signal.getsignal(signal.SIGTERM)
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err):
+        assert cli.run_command(Slow()) == 130
+    assert "cancelled: SIGTERM" in err.getvalue()
+    assert list(tmp_path.iterdir()) == []
+    assert signal.getsignal(signal.SIGTERM) == before

@@ -99,6 +99,8 @@ class RobotPanel:
         from dgform.geometry import pose_to_transform, transform_to_pose
         from dgform.robot.ik import solve_ik
 
+        if not np.isfinite(pose).all() or np.linalg.norm(pose[3:]) < 1e-6:
+            return False  # a crafted gizmo pose
         hands = self.curi.handle_poses()
         centre = np.concatenate([hands[:, :3].mean(axis=0), hands[0, 3:]])
         delta = pose_to_transform(pose) @ np.linalg.inv(pose_to_transform(centre))

@@ -64,6 +64,8 @@ class TeleopPanel:
         def _(event) -> None:
             target = handle_targets(np.asarray(event.target.position), np.asarray(event.target.wxyz),
                                     self.studio.state.env.pin_half_length)
+            if not np.isfinite(target).all():
+                return  # a crafted gizmo pose: keep the last target
             with self._target_lock:
                 self._target = target
 
