@@ -2,7 +2,7 @@
 
 The browser UI only offers valid values, but anything can speak the websocket protocol: a dropdown
 value outside its options (a planted checkpoint path), a slider past its bounds, a click on a
-disabled button, or a change to a property other than ``value``. ``install`` puts ``refusal`` in
+disabled button, a change to a property other than ``value``. ``install`` puts ``refusal`` in
 front of viser's one handler for client GUI updates, so a refused update leaves the state (and every
 callback) untouched. This relies on viser 1.1's handler registry (pinned ``viser<1.2``).
 """
@@ -94,9 +94,11 @@ def refusal(handle: Any, updates: dict[str, Any]) -> str | None:
 
 
 def install(server: viser.ViserServer) -> None:
-    """Route the server GUI's update messages through ``refusal``."""
+    """Route the server GUI's update messages through ``refusal``, and ignore clients' requests for a
+    public share URL (a viser tunnel would put the studio on the internet)."""
     gui = server.gui
     interface = gui._websock_interface
+    interface.unregister_handler(_messages.ShareUrlRequest)
     apply = gui._handle_gui_updates
 
     async def guarded(client_id: int, message: _messages.GuiUpdateMessage) -> None:

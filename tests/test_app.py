@@ -238,3 +238,24 @@ def test_importing_a_capture_from_the_app(studio, tmp_path, monkeypatch):
     assert studio.jobs.start("Import capture", panel._import_job)
     studio.jobs.wait(60)
     assert "missing.csv" in studio.jobs.last_error and not (tmp_path / "other.mcap").exists()
+
+
+def test_the_panel_shows_how_many_clients_share_the_studio(studio):
+    import msgspec
+    import viser
+    from viser import _messages
+    from websockets.sync.client import connect
+
+    def count_reads(n: int) -> bool:
+        deadline = time.time() + 10
+        while f"{n} client" not in studio.clients.content and time.time() < deadline:
+            time.sleep(0.05)
+        return f"{n} client" in studio.clients.content
+
+    assert count_reads(0)
+    camera = _messages.ViewerCameraMessage((1.0, 0.0, 0.0, 0.0), (1.0, 1.0, 1.0), 1.0, 0.01, 100.0, 480, 640,
+                                           (0.0, 0.0, 0.0), (0.0, 0.0, 1.0))
+    with connect(f"ws://127.0.0.1:{studio.server.get_port()}", subprotocols=[f"viser-v{viser.__version__}"]) as ws:
+        ws.send(msgspec.msgpack.encode(camera.as_serializable_dict()))  # viser counts a client from its camera
+        assert count_reads(1) and "share" in studio.clients.content
+    assert count_reads(0)

@@ -75,7 +75,9 @@ def test_out_of_options_dropdown_value_is_refused_and_state_unchanged(served):
         _send(ws, slider, float("nan"))
         ws.send(msgspec.msgpack.encode(_messages.GuiUpdateMessage(
             dropdown._impl.uuid, {"options": ["/tmp/planted.pt"]}).as_serializable_dict()))
+        ws.send(msgspec.msgpack.encode(_messages.ShareUrlRequest().as_serializable_dict()))
         _sync(ws, marker, "after")
+        assert server._share_tunnel is None  # no public tunnel was opened
         assert dropdown.value == "demos/checkpoints/a.pt" and dropdown.options[0] == "demos/checkpoints/a.pt"
         assert slider.value == 3 and calls == []
         _send(ws, dropdown, "runs/b/checkpoint.pt")  # a listed value still goes through
