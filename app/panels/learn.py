@@ -121,9 +121,9 @@ class LearnPanel:
                "--goal-radius", str(float(state.goal_shape.radii[0])), "--demos", str(self.studio.demos_panel.root),
                "--arch", state.arch, "--out", str(out), "--json"]
         self.history = []
-        # Its own session: Ctrl-C on the server's terminal reaches the server only, which then stops
-        # the child here (SIGTERM: the child finishes no partial checkpoint; the run stays resumable).
-        # Its stderr goes to a file, not a pipe nobody drains.
+        # Its own session: Ctrl-C on the server's terminal reaches the server only, which cancels this
+        # job and stops the child here with SIGTERM (the child's CLI treats it as Ctrl-C: the last whole
+        # iteration's checkpoint stays, the run resumes). stderr goes to a file, not a pipe nobody drains.
         with tempfile.TemporaryFile("w+") as err:
             proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=err, text=True, start_new_session=True)
             metrics = MetricsTail(out / "metrics.jsonl")
