@@ -121,7 +121,7 @@ def run_command(command: Any) -> int:
         print(f"cancelled: {one_line(str(e)) or 'interrupted'}", file=sys.stderr)
         return 130
     finally:
-        if main_thread:
+        if previous is not None:  # None: not ours to restore (a handler installed outside Python)
             signal.signal(signal.SIGTERM, previous)
     if command.json:
         print(result.to_json())
