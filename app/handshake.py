@@ -2,8 +2,8 @@
 
 Browsers let any web page open ``ws://127.0.0.1:8080``, so without a check every page the user visits
 could drive the studio. The handshake's Origin must be the app's own address (a loopback name when
-serving on loopback, the served host otherwise) unless ``--allow-origin`` names it; a request without
-an Origin (not a browser) passes that check. Served beyond loopback, every request also needs the
+serving on loopback; the served host, or on 0.0.0.0 an IP address or this machine's name) unless
+``--allow-origin`` names it; a request without an Origin (not a browser) passes that check. Served beyond loopback, every request also needs the
 token printed at start, from ``?token=`` in the URL or the cookie the first page sets.
 
 viser 1.1 offers no handshake hook, so ``guard`` wraps ``websockets.asyncio.server.serve`` only while
@@ -18,6 +18,7 @@ import hmac
 import http
 import ipaddress
 import secrets
+import socket
 import urllib.parse
 from dataclasses import dataclass, field
 from typing import Iterator
@@ -35,6 +36,14 @@ def is_loopback(host: str) -> bool:
         return True
     try:
         return ipaddress.ip_address(host.strip("[]")).is_loopback
+    except ValueError:
+        return False
+
+
+def is_ip(host: str) -> bool:
+    try:
+        ipaddress.ip_address(host.strip("[]"))
+        return True
     except ValueError:
         return False
 
@@ -80,7 +89,9 @@ class Access:
         if is_loopback(self.host):
             return is_loopback(u.hostname or "")
         if self.host in WILDCARD_HOSTS:
-            return True  # any address of this machine; the token keeps foreign pages out
+            # any address of this machine, by IP or its own name: a page on a foreign domain that
+            # resolves here (DNS rebinding) has neither
+            return is_ip(u.hostname or "") or u.hostname in ("localhost", socket.gethostname().lower())
         return u.hostname == self.host.lower()
 
     def token_in(self, request: Request) -> str | None:
