@@ -17,7 +17,7 @@ from dgform.capture.rosbag import Rosbag2Writer, camera_info_msg, image_msg
 from dgform.capture.zed import open_rgbd
 from dgform.errors import InputError
 
-SETTINGS = settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+SETTINGS = settings(max_examples=80, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
 N = 12
 
 

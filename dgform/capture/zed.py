@@ -197,11 +197,15 @@ class McapSource(RGBDSource):
                              f"{self.topics['depth']}; expected matching header stamps")
 
     def _set_info(self, msg) -> None:
-        K = np.asarray(msg.k, float).reshape(3, 3)
-        if not np.all(np.isfinite(K)) or K[0, 0] <= 0 or K[1, 1] <= 0 or msg.width == 0 or msg.height == 0:
+        try:  # a mangled schema can decode to a message without these fields, or of other types
+            K = np.asarray(msg.k, float).reshape(3, 3)
+            width, height = int(msg.width), int(msg.height)
+        except (AttributeError, TypeError, ValueError) as e:
+            raise InputError(self.path, self.topics["info"], f"CameraInfo lacks k/width/height ({e})") from None
+        if not np.all(np.isfinite(K)) or K[0, 0] <= 0 or K[1, 1] <= 0 or width == 0 or height == 0:
             raise InputError(self.path, self.topics["info"], "CameraInfo has no valid intrinsics "
                              "(k[0], k[4] > 0 and a non-zero size expected)")
-        self.K, self.width, self.height = K, int(msg.width), int(msg.height)
+        self.K, self.width, self.height = K, width, height
 
     def _image_bytes(self, msg: ImageMsg, index: int, bpp: int) -> np.ndarray:
         h, w, step = int(msg.height), int(msg.width), int(msg.step)
