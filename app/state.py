@@ -7,8 +7,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from dgform.task.goals import GoalDistribution
 
 PRESETS = ("quick", "paper")
+GOALS = GoalDistribution()
+"""The training goal distribution: a goal set in the app is one the policies were trained for."""
 
 
 @dataclass

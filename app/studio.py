@@ -16,7 +16,7 @@ from app.panels.robot import RobotPanel
 from app.panels.sim import SimPanel
 from app.panels.teleop import TeleopPanel
 from app.scene import BoardLayer, DoughLayer, GoalLayer, GraphLayer, PinLayer
-from app.state import PRESETS, StudioState
+from app.state import GOALS, PRESETS, StudioState
 from dgform.graph.abstraction import EDGES_OO
 from dgform.sim.config import SimConfig
 from dgform.sim.goals import Goal, GoalShape
@@ -57,7 +57,7 @@ class Studio:
         self.pin = PinLayer(server.scene, SimConfig.preset(preset).pin.radius_m)
         self.jobs = JobRunner(server)
         self.make_env()
-        self.set_goal(GoalShape(kind="disc", centre=(0.0, 0.0), radii=(0.2, 0.2), yaw=0.0))
+        self.set_goal(GoalShape(kind="disc", centre=(0.0, 0.0), radii=(0.23, 0.23), yaw=0.0))
         self.sim_panel = SimPanel(self)
         self.goal_panel = GoalPanel(self)
         self.teleop_panel = TeleopPanel(self)
@@ -104,7 +104,9 @@ class Studio:
         self.refresh()
 
     def set_goal(self, shape) -> None:
-        """Make ``shape`` the goal; raises InputError (and keeps the old goal) if it does not fit."""
+        """Make ``shape`` the goal; raises InputError (and keeps the old goal) if it does not fit the
+        board or lies outside the goals the policies were trained for."""
+        GOALS.check(shape)
         with self.state.lock:
             goal = Goal.from_shape(shape, self.state.env.cfg)
             self.state.goal_shape, self.state.goal = shape, goal

@@ -66,7 +66,7 @@ def test_clicking_the_board_moves_the_goal(studio):
 
 def test_a_goal_that_does_not_fit_is_refused(studio):
     before = studio.state.goal_shape
-    assert not studio.goal_panel.apply((0.0, 0.35))  # a 0.2 m disc there leaves the simulated board
+    assert not studio.goal_panel.apply((0.0, 0.35))  # a 0.23 m disc there leaves the trained range
     assert studio.state.goal_shape == before
     assert studio.goal_panel.apply((0.0, 0.0))
 

@@ -8,10 +8,17 @@ import numpy as np
 
 from app.jobs import notify_all
 from app.scene import ray_hits_board
+from app.state import GOALS
 from dgform.errors import InputError
 
 if TYPE_CHECKING:
     from app.studio import Studio
+
+
+def _radius_range() -> tuple[float, float]:
+    """Slider range: every radius the training goal distribution can produce."""
+    radii = GOALS.disc_radius_m + GOALS.ellipse_major_m + GOALS.ellipse_minor_m
+    return float(min(radii)), float(max(radii))
 
 
 class GoalPanel:
@@ -21,8 +28,9 @@ class GoalPanel:
         shape = studio.state.goal_shape
         with gui.add_folder("Goal shape", order=20):
             self.kind = gui.add_dropdown("Kind", ("disc", "ellipse"), initial_value=shape.kind)
-            self.radius_x = gui.add_slider("Radius x (m)", min=0.08, max=0.3, step=0.005, initial_value=shape.radii[0])
-            self.radius_y = gui.add_slider("Radius y (m)", min=0.08, max=0.3, step=0.005, initial_value=shape.radii[1],
+            lo, hi = _radius_range()
+            self.radius_x = gui.add_slider("Radius x (m)", min=lo, max=hi, step=0.005, initial_value=shape.radii[0])
+            self.radius_y = gui.add_slider("Radius y (m)", min=lo, max=hi, step=0.005, initial_value=shape.radii[1],
                                            disabled=shape.kind == "disc")
             self.yaw = gui.add_slider("Yaw (deg)", min=-90, max=90, step=1, initial_value=np.degrees(shape.yaw))
             self.click_to_place = gui.add_checkbox("Click on the board places the goal", initial_value=True)

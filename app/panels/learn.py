@@ -55,6 +55,11 @@ def stop_child(proc: subprocess.Popen, grace_s: float = 30.0) -> None:
         proc.wait()
 
 
+def experiment_tables(roots: tuple[Path, ...] = (Path("exp"), Path(__file__).resolve().parents[2] / "static" / "results")):
+    """Table files of the experiments under ``roots`` (the user's exp/ and the shipped results)."""
+    return sorted(t for root in roots if root.is_dir() for t in root.glob("*/table.md"))
+
+
 class LearnPanel:
     def __init__(self, studio: "Studio", checkpoints: list[Path], runs_root: Path):
         from dgform.graph.abstraction import EDGES_OO
@@ -78,6 +83,13 @@ class LearnPanel:
             self.train_button = gui.add_button("Train", color="blue")
             self.curves = gui.add_uplot(self._curve_data(), self._series(), title="Training", aspect=1.6)
             self.train_info = gui.add_markdown("")
+        with gui.add_folder("Experiments", order=65, expand_by_default=False):
+            self.experiments = {str(p.parent): p.parent for p in experiment_tables()}
+            self.experiment = gui.add_dropdown("Experiment", tuple(self.experiments) or ("(none)",))
+            self.experiment_plot = gui.add_image(np.zeros((8, 8, 3), np.uint8), label="Learning curves")
+            self.experiment_table = gui.add_markdown("")
+        self.experiment.on_update(lambda _: self.show_experiment())
+        self.show_experiment()
         with gui.add_folder("Inference", order=70, expand_by_default=False):
             names = tuple(str(p) for p in checkpoints) or ("(none)",)
             self.checkpoint = gui.add_dropdown("Checkpoint", names)
@@ -88,6 +100,20 @@ class LearnPanel:
         self.train_button.on_click(lambda _: studio.jobs.start("Train", self._train_job))
         self.infer_button.on_click(lambda _: studio.jobs.start("Inference", self._infer_job))
         self.step.on_update(lambda _: self.show_step(int(self.step.value)))
+
+    # -- experiments --------------------------------------------------------------------------
+    def show_experiment(self) -> None:
+        """The picked experiment's Fig. 4 curves and Table 2 (``dgform experiment`` wrote both)."""
+        import cv2
+
+        folder = self.experiments.get(self.experiment.value)
+        if folder is None:
+            self.experiment_table.content = "No experiment yet: run `dgform experiment --out exp/NAME`."
+            return
+        png = cv2.imread(str(folder / "curves.png"), cv2.IMREAD_COLOR)
+        if png is not None:
+            self.experiment_plot.image = png[:, :, ::-1]
+        self.experiment_table.content = (folder / "table.md").read_text()
 
     # -- training -----------------------------------------------------------------------------
     @staticmethod
@@ -113,13 +139,19 @@ class LearnPanel:
         main thread, and a separate process keeps the server responsive. Curves follow metrics.jsonl."""
         from dgform.errors import Cancelled
 
+        from dgform import atomic
+        from dgform.learn.config import TrainConfig
+
         state = self.studio.state
         algo, iterations = self.algo.value, int(self.iterations.value)
         out = named_path(self.runs_root, f"{algo}-{time.strftime('%Y%m%d-%H%M%S')}", "run")
-        cmd = [sys.executable, "-m", "dgform.cli", "train", "--algo", algo, "--preset", state.preset,
-               "--iterations", str(iterations), "--envs", str(int(self.envs.value)),
-               "--goal-radius", str(float(state.goal_shape.radii[0])), "--demos", str(self.studio.demos_panel.root),
-               "--arch", state.arch, "--out", str(out), "--json"]
+        # the same typed config the CLI parses, handed over as the run's own config.json
+        cfg = TrainConfig(algo=algo, preset=state.preset, iterations=iterations, envs=int(self.envs.value),
+                          demos=str(self.studio.demos_panel.root), arch=state.arch)
+        out.mkdir(parents=True, exist_ok=True)
+        config_file = atomic.write_json(out / "config.json", cfg.to_dict())
+        cmd = [sys.executable, "-m", "dgform.cli", "train", "--config-file", str(config_file), "--out", str(out),
+               "--json"]
         self.history = []
         # Its own session: Ctrl-C on the server's terminal reaches the server only, which cancels this
         # job and stops the child here with SIGTERM (the child's CLI treats it as Ctrl-C: the last whole
@@ -166,7 +198,7 @@ class LearnPanel:
         state = self.studio.state
         with state.lock:
             state.env.reset_pin()
-            result = run_inference(policy, state.env, state.goal, int(self.rollouts.value), progress)
+            result = run_inference(policy, state.env, state.goal_shape, int(self.rollouts.value), progress)
             particles, handles = state.env.particles()[0], state.env.handle_poses()[0]
             waypoints = result.waypoints  # [K, H, 2, 7]
             state.episode = Episode(waypoints.reshape(-1, 2, 7), result.rollouts[-1].metrics,
