@@ -1,0 +1,334 @@
+"""Taichi kernels of the RGB-D renderer, on the solver's arch: the same image as the NumPy oracle.
+
+Five launches per batch, each parallel over particles or pixels of all frames at once:
+splat (spheres into a z-buffer by ``atomic_min``), dilate and fill (the morphological closing of
+small holes), fill the rim (the dough's depth carried one pixel out, so edge normals stay finite),
+and compose (board plane, shading from central-difference normals, the pin capsule ray-cast per
+pixel). Compose writes up to two layers per frame from one pass: the dough alone and the dough with
+the pin in front of it, since the pin only ever covers what is behind it.
+
+Arithmetic follows ``dgform.sim.render_numpy`` step by step (f32 where it splats in f32, f64 where
+it shades in f64, round half to even), so images agree with it to one grey level. ``fast_math``
+(on for the whole process) lets the compiler assume no inf or NaN, so "nothing here" is the finite
+sentinel ``FAR`` inside the kernels and becomes NaN on the host.
+"""
+
+
+from functools import lru_cache
+
+import numpy as np
+import taichi as ti
+
+from dgform.camera import Camera
+from dgform.sim.render import RenderConfig
+
+FAR = 1e30
+"""Depth of "no surface" inside the kernels (returned to callers as NaN)."""
+_HALF_FAR = 0.5 * FAR
+
+vec3d = ti.types.vector(3, ti.f64)
+f32_3 = ti.types.ndarray(dtype=ti.f32, ndim=3)
+f32_2 = ti.types.ndarray(dtype=ti.f32, ndim=2)
+f64_2 = ti.types.ndarray(dtype=ti.f64, ndim=2)
+f64_3 = ti.types.ndarray(dtype=ti.f64, ndim=3)
+i32_2 = ti.types.ndarray(dtype=ti.i32, ndim=2)
+i32_3 = ti.types.ndarray(dtype=ti.i32, ndim=3)
+
+
+@ti.kernel
+def _splat(x: ti.types.ndarray(dtype=ti.math.vec3, ndim=2), offset: vec3d, scale: ti.f64,
+           Tcb: f32_3, K: f32_2, radius: ti.f32, max_px: ti.f32, zbuf: f32_3):
+    """Nearest sphere surface per pixel; positions become board metres as ``frames.to_board``."""
+    H, W = zbuf.shape[1], zbuf.shape[2]
+    for b, p in ti.ndrange(x.shape[0], x.shape[1]):
+        q = ti.cast((ti.cast(x[b, p], ti.f64) - offset) * scale, ti.f32)
+        pc = ti.Vector([Tcb[b, i, 0] * q[0] + Tcb[b, i, 1] * q[1] + Tcb[b, i, 2] * q[2] + Tcb[b, i, 3]
+                        for i in ti.static(range(3))])
+        z = pc[2]
+        if z > 1e-3:
+            u = K[b, 0] * pc[0] / z + K[b, 2]
+            v = K[b, 1] * pc[1] / z + K[b, 3]
+            r_px = ti.min(radius * K[b, 0] / z, max_px)
+            r2 = ti.max(r_px * r_px, 1e-12)
+            u_lo, u_hi = ti.max(ti.cast(ti.floor(u - r_px), ti.i32), 0), ti.min(ti.cast(ti.ceil(u + r_px), ti.i32), W - 1)
+            v_lo, v_hi = ti.max(ti.cast(ti.floor(v - r_px), ti.i32), 0), ti.min(ti.cast(ti.ceil(v + r_px), ti.i32), H - 1)
+            for vi in range(v_lo, v_hi + 1):
+                for ui in range(u_lo, u_hi + 1):
+                    du, dv = ti.cast(ui, ti.f32) - u, ti.cast(vi, ti.f32) - v
+                    d2 = du * du + dv * dv
+                    if d2 <= r2:
+                        bump = ti.sqrt(ti.math.clamp(1.0 - d2 / r2, 0.0, 1.0)) * radius
+                        ti.atomic_min(zbuf[b, vi, ui], z - bump)
+
+
+@ti.kernel
+def _dilate(zbuf: f32_3, se: i32_2, dil: i32_3):
+    """Pixels the closing's structuring element reaches from any splatted pixel."""
+    H, W = zbuf.shape[1], zbuf.shape[2]
+    for b, v, u in zbuf:
+        hit = 0
+        for s in range(se.shape[0]):
+            vv, uu = v + se[s, 0], u + se[s, 1]
+            if 0 <= vv < H and 0 <= uu < W and zbuf[b, vv, uu] < _HALF_FAR:
+                hit = 1
+        dil[b, v, u] = hit
+
+
+@ti.kernel
+def _fill(zbuf: f32_3, se: i32_2, dil: i32_3, close: ti.i32, K: f64_2, T: f64_3, zd: f32_3, base: f32_3):
+    """Close holes (erosion of the dilated mask; a new pixel takes its neighbours' nearest depth),
+    keep dough above the board plane: ``zd`` is dough depth or FAR, ``base`` dough or plane depth."""
+    H, W = zbuf.shape[1], zbuf.shape[2]
+    for b, v, u in zbuf:
+        z = zbuf[b, v, u]
+        if close != 0 and z >= _HALF_FAR:
+            closed = 1
+            zmin = ti.cast(FAR, ti.f32)
+            for s in range(se.shape[0]):
+                vv, uu = v + se[s, 0], u + se[s, 1]
+                if 0 <= vv < H and 0 <= uu < W:
+                    if dil[b, vv, uu] == 0:
+                        closed = 0
+                    zmin = ti.min(zmin, zbuf[b, vv, uu])
+            if closed != 0:
+                z = zmin
+        plane = ti.cast(_plane_depth(_ray(K, b, u, v), T, b), ti.f32)
+        if z < _HALF_FAR and z <= plane:
+            zd[b, v, u] = z
+            base[b, v, u] = z
+        else:
+            zd[b, v, u] = ti.cast(FAR, ti.f32)
+            base[b, v, u] = plane
+
+
+@ti.kernel
+def _rim(zd: f32_3, base: f32_3, dz: f32_3):
+    """Depth for the normals: dough depth, else the nearest dough depth in the 3x3 around, else base."""
+    H, W = zd.shape[1], zd.shape[2]
+    for b, v, u in zd:
+        z = zd[b, v, u]
+        if z >= _HALF_FAR:
+            for dv, du in ti.static(ti.ndrange((-1, 2), (-1, 2))):
+                vv, uu = v + dv, u + du
+                if 0 <= vv < H and 0 <= uu < W:
+                    z = ti.min(z, zd[b, vv, uu])
+            if z >= _HALF_FAR:
+                z = base[b, v, u]
+        dz[b, v, u] = z
+
+
+@ti.func
+def _ray(K: ti.template(), b, u, v):
+    """Camera-frame ray with unit z through pixel (u, v): depth along it is z-depth."""
+    return ti.Vector([(ti.cast(u, ti.f64) - K[b, 2]) / K[b, 0], (ti.cast(v, ti.f64) - K[b, 3]) / K[b, 1], 1.0], ti.f64)
+
+
+@ti.func
+def _plane_depth(ray, T: ti.template(), b):
+    dz = ray[0] * T[b, 2, 0] + ray[1] * T[b, 2, 1] + ray[2] * T[b, 2, 2]
+    oz = T[b, 2, 3]
+    t = ti.cast(FAR, ti.f64)
+    if (dz < 0 and oz > 0) or (dz > 0 and oz < 0):
+        t = -oz / dz
+    return t
+
+
+@ti.func
+def _point(dz: ti.template(), K: ti.template(), b, u, v):
+    return _ray(K, b, u, v) * ti.cast(dz[b, v, u], ti.f64)
+
+
+@ti.func
+def _gradient(dz: ti.template(), K: ti.template(), b, u, v):
+    """np.gradient of the camera-frame surface points along columns and rows (one-sided at edges)."""
+    H, W = dz.shape[1], dz.shape[2]
+    gx = ti.Vector.zero(ti.f64, 3)
+    gy = ti.Vector.zero(ti.f64, 3)
+    if u == 0:
+        gx = _point(dz, K, b, 1, v) - _point(dz, K, b, 0, v)
+    elif u == W - 1:
+        gx = _point(dz, K, b, u, v) - _point(dz, K, b, u - 1, v)
+    else:
+        gx = (_point(dz, K, b, u + 1, v) - _point(dz, K, b, u - 1, v)) / 2.0
+    if v == 0:
+        gy = _point(dz, K, b, u, 1) - _point(dz, K, b, u, 0)
+    elif v == H - 1:
+        gy = _point(dz, K, b, u, v) - _point(dz, K, b, u, v - 1)
+    else:
+        gy = (_point(dz, K, b, u, v + 1) - _point(dz, K, b, u, v - 1)) / 2.0
+    return gx, gy
+
+
+@ti.func
+def _capsule(ray, a, c, r):
+    """Ray-capsule hit from the camera origin: z-depth (FAR = miss) and unit normal, camera frame."""
+    rd = ray / ray.norm()
+    ba = c - a
+    oa = -a
+    baba, bard, baoa, rdoa, oaoa = ba.dot(ba), rd.dot(ba), oa.dot(ba), rd.dot(oa), oa.dot(oa)
+    qa = baba - bard * bard
+    qb = baba * rdoa - baoa * bard
+    qc = baba * oaoa - baoa * baoa - r * r * baba
+    h = qb * qb - qa * qc
+    t = ti.cast(FAR, ti.f64)
+    y = ti.cast(0.0, ti.f64)
+    body = False
+    if qa > 1e-12:
+        t_body = (-qb - ti.sqrt(ti.max(h, 0.0))) / qa
+        y = baoa + t_body * bard
+        if h >= 0 and 0 < y < baba:
+            body = True
+            t = t_body
+    if not body:
+        oc = -c
+        if qa > 1e-12 and y <= 0:
+            oc = oa
+        b2 = rd.dot(oc)
+        h2 = b2 * b2 - (oc.dot(oc) - r * r)
+        if h2 >= 0:
+            t = -b2 - ti.sqrt(h2)
+    if t <= 0:
+        t = ti.cast(FAR, ti.f64)
+    n = ti.Vector.zero(ti.f64, 3)
+    z = ti.cast(FAR, ti.f64)
+    if t < _HALF_FAR:
+        p = rd * t
+        s = ti.math.clamp((p - a).dot(ba) / baba, 0.0, 1.0)
+        n = p - (a + s * ba)
+        n = n / ti.max(n.norm(), 1e-12)
+        z = t * rd[2]
+    return z, n
+
+
+@ti.func
+def _rint(c):
+    """NumPy's rint (half to even) of an f32 colour, clipped to a grey level."""
+    x = ti.cast(c, ti.f64)
+    r = ti.floor(x + 0.5)
+    if r - x == 0.5 and ti.cast(r, ti.i32) % 2 != 0:
+        r -= 1.0
+    return ti.cast(ti.math.clamp(r, 0.0, 255.0), ti.u8)
+
+
+@ti.func
+def _write(rgb: ti.template(), depth: ti.template(), layer, b, v, u, col, z):
+    for i in ti.static(range(3)):
+        rgb[layer, b, v, u, i] = _rint(col[i])
+    depth[layer, b, v, u] = z
+
+
+@ti.kernel
+def _compose(zd: f32_3, base: f32_3, dz: f32_3, K: f64_2, T: f64_3, light: f64_2, pins: f64_3,
+             pin_radius: ti.f64, plain: ti.i32, pinned: ti.i32,
+             dough_rgb: vec3d, pin_rgb: vec3d, board_rgb: vec3d, table_rgb: vec3d,
+             board_half: ti.types.vector(2, ti.f64), ambient: ti.f64, height_gain: ti.f64,
+             rgb: ti.types.ndarray(dtype=ti.u8, ndim=5), depth: ti.types.ndarray(dtype=ti.f32, ndim=4)):
+    """Board/table, shaded dough, then (layer ``plain``) the pin in front where it is nearer."""
+    for b, v, u in zd:
+        ray = _ray(K, b, u, v)
+        lt = ti.Vector([light[b, 0], light[b, 1], light[b, 2]])
+        col = ti.Vector.zero(ti.f64, 3)
+        if zd[b, v, u] < _HALF_FAR:
+            gx, gy = _gradient(dz, K, b, u, v)
+            n = gx.cross(gy)
+            n = n / ti.max(n.norm(), 1e-12)
+            if n.dot(ray) > 0:
+                n = -n
+            p = ray * ti.cast(dz[b, v, u], ti.f64)
+            height = p[0] * T[b, 2, 0] + p[1] * T[b, 2, 1] + p[2] * T[b, 2, 2] + T[b, 2, 3]
+            lam = ti.math.clamp(n.dot(lt), 0.0, 1.0)
+            shade = (ambient + (1 - ambient) * lam) * (1 + height_gain * ti.math.clamp(height, 0.0, 0.1))
+            col = ti.math.clamp(dough_rgb * shade, 0.0, 255.0)
+        else:
+            t = _plane_depth(ray, T, b)
+            if t < _HALF_FAR:
+                hit = ray * t
+                hx = hit[0] * T[b, 0, 0] + hit[1] * T[b, 0, 1] + hit[2] * T[b, 0, 2] + T[b, 0, 3]
+                hy = hit[0] * T[b, 1, 0] + hit[1] * T[b, 1, 1] + hit[2] * T[b, 1, 2] + T[b, 1, 3]
+                col = table_rgb
+                if ti.abs(hx) <= board_half[0] and ti.abs(hy) <= board_half[1]:
+                    col = board_rgb
+        col32 = ti.cast(col, ti.f32)
+        z = base[b, v, u]
+        if plain != 0:
+            _write(rgb, depth, 0, b, v, u, col32, z)
+        if pinned != 0:
+            a = ti.Vector([pins[b, 0, 0], pins[b, 0, 1], pins[b, 0, 2]])
+            c = ti.Vector([pins[b, 1, 0], pins[b, 1, 1], pins[b, 1, 2]])
+            pz, pn = _capsule(ray, a, c, pin_radius)
+            if pz < _HALF_FAR and pz < ti.cast(z, ti.f64):
+                shade = ambient + (1 - ambient) * ti.math.clamp(pn.dot(lt), 0.0, 1.0)
+                col32 = ti.cast(pin_rgb * shade, ti.f32)
+                z = ti.cast(pz, ti.f32)
+            _write(rgb, depth, plain, b, v, u, col32, z)
+
+
+@lru_cache(maxsize=8)
+def _structuring_element(radius: int) -> np.ndarray:
+    """(dv, du) offsets of OpenCV's elliptic element of this radius, the closing's shape."""
+    import cv2
+
+    k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
+    return np.ascontiguousarray(np.argwhere(k > 0) - radius, dtype=np.int32)
+
+
+_SCRATCH: dict[tuple[int, int, int], tuple] = {}
+
+
+def _scratch(B: int, H: int, W: int) -> tuple:
+    """Device buffers of one image batch size (kept: the same sizes repeat every step)."""
+    key = (B, H, W)
+    if key not in _SCRATCH:
+        if len(_SCRATCH) >= 4:
+            _SCRATCH.pop(next(iter(_SCRATCH)))
+        _SCRATCH[key] = (ti.ndarray(ti.f32, key), ti.ndarray(ti.i32, key), ti.ndarray(ti.f32, key),
+                         ti.ndarray(ti.f32, key), ti.ndarray(ti.f32, key))
+    return _SCRATCH[key]
+
+
+def camera_arrays(cams: list[Camera], cfg: RenderConfig) -> dict[str, np.ndarray]:
+    """Per-frame camera parameters as the kernels take them (f32 for the splat, f64 for shading)."""
+    Tcb = np.stack([c.T_camera_board for c in cams])
+    Tbc = np.stack([c.T_board_camera for c in cams])
+    K = np.stack([[c.K[0, 0], c.K[1, 1], c.K[0, 2], c.K[1, 2]] for c in cams])
+    light = Tcb[:, :3, :3] @ np.asarray(cfg.light_dir, dtype=float)
+    light /= np.linalg.norm(light, axis=1, keepdims=True)
+    return {"Tcb": Tcb, "Tcb32": np.ascontiguousarray(Tcb[:, :3].astype(np.float32)),
+            "T": np.ascontiguousarray(Tbc[:, :3]), "K": K, "K32": K.astype(np.float32), "light": light}
+
+
+def render_layers(x, offset: np.ndarray, scale: float, n_particles: int, cams: list[Camera],
+                  pins: np.ndarray | None, pin_radius: float, cfg: RenderConfig,
+                  plain: bool, pinned: bool) -> tuple[np.ndarray, np.ndarray]:
+    """Render a batch: ``x`` is [B, N] positions (a Taichi ndarray or an f32 NumPy [B, N, 3]) mapped
+    to board metres by ``(x - offset) * scale``; ``pins`` [B, 2, 3] are the pin ends (board frame).
+
+    Returns rgb uint8 [L, B, H, W, 3] and depth float32 [L, B, H, W] (NaN = nothing hit), with layer 0
+    the image without the pin if ``plain`` and the last layer the image with it if ``pinned``.
+    """
+    B, H, W = len(cams), cams[0].height, cams[0].width
+    ca = camera_arrays(cams, cfg)
+    zbuf, dil, zd, base, dz = _scratch(B, H, W)
+    zbuf.fill(FAR)
+    _splat(x, ti.Vector(np.asarray(offset, dtype=np.float64).tolist(), ti.f64), float(scale), ca["Tcb32"], ca["K32"],
+           float(cfg.splat_radius(n_particles)), float(cfg.max_splat_px), zbuf)
+    se = _structuring_element(max(cfg.close_px, 0))
+    if cfg.close_px > 0:
+        _dilate(zbuf, se, dil)
+    _fill(zbuf, se, dil, int(cfg.close_px > 0), ca["K"], ca["T"], zd, base)
+    _rim(zd, base, dz)
+    pin_cam = np.zeros((B, 2, 3))
+    if pinned:
+        ends = np.broadcast_to(np.asarray(pins, dtype=np.float64), (B, 2, 3))
+        pin_cam = np.einsum("bij,bkj->bki", ca["Tcb"][:, :3, :3], ends) + ca["Tcb"][:, None, :3, 3]
+    L = int(plain) + int(pinned)
+    rgb = np.empty((L, B, H, W, 3), np.uint8)
+    depth = np.empty((L, B, H, W), np.float32)
+    c = lambda t: ti.Vector([float(a) for a in t], ti.f64)  # noqa: E731
+    _compose(zd, base, dz, ca["K"], ca["T"], ca["light"], np.ascontiguousarray(pin_cam), float(pin_radius),
+             int(plain), int(pinned), c(cfg.dough_rgb), c(cfg.pin_rgb), c(cfg.board_rgb), c(cfg.table_rgb),
+             ti.Vector([cfg.board_size_m[0] / 2, cfg.board_size_m[1] / 2], ti.f64), float(cfg.ambient),
+             float(cfg.height_gain), rgb, depth)
+    depth[depth >= _HALF_FAR] = np.nan
+    return rgb, depth
+
