@@ -7,6 +7,9 @@ with itself scores about 0.33); ``binary_iou`` compares occupancy, a node being 
 holds at least half the mass of a node deep inside uniform dough (``occupancy * rho * dx^3``).
 ``area_m2`` is the top-down footprint (grid columns of size dx holding a particle) and
 ``max_height_m`` the highest particle above the board.
+
+``evaluate`` runs on the simulator's arch (``metric_kernels``); ``evaluate_numpy`` is its NumPy
+reference, kept for tests.
 """
 
 from __future__ import annotations
@@ -67,7 +70,37 @@ def _support(m: np.ndarray, target: np.ndarray) -> tuple[slice, slice, slice]:
 
 
 def evaluate(env, goal: Goal, weights: LossWeights = LossWeights()) -> dict[str, np.ndarray]:
-    """Metrics of every env against ``goal``: a dict of float64 arrays of shape [B]."""
+    """Metrics of every env against ``goal``: a dict of float64 arrays of shape [B].
+
+    Computed by Taichi kernels on the simulator's arch from its particle field (``metric_kernels``);
+    only per-env sums reach the host. ``evaluate_numpy`` is the same in NumPy.
+    """
+    from dgform.sim import metric_kernels
+
+    cfg = env.cfg
+    thr = weights.occupancy * cfg.material.density * cfg.dx ** 3
+    node, particle = metric_kernels.env_stats(env, goal, thr)
+    g = metric_kernels.goal_arrays(goal)
+    density, sdf = node[:, 0], node[:, 1]
+    contact = np.maximum(particle[:, 0], 0.0) ** 2
+    mmax, tmax = np.maximum(node[:, 4], 1e-12), max(g.peak, 1e-12)
+    inter = node[:, 2] / (mmax * tmax)
+    union = node[:, 3] / mmax + g.total / tmax
+    cell = cfg.dx * cfg.m_per_unit
+    return {
+        "density": density,
+        "sdf": sdf,
+        "contact": contact,
+        "loss": weights.density * density + weights.sdf * sdf + weights.contact * contact,
+        "iou": inter / (union - inter),
+        "binary_iou": node[:, 5] / np.maximum(node[:, 6], 1),
+        "area_m2": node[:, 7] * cell * cell,
+        "max_height_m": particle[:, 1],
+    }
+
+
+def evaluate_numpy(env, goal: Goal, weights: LossWeights = LossWeights()) -> dict[str, np.ndarray]:
+    """``evaluate`` in NumPy from host copies of the particles: the reference the kernels are tested against."""
     cfg = env.cfg
     m_full = grid_mass(env.particles_sim(), cfg.n_grid, env.particle_mass)
     box = _support(m_full, goal.grid_mass)  # nodes outside it add nothing to any metric

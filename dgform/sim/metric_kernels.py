@@ -1,0 +1,232 @@
+"""Taichi kernels of the task metrics, on the simulator's arch: per-env sums the host combines.
+
+Two launches per call, both batched over envs. ``_particles`` scatters each particle's mass to the
+grid (the B-spline of ``gridmass.grid_mass``), and takes the nearest pin gap, the top height and the
+footprint columns. ``_nodes`` reduces the grid against the goal (|m - m*|, m sdf*, m m*, sums,
+maxima, occupancy counts) and zeroes the grid and columns behind it for the next call.
+
+Both loop over ``B * spread`` work items, each a serial run over one chunk of its env's particles or
+nodes, so that sums stay in registers and only one atomic per item reaches memory, and so that the
+CPU backend, which runs loops under 1024 iterations on one thread, uses every core. On the CPU with
+the solver's ``env_serial`` kernel one item owns each env's grid and scatters without atomics, in
+particle order, as NumPy's ``bincount`` does. All sums are f64, as in NumPy.
+
+The goal's grid mass and SDF go to the device once per goal object (cached by identity).
+"""
+
+import math
+import weakref
+from typing import NamedTuple
+
+import numpy as np
+import taichi as ti
+
+from dgform.sim.device import positions
+
+_FAR = 1e30
+_CPU_ITEMS = 1024
+"""Work items per launch on the CPU (Taichi runs shorter parallel loops on one thread)."""
+_GPU_CHUNK = 64
+"""Particles or nodes per work item on a GPU."""
+N_NODE_STATS = 8  # density, sdf, sum m m*, sum m, max m, occupied in both, occupied in either, columns
+N_PARTICLE_STATS = 2  # nearest pin gap (sim units), top height (m)
+
+vec3d = ti.types.vector(3, ti.f64)
+f64_2 = ti.types.ndarray(dtype=ti.f64, ndim=2)
+f64_3 = ti.types.ndarray(dtype=ti.f64, ndim=3)
+f64_4 = ti.types.ndarray(dtype=ti.f64, ndim=4)
+i32_2 = ti.types.ndarray(dtype=ti.i32, ndim=2)
+i32_3 = ti.types.ndarray(dtype=ti.i32, ndim=3)
+
+
+@ti.kernel
+def _particles(x: ti.types.ndarray(dtype=ti.math.vec3, ndim=2), p_mass: ti.f64, serial: ti.template(),
+               spread: ti.i32, offset: vec3d, scale: ti.f64, centre: f64_2, axis: f64_2, radius: ti.f64,
+               half_length: ti.f64, cell: ti.f64, mass: f64_4, cols: i32_3, stats: f64_2, box: i32_2):
+    B, N, n = x.shape[0], x.shape[1], mass.shape[1]
+    chunk = (N + spread - 1) // spread
+    for t in range(B * spread):
+        e, c = t // spread, t % spread
+        lo, hi = c * chunk, ti.min(N, (c + 1) * chunk)
+        if ti.static(serial):
+            lo, hi = 0, 0
+            if c == 0:
+                hi = N
+        gap = ti.cast(_FAR, ti.f64)
+        top = -ti.cast(_FAR, ti.f64)
+        ce = ti.Vector([centre[e, 0], centre[e, 1], centre[e, 2]])
+        ax = ti.Vector([axis[e, 0], axis[e, 1], axis[e, 2]])
+        lo_node = ti.Vector([n, n, n])
+        hi_node = ti.Vector([-1, -1, -1])
+        for p in range(lo, hi):
+            xs = ti.cast(x[e, p], ti.f64)
+            gx = xs * n
+            base = ti.cast(ti.floor(gx - 0.5), ti.i32)
+            fx = gx - ti.cast(base, ti.f64)
+            w = [0.5 * (1.5 - fx) ** 2, 0.75 - (fx - 1.0) ** 2, 0.5 * (fx - 0.5) ** 2]
+            if (base >= 0).all() and (base <= n - 3).all():
+                lo_node = ti.min(lo_node, base)
+                hi_node = ti.max(hi_node, base + 2)
+                for i, j, k in ti.static(ti.ndrange(3, 3, 3)):
+                    m = w[i][0] * w[j][1] * w[k][2] * p_mass
+                    I = (e, base[0] + i, base[1] + j, base[2] + k)
+                    if ti.static(serial):
+                        mass[I] = mass[I] + m
+                    else:
+                        mass[I] += m
+            q = ti.cast(ti.cast((xs - offset) * scale, ti.f32), ti.f64)  # board frame, as env.particles()
+            rel = q - ce
+            s = ti.math.clamp(rel.dot(ax), -half_length, half_length)
+            gap = ti.min(gap, (rel - s * ax).norm() - radius)
+            top = ti.max(top, q[2])
+            ci = ti.math.clamp(ti.cast(ti.floor(q[0] / cell), ti.i32) + n // 2, 0, n - 1)
+            cj = ti.math.clamp(ti.cast(ti.floor(q[1] / cell), ti.i32) + n // 2, 0, n - 1)
+            cols[e, ci, cj] = 1
+        if hi > lo:
+            ti.atomic_min(stats[e, 0], gap)
+            ti.atomic_max(stats[e, 1], top)
+            for a in ti.static(range(3)):
+                ti.atomic_min(box[e, a], lo_node[a])
+                ti.atomic_max(box[e, 3 + a], hi_node[a])
+
+
+@ti.kernel
+def _nodes(mass: f64_4, target: f64_3, sdf: f64_3, cols: i32_3, threshold: ti.f64, spread: ti.i32,
+           box: i32_2, goal_box: ti.types.vector(6, ti.i32), stats: f64_2):
+    """Over the box holding this env's and the goal's mass (nothing outside it adds to any sum)."""
+    for t in range(mass.shape[0] * spread):
+        e, c = t // spread, t % spread
+        lo = ti.Vector([ti.min(box[e, a], goal_box[a]) for a in ti.static(range(3))])
+        hi = ti.Vector([ti.max(box[e, 3 + a], goal_box[3 + a]) for a in ti.static(range(3))])
+        size = hi - lo + 1
+        total = size[0] * size[1] * size[2]
+        chunk = (total + spread - 1) // spread
+        zero = ti.cast(0.0, ti.f64)
+        dens, sd, mt, ms, mmax, both, either, area = zero, zero, zero, zero, zero, zero, zero, zero
+        for f in range(c * chunk, ti.min(total, (c + 1) * chunk)):
+            i, j, k = lo[0] + f // (size[1] * size[2]), lo[1] + (f // size[2]) % size[1], lo[2] + f % size[2]
+            m, tm = mass[e, i, j, k], target[i, j, k]
+            dens += ti.abs(m - tm)
+            sd += m * sdf[i, j, k]
+            mt += m * tm
+            ms += m
+            mmax = ti.max(mmax, m)
+            occ, tocc = m >= threshold, tm >= threshold
+            if occ and tocc:
+                both += 1.0
+            if occ or tocc:
+                either += 1.0
+            mass[e, i, j, k] = 0.0
+            if k == lo[2]:
+                area += ti.cast(cols[e, i, j], ti.f64)
+                cols[e, i, j] = 0
+        stats[e, 0] += dens
+        stats[e, 1] += sd
+        stats[e, 2] += mt
+        stats[e, 3] += ms
+        ti.atomic_max(stats[e, 4], mmax)
+        stats[e, 5] += both
+        stats[e, 6] += either
+        stats[e, 7] += area
+
+
+class _Grids:
+    """Per-solver scratch: the mass grid and footprint columns, zero between calls."""
+
+    def __init__(self, B: int, n: int):
+        self.mass = ti.ndarray(ti.f64, shape=(B, n, n, n))
+        self.cols = ti.ndarray(ti.i32, shape=(B, n, n))
+        self.dirty = True
+
+    def clean(self) -> None:
+        if self.dirty:
+            self.mass.fill(0.0)
+            self.cols.fill(0)
+            self.dirty = False
+
+
+_GRIDS: "weakref.WeakKeyDictionary[object, _Grids]" = weakref.WeakKeyDictionary()
+_GOALS: dict[int, "GoalArrays"] = {}
+
+
+class GoalArrays(NamedTuple):
+    mass: ti.Ndarray
+    """[n, n, n] f64 target grid mass on the device."""
+    sdf: ti.Ndarray
+    """[n, n, n] f64 distance to the target, on the device."""
+    total: float
+    peak: float
+    box: tuple[int, ...]
+    """Lowest and highest node (i, j, k, i, j, k) holding target mass."""
+
+
+def goal_arrays(goal) -> GoalArrays:
+    """The goal's grid mass and SDF on the device, its mass sum, maximum and box (once per goal)."""
+    key = id(goal)
+    if key not in _GOALS:
+        m = np.ascontiguousarray(goal.grid_mass, dtype=np.float64)
+        mass, sdf = ti.ndarray(ti.f64, shape=m.shape), ti.ndarray(ti.f64, shape=m.shape)
+        mass.from_numpy(m)
+        sdf.from_numpy(np.ascontiguousarray(goal.sdf, dtype=np.float64))
+        nz = np.argwhere(m > 0)
+        box = tuple(nz.min(axis=0).tolist() + nz.max(axis=0).tolist()) if len(nz) else (m.shape[0],) * 3 + (-1,) * 3
+        _GOALS[key] = GoalArrays(mass, sdf, float(m.sum()), float(m.max()), box)
+        weakref.finalize(goal, _GOALS.pop, key, None)
+    return _GOALS[key]
+
+
+def _grids(solver) -> _Grids:
+    g = _GRIDS.get(solver)
+    if g is None:
+        g = _GRIDS[solver] = _Grids(solver.B, solver.n)
+    g.clean()
+    return g
+
+
+def _spread(solver, per_env: int) -> int:
+    if solver.cfg.arch == "cpu":
+        return max(1, math.ceil(_CPU_ITEMS / solver.B))
+    return max(1, math.ceil(per_env / _GPU_CHUNK))
+
+
+def _scatter(env, grids: _Grids) -> tuple[np.ndarray, np.ndarray]:
+    """Mass onto ``grids``; per-particle stats [B, 2] (nearest pin gap in sim units, top height)
+    and the box of nodes each env's mass reached [B, 6]."""
+    from dgform.sim.frames import sim_offset
+    from dgform.sim.pin import pin_axis
+
+    solver, cfg = env.solver, env.cfg
+    centre, yaw = env.pin_pose()
+    stats = np.empty((env.n_envs, N_PARTICLE_STATS))
+    stats[:, 0], stats[:, 1] = _FAR, -_FAR
+    box = np.empty((env.n_envs, 6), np.int32)
+    box[:, :3], box[:, 3:] = cfg.n_grid, -1
+    grids.dirty = True
+    _particles(positions(solver), float(env.particle_mass), solver.serial, _spread(solver, solver.N),
+               ti.Vector(sim_offset(cfg).tolist(), ti.f64), float(cfg.m_per_unit),
+               np.ascontiguousarray(centre, dtype=np.float64), np.ascontiguousarray(pin_axis(yaw)),
+               float(env.pin_radius), float(env.pin_half_length), float(cfg.dx * cfg.m_per_unit),
+               grids.mass, grids.cols, stats, box)
+    stats[:, 0] /= cfg.m_per_unit
+    return stats, box
+
+
+def env_stats(env, goal, threshold: float) -> tuple[np.ndarray, np.ndarray]:
+    """Per-env sums for ``metrics.evaluate``: node stats [B, 8] and particle stats [B, 2]."""
+    grids = _grids(env.solver)
+    pstats, box = _scatter(env, grids)
+    g = goal_arrays(goal)
+    nstats = np.zeros((env.n_envs, N_NODE_STATS))
+    _nodes(grids.mass, g.mass, g.sdf, grids.cols, float(threshold), _spread(env.solver, env.cfg.n_grid ** 3),
+           box, ti.Vector(list(g.box), ti.i32), nstats)
+    grids.dirty = False
+    return nstats, pstats
+
+
+def grid_mass(env) -> np.ndarray:
+    """The envs' grid mass [B, n, n, n] (float64, sim units) from the kernels, copied to the host."""
+    grids = _grids(env.solver)
+    _scatter(env, grids)
+    out = grids.mass.to_numpy()
+    grids.clean()
+    return out
