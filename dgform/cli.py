@@ -40,6 +40,7 @@ COMMANDS: list[tuple[str, Any]] = [
     ("robot", ("dgform.robot.commands", "Robot")),
     ("bench", [
         ("sim", ("dgform.sim.commands", "BenchSim")),
+        ("render", ("dgform.sim.commands", "BenchRender")),
         ("graph", ("dgform.graph.commands", "BenchGraph")),
         ("demos", ("dgform.capture.commands", "BenchDemos")),
         ("lqt", ("dgform.planning.commands", "BenchLqt")),

@@ -161,7 +161,7 @@ def test_render_speed_128():
 
 def test_buried_particle_culling_is_exact():
     """The z-buffer equals a brute-force splat of every particle (no visible particle is culled)."""
-    from dgform.sim.render import _splat
+    from dgform.sim.render_numpy import _splat
 
     parts = box(3000, seed=4)[None]
     for cam in (topdown_camera(), head_camera(HeadCameraConfig(width=320, height=180))):

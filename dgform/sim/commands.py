@@ -1,4 +1,5 @@
-"""CLI: ``dgform sim`` (scripted rolling, metrics) and ``dgform bench sim`` (particle-substeps/s)."""
+"""CLI: ``dgform sim`` (scripted rolling, metrics), ``dgform bench sim`` (particle-substeps/s) and
+``dgform bench render`` (render and metric kernels vs NumPy)."""
 
 from __future__ import annotations
 
@@ -66,3 +67,29 @@ class BenchSim(Command):
         cases = [BenchCase(p, b) for p in self.presets for b in self.batch_sizes]
         data = run_bench(cases, self.seconds, self.arch)
         return CommandResult(data, summary_lines("dgform bench sim (particle-substeps/s)", data))
+
+
+@dataclass
+class BenchRender(Command):
+    """Render and metrics: NumPy oracle vs Taichi kernels, ms per batch and their ratio (same run).
+
+    Keys ``<preset>_b<B>_{render,render_both,metrics}_{numpy_ms,kernel_ms,speedup}`` and the load
+    average before and after (``dgform.sim.bench_render`` says what each times).
+    """
+
+    repeats: int = 5
+    arch: Literal["cpu", "cuda"] = "cpu"
+    presets: tuple[Literal["paper", "quick"], ...] = ("quick", "paper")
+    batch_sizes: tuple[int, ...] = (8, 32)
+
+    def run(self) -> CommandResult:
+        from dgform.runtime import init_taichi
+        from dgform.sim.bench_render import run_bench_render
+
+        if self.repeats < 1:
+            raise InputError("dgform bench render", "--repeats", f"must be >= 1, got {self.repeats}")
+        if not self.batch_sizes or min(self.batch_sizes) < 1:
+            raise InputError("dgform bench render", "--batch-sizes", f"must be ints >= 1, got {self.batch_sizes}")
+        init_taichi(self.arch)
+        data = run_bench_render(tuple(self.presets), tuple(self.batch_sizes), self.repeats, self.arch)
+        return CommandResult(data, summary_lines("dgform bench render (ms per batch; speedup = numpy / kernel)", data))

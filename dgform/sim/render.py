@@ -170,6 +170,20 @@ def frames(particles: np.ndarray, camera: Camera | Sequence[Camera]) -> tuple[np
     return P, cams, single
 
 
+def pin_window(cam: Camera, ends_cam: np.ndarray, r: float) -> tuple[slice, slice]:
+    """Image window (rows, columns) that holds the pin capsule's projection, ends given in the camera
+    frame (the whole image if an end is behind the camera): no pixel outside it can see the pin."""
+    H, W = cam.height, cam.width
+    z = ends_cam[:, 2] - r
+    if np.any(z <= 1e-3):
+        return slice(0, H), slice(0, W)
+    uv = ends_cam[:, :2] / ends_cam[:, 2:] * np.diag(cam.K)[:2] + cam.K[:2, 2]
+    pad = r * cam.K[0, 0] / z.min() + 2
+    lo = np.floor(uv.min(axis=0) - pad).astype(int)
+    hi = np.ceil(uv.max(axis=0) + pad).astype(int) + 1
+    return slice(int(np.clip(lo[1], 0, H)), int(np.clip(hi[1], 0, H))), slice(int(np.clip(lo[0], 0, W)), int(np.clip(hi[0], 0, W)))
+
+
 def _kernels():
     """The Taichi renderer, imported on first use so that importing cameras and configs stays light;
     Taichi starts on the arch already in use (the simulator's), or on the CPU."""

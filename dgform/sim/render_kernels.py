@@ -20,7 +20,7 @@ import numpy as np
 import taichi as ti
 
 from dgform.camera import Camera
-from dgform.sim.render import RenderConfig
+from dgform.sim.render import RenderConfig, pin_window
 
 FAR = 1e30
 """Depth of "no surface" inside the kernels (returned to callers as NaN)."""
@@ -62,30 +62,30 @@ def _splat(x: ti.types.ndarray(dtype=ti.math.vec3, ndim=2), offset: vec3d, scale
 
 
 @ti.kernel
-def _dilate(zbuf: f32_3, se: i32_2, dil: i32_3):
+def _dilate(zbuf: f32_3, se: ti.template(), dil: i32_3):
     """Pixels the closing's structuring element reaches from any splatted pixel."""
     H, W = zbuf.shape[1], zbuf.shape[2]
     for b, v, u in zbuf:
         hit = 0
-        for s in range(se.shape[0]):
-            vv, uu = v + se[s, 0], u + se[s, 1]
+        for dv, du in ti.static(se):
+            vv, uu = v + dv, u + du
             if 0 <= vv < H and 0 <= uu < W and zbuf[b, vv, uu] < _HALF_FAR:
                 hit = 1
         dil[b, v, u] = hit
 
 
 @ti.kernel
-def _fill(zbuf: f32_3, se: i32_2, dil: i32_3, close: ti.i32, K: f64_2, T: f64_3, zd: f32_3, base: f32_3):
+def _fill(zbuf: f32_3, se: ti.template(), dil: i32_3, K: f64_2, T: f64_3, zd: f32_3, base: f32_3):
     """Close holes (erosion of the dilated mask; a new pixel takes its neighbours' nearest depth),
     keep dough above the board plane: ``zd`` is dough depth or FAR, ``base`` dough or plane depth."""
     H, W = zbuf.shape[1], zbuf.shape[2]
     for b, v, u in zbuf:
         z = zbuf[b, v, u]
-        if close != 0 and z >= _HALF_FAR:
+        if ti.static(len(se) > 0) and z >= _HALF_FAR:
             closed = 1
             zmin = ti.cast(FAR, ti.f32)
-            for s in range(se.shape[0]):
-                vv, uu = v + se[s, 0], u + se[s, 1]
+            for dv, du in ti.static(se):
+                vv, uu = v + dv, u + du
                 if 0 <= vv < H and 0 <= uu < W:
                     if dil[b, vv, uu] == 0:
                         closed = 0
@@ -219,7 +219,7 @@ def _write(rgb: ti.template(), depth: ti.template(), layer, b, v, u, col, z):
 
 @ti.kernel
 def _compose(zd: f32_3, base: f32_3, dz: f32_3, K: f64_2, T: f64_3, light: f64_2, pins: f64_3,
-             pin_radius: ti.f64, plain: ti.i32, pinned: ti.i32,
+             pin_window: i32_2, pin_radius: ti.f64, plain: ti.i32, pinned: ti.i32,
              dough_rgb: vec3d, pin_rgb: vec3d, board_rgb: vec3d, table_rgb: vec3d,
              board_half: ti.types.vector(2, ti.f64), ambient: ti.f64, height_gain: ti.f64,
              rgb: ti.types.ndarray(dtype=ti.u8, ndim=5), depth: ti.types.ndarray(dtype=ti.f32, ndim=4)):
@@ -252,7 +252,7 @@ def _compose(zd: f32_3, base: f32_3, dz: f32_3, K: f64_2, T: f64_3, light: f64_2
         z = base[b, v, u]
         if plain != 0:
             _write(rgb, depth, 0, b, v, u, col32, z)
-        if pinned != 0:
+        if pinned != 0 and pin_window[b, 0] <= v < pin_window[b, 1] and pin_window[b, 2] <= u < pin_window[b, 3]:
             a = ti.Vector([pins[b, 0, 0], pins[b, 0, 1], pins[b, 0, 2]])
             c = ti.Vector([pins[b, 1, 0], pins[b, 1, 1], pins[b, 1, 2]])
             pz, pn = _capsule(ray, a, c, pin_radius)
@@ -260,16 +260,20 @@ def _compose(zd: f32_3, base: f32_3, dz: f32_3, K: f64_2, T: f64_3, light: f64_2
                 shade = ambient + (1 - ambient) * ti.math.clamp(pn.dot(lt), 0.0, 1.0)
                 col32 = ti.cast(pin_rgb * shade, ti.f32)
                 z = ti.cast(pz, ti.f32)
+        if pinned != 0:
             _write(rgb, depth, plain, b, v, u, col32, z)
 
 
 @lru_cache(maxsize=8)
-def _structuring_element(radius: int) -> np.ndarray:
-    """(dv, du) offsets of OpenCV's elliptic element of this radius, the closing's shape."""
+def _structuring_element(radius: int) -> tuple[tuple[int, int], ...]:
+    """(dv, du) offsets of OpenCV's elliptic element of this radius, the closing's shape (none for
+    radius 0); the kernels unroll over them, compiling once per radius."""
     import cv2
 
+    if radius <= 0:
+        return ()
     k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
-    return np.ascontiguousarray(np.argwhere(k > 0) - radius, dtype=np.int32)
+    return tuple((int(dv), int(du)) for dv, du in np.argwhere(k > 0) - radius)
 
 
 _SCRATCH: dict[tuple[int, int, int], tuple] = {}
@@ -312,20 +316,24 @@ def render_layers(x, offset: np.ndarray, scale: float, n_particles: int, cams: l
     zbuf.fill(FAR)
     _splat(x, ti.Vector(np.asarray(offset, dtype=np.float64).tolist(), ti.f64), float(scale), ca["Tcb32"], ca["K32"],
            float(cfg.splat_radius(n_particles)), float(cfg.max_splat_px), zbuf)
-    se = _structuring_element(max(cfg.close_px, 0))
-    if cfg.close_px > 0:
+    se = _structuring_element(cfg.close_px)
+    if se:
         _dilate(zbuf, se, dil)
-    _fill(zbuf, se, dil, int(cfg.close_px > 0), ca["K"], ca["T"], zd, base)
+    _fill(zbuf, se, dil, ca["K"], ca["T"], zd, base)
     _rim(zd, base, dz)
     pin_cam = np.zeros((B, 2, 3))
+    windows = np.zeros((B, 4), np.int32)
     if pinned:
         ends = np.broadcast_to(np.asarray(pins, dtype=np.float64), (B, 2, 3))
         pin_cam = np.einsum("bij,bkj->bki", ca["Tcb"][:, :3, :3], ends) + ca["Tcb"][:, None, :3, 3]
+        for b, cam in enumerate(cams):
+            rows, cols = pin_window(cam, pin_cam[b], pin_radius)
+            windows[b] = rows.start, rows.stop, cols.start, cols.stop
     L = int(plain) + int(pinned)
     rgb = np.empty((L, B, H, W, 3), np.uint8)
     depth = np.empty((L, B, H, W), np.float32)
     c = lambda t: ti.Vector([float(a) for a in t], ti.f64)  # noqa: E731
-    _compose(zd, base, dz, ca["K"], ca["T"], ca["light"], np.ascontiguousarray(pin_cam), float(pin_radius),
+    _compose(zd, base, dz, ca["K"], ca["T"], ca["light"], np.ascontiguousarray(pin_cam), windows, float(pin_radius),
              int(plain), int(pinned), c(cfg.dough_rgb), c(cfg.pin_rgb), c(cfg.board_rgb), c(cfg.table_rgb),
              ti.Vector([cfg.board_size_m[0] / 2, cfg.board_size_m[1] / 2], ti.f64), float(cfg.ambient),
              float(cfg.height_gain), rgb, depth)

@@ -13,7 +13,7 @@ from typing import Sequence
 import numpy as np
 
 from dgform.camera import Camera
-from dgform.sim.render import RGBD, RenderConfig, frames
+from dgform.sim.render import RGBD, RenderConfig, frames, pin_window
 
 
 def render_rgbd_numpy(particles: np.ndarray, camera: Camera | Sequence[Camera], *,
@@ -206,19 +206,6 @@ def _bbox(mask: np.ndarray, pad: int) -> tuple[slice, slice]:
             slice(max(cols[0] - pad, 0), min(cols[-1] + pad + 1, W)))
 
 
-def _pin_window(cam: Camera, ends_cam: np.ndarray, r: float) -> tuple[slice, slice]:
-    """Image window that contains the capsule's projection (the whole image if an end is behind)."""
-    H, W = cam.height, cam.width
-    z = ends_cam[:, 2] - r
-    if np.any(z <= 1e-3):
-        return slice(0, H), slice(0, W)
-    uv = ends_cam[:, :2] / ends_cam[:, 2:] * np.diag(cam.K)[:2] + cam.K[:2, 2]
-    pad = r * cam.K[0, 0] / z.min() + 2
-    lo = np.floor(uv.min(axis=0) - pad).astype(int)
-    hi = np.ceil(uv.max(axis=0) + pad).astype(int) + 1
-    return slice(int(np.clip(lo[1], 0, H)), int(np.clip(hi[1], 0, H))), slice(int(np.clip(lo[0], 0, W)), int(np.clip(hi[0], 0, W)))
-
-
 def _compose(dough_z: np.ndarray, cam: Camera, pin: np.ndarray | None, pin_radius: float,
              cfg: RenderConfig) -> tuple[np.ndarray, np.ndarray]:
     """One frame: board/table plane, dough surface and pin, nearest wins; then shading."""
@@ -251,7 +238,7 @@ def _compose(dough_z: np.ndarray, cam: Camera, pin: np.ndarray | None, pin_radiu
 
     if pin is not None:
         ends = pin @ Rcb.T + cam.T_camera_board[:3, 3]
-        win = _pin_window(cam, ends, pin_radius)
+        win = pin_window(cam, ends, pin_radius)
         pin_z, pin_n = _capsule_depth(rays[win], ends[0], ends[1], pin_radius)
         front = pin_z < depth[win]
         shade = cfg.ambient + (1 - cfg.ambient) * np.clip(pin_n @ light, 0.0, 1.0)

@@ -1,0 +1,65 @@
+"""The metric kernels against the NumPy oracle (``evaluate_numpy``, ``gridmass.grid_mass``): 1e-5 relative.
+
+Scenes: the quick preset's random shapes after some rolling, with one pin lifted off its dough (a
+positive contact loss), against a disc and a turned ellipse; on both CPU drivers (env_serial without
+atomics, parallel with them, which is what a GPU runs).
+"""
+
+from __future__ import annotations
+
+import gc
+
+import numpy as np
+import pytest
+
+from dgform.sim import metric_kernels
+from dgform.sim.config import SceneConfig, SimConfig
+from dgform.sim.env import DoughEnv
+from dgform.sim.goals import Goal, GoalShape
+from dgform.sim.gridmass import grid_mass
+from dgform.sim.metrics import evaluate, evaluate_numpy
+
+RTOL = 1e-5
+RANDOM = SimConfig.preset("quick").replace(scene=SceneConfig.random())
+KEYS = ("density", "sdf", "contact", "loss", "iou", "binary_iou", "area_m2", "max_height_m")
+
+
+@pytest.fixture(scope="module", params=["auto", "parallel"], ids=["env_serial", "parallel"])
+def rolled(request, taichi_cpu):
+    env = DoughEnv(RANDOM.replace(kernel=request.param), n_envs=4, seed=5)
+    for a in np.random.default_rng(1).uniform(-1, 1, (3, 4, 3)):
+        env.step_lowlevel(a)
+    env.pin.centre[2, 2] += 0.05  # lift one pin clear of its dough
+    return env
+
+
+def test_grid_mass_equals_numpy(rolled):
+    ref = grid_mass(rolled.particles_sim(), RANDOM.n_grid, rolled.particle_mass)
+    got = metric_kernels.grid_mass(rolled)
+    np.testing.assert_allclose(got, ref, rtol=1e-12, atol=1e-12 * ref.max())
+    np.testing.assert_array_equal(metric_kernels.grid_mass(rolled), got)  # the scratch grid was cleared
+
+
+@pytest.mark.parametrize("shape", [GoalShape(), GoalShape(kind="ellipse", centre=(0.03, -0.02), radii=(0.24, 0.14), yaw=0.7)])
+def test_evaluate_equals_numpy(rolled, shape):
+    goal = Goal.from_shape(shape, RANDOM)
+    got, ref = evaluate(rolled, goal), evaluate_numpy(rolled, goal)
+    assert set(got) == set(ref) == set(KEYS)
+    for key in KEYS:
+        assert got[key].shape == (4,) and got[key].dtype == np.float64
+        np.testing.assert_allclose(got[key], ref[key], rtol=RTOL, atol=0, err_msg=key)
+    assert ref["contact"][2] > 0 and np.all(ref["density"] > 0)
+    np.testing.assert_array_equal(evaluate(rolled, goal)["loss"], got["loss"])  # repeatable: grids reset
+
+
+def test_goal_targets_go_to_the_device_once_per_goal(taichi_cpu):
+    goal = Goal.from_shape(GoalShape(), RANDOM)
+    first = metric_kernels.goal_arrays(goal)
+    assert metric_kernels.goal_arrays(goal) is first
+    np.testing.assert_array_equal(first.sdf.to_numpy(), goal.sdf)
+    other = Goal.from_shape(GoalShape(radii=(0.2, 0.2)), RANDOM)
+    assert metric_kernels.goal_arrays(other) is not first
+    n = len(metric_kernels._GOALS)
+    del goal, first
+    gc.collect()
+    assert len(metric_kernels._GOALS) == n - 1
