@@ -170,18 +170,21 @@ def frames(particles: np.ndarray, camera: Camera | Sequence[Camera]) -> tuple[np
     return P, cams, single
 
 
-def pin_window(cam: Camera, ends_cam: np.ndarray, r: float) -> tuple[slice, slice]:
-    """Image window (rows, columns) that holds the pin capsule's projection, ends given in the camera
-    frame (the whole image if an end is behind the camera): no pixel outside it can see the pin."""
-    H, W = cam.height, cam.width
-    z = ends_cam[:, 2] - r
-    if np.any(z <= 1e-3):
-        return slice(0, H), slice(0, W)
-    uv = ends_cam[:, :2] / ends_cam[:, 2:] * np.diag(cam.K)[:2] + cam.K[:2, 2]
-    pad = r * cam.K[0, 0] / z.min() + 2
-    lo = np.floor(uv.min(axis=0) - pad).astype(int)
-    hi = np.ceil(uv.max(axis=0) + pad).astype(int) + 1
-    return slice(int(np.clip(lo[1], 0, H)), int(np.clip(hi[1], 0, H))), slice(int(np.clip(lo[0], 0, W)), int(np.clip(hi[0], 0, W)))
+def pin_windows(K: np.ndarray, ends_cam: np.ndarray, r: float, H: int, W: int) -> np.ndarray:
+    """Image windows [B, 4] (row start, row stop, column start, column stop) holding each frame's pin
+    capsule, its ends [B, 2, 3] given in the camera frames, for intrinsics K [B, 3, 3] (the whole
+    image where an end is behind the camera): no pixel outside its window can see the pin."""
+    z = ends_cam[..., 2] - r
+    behind = np.any(z <= 1e-3, axis=1)
+    focal = np.stack([K[:, 0, 0], K[:, 1, 1]], axis=-1)[:, None]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        uv = ends_cam[..., :2] / ends_cam[..., 2:] * focal + K[:, None, :2, 2]
+        pad = (r * K[:, 0, 0] / z.min(axis=1) + 2)[:, None]
+    lo, hi = np.floor(uv.min(axis=1) - pad), np.ceil(uv.max(axis=1) + pad) + 1
+    win = np.stack([np.clip(lo[:, 1], 0, H), np.clip(hi[:, 1], 0, H), np.clip(lo[:, 0], 0, W),
+                    np.clip(hi[:, 0], 0, W)], axis=-1)
+    win[behind] = (0, H, 0, W)
+    return win.astype(np.int32)
 
 
 def _kernels():

@@ -20,11 +20,13 @@ import numpy as np
 import taichi as ti
 
 from dgform.camera import Camera
-from dgform.sim.render import RenderConfig, pin_window
+from dgform.sim.render import RenderConfig, pin_windows
 
 FAR = 1e30
 """Depth of "no surface" inside the kernels (returned to callers as NaN)."""
 _HALF_FAR = 0.5 * FAR
+_MIN_ITEMS = 1024
+"""Taichi on the CPU runs parallel loops shorter than this on one thread."""
 
 vec3d = ti.types.vector(3, ti.f64)
 f32_3 = ti.types.ndarray(dtype=ti.f32, ndim=3)
@@ -40,7 +42,8 @@ def _splat(x: ti.types.ndarray(dtype=ti.math.vec3, ndim=2), offset: vec3d, scale
            Tcb: f32_3, K: f32_2, radius: ti.f32, max_px: ti.f32, zbuf: f32_3):
     """Nearest sphere surface per pixel; positions become board metres as ``frames.to_board``."""
     H, W = zbuf.shape[1], zbuf.shape[2]
-    for b, p in ti.ndrange(x.shape[0], x.shape[1]):
+    for i in range(x.shape[0] * x.shape[1]):
+        b, p = i // x.shape[1], i % x.shape[1]
         q = ti.cast((ti.cast(x[b, p], ti.f64) - offset) * scale, ti.f32)
         pc = ti.Vector([Tcb[b, i, 0] * q[0] + Tcb[b, i, 1] * q[1] + Tcb[b, i, 2] * q[2] + Tcb[b, i, 3]
                         for i in ti.static(range(3))])
@@ -57,64 +60,81 @@ def _splat(x: ti.types.ndarray(dtype=ti.math.vec3, ndim=2), offset: vec3d, scale
                     du, dv = ti.cast(ui, ti.f32) - u, ti.cast(vi, ti.f32) - v
                     d2 = du * du + dv * dv
                     if d2 <= r2:
-                        bump = ti.sqrt(ti.math.clamp(1.0 - d2 / r2, 0.0, 1.0)) * radius
-                        ti.atomic_min(zbuf[b, vi, ui], z - bump)
+                        front = z - ti.sqrt(ti.math.clamp(1.0 - d2 / r2, 0.0, 1.0)) * radius
+                        if front < zbuf[b, vi, ui]:  # a plain read spares most atomics: few particles are in front
+                            ti.atomic_min(zbuf[b, vi, ui], front)
+
+
+@ti.func
+def _row_span(t, H, W, segs):
+    """Work item t of a pixel pass: frame, row and column range (rows are split into ``segs``
+    pieces so that the CPU backend has at least ``_MIN_ITEMS`` items to spread over its threads)."""
+    r, s = t // segs, t % segs
+    w = (W + segs - 1) // segs
+    return r // H, r % H, s * w, ti.min(W, (s + 1) * w)
 
 
 @ti.kernel
-def _dilate(zbuf: f32_3, se: ti.template(), dil: i32_3):
+def _dilate(zbuf: f32_3, se: ti.template(), dil: i32_3, segs: ti.i32):
     """Pixels the closing's structuring element reaches from any splatted pixel."""
     H, W = zbuf.shape[1], zbuf.shape[2]
-    for b, v, u in zbuf:
-        hit = 0
-        for dv, du in ti.static(se):
-            vv, uu = v + dv, u + du
-            if 0 <= vv < H and 0 <= uu < W and zbuf[b, vv, uu] < _HALF_FAR:
-                hit = 1
-        dil[b, v, u] = hit
+    for t in range(zbuf.shape[0] * H * segs):
+        b, v, u0, u1 = _row_span(t, H, W, segs)
+        for u in range(u0, u1):
+            hit = 0
+            for dv, du in ti.static(se):
+                vv, uu = v + dv, u + du
+                if 0 <= vv < H and 0 <= uu < W and zbuf[b, vv, uu] < _HALF_FAR:
+                    hit = 1
+            dil[b, v, u] = hit
 
 
 @ti.kernel
-def _fill(zbuf: f32_3, se: ti.template(), dil: i32_3, K: f64_2, T: f64_3, zd: f32_3, base: f32_3):
+def _fill(zbuf: f32_3, se: ti.template(), dil: i32_3, K: f64_2, T: f64_3, zd: f32_3, base: f32_3,
+          segs: ti.i32):
     """Close holes (erosion of the dilated mask; a new pixel takes its neighbours' nearest depth),
     keep dough above the board plane: ``zd`` is dough depth or FAR, ``base`` dough or plane depth."""
     H, W = zbuf.shape[1], zbuf.shape[2]
-    for b, v, u in zbuf:
-        z = zbuf[b, v, u]
-        if ti.static(len(se) > 0) and z >= _HALF_FAR:
-            closed = 1
-            zmin = ti.cast(FAR, ti.f32)
-            for dv, du in ti.static(se):
-                vv, uu = v + dv, u + du
-                if 0 <= vv < H and 0 <= uu < W:
-                    if dil[b, vv, uu] == 0:
-                        closed = 0
-                    zmin = ti.min(zmin, zbuf[b, vv, uu])
-            if closed != 0:
-                z = zmin
-        plane = ti.cast(_plane_depth(_ray(K, b, u, v), T, b), ti.f32)
-        if z < _HALF_FAR and z <= plane:
-            zd[b, v, u] = z
-            base[b, v, u] = z
-        else:
-            zd[b, v, u] = ti.cast(FAR, ti.f32)
-            base[b, v, u] = plane
+    for t in range(zbuf.shape[0] * H * segs):
+        b, v, u0, u1 = _row_span(t, H, W, segs)
+        for u in range(u0, u1):
+            z = zbuf[b, v, u]
+            if ti.static(len(se) > 0) and z >= _HALF_FAR:
+                closed = 1
+                zmin = ti.cast(FAR, ti.f32)
+                for dv, du in ti.static(se):
+                    vv, uu = v + dv, u + du
+                    if 0 <= vv < H and 0 <= uu < W:
+                        if dil[b, vv, uu] == 0:
+                            closed = 0
+                        zmin = ti.min(zmin, zbuf[b, vv, uu])
+                if closed != 0:
+                    z = zmin
+            plane = ti.cast(_plane_depth(_ray(K, b, u, v), T, b), ti.f32)
+            if z < _HALF_FAR and z <= plane:
+                zd[b, v, u] = z
+                base[b, v, u] = z
+            else:
+                zd[b, v, u] = ti.cast(FAR, ti.f32)
+                base[b, v, u] = plane
 
 
 @ti.kernel
-def _rim(zd: f32_3, base: f32_3, dz: f32_3):
+def _rim(zd: f32_3, base: f32_3, dz: f32_3, segs: ti.i32):
     """Depth for the normals: dough depth, else the nearest dough depth in the 3x3 around, else base."""
     H, W = zd.shape[1], zd.shape[2]
-    for b, v, u in zd:
-        z = zd[b, v, u]
-        if z >= _HALF_FAR:
-            for dv, du in ti.static(ti.ndrange((-1, 2), (-1, 2))):
-                vv, uu = v + dv, u + du
-                if 0 <= vv < H and 0 <= uu < W:
-                    z = ti.min(z, zd[b, vv, uu])
+    for t in range(zd.shape[0] * H * segs):
+        b, v, u0, u1 = _row_span(t, H, W, segs)
+        for u in range(u0, u1):
+            z = zd[b, v, u]
             if z >= _HALF_FAR:
-                z = base[b, v, u]
-        dz[b, v, u] = z
+                for dv, du in ti.static(ti.ndrange((-1, 2), (-1, 2))):
+                    vv, uu = v + dv, u + du
+                    if 0 <= vv < H and 0 <= uu < W:
+                        z = ti.min(z, zd[b, vv, uu])
+                if z >= _HALF_FAR:
+                    z = base[b, v, u]
+            dz[b, v, u] = z
 
 
 @ti.func
@@ -222,46 +242,50 @@ def _compose(zd: f32_3, base: f32_3, dz: f32_3, K: f64_2, T: f64_3, light: f64_2
              pin_window: i32_2, pin_radius: ti.f64, plain: ti.i32, pinned: ti.i32,
              dough_rgb: vec3d, pin_rgb: vec3d, board_rgb: vec3d, table_rgb: vec3d,
              board_half: ti.types.vector(2, ti.f64), ambient: ti.f64, height_gain: ti.f64,
-             rgb: ti.types.ndarray(dtype=ti.u8, ndim=5), depth: ti.types.ndarray(dtype=ti.f32, ndim=4)):
+             rgb: ti.types.ndarray(dtype=ti.u8, ndim=5), depth: ti.types.ndarray(dtype=ti.f32, ndim=4),
+             segs: ti.i32):
     """Board/table, shaded dough, then (layer ``plain``) the pin in front where it is nearer."""
-    for b, v, u in zd:
-        ray = _ray(K, b, u, v)
-        lt = ti.Vector([light[b, 0], light[b, 1], light[b, 2]])
-        col = ti.Vector.zero(ti.f64, 3)
-        if zd[b, v, u] < _HALF_FAR:
-            gx, gy = _gradient(dz, K, b, u, v)
-            n = gx.cross(gy)
-            n = n / ti.max(n.norm(), 1e-12)
-            if n.dot(ray) > 0:
-                n = -n
-            p = ray * ti.cast(dz[b, v, u], ti.f64)
-            height = p[0] * T[b, 2, 0] + p[1] * T[b, 2, 1] + p[2] * T[b, 2, 2] + T[b, 2, 3]
-            lam = ti.math.clamp(n.dot(lt), 0.0, 1.0)
-            shade = (ambient + (1 - ambient) * lam) * (1 + height_gain * ti.math.clamp(height, 0.0, 0.1))
-            col = ti.math.clamp(dough_rgb * shade, 0.0, 255.0)
-        else:
-            t = _plane_depth(ray, T, b)
-            if t < _HALF_FAR:
-                hit = ray * t
-                hx = hit[0] * T[b, 0, 0] + hit[1] * T[b, 0, 1] + hit[2] * T[b, 0, 2] + T[b, 0, 3]
-                hy = hit[0] * T[b, 1, 0] + hit[1] * T[b, 1, 1] + hit[2] * T[b, 1, 2] + T[b, 1, 3]
-                col = table_rgb
-                if ti.abs(hx) <= board_half[0] and ti.abs(hy) <= board_half[1]:
-                    col = board_rgb
-        col32 = ti.cast(col, ti.f32)
-        z = base[b, v, u]
-        if plain != 0:
-            _write(rgb, depth, 0, b, v, u, col32, z)
-        if pinned != 0 and pin_window[b, 0] <= v < pin_window[b, 1] and pin_window[b, 2] <= u < pin_window[b, 3]:
-            a = ti.Vector([pins[b, 0, 0], pins[b, 0, 1], pins[b, 0, 2]])
-            c = ti.Vector([pins[b, 1, 0], pins[b, 1, 1], pins[b, 1, 2]])
-            pz, pn = _capsule(ray, a, c, pin_radius)
-            if pz < _HALF_FAR and pz < ti.cast(z, ti.f64):
-                shade = ambient + (1 - ambient) * ti.math.clamp(pn.dot(lt), 0.0, 1.0)
-                col32 = ti.cast(pin_rgb * shade, ti.f32)
-                z = ti.cast(pz, ti.f32)
-        if pinned != 0:
-            _write(rgb, depth, plain, b, v, u, col32, z)
+    H, W = zd.shape[1], zd.shape[2]
+    for t in range(zd.shape[0] * H * segs):
+        b, v, u0, u1 = _row_span(t, H, W, segs)
+        for u in range(u0, u1):
+            ray = _ray(K, b, u, v)
+            lt = ti.Vector([light[b, 0], light[b, 1], light[b, 2]])
+            col = ti.Vector.zero(ti.f64, 3)
+            if zd[b, v, u] < _HALF_FAR:
+                gx, gy = _gradient(dz, K, b, u, v)
+                n = gx.cross(gy)
+                n = n / ti.max(n.norm(), 1e-12)
+                if n.dot(ray) > 0:
+                    n = -n
+                p = ray * ti.cast(dz[b, v, u], ti.f64)
+                height = p[0] * T[b, 2, 0] + p[1] * T[b, 2, 1] + p[2] * T[b, 2, 2] + T[b, 2, 3]
+                lam = ti.math.clamp(n.dot(lt), 0.0, 1.0)
+                shade = (ambient + (1 - ambient) * lam) * (1 + height_gain * ti.math.clamp(height, 0.0, 0.1))
+                col = ti.math.clamp(dough_rgb * shade, 0.0, 255.0)
+            else:
+                tp = _plane_depth(ray, T, b)
+                if tp < _HALF_FAR:
+                    hit = ray * tp
+                    hx = hit[0] * T[b, 0, 0] + hit[1] * T[b, 0, 1] + hit[2] * T[b, 0, 2] + T[b, 0, 3]
+                    hy = hit[0] * T[b, 1, 0] + hit[1] * T[b, 1, 1] + hit[2] * T[b, 1, 2] + T[b, 1, 3]
+                    col = table_rgb
+                    if ti.abs(hx) <= board_half[0] and ti.abs(hy) <= board_half[1]:
+                        col = board_rgb
+            col32 = ti.cast(col, ti.f32)
+            z = base[b, v, u]
+            if plain != 0:
+                _write(rgb, depth, 0, b, v, u, col32, z)
+            if pinned != 0 and pin_window[b, 0] <= v < pin_window[b, 1] and pin_window[b, 2] <= u < pin_window[b, 3]:
+                a = ti.Vector([pins[b, 0, 0], pins[b, 0, 1], pins[b, 0, 2]])
+                c = ti.Vector([pins[b, 1, 0], pins[b, 1, 1], pins[b, 1, 2]])
+                pz, pn = _capsule(ray, a, c, pin_radius)
+                if pz < _HALF_FAR and pz < ti.cast(z, ti.f64):
+                    shade = ambient + (1 - ambient) * ti.math.clamp(pn.dot(lt), 0.0, 1.0)
+                    col32 = ti.cast(pin_rgb * shade, ti.f32)
+                    z = ti.cast(pz, ti.f32)
+            if pinned != 0:
+                _write(rgb, depth, plain, b, v, u, col32, z)
 
 
 @lru_cache(maxsize=8)
@@ -294,11 +318,12 @@ def camera_arrays(cams: list[Camera], cfg: RenderConfig) -> dict[str, np.ndarray
     """Per-frame camera parameters as the kernels take them (f32 for the splat, f64 for shading)."""
     Tcb = np.stack([c.T_camera_board for c in cams])
     Tbc = np.stack([c.T_board_camera for c in cams])
-    K = np.stack([[c.K[0, 0], c.K[1, 1], c.K[0, 2], c.K[1, 2]] for c in cams])
+    Kmat = np.stack([c.K for c in cams])
+    K = np.ascontiguousarray(np.stack([Kmat[:, 0, 0], Kmat[:, 1, 1], Kmat[:, 0, 2], Kmat[:, 1, 2]], axis=1))
     light = Tcb[:, :3, :3] @ np.asarray(cfg.light_dir, dtype=float)
     light /= np.linalg.norm(light, axis=1, keepdims=True)
     return {"Tcb": Tcb, "Tcb32": np.ascontiguousarray(Tcb[:, :3].astype(np.float32)),
-            "T": np.ascontiguousarray(Tbc[:, :3]), "K": K, "K32": K.astype(np.float32), "light": light}
+            "T": np.ascontiguousarray(Tbc[:, :3]), "K": K, "Kmat": Kmat, "K32": K.astype(np.float32), "light": light}
 
 
 def render_layers(x, offset: np.ndarray, scale: float, n_particles: int, cams: list[Camera],
@@ -317,18 +342,17 @@ def render_layers(x, offset: np.ndarray, scale: float, n_particles: int, cams: l
     _splat(x, ti.Vector(np.asarray(offset, dtype=np.float64).tolist(), ti.f64), float(scale), ca["Tcb32"], ca["K32"],
            float(cfg.splat_radius(n_particles)), float(cfg.max_splat_px), zbuf)
     se = _structuring_element(cfg.close_px)
+    segs = max(1, -(-_MIN_ITEMS // (B * H)))
     if se:
-        _dilate(zbuf, se, dil)
-    _fill(zbuf, se, dil, ca["K"], ca["T"], zd, base)
-    _rim(zd, base, dz)
+        _dilate(zbuf, se, dil, segs)
+    _fill(zbuf, se, dil, ca["K"], ca["T"], zd, base, segs)
+    _rim(zd, base, dz, segs)
     pin_cam = np.zeros((B, 2, 3))
     windows = np.zeros((B, 4), np.int32)
     if pinned:
         ends = np.broadcast_to(np.asarray(pins, dtype=np.float64), (B, 2, 3))
         pin_cam = np.einsum("bij,bkj->bki", ca["Tcb"][:, :3, :3], ends) + ca["Tcb"][:, None, :3, 3]
-        for b, cam in enumerate(cams):
-            rows, cols = pin_window(cam, pin_cam[b], pin_radius)
-            windows[b] = rows.start, rows.stop, cols.start, cols.stop
+        windows = pin_windows(ca["Kmat"], pin_cam, pin_radius, H, W)
     L = int(plain) + int(pinned)
     rgb = np.empty((L, B, H, W, 3), np.uint8)
     depth = np.empty((L, B, H, W), np.float32)
@@ -336,7 +360,7 @@ def render_layers(x, offset: np.ndarray, scale: float, n_particles: int, cams: l
     _compose(zd, base, dz, ca["K"], ca["T"], ca["light"], np.ascontiguousarray(pin_cam), windows, float(pin_radius),
              int(plain), int(pinned), c(cfg.dough_rgb), c(cfg.pin_rgb), c(cfg.board_rgb), c(cfg.table_rgb),
              ti.Vector([cfg.board_size_m[0] / 2, cfg.board_size_m[1] / 2], ti.f64), float(cfg.ambient),
-             float(cfg.height_gain), rgb, depth)
+             float(cfg.height_gain), rgb, depth, segs)
     depth[depth >= _HALF_FAR] = np.nan
     return rgb, depth
 

@@ -13,7 +13,7 @@ from typing import Sequence
 import numpy as np
 
 from dgform.camera import Camera
-from dgform.sim.render import RGBD, RenderConfig, frames, pin_window
+from dgform.sim.render import RGBD, RenderConfig, frames, pin_windows
 
 
 def render_rgbd_numpy(particles: np.ndarray, camera: Camera | Sequence[Camera], *,
@@ -238,7 +238,8 @@ def _compose(dough_z: np.ndarray, cam: Camera, pin: np.ndarray | None, pin_radiu
 
     if pin is not None:
         ends = pin @ Rcb.T + cam.T_camera_board[:3, 3]
-        win = pin_window(cam, ends, pin_radius)
+        r0, r1, c0, c1 = pin_windows(cam.K[None], ends[None], pin_radius, cam.height, cam.width)[0]
+        win = slice(r0, r1), slice(c0, c1)
         pin_z, pin_n = _capsule_depth(rays[win], ends[0], ends[1], pin_radius)
         front = pin_z < depth[win]
         shade = cfg.ambient + (1 - cfg.ambient) * np.clip(pin_n @ light, 0.0, 1.0)
