@@ -15,6 +15,7 @@ sentinel ``FAR`` inside the kernels and becomes NaN on the host.
 
 
 from functools import lru_cache
+from typing import NamedTuple
 
 import numpy as np
 import taichi as ti
@@ -45,8 +46,8 @@ def _splat(x: ti.types.ndarray(dtype=ti.math.vec3, ndim=2), offset: vec3d, scale
     for i in range(x.shape[0] * x.shape[1]):
         b, p = i // x.shape[1], i % x.shape[1]
         q = ti.cast((ti.cast(x[b, p], ti.f64) - offset) * scale, ti.f32)
-        pc = ti.Vector([Tcb[b, i, 0] * q[0] + Tcb[b, i, 1] * q[1] + Tcb[b, i, 2] * q[2] + Tcb[b, i, 3]
-                        for i in ti.static(range(3))])
+        pc = ti.Vector([Tcb[b, r, 0] * q[0] + Tcb[b, r, 1] * q[1] + Tcb[b, r, 2] * q[2] + Tcb[b, r, 3]
+                        for r in ti.static(range(3))])
         z = pc[2]
         if z > 1e-3:
             u = K[b, 0] * pc[0] / z + K[b, 2]
@@ -90,8 +91,8 @@ def _dilate(zbuf: f32_3, se: ti.template(), dil: i32_3, segs: ti.i32):
 
 
 @ti.kernel
-def _fill(zbuf: f32_3, se: ti.template(), dil: i32_3, K: f64_2, T: f64_3, zd: f32_3, base: f32_3,
-          segs: ti.i32):
+def _fill(zbuf: f32_3, se: ti.template(), dil: i32_3, rx: f64_2, ry: f64_2, T: f64_3, zd: f32_3,
+          base: f32_3, segs: ti.i32):
     """Close holes (erosion of the dilated mask; a new pixel takes its neighbours' nearest depth),
     keep dough above the board plane: ``zd`` is dough depth or FAR, ``base`` dough or plane depth."""
     H, W = zbuf.shape[1], zbuf.shape[2]
@@ -110,7 +111,7 @@ def _fill(zbuf: f32_3, se: ti.template(), dil: i32_3, K: f64_2, T: f64_3, zd: f3
                         zmin = ti.min(zmin, zbuf[b, vv, uu])
                 if closed != 0:
                     z = zmin
-            plane = ti.cast(_plane_depth(_ray(K, b, u, v), T, b), ti.f32)
+            plane = ti.cast(_plane_depth(_ray(rx, ry, b, u, v), T, b), ti.f32)
             if z < _HALF_FAR and z <= plane:
                 zd[b, v, u] = z
                 base[b, v, u] = z
@@ -138,9 +139,9 @@ def _rim(zd: f32_3, base: f32_3, dz: f32_3, segs: ti.i32):
 
 
 @ti.func
-def _ray(K: ti.template(), b, u, v):
+def _ray(rx: ti.template(), ry: ti.template(), b, u, v):
     """Camera-frame ray with unit z through pixel (u, v): depth along it is z-depth."""
-    return ti.Vector([(ti.cast(u, ti.f64) - K[b, 2]) / K[b, 0], (ti.cast(v, ti.f64) - K[b, 3]) / K[b, 1], 1.0], ti.f64)
+    return ti.Vector([rx[b, u], ry[b, v], 1.0], ti.f64)
 
 
 @ti.func
@@ -154,28 +155,28 @@ def _plane_depth(ray, T: ti.template(), b):
 
 
 @ti.func
-def _point(dz: ti.template(), K: ti.template(), b, u, v):
-    return _ray(K, b, u, v) * ti.cast(dz[b, v, u], ti.f64)
+def _point(dz: ti.template(), rx: ti.template(), ry: ti.template(), b, u, v):
+    return _ray(rx, ry, b, u, v) * ti.cast(dz[b, v, u], ti.f64)
 
 
 @ti.func
-def _gradient(dz: ti.template(), K: ti.template(), b, u, v):
+def _gradient(dz: ti.template(), rx: ti.template(), ry: ti.template(), b, u, v):
     """np.gradient of the camera-frame surface points along columns and rows (one-sided at edges)."""
     H, W = dz.shape[1], dz.shape[2]
     gx = ti.Vector.zero(ti.f64, 3)
     gy = ti.Vector.zero(ti.f64, 3)
     if u == 0:
-        gx = _point(dz, K, b, 1, v) - _point(dz, K, b, 0, v)
+        gx = _point(dz, rx, ry, b, 1, v) - _point(dz, rx, ry, b, 0, v)
     elif u == W - 1:
-        gx = _point(dz, K, b, u, v) - _point(dz, K, b, u - 1, v)
+        gx = _point(dz, rx, ry, b, u, v) - _point(dz, rx, ry, b, u - 1, v)
     else:
-        gx = (_point(dz, K, b, u + 1, v) - _point(dz, K, b, u - 1, v)) / 2.0
+        gx = (_point(dz, rx, ry, b, u + 1, v) - _point(dz, rx, ry, b, u - 1, v)) / 2.0
     if v == 0:
-        gy = _point(dz, K, b, u, 1) - _point(dz, K, b, u, 0)
+        gy = _point(dz, rx, ry, b, u, 1) - _point(dz, rx, ry, b, u, 0)
     elif v == H - 1:
-        gy = _point(dz, K, b, u, v) - _point(dz, K, b, u, v - 1)
+        gy = _point(dz, rx, ry, b, u, v) - _point(dz, rx, ry, b, u, v - 1)
     else:
-        gy = (_point(dz, K, b, u, v + 1) - _point(dz, K, b, u, v - 1)) / 2.0
+        gy = (_point(dz, rx, ry, b, u, v + 1) - _point(dz, rx, ry, b, u, v - 1)) / 2.0
     return gx, gy
 
 
@@ -238,7 +239,7 @@ def _write(rgb: ti.template(), depth: ti.template(), layer, b, v, u, col, z):
 
 
 @ti.kernel
-def _compose(zd: f32_3, base: f32_3, dz: f32_3, K: f64_2, T: f64_3, light: f64_2, pins: f64_3,
+def _compose(zd: f32_3, base: f32_3, dz: f32_3, rx: f64_2, ry: f64_2, T: f64_3, light: f64_2, pins: f64_3,
              pin_window: i32_2, pin_radius: ti.f64, plain: ti.i32, pinned: ti.i32,
              dough_rgb: vec3d, pin_rgb: vec3d, board_rgb: vec3d, table_rgb: vec3d,
              board_half: ti.types.vector(2, ti.f64), ambient: ti.f64, height_gain: ti.f64,
@@ -249,11 +250,11 @@ def _compose(zd: f32_3, base: f32_3, dz: f32_3, K: f64_2, T: f64_3, light: f64_2
     for t in range(zd.shape[0] * H * segs):
         b, v, u0, u1 = _row_span(t, H, W, segs)
         for u in range(u0, u1):
-            ray = _ray(K, b, u, v)
+            ray = _ray(rx, ry, b, u, v)
             lt = ti.Vector([light[b, 0], light[b, 1], light[b, 2]])
             col = ti.Vector.zero(ti.f64, 3)
             if zd[b, v, u] < _HALF_FAR:
-                gx, gy = _gradient(dz, K, b, u, v)
+                gx, gy = _gradient(dz, rx, ry, b, u, v)
                 n = gx.cross(gy)
                 n = n / ti.max(n.norm(), 1e-12)
                 if n.dot(ray) > 0:
@@ -300,17 +301,25 @@ def _structuring_element(radius: int) -> tuple[tuple[int, int], ...]:
     return tuple((int(dv), int(du)) for dv, du in np.argwhere(k > 0) - radius)
 
 
-_SCRATCH: dict[tuple[int, int, int], tuple] = {}
+class _Scratch(NamedTuple):
+    """Device buffers of one batch and image size (kept: the same sizes repeat every step)."""
+
+    zbuf: ti.Ndarray
+    dil: ti.Ndarray
+    zd: ti.Ndarray
+    base: ti.Ndarray
+    dz: ti.Ndarray
 
 
-def _scratch(B: int, H: int, W: int) -> tuple:
-    """Device buffers of one image batch size (kept: the same sizes repeat every step)."""
+_SCRATCH: dict[tuple[int, int, int], _Scratch] = {}
+
+
+def _scratch(B: int, H: int, W: int) -> _Scratch:
     key = (B, H, W)
     if key not in _SCRATCH:
         if len(_SCRATCH) >= 4:
             _SCRATCH.pop(next(iter(_SCRATCH)))
-        _SCRATCH[key] = (ti.ndarray(ti.f32, key), ti.ndarray(ti.i32, key), ti.ndarray(ti.f32, key),
-                         ti.ndarray(ti.f32, key), ti.ndarray(ti.f32, key))
+        _SCRATCH[key] = _Scratch(*(ti.ndarray(dtype, key) for dtype in (ti.f32, ti.i32, ti.f32, ti.f32, ti.f32)))
     return _SCRATCH[key]
 
 
@@ -319,11 +328,14 @@ def camera_arrays(cams: list[Camera], cfg: RenderConfig) -> dict[str, np.ndarray
     Tcb = np.stack([c.T_camera_board for c in cams])
     Tbc = np.stack([c.T_board_camera for c in cams])
     Kmat = np.stack([c.K for c in cams])
-    K = np.ascontiguousarray(np.stack([Kmat[:, 0, 0], Kmat[:, 1, 1], Kmat[:, 0, 2], Kmat[:, 1, 2]], axis=1))
+    K = np.stack([Kmat[:, 0, 0], Kmat[:, 1, 1], Kmat[:, 0, 2], Kmat[:, 1, 2]], axis=1)
     light = Tcb[:, :3, :3] @ np.asarray(cfg.light_dir, dtype=float)
     light /= np.linalg.norm(light, axis=1, keepdims=True)
-    return {"Tcb": Tcb, "Tcb32": np.ascontiguousarray(Tcb[:, :3].astype(np.float32)),
-            "T": np.ascontiguousarray(Tbc[:, :3]), "K": K, "Kmat": Kmat, "K32": K.astype(np.float32), "light": light}
+    # ray directions' x and y per column and row, as (u - cx) / fx and (v - cy) / fy
+    rx = (np.arange(cams[0].width)[None] - Kmat[:, 0, 2:3]) / Kmat[:, 0, 0:1]
+    ry = (np.arange(cams[0].height)[None] - Kmat[:, 1, 2:3]) / Kmat[:, 1, 1:2]
+    return {"Tcb": Tcb, "rx": rx, "ry": ry, "Tcb32": np.ascontiguousarray(Tcb[:, :3].astype(np.float32)),
+            "T": np.ascontiguousarray(Tbc[:, :3]), "Kmat": Kmat, "K32": K.astype(np.float32), "light": light}
 
 
 def render_layers(x, offset: np.ndarray, scale: float, n_particles: int, cams: list[Camera],
@@ -337,16 +349,16 @@ def render_layers(x, offset: np.ndarray, scale: float, n_particles: int, cams: l
     """
     B, H, W = len(cams), cams[0].height, cams[0].width
     ca = camera_arrays(cams, cfg)
-    zbuf, dil, zd, base, dz = _scratch(B, H, W)
-    zbuf.fill(FAR)
-    _splat(x, ti.Vector(np.asarray(offset, dtype=np.float64).tolist(), ti.f64), float(scale), ca["Tcb32"], ca["K32"],
-           float(cfg.splat_radius(n_particles)), float(cfg.max_splat_px), zbuf)
     se = _structuring_element(cfg.close_px)
+    sc = _scratch(B, H, W)
+    sc.zbuf.fill(FAR)
+    _splat(x, ti.Vector(np.asarray(offset, dtype=np.float64).tolist(), ti.f64), float(scale), ca["Tcb32"], ca["K32"],
+           float(cfg.splat_radius(n_particles)), float(cfg.max_splat_px), sc.zbuf)
     segs = max(1, -(-_MIN_ITEMS // (B * H)))
     if se:
-        _dilate(zbuf, se, dil, segs)
-    _fill(zbuf, se, dil, ca["K"], ca["T"], zd, base, segs)
-    _rim(zd, base, dz, segs)
+        _dilate(sc.zbuf, se, sc.dil, segs)
+    _fill(sc.zbuf, se, sc.dil, ca["rx"], ca["ry"], ca["T"], sc.zd, sc.base, segs)
+    _rim(sc.zd, sc.base, sc.dz, segs)
     pin_cam = np.zeros((B, 2, 3))
     windows = np.zeros((B, 4), np.int32)
     if pinned:
@@ -357,7 +369,7 @@ def render_layers(x, offset: np.ndarray, scale: float, n_particles: int, cams: l
     rgb = np.empty((L, B, H, W, 3), np.uint8)
     depth = np.empty((L, B, H, W), np.float32)
     c = lambda t: ti.Vector([float(a) for a in t], ti.f64)  # noqa: E731
-    _compose(zd, base, dz, ca["K"], ca["T"], ca["light"], np.ascontiguousarray(pin_cam), windows, float(pin_radius),
+    _compose(sc.zd, sc.base, sc.dz, ca["rx"], ca["ry"], ca["T"], ca["light"], np.ascontiguousarray(pin_cam), windows, float(pin_radius),
              int(plain), int(pinned), c(cfg.dough_rgb), c(cfg.pin_rgb), c(cfg.board_rgb), c(cfg.table_rgb),
              ti.Vector([cfg.board_size_m[0] / 2, cfg.board_size_m[1] / 2], ti.f64), float(cfg.ambient),
              float(cfg.height_gain), rgb, depth, segs)
