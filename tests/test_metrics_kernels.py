@@ -52,13 +52,14 @@ def test_evaluate_equals_numpy(rolled, shape):
     np.testing.assert_array_equal(evaluate(rolled, goal)["loss"], got["loss"])  # repeatable: grids reset
 
 
-def test_goal_targets_go_to_the_device_once_per_goal(taichi_cpu):
+def test_goal_targets_go_to_the_device_once_per_goal(rolled):
     goal = Goal.from_shape(GoalShape(), RANDOM)
-    first = metric_kernels.goal_arrays(goal)
-    assert metric_kernels.goal_arrays(goal) is first
+    first = metric_kernels.goal_arrays(goal, rolled)
+    assert metric_kernels.goal_arrays(goal, rolled) is first
     np.testing.assert_array_equal(first.sdf.to_numpy(), goal.sdf)
+    np.testing.assert_allclose(first.mass.to_numpy(), goal.grid_mass, rtol=1e-12, atol=1e-12 * goal.grid_mass.max())
     other = Goal.from_shape(GoalShape(radii=(0.2, 0.2)), RANDOM)
-    assert metric_kernels.goal_arrays(other) is not first
+    assert metric_kernels.goal_arrays(other, rolled) is not first
     n = len(metric_kernels._GOALS)
     del goal, first
     gc.collect()

@@ -11,7 +11,9 @@ CPU backend, which runs loops under 1024 iterations on one thread, uses every co
 the solver's ``env_serial`` kernel one item owns each env's grid and scatters without atomics, in
 particle order, as NumPy's ``bincount`` does. All sums are f64, as in NumPy.
 
-The goal's grid mass and SDF go to the device once per goal object (cached by identity).
+The goal's grid mass and SDF go to the device once per goal object (cached by identity); its mass
+is scattered from its particles by the same kernel, so that a state equal to the goal scores a
+density of exactly zero, as ``evaluate_numpy`` does.
 """
 
 import math
@@ -146,7 +148,7 @@ class _Grids:
 
 
 _GRIDS: "weakref.WeakKeyDictionary[object, _Grids]" = weakref.WeakKeyDictionary()
-_GOALS: dict[int, "GoalArrays"] = {}
+_GOALS: dict[tuple[int, bool], "GoalArrays"] = {}
 
 
 class GoalArrays(NamedTuple):
@@ -158,21 +160,6 @@ class GoalArrays(NamedTuple):
     peak: float
     box: tuple[int, ...]
     """Lowest and highest node (i, j, k, i, j, k) holding target mass."""
-
-
-def goal_arrays(goal) -> GoalArrays:
-    """The goal's grid mass and SDF on the device, its mass sum, maximum and box (once per goal)."""
-    key = id(goal)
-    if key not in _GOALS:
-        m = np.ascontiguousarray(goal.grid_mass, dtype=np.float64)
-        mass, sdf = ti.ndarray(ti.f64, shape=m.shape), ti.ndarray(ti.f64, shape=m.shape)
-        mass.from_numpy(m)
-        sdf.from_numpy(np.ascontiguousarray(goal.sdf, dtype=np.float64))
-        nz = np.argwhere(m > 0)
-        box = tuple(nz.min(axis=0).tolist() + nz.max(axis=0).tolist()) if len(nz) else (m.shape[0],) * 3 + (-1,) * 3
-        _GOALS[key] = GoalArrays(mass, sdf, float(m.sum()), float(m.max()), box)
-        weakref.finalize(goal, _GOALS.pop, key, None)
-    return _GOALS[key]
 
 
 def _grids(solver) -> _Grids:
@@ -189,38 +176,72 @@ def _spread(solver, per_env: int) -> int:
     return max(1, math.ceil(per_env / _GPU_CHUNK))
 
 
-def _scatter(env, grids: _Grids) -> tuple[np.ndarray, np.ndarray]:
-    """Mass onto ``grids``; per-particle stats [B, 2] (nearest pin gap in sim units, top height)
-    and the box of nodes each env's mass reached [B, 6]."""
+def _run_particles(x, p_mass: float, solver, centre: np.ndarray, yaw: np.ndarray, mass: ti.Ndarray,
+                   cols: ti.Ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Scatter positions ``x`` [B, N] (sim units) onto ``mass``; returns the per-particle stats
+    [B, 2] (nearest gap to the pins at ``centre``, ``yaw``, in sim units; top height) and the box of
+    nodes each env's mass reached [B, 6]."""
     from dgform.sim.frames import sim_offset
     from dgform.sim.pin import pin_axis
 
-    solver, cfg = env.solver, env.cfg
-    centre, yaw = env.pin_pose()
-    stats = np.empty((env.n_envs, N_PARTICLE_STATS))
+    cfg = solver.cfg
+    B = len(centre)
+    stats = np.empty((B, N_PARTICLE_STATS))
     stats[:, 0], stats[:, 1] = _FAR, -_FAR
-    box = np.empty((env.n_envs, 6), np.int32)
+    box = np.empty((B, 6), np.int32)
     box[:, :3], box[:, 3:] = cfg.n_grid, -1
-    grids.dirty = True
-    _particles(positions(solver), float(env.particle_mass), solver.serial, _spread(solver, solver.N),
+    _particles(x, float(p_mass), solver.serial, _spread(solver, cfg.n_particles),
                ti.Vector(sim_offset(cfg).tolist(), ti.f64), float(cfg.m_per_unit),
                np.ascontiguousarray(centre, dtype=np.float64), np.ascontiguousarray(pin_axis(yaw)),
-               float(env.pin_radius), float(env.pin_half_length), float(cfg.dx * cfg.m_per_unit),
-               grids.mass, grids.cols, stats, box)
+               float(cfg.pin.radius_m), float(cfg.pin.half_length_m), float(cfg.dx * cfg.m_per_unit),
+               mass, cols, stats, box)
     stats[:, 0] /= cfg.m_per_unit
     return stats, box
 
 
-def env_stats(env, goal, threshold: float) -> tuple[np.ndarray, np.ndarray]:
-    """Per-env sums for ``metrics.evaluate``: node stats [B, 8] and particle stats [B, 2]."""
+def goal_arrays(goal, env) -> GoalArrays:
+    """The goal's grid mass and SDF on the device, its mass sum, maximum and box (once per goal).
+
+    The target mass is scattered from the goal's particles by the same kernel as the env's, so a
+    state equal to the goal matches it bit for bit (NumPy's ``goal.grid_mass`` agrees to rounding).
+    """
+    from dgform.sim.frames import to_sim
+
+    key = (id(goal), bool(env.solver.serial))
+    if key not in _GOALS:
+        n = env.cfg.n_grid
+        mass = ti.ndarray(ti.f64, shape=(1, n, n, n))
+        cols = ti.ndarray(ti.i32, shape=(1, n, n))
+        mass.fill(0.0)
+        x = np.ascontiguousarray(to_sim(goal.particles, env.cfg)[None])
+        _run_particles(x, goal.p_mass, env.solver, np.zeros((1, 3)), np.zeros(1), mass, cols)
+        m = mass.to_numpy()[0]
+        target, sdf = ti.ndarray(ti.f64, shape=m.shape), ti.ndarray(ti.f64, shape=m.shape)
+        target.from_numpy(m)
+        sdf.from_numpy(np.ascontiguousarray(goal.sdf, dtype=np.float64))
+        nz = np.argwhere(m > 0)
+        box = tuple(nz.min(axis=0).tolist() + nz.max(axis=0).tolist()) if len(nz) else (n,) * 3 + (-1,) * 3
+        _GOALS[key] = GoalArrays(target, sdf, float(m.sum()), float(m.max()), box)
+        weakref.finalize(goal, _GOALS.pop, key, None)
+    return _GOALS[key]
+
+
+def _scatter(env, grids: _Grids) -> tuple[np.ndarray, np.ndarray]:
+    centre, yaw = env.pin_pose()
+    grids.dirty = True
+    return _run_particles(positions(env.solver), env.particle_mass, env.solver, centre, yaw, grids.mass, grids.cols)
+
+
+def env_stats(env, goal, threshold: float) -> tuple[np.ndarray, np.ndarray, GoalArrays]:
+    """Per-env sums for ``metrics.evaluate``: node stats [B, 8], particle stats [B, 2], and the goal."""
+    g = goal_arrays(goal, env)
     grids = _grids(env.solver)
     pstats, box = _scatter(env, grids)
-    g = goal_arrays(goal)
     nstats = np.zeros((env.n_envs, N_NODE_STATS))
     _nodes(grids.mass, g.mass, g.sdf, grids.cols, float(threshold), _spread(env.solver, env.cfg.n_grid ** 3),
            box, ti.Vector(list(g.box), ti.i32), nstats)
     grids.dirty = False
-    return nstats, pstats
+    return nstats, pstats, g
 
 
 def grid_mass(env) -> np.ndarray:

@@ -79,8 +79,7 @@ def evaluate(env, goal: Goal, weights: LossWeights = LossWeights()) -> dict[str,
 
     cfg = env.cfg
     thr = weights.occupancy * cfg.material.density * cfg.dx ** 3
-    node, particle = metric_kernels.env_stats(env, goal, thr)
-    g = metric_kernels.goal_arrays(goal)
+    node, particle, g = metric_kernels.env_stats(env, goal, thr)
     density, sdf = node[:, 0], node[:, 1]
     contact = np.maximum(particle[:, 0], 0.0) ** 2
     mmax, tmax = np.maximum(node[:, 4], 1e-12), max(g.peak, 1e-12)
