@@ -103,8 +103,8 @@ class RenderConfig:
     height_gain: float = 0.8
     """Extra brightness per metre of dough height (taller dough is a little lighter)."""
     splat_chunk: int = 8
-    """Frames splatted together: one vectorised pass over a few frames keeps its arrays in cache
-    (a pass over a whole batch of 64 is slower; compare with ``dgform bench graph``)."""
+    """Frames the NumPy renderer splats together: one vectorised pass over a few frames keeps its
+    arrays in cache (a pass over a whole batch of 64 is slower)."""
 
 
 class RGBD(NamedTuple):

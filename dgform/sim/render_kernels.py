@@ -6,8 +6,8 @@ small holes), rim (the dough's depth carried one pixel out, so edge normals stay
 compose (board plane, shading from central-difference normals, the pin capsule ray-cast inside its
 image window). Compose writes up to two layers per frame from one pass: the dough alone and the
 dough with the pin in front of it, since the pin only ever covers what is behind it. Pixel passes
-loop over row pieces with a serial run along each row: on the CPU backend that costs about a fifth
-of a loop over single pixels.
+loop over row pieces with a serial run along each row, which the CPU backend runs with far less
+loop overhead than a loop over single pixels.
 
 Arithmetic follows ``dgform.sim.render_numpy`` step by step (f32 where it splats in f32, f64 where
 it shades in f64, round half to even), so images agree with it to one grey level. ``fast_math``
