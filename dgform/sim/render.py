@@ -160,14 +160,18 @@ def frames(particles: np.ndarray, camera: Camera | Sequence[Camera]) -> tuple[np
     single = P.ndim == 2
     if single:
         P = P[None]
-    B = P.shape[0]
+    return P, batch_cameras(camera, P.shape[0]), single
+
+
+def batch_cameras(camera: Camera | Sequence[Camera], B: int) -> list[Camera]:
+    """One camera per frame of a batch of B (one camera is shared); all must have one image size."""
     cams = [camera] * B if isinstance(camera, Camera) else list(camera)
     if len(cams) != B:
-        raise ValueError(f"render_rgbd: {len(cams)} cameras for {B} frames")
+        raise ValueError(f"render: {len(cams)} cameras for {B} frames")
     W, H = cams[0].width, cams[0].height
     if any((c.width, c.height) != (W, H) for c in cams):
-        raise ValueError("render_rgbd: all cameras of a batch must have the same image size")
-    return P, cams, single
+        raise ValueError("render: all cameras of a batch must have the same image size")
+    return cams
 
 
 def pin_windows(K: np.ndarray, ends_cam: np.ndarray, r: float, H: int, W: int) -> np.ndarray:
@@ -232,7 +236,7 @@ def render_env(env, cameras: Camera | Sequence[Camera], *, pin: bool | Literal["
 
     if pin not in (True, False, "both"):
         raise ValueError(f"render_env: pin must be True, False or 'both', got {pin!r}")
-    _, cams, _ = frames(np.zeros((env.n_envs, 0, 3)), cameras)
+    cams = batch_cameras(cameras, env.n_envs)
     rk = _kernels()
     c = env.cfg
     rgb, depth = rk.render_layers(positions(env.solver), sim_offset(c), c.m_per_unit, c.n_particles, cams,
