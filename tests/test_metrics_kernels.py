@@ -24,12 +24,15 @@ RANDOM = SimConfig.preset("quick").replace(scene=SceneConfig.random())
 KEYS = ("density", "sdf", "contact", "loss", "iou", "binary_iou", "area_m2", "max_height_m")
 
 
-@pytest.fixture(scope="module", params=["auto", "parallel"], ids=["env_serial", "parallel"])
+@pytest.fixture(scope="module", params=[("auto", 4), ("parallel", 1)], ids=["env_serial", "parallel"])
 def rolled(request, taichi_cpu):
-    env = DoughEnv(RANDOM.replace(kernel=request.param), n_envs=4, seed=5)
-    for a in np.random.default_rng(1).uniform(-1, 1, (3, 4, 3)):
+    """Rolled doughs; the last env's pin lifted clear of its dough. The parallel driver's env has the
+    shape test_sim_env's has, so that both take one compiled solver from the pool."""
+    kernel, n_envs = request.param
+    env = DoughEnv(RANDOM.replace(kernel=kernel), n_envs=n_envs, seed=5)
+    for a in np.random.default_rng(1).uniform(-1, 1, (3, n_envs, 3)):
         env.step_lowlevel(a)
-    env.pin.centre[2, 2] += 0.05  # lift one pin clear of its dough
+    env.pin.centre[-1, 2] += 0.05
     return env
 
 
@@ -46,9 +49,9 @@ def test_evaluate_equals_numpy(rolled, shape):
     got, ref = evaluate(rolled, goal), evaluate_numpy(rolled, goal)
     assert set(got) == set(ref) == set(KEYS)
     for key in KEYS:
-        assert got[key].shape == (4,) and got[key].dtype == np.float64
+        assert got[key].shape == (rolled.n_envs,) and got[key].dtype == np.float64
         np.testing.assert_allclose(got[key], ref[key], rtol=RTOL, atol=0, err_msg=key)
-    assert ref["contact"][2] > 0 and np.all(ref["density"] > 0)
+    assert ref["contact"][-1] > 0 and np.all(ref["density"] > 0)
     np.testing.assert_array_equal(evaluate(rolled, goal)["loss"], got["loss"])  # repeatable: grids reset
 
 
