@@ -81,3 +81,13 @@ def test_env_render_takes_one_camera_for_all_and_refuses_bad_arguments(rolled):
         render_env(env, cams[:3])
     with pytest.raises(ValueError):
         render_env(env, cams, pin="yes")
+
+
+def test_bench_render_reports_each_ratio_with_the_load(rolled):
+    from dgform.sim.commands import BenchRender
+
+    data = BenchRender(presets=("quick",), batch_sizes=(4,), repeats=1).run().data  # the pooled 4-env solver
+    for name in ("render", "render_both", "metrics"):
+        k = f"quick_b4_{name}"
+        assert data[f"{k}_speedup"] == pytest.approx(data[f"{k}_numpy_ms"] / data[f"{k}_kernel_ms"])
+    assert len(data["load_before"]) == 3 and len(data["load_after"]) == 3

@@ -1,7 +1,8 @@
 """``dgform bench render``: the observation and metric kernels against their NumPy oracles.
 
 Per preset and batch size, on one env of scripted-rolled doughs with a jittered camera per env,
-milliseconds per batch (median of repeats after a warm-up call that compiles):
+milliseconds per batch (median of repeats after a warm-up call that compiles; NumPy and kernel calls
+alternate, so that both see the same load on a shared machine):
 
 * ``render``: the view with the pin, ``render_rgbd_numpy(env.particles(), ...)`` vs ``render_env``;
 * ``render_both``: the views with and without the pin, two NumPy renders vs one ``pin="both"``;
@@ -26,14 +27,17 @@ from dgform.sim.render_numpy import render_rgbd_numpy
 from dgform.sim.scripted import RollingScript, scripted_rolling_targets
 
 
-def median_ms(fn, repeats: int) -> float:
-    fn()
-    ts = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        ts.append(time.perf_counter() - t0)
-    return float(np.median(ts) * 1e3)
+def paired_ms(numpy_fn, kernel_fn, repeats: int) -> tuple[float, float]:
+    """Median ms of each, timed in alternation after a warm-up call, so both see the same load."""
+    numpy_fn(), kernel_fn()
+    ts = np.empty((repeats, 2))
+    for r in range(repeats):
+        for i, fn in enumerate((numpy_fn, kernel_fn)):
+            t0 = time.perf_counter()
+            fn()
+            ts[r, i] = time.perf_counter() - t0
+    numpy_ms, kernel_ms = np.median(ts, axis=0) * 1e3
+    return float(numpy_ms), float(kernel_ms)
 
 
 def bench_render_case(preset: str, n_envs: int, repeats: int, arch: str = "cpu") -> dict[str, float]:
@@ -51,16 +55,16 @@ def bench_render_case(preset: str, n_envs: int, repeats: int, arch: str = "cpu")
         ends = dict(pin_ends=env.handle_poses()[:, :, :3], pin_radius=env.pin_radius) if pin else {}
         return render_rgbd_numpy(env.particles(), cams, **ends)
 
-    out = {
-        "render_numpy_ms": median_ms(lambda: numpy_view(True), repeats),
-        "render_kernel_ms": median_ms(lambda: render_env(env, cams, pin=True), repeats),
-        "render_both_numpy_ms": median_ms(lambda: (numpy_view(True), numpy_view(False)), repeats),
-        "render_both_kernel_ms": median_ms(lambda: render_env(env, cams, pin="both"), repeats),
-        "metrics_numpy_ms": median_ms(lambda: evaluate_numpy(env, goal), repeats),
-        "metrics_kernel_ms": median_ms(lambda: evaluate(env, goal), repeats),
+    cases = {
+        "render": (lambda: numpy_view(True), lambda: render_env(env, cams, pin=True)),
+        "render_both": (lambda: (numpy_view(True), numpy_view(False)), lambda: render_env(env, cams, pin="both")),
+        "metrics": (lambda: evaluate_numpy(env, goal), lambda: evaluate(env, goal)),
     }
-    for name in ("render", "render_both", "metrics"):
-        out[f"{name}_speedup"] = out[f"{name}_numpy_ms"] / out[f"{name}_kernel_ms"]
+    out = {}
+    for name, (numpy_fn, kernel_fn) in cases.items():
+        numpy_ms, kernel_ms = paired_ms(numpy_fn, kernel_fn, repeats)
+        out[f"{name}_numpy_ms"], out[f"{name}_kernel_ms"] = numpy_ms, kernel_ms
+        out[f"{name}_speedup"] = numpy_ms / kernel_ms
     return out
 
 

@@ -77,7 +77,8 @@ class BenchRender(Command):
     average before and after (``dgform.sim.bench_render`` says what each times).
     """
 
-    repeats: int = 5
+    repeats: int = 15
+    """Timed calls of each, after one warm-up call."""
     arch: Literal["cpu", "cuda"] = "cpu"
     presets: tuple[Literal["paper", "quick"], ...] = ("quick", "paper")
     batch_sizes: tuple[int, ...] = (8, 32)
