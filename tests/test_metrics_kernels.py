@@ -43,7 +43,10 @@ def test_grid_mass_equals_numpy(rolled):
     np.testing.assert_array_equal(metric_kernels.grid_mass(rolled), got)  # the scratch grid was cleared
 
 
-@pytest.mark.parametrize("shape", [GoalShape(), GoalShape(kind="ellipse", centre=(0.03, -0.02), radii=(0.24, 0.14), yaw=0.7)])
+ELLIPSE = GoalShape(kind="ellipse", centre=(0.03, -0.02), radii=(0.24, 0.14), yaw=0.7)
+
+
+@pytest.mark.parametrize("shape", [GoalShape(), ELLIPSE])
 def test_evaluate_equals_numpy(rolled, shape):
     goal = Goal.from_shape(shape, RANDOM)
     got, ref = evaluate(rolled, goal), evaluate_numpy(rolled, goal)

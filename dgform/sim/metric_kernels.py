@@ -17,6 +17,7 @@ density of exactly zero, as ``evaluate_numpy`` does.
 """
 
 import math
+import threading
 import weakref
 from typing import NamedTuple
 
@@ -149,6 +150,8 @@ class _Grids:
 
 _GRIDS: "weakref.WeakKeyDictionary[object, _Grids]" = weakref.WeakKeyDictionary()
 _GOALS: dict[tuple[int, bool], "GoalArrays"] = {}
+_LOCK = threading.Lock()
+"""One metric pass at a time: the scratch grids and the goal cache are shared."""
 
 
 class GoalArrays(NamedTuple):
@@ -234,20 +237,22 @@ def _scatter(env, grids: _Grids) -> tuple[np.ndarray, np.ndarray]:
 
 def env_stats(env, goal, threshold: float) -> tuple[np.ndarray, np.ndarray, GoalArrays]:
     """Per-env sums for ``metrics.evaluate``: node stats [B, 8], particle stats [B, 2], and the goal."""
-    g = goal_arrays(goal, env)
-    grids = _grids(env.solver)
-    pstats, box = _scatter(env, grids)
-    nstats = np.zeros((env.n_envs, N_NODE_STATS))
-    _nodes(grids.mass, g.mass, g.sdf, grids.cols, float(threshold), _spread(env.solver, env.cfg.n_grid ** 3),
-           box, ti.Vector(list(g.box), ti.i32), nstats)
-    grids.dirty = False
+    with _LOCK:
+        g = goal_arrays(goal, env)
+        grids = _grids(env.solver)
+        pstats, box = _scatter(env, grids)
+        nstats = np.zeros((env.n_envs, N_NODE_STATS))
+        _nodes(grids.mass, g.mass, g.sdf, grids.cols, float(threshold), _spread(env.solver, env.cfg.n_grid ** 3),
+               box, ti.Vector(list(g.box), ti.i32), nstats)
+        grids.dirty = False
     return nstats, pstats, g
 
 
 def grid_mass(env) -> np.ndarray:
     """The envs' grid mass [B, n, n, n] (float64, sim units) from the kernels, copied to the host."""
-    grids = _grids(env.solver)
-    _scatter(env, grids)
-    out = grids.mass.to_numpy()
-    grids.clean()
+    with _LOCK:
+        grids = _grids(env.solver)
+        _scatter(env, grids)
+        out = grids.mass.to_numpy()
+        grids.clean()
     return out

@@ -15,6 +15,7 @@ it shades in f64, round half to even), so images agree with it to one grey level
 sentinel ``FAR`` inside the kernels and becomes NaN on the host.
 """
 
+import threading
 from functools import lru_cache
 from typing import NamedTuple
 
@@ -55,8 +56,10 @@ def _splat(x: ti.types.ndarray(dtype=ti.math.vec3, ndim=2), offset: vec3d, scale
             v = K[b, 1] * pc[1] / z + K[b, 3]
             r_px = ti.min(radius * K[b, 0] / z, max_px)
             r2 = ti.max(r_px * r_px, 1e-12)
-            u_lo, u_hi = ti.max(ti.cast(ti.floor(u - r_px), ti.i32), 0), ti.min(ti.cast(ti.ceil(u + r_px), ti.i32), W - 1)
-            v_lo, v_hi = ti.max(ti.cast(ti.floor(v - r_px), ti.i32), 0), ti.min(ti.cast(ti.ceil(v + r_px), ti.i32), H - 1)
+            u_lo = ti.max(ti.cast(ti.floor(u - r_px), ti.i32), 0)
+            u_hi = ti.min(ti.cast(ti.ceil(u + r_px), ti.i32), W - 1)
+            v_lo = ti.max(ti.cast(ti.floor(v - r_px), ti.i32), 0)
+            v_hi = ti.min(ti.cast(ti.ceil(v + r_px), ti.i32), H - 1)
             for vi in range(v_lo, v_hi + 1):
                 for ui in range(u_lo, u_hi + 1):
                     du, dv = ti.cast(ui, ti.f32) - u, ti.cast(vi, ti.f32) - v
@@ -313,6 +316,7 @@ class _Scratch(NamedTuple):
 
 
 _SCRATCH: dict[tuple[int, int, int], _Scratch] = {}
+_LOCK = threading.Lock()
 
 
 def _scratch(B: int, H: int, W: int) -> _Scratch:
@@ -351,29 +355,29 @@ def render_layers(x, offset: np.ndarray, scale: float, n_particles: int, cams: l
     B, H, W = len(cams), cams[0].height, cams[0].width
     ca = camera_arrays(cams, cfg)
     se = _structuring_element(cfg.close_px)
-    sc = _scratch(B, H, W)
-    sc.zbuf.fill(FAR)
-    _splat(x, ti.Vector(np.asarray(offset, dtype=np.float64).tolist(), ti.f64), float(scale), ca["Tcb32"], ca["K32"],
-           float(cfg.splat_radius(n_particles)), float(cfg.max_splat_px), sc.zbuf)
     segs = max(1, -(-_MIN_ITEMS // (B * H)))
-    if se:
-        _dilate(sc.zbuf, se, sc.dil, segs)
-    _fill(sc.zbuf, se, sc.dil, ca["rx"], ca["ry"], ca["T"], sc.zd, sc.base, segs)
-    _rim(sc.zd, sc.base, sc.dz, segs)
     pin_cam = np.zeros((B, 2, 3))
     windows = np.zeros((B, 4), np.int32)
     if pinned:
         ends = np.broadcast_to(np.asarray(pins, dtype=np.float64), (B, 2, 3))
         pin_cam = np.einsum("bij,bkj->bki", ca["Tcb"][:, :3, :3], ends) + ca["Tcb"][:, None, :3, 3]
         windows = pin_windows(ca["Kmat"], pin_cam, pin_radius, H, W)
-    L = int(plain) + int(pinned)
-    rgb = np.empty((L, B, H, W, 3), np.uint8)
-    depth = np.empty((L, B, H, W), np.float32)
-    c = lambda t: ti.Vector([float(a) for a in t], ti.f64)  # noqa: E731
-    _compose(sc.zd, sc.base, sc.dz, ca["rx"], ca["ry"], ca["T"], ca["light"], np.ascontiguousarray(pin_cam), windows, float(pin_radius),
-             int(plain), int(pinned), c(cfg.dough_rgb), c(cfg.pin_rgb), c(cfg.board_rgb), c(cfg.table_rgb),
-             ti.Vector([cfg.board_size_m[0] / 2, cfg.board_size_m[1] / 2], ti.f64), float(cfg.ambient),
-             float(cfg.height_gain), rgb, depth, segs)
+    rgb = np.empty((int(plain) + int(pinned), B, H, W, 3), np.uint8)
+    depth = np.empty(rgb.shape[:-1], np.float32)
+    colour = lambda t: ti.Vector([float(a) for a in t], ti.f64)  # noqa: E731
+    with _LOCK:  # the scratch buffers are shared: one render at a time
+        sc = _scratch(B, H, W)
+        sc.zbuf.fill(FAR)
+        _splat(x, ti.Vector(np.asarray(offset, dtype=np.float64).tolist(), ti.f64), float(scale), ca["Tcb32"],
+               ca["K32"], float(cfg.splat_radius(n_particles)), float(cfg.max_splat_px), sc.zbuf)
+        if se:
+            _dilate(sc.zbuf, se, sc.dil, segs)
+        _fill(sc.zbuf, se, sc.dil, ca["rx"], ca["ry"], ca["T"], sc.zd, sc.base, segs)
+        _rim(sc.zd, sc.base, sc.dz, segs)
+        _compose(sc.zd, sc.base, sc.dz, ca["rx"], ca["ry"], ca["T"], ca["light"], np.ascontiguousarray(pin_cam),
+                 windows, float(pin_radius), int(plain), int(pinned), colour(cfg.dough_rgb), colour(cfg.pin_rgb),
+                 colour(cfg.board_rgb), colour(cfg.table_rgb),
+                 ti.Vector([cfg.board_size_m[0] / 2, cfg.board_size_m[1] / 2], ti.f64), float(cfg.ambient),
+                 float(cfg.height_gain), rgb, depth, segs)
     depth[depth >= _HALF_FAR] = np.nan
     return rgb, depth
-
