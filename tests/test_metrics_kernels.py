@@ -21,6 +21,7 @@ from dgform.sim.metrics import evaluate, evaluate_numpy
 
 RTOL = 1e-5
 RANDOM = SimConfig.preset("quick").replace(scene=SceneConfig.random())
+ELLIPSE = GoalShape(kind="ellipse", centre=(0.03, -0.02), radii=(0.24, 0.14), yaw=0.7)
 KEYS = ("density", "sdf", "contact", "loss", "iou", "binary_iou", "area_m2", "max_height_m")
 
 
@@ -41,9 +42,6 @@ def test_grid_mass_equals_numpy(rolled):
     got = metric_kernels.grid_mass(rolled)
     np.testing.assert_allclose(got, ref, rtol=1e-12, atol=1e-12 * ref.max())
     np.testing.assert_array_equal(metric_kernels.grid_mass(rolled), got)  # the scratch grid was cleared
-
-
-ELLIPSE = GoalShape(kind="ellipse", centre=(0.03, -0.02), radii=(0.24, 0.14), yaw=0.7)
 
 
 @pytest.mark.parametrize("shape", [GoalShape(), ELLIPSE])

@@ -1,7 +1,7 @@
 """Particle mass on the MPM grid (numpy), with the same quadratic B-spline the simulator's P2G uses.
 
-Goals and metrics both go through ``grid_mass`` so that a state equal to a goal gives exactly the
-goal's grid mass.
+Goals (``goal.grid_mass``) and ``metrics.evaluate_numpy`` use it; ``metric_kernels`` scatters the
+same weights on the simulator's arch (equal to rounding) for ``metrics.evaluate``.
 """
 
 from __future__ import annotations
