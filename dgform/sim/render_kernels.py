@@ -226,19 +226,20 @@ def _capsule(ray, a, c, r):
 
 
 @ti.func
-def _rint(c):
-    """NumPy's rint (half to even) of an f32 colour, clipped to a grey level."""
-    x = ti.cast(c, ti.f64)
+def _rint(col):
+    """NumPy's rint (half to even) of an f32 colour, clipped to grey levels."""
+    x = ti.cast(col, ti.f64)
     r = ti.floor(x + 0.5)
-    if r - x == 0.5 and ti.cast(r, ti.i32) % 2 != 0:
-        r -= 1.0
+    for i in ti.static(range(3)):
+        if r[i] - x[i] == 0.5 and ti.cast(r[i], ti.i32) % 2 != 0:
+            r[i] -= 1.0
     return ti.cast(ti.math.clamp(r, 0.0, 255.0), ti.u8)
 
 
 @ti.func
-def _write(rgb: ti.template(), depth: ti.template(), layer, b, v, u, col, z):
+def _write(rgb: ti.template(), depth: ti.template(), layer, b, v, u, px, z):
     for i in ti.static(range(3)):
-        rgb[layer, b, v, u, i] = _rint(col[i])
+        rgb[layer, b, v, u, i] = px[i]
     depth[layer, b, v, u] = z
 
 
@@ -277,20 +278,20 @@ def _compose(zd: f32_3, base: f32_3, dz: f32_3, rx: f64_2, ry: f64_2, T: f64_3, 
                     col = table_rgb
                     if ti.abs(hx) <= board_half[0] and ti.abs(hy) <= board_half[1]:
                         col = board_rgb
-            col32 = ti.cast(col, ti.f32)
+            px = _rint(ti.cast(col, ti.f32))
             z = base[b, v, u]
             if plain != 0:
-                _write(rgb, depth, 0, b, v, u, col32, z)
+                _write(rgb, depth, 0, b, v, u, px, z)
             if pinned != 0 and pin_window[b, 0] <= v < pin_window[b, 1] and pin_window[b, 2] <= u < pin_window[b, 3]:
                 a = ti.Vector([pins[b, 0, 0], pins[b, 0, 1], pins[b, 0, 2]])
                 c = ti.Vector([pins[b, 1, 0], pins[b, 1, 1], pins[b, 1, 2]])
                 pz, pn = _capsule(ray, a, c, pin_radius)
                 if pz < _HALF_FAR and pz < ti.cast(z, ti.f64):
                     shade = ambient + (1 - ambient) * ti.math.clamp(pn.dot(lt), 0.0, 1.0)
-                    col32 = ti.cast(pin_rgb * shade, ti.f32)
+                    px = _rint(ti.cast(pin_rgb * shade, ti.f32))
                     z = ti.cast(pz, ti.f32)
             if pinned != 0:
-                _write(rgb, depth, plain, b, v, u, col32, z)
+                _write(rgb, depth, plain, b, v, u, px, z)
 
 
 @lru_cache(maxsize=8)
