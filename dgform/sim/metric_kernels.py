@@ -1,0 +1,295 @@
+"""Taichi kernels of the task metrics, on the simulator's arch: per-env sums the host combines.
+
+Two launches per call, both batched over envs. ``_particles`` scatters each particle's mass to the
+grid (the B-spline of ``gridmass.grid_mass``), and takes the nearest pin gap, the top height and the
+footprint columns. ``_nodes`` reduces the grid against the goal (|m - m*|, m sdf*, m m*, sums,
+maxima, occupancy counts) and zeroes the grid and columns behind it for the next call.
+
+Both loop over ``B * spread`` work items, each a serial run over one chunk of its env's particles or
+nodes, so that sums stay in registers and only one atomic per item reaches memory, and so that the
+CPU backend, which runs loops under 1024 iterations on one thread, uses every core. On the CPU with
+the solver's ``env_serial`` kernel one item owns each env's grid and scatters without atomics, in
+particle order, as NumPy's ``bincount`` does. All sums are f64, as in NumPy.
+
+The goal's grid mass and SDF go to the device once per goal object (cached by identity); its mass
+is scattered from its particles by the same kernel, so that a state equal to the goal scores a
+density of exactly zero, as ``evaluate_numpy`` does.
+"""
+
+import math
+import threading
+import weakref
+from typing import NamedTuple
+
+import numpy as np
+import taichi as ti
+
+from dgform.sim.device import positions
+
+_FAR = 1e30
+_CPU_ITEMS = 1024
+"""Work items per launch on the CPU (Taichi runs shorter parallel loops on one thread)."""
+_GPU_CHUNK = 64
+"""Particles or nodes per work item on a GPU."""
+N_NODE_STATS = 8  # density, sdf, sum m m*, sum m, max m, occupied in both, occupied in either, columns
+N_PARTICLE_STATS = 2  # nearest pin gap (sim units), top height (m)
+
+vec3d = ti.types.vector(3, ti.f64)
+f64_2 = ti.types.ndarray(dtype=ti.f64, ndim=2)
+f64_3 = ti.types.ndarray(dtype=ti.f64, ndim=3)
+f64_4 = ti.types.ndarray(dtype=ti.f64, ndim=4)
+i32_2 = ti.types.ndarray(dtype=ti.i32, ndim=2)
+i32_3 = ti.types.ndarray(dtype=ti.i32, ndim=3)
+
+
+@ti.kernel
+def _particles(x: ti.types.ndarray(dtype=ti.math.vec3, ndim=2), p_mass: ti.f64, serial: ti.template(),
+               spread: ti.i32, offset: vec3d, scale: ti.f64, centre: f64_2, axis: f64_2, radius: ti.f64,
+               half_length: ti.f64, cell: ti.f64, mass: f64_4, cols: i32_3, stats: f64_2, box: i32_2):
+    B, N, n = x.shape[0], x.shape[1], mass.shape[1]
+    chunk = (N + spread - 1) // spread
+    for t in range(B * spread):
+        e, c = t // spread, t % spread
+        lo, hi = c * chunk, ti.min(N, (c + 1) * chunk)
+        if ti.static(serial):
+            lo, hi = 0, 0
+            if c == 0:
+                hi = N
+        gap = ti.cast(_FAR, ti.f64)
+        top = -ti.cast(_FAR, ti.f64)
+        ce = ti.Vector([centre[e, 0], centre[e, 1], centre[e, 2]])
+        ax = ti.Vector([axis[e, 0], axis[e, 1], axis[e, 2]])
+        lo_node = ti.Vector([n, n, n])
+        hi_node = ti.Vector([-1, -1, -1])
+        for p in range(lo, hi):
+            xs = ti.cast(x[e, p], ti.f64)
+            gx = xs * n
+            base = ti.cast(ti.floor(gx - 0.5), ti.i32)
+            fx = gx - ti.cast(base, ti.f64)
+            w = [0.5 * (1.5 - fx) ** 2, 0.75 - (fx - 1.0) ** 2, 0.5 * (fx - 0.5) ** 2]
+            if (base >= 0).all() and (base <= n - 3).all():
+                lo_node = ti.min(lo_node, base)
+                hi_node = ti.max(hi_node, base + 2)
+                for i, j, k in ti.static(ti.ndrange(3, 3, 3)):
+                    m = w[i][0] * w[j][1] * w[k][2] * p_mass
+                    I = (e, base[0] + i, base[1] + j, base[2] + k)
+                    if ti.static(serial):
+                        mass[I] = mass[I] + m
+                    else:
+                        mass[I] += m
+            q = ti.cast(ti.cast((xs - offset) * scale, ti.f32), ti.f64)  # board frame, as env.particles()
+            rel = q - ce
+            s = ti.math.clamp(rel.dot(ax), -half_length, half_length)
+            gap = ti.min(gap, (rel - s * ax).norm() - radius)
+            top = ti.max(top, q[2])
+            ci = ti.math.clamp(ti.cast(ti.floor(q[0] / cell), ti.i32) + n // 2, 0, n - 1)
+            cj = ti.math.clamp(ti.cast(ti.floor(q[1] / cell), ti.i32) + n // 2, 0, n - 1)
+            cols[e, ci, cj] = 1
+        if hi > lo:
+            ti.atomic_min(stats[e, 0], gap)
+            ti.atomic_max(stats[e, 1], top)
+            for a in ti.static(range(3)):
+                ti.atomic_min(box[e, a], lo_node[a])
+                ti.atomic_max(box[e, 3 + a], hi_node[a])
+
+
+@ti.kernel
+def _nodes(mass: f64_4, target: f64_4, sdf: f64_4, goal_of: ti.types.ndarray(dtype=ti.i32, ndim=1),
+           cols: i32_3, threshold: ti.f64, spread: ti.i32, box: i32_2, goal_box: i32_2, stats: f64_2):
+    """Over the box holding this env's and its goal's mass (nothing outside it adds to any sum);
+    env e is scored against goal ``goal_of[e]`` of the stacked targets."""
+    for t in range(mass.shape[0] * spread):
+        e, c = t // spread, t % spread
+        g = goal_of[e]
+        lo = ti.Vector([ti.min(box[e, a], goal_box[g, a]) for a in ti.static(range(3))])
+        hi = ti.Vector([ti.max(box[e, 3 + a], goal_box[g, 3 + a]) for a in ti.static(range(3))])
+        size = hi - lo + 1
+        total = size[0] * size[1] * size[2]
+        chunk = (total + spread - 1) // spread
+        zero = ti.cast(0.0, ti.f64)
+        dens, sd, mt, ms, mmax, both, either, area = zero, zero, zero, zero, zero, zero, zero, zero
+        for f in range(c * chunk, ti.min(total, (c + 1) * chunk)):
+            i, j, k = lo[0] + f // (size[1] * size[2]), lo[1] + (f // size[2]) % size[1], lo[2] + f % size[2]
+            m, tm = mass[e, i, j, k], target[g, i, j, k]
+            dens += ti.abs(m - tm)
+            sd += m * sdf[g, i, j, k]
+            mt += m * tm
+            ms += m
+            mmax = ti.max(mmax, m)
+            occ, tocc = m >= threshold, tm >= threshold
+            if occ and tocc:
+                both += 1.0
+            if occ or tocc:
+                either += 1.0
+            mass[e, i, j, k] = 0.0
+            if k == lo[2]:
+                area += ti.cast(cols[e, i, j], ti.f64)
+                cols[e, i, j] = 0
+        stats[e, 0] += dens
+        stats[e, 1] += sd
+        stats[e, 2] += mt
+        stats[e, 3] += ms
+        ti.atomic_max(stats[e, 4], mmax)
+        stats[e, 5] += both
+        stats[e, 6] += either
+        stats[e, 7] += area
+
+
+class _Grids:
+    """Per-solver scratch: the mass grid and footprint columns, zero between calls."""
+
+    def __init__(self, B: int, n: int):
+        self.mass = ti.ndarray(ti.f64, shape=(B, n, n, n))
+        self.cols = ti.ndarray(ti.i32, shape=(B, n, n))
+        self.dirty = True
+
+    def clean(self) -> None:
+        if self.dirty:
+            self.mass.fill(0.0)
+            self.cols.fill(0)
+            self.dirty = False
+
+
+_GRIDS: "weakref.WeakKeyDictionary[object, _Grids]" = weakref.WeakKeyDictionary()
+_STACK: dict = {}
+"""The last goal stack (its key holds goal ids, so it also keeps those goals alive while cached)."""
+_GOALS: dict[tuple[int, bool], "GoalArrays"] = {}
+_LOCK = threading.Lock()
+"""One metric pass at a time: the scratch grids and the goal cache are shared."""
+
+
+class GoalArrays(NamedTuple):
+    mass: np.ndarray
+    """[n, n, n] f64 target grid mass, scattered by the env's own kernel."""
+    sdf: np.ndarray
+    """[n, n, n] f64 distance to the target."""
+    total: float
+    peak: float
+    box: tuple[int, ...]
+    """Lowest and highest node (i, j, k, i, j, k) holding target mass."""
+
+
+class GoalStack(NamedTuple):
+    """The distinct goals of one call, stacked on the device, and which one each env is scored against."""
+
+    mass: ti.Ndarray  # [G, n, n, n]
+    sdf: ti.Ndarray  # [G, n, n, n]
+    box: ti.Ndarray  # [G, 6] i32
+    goal_of: ti.Ndarray  # [B] i32
+    total: np.ndarray  # [B] target mass sum per env
+    peak: np.ndarray  # [B] target mass maximum per env
+
+
+
+def _grids(solver) -> _Grids:
+    g = _GRIDS.get(solver)
+    if g is None:
+        g = _GRIDS[solver] = _Grids(solver.B, solver.n)
+    g.clean()
+    return g
+
+
+def _spread(solver, per_env: int) -> int:
+    if solver.cfg.arch == "cpu":
+        return max(1, math.ceil(_CPU_ITEMS / solver.B))
+    return max(1, math.ceil(per_env / _GPU_CHUNK))
+
+
+def _run_particles(x, p_mass: float, solver, centre: np.ndarray, yaw: np.ndarray, mass: ti.Ndarray,
+                   cols: ti.Ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Scatter positions ``x`` [B, N] (sim units) onto ``mass``; returns the per-particle stats
+    [B, 2] (nearest gap to the pins at ``centre``, ``yaw``, in sim units; top height) and the box of
+    nodes each env's mass reached [B, 6]."""
+    from dgform.sim.frames import sim_offset
+    from dgform.sim.pin import pin_axis
+
+    cfg = solver.cfg
+    B = len(centre)
+    stats = np.empty((B, N_PARTICLE_STATS))
+    stats[:, 0], stats[:, 1] = _FAR, -_FAR
+    box = np.empty((B, 6), np.int32)
+    box[:, :3], box[:, 3:] = cfg.n_grid, -1
+    _particles(x, float(p_mass), solver.serial, _spread(solver, cfg.n_particles),
+               ti.Vector(sim_offset(cfg).tolist(), ti.f64), float(cfg.m_per_unit),
+               np.ascontiguousarray(centre, dtype=np.float64), np.ascontiguousarray(pin_axis(yaw)),
+               float(cfg.pin.radius_m), float(cfg.pin.half_length_m), float(cfg.dx * cfg.m_per_unit),
+               mass, cols, stats, box)
+    stats[:, 0] /= cfg.m_per_unit
+    return stats, box
+
+
+def goal_arrays(goal, env) -> GoalArrays:
+    """The goal's grid mass and SDF, its mass sum, maximum and box (once per goal).
+
+    The target mass is scattered from the goal's particles by the same kernel as the env's, so a
+    state equal to the goal matches it bit for bit (NumPy's ``goal.grid_mass`` agrees to rounding).
+    """
+    from dgform.sim.frames import to_sim
+
+    key = (id(goal), bool(env.solver.serial))
+    if key not in _GOALS:
+        n = env.cfg.n_grid
+        mass = ti.ndarray(ti.f64, shape=(1, n, n, n))
+        cols = ti.ndarray(ti.i32, shape=(1, n, n))
+        mass.fill(0.0)
+        x = np.ascontiguousarray(to_sim(goal.particles, env.cfg)[None])
+        _run_particles(x, goal.p_mass, env.solver, np.zeros((1, 3)), np.zeros(1), mass, cols)
+        m = mass.to_numpy()[0]
+        nz = np.argwhere(m > 0)
+        box = tuple(nz.min(axis=0).tolist() + nz.max(axis=0).tolist()) if len(nz) else (n,) * 3 + (-1,) * 3
+        _GOALS[key] = GoalArrays(m, np.ascontiguousarray(goal.sdf, dtype=np.float64), float(m.sum()),
+                                 float(m.max()), box)
+        weakref.finalize(goal, _GOALS.pop, key, None)
+    return _GOALS[key]
+
+
+def goal_stack(goals, env) -> GoalStack:
+    """The goals of every env on the device (one goal for all, or one per env), cached while the
+    same goals are asked for again (every step of an episode)."""
+    goals = list(goals) if isinstance(goals, (list, tuple)) else [goals] * env.n_envs
+    distinct = list({id(g): g for g in goals}.values())
+    key = (tuple(id(g) for g in goals), bool(env.solver.serial))
+    if _STACK.get("key") != key:
+        arrays = [goal_arrays(g, env) for g in distinct]
+        where = {id(g): i for i, g in enumerate(distinct)}
+        goal_of = np.array([where[id(g)] for g in goals], np.int32)
+        dev = {}
+        for name, host, dtype in (("mass", np.stack([a.mass for a in arrays]), ti.f64),
+                                  ("sdf", np.stack([a.sdf for a in arrays]), ti.f64),
+                                  ("box", np.array([a.box for a in arrays], np.int32), ti.i32),
+                                  ("goal_of", goal_of, ti.i32)):
+            dev[name] = ti.ndarray(dtype, shape=host.shape)
+            dev[name].from_numpy(host)
+        totals, peaks = np.array([a.total for a in arrays]), np.array([a.peak for a in arrays])
+        _STACK.clear()
+        _STACK.update(key=key, goals=goals, stack=GoalStack(**dev, total=totals[goal_of], peak=peaks[goal_of]))
+    return _STACK["stack"]
+
+
+def _scatter(env, grids: _Grids) -> tuple[np.ndarray, np.ndarray]:
+    centre, yaw = env.pin_pose()
+    grids.dirty = True
+    return _run_particles(positions(env.solver), env.particle_mass, env.solver, centre, yaw, grids.mass, grids.cols)
+
+
+def env_stats(env, goals, threshold: float) -> tuple[np.ndarray, np.ndarray, GoalStack]:
+    """Per-env sums for ``metrics.evaluate``: node stats [B, 8], particle stats [B, 2], and the goals."""
+    with _LOCK:
+        g = goal_stack(goals, env)
+        grids = _grids(env.solver)
+        pstats, box = _scatter(env, grids)
+        nstats = np.zeros((env.n_envs, N_NODE_STATS))
+        _nodes(grids.mass, g.mass, g.sdf, g.goal_of, grids.cols, float(threshold),
+               _spread(env.solver, env.cfg.n_grid ** 3), box, g.box, nstats)
+        grids.dirty = False
+    return nstats, pstats, g
+
+
+def grid_mass(env) -> np.ndarray:
+    """The envs' grid mass [B, n, n, n] (float64, sim units) from the kernels, copied to the host."""
+    with _LOCK:
+        grids = _grids(env.solver)
+        _scatter(env, grids)
+        out = grids.mass.to_numpy()
+        grids.clean()
+    return out
