@@ -39,16 +39,21 @@ class FrameResult:
 
 
 class FrameProcessor:
-    def __init__(self, source: RGBDSource, T_board_camera: np.ndarray, axis: np.ndarray, cfg: ImportConfig):
+    """Per-frame analysis of one camera's frames; ``run`` streams a recording through it, and a live
+    source (the simulator's head camera in deployment and teleoperation) calls ``analyse`` and
+    ``collect`` frame by frame, at graph resolution (``camera``)."""
+
+    def __init__(self, K: np.ndarray, width: int, height: int, T_board_camera: np.ndarray, axis: np.ndarray,
+                 cfg: ImportConfig):
         from dgform.graph.config import GraphConfig
 
-        self.source, self.cfg, self.axis = source, cfg, np.asarray(axis, float)
-        self.stride = max(1, math.ceil(source.width / cfg.rgbd.graph_width))
+        self.cfg, self.axis = cfg, np.asarray(axis, float)
+        self.stride = max(1, math.ceil(width / cfg.rgbd.graph_width))
         s = self.stride
-        self.K_full = np.asarray(source.K, float)
+        self.K_full = np.asarray(K, float)
         K = self.K_full.copy()
         K[:2] /= s
-        w, h = math.ceil(source.width / s), math.ceil(source.height / s)
+        w, h = math.ceil(width / s), math.ceil(height / s)
         self.camera = Camera(K, T_board_camera, w, h)
         # A pin lying across the dough splits its outline in two unless the graph's bridging spans the
         # pin's width in pixels (head-camera views see the pin much thicker than the sim's top view).
@@ -69,18 +74,22 @@ class FrameProcessor:
     def count(self) -> int:
         return len(self.times)
 
-    def run(self, progress: Progress) -> None:
+    def run(self, source: RGBDSource, progress: Progress) -> None:
         """Decode frames on this thread while a worker analyses the previous ones (2 cores)."""
-        total = max(self.source.expected_frames, 1)
+        total = max(source.expected_frames, 1)
         pending: deque[Future] = deque()
         with ThreadPoolExecutor(max_workers=1) as pool:
-            for frame in self.source.frames(self.stride):
-                pending.append(pool.submit(self._analyse, frame))
+            for frame in source.frames(self.stride):
+                pending.append(pool.submit(self.analyse, frame))
                 while len(pending) > MAX_IN_FLIGHT or (pending and pending[0].done()):
-                    self._collect(pending.popleft().result())
+                    self.collect(pending.popleft().result())
                 progress.update(frame.index + 1, total, f"frame {frame.index + 1}/{total}")
             while pending:
-                self._collect(pending.popleft().result())
+                self.collect(pending.popleft().result())
+        self.finish()
+
+    def finish(self) -> None:
+        """Turn the collected per-frame lists into arrays (after the last ``collect``)."""
         self.times = np.asarray(self.times, float)
         self.signal = np.asarray(self.signal, float)
         self.signal_ok = np.asarray(self.signal_ok, bool)
@@ -110,7 +119,7 @@ class FrameProcessor:
         top = np.argpartition(np.where(pin, z, -np.inf).ravel(), -k)[-k:]
         return float(xy.reshape(-1, 2)[top].mean(axis=0) @ self.axis)
 
-    def _analyse(self, f: RGBDFrame) -> FrameResult:
+    def analyse(self, f: RGBDFrame) -> FrameResult:
         """Everything one frame gives; pure, so it can run on a worker thread."""
         from dgform.graph.abstraction import extract_object_graph
 
@@ -121,7 +130,7 @@ class FrameProcessor:
         thumb = self._thumbnail(f.rgb) if f.index % self.cfg.rgbd.thumbnail_every == 0 else None
         return FrameResult(f.index, f.t, signal, n >= self.cfg.rgbd.min_pin_pixels, graph, thumb)
 
-    def _collect(self, r: FrameResult) -> None:
+    def collect(self, r: FrameResult) -> None:
         g = r.graph
         self.times.append(r.t)
         self.signal.append(r.signal)

@@ -86,8 +86,8 @@ def import_capture(optitrack: str | Path, zed: str | Path, out: str | Path, came
     T_board_camera = _camera_pose(take, board, source, camera_calib, cfg)
 
     axis = rolling_axis(handles, hvalid)
-    proc = FrameProcessor(source, T_board_camera, axis, cfg)
-    proc.run(progress)
+    proc = FrameProcessor(source.K, source.width, source.height, T_board_camera, axis, cfg)
+    proc.run(source, progress)
     if proc.count == 0:
         raise InputError(zed, "frames", "no RGB-D frames")
 
@@ -146,8 +146,8 @@ def _existing(mcap_path: Path, digest: str) -> ImportResult:
                         list(info.get("warnings", [])))
 
 
-def _camera_pose(take, board, source: RGBDSource, camera_calib, cfg: ImportConfig) -> np.ndarray:
-    """T_board_camera: calibration file, else the frame folder's own, else a rigid body on the camera."""
+def calibrated_pose(source: RGBDSource, camera_calib: str | Path | None) -> np.ndarray | None:
+    """T_board_camera from a calibration file, else the frame folder's own; None when neither has one."""
     if camera_calib:
         path = Path(camera_calib)
         try:
@@ -157,8 +157,14 @@ def _camera_pose(take, board, source: RGBDSource, camera_calib, cfg: ImportConfi
         if isinstance(obj, dict) and "K" not in obj:  # extrinsics-only file: intrinsics come from the recording
             obj = {**obj, "K": np.eye(3).tolist()}
         return Camera.from_json(obj, path, width=source.width, height=source.height).T_board_camera
-    if source.T_board_camera is not None:
-        return source.T_board_camera
+    return source.T_board_camera
+
+
+def _camera_pose(take, board, source: RGBDSource, camera_calib, cfg: ImportConfig) -> np.ndarray:
+    """T_board_camera: calibration file, else the frame folder's own, else a rigid body on the camera."""
+    T = calibrated_pose(source, camera_calib)
+    if T is not None:
+        return T
     body = cfg.rgbd.camera_body or next(
         (n for n in take.names("Rigid Body") if "zed" in n.lower() or "camera" in n.lower()), "")
     if body:

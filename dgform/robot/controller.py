@@ -130,8 +130,11 @@ def count_ik_failures(scene: CuriScene, poses: np.ndarray, q_start: np.ndarray, 
 
 def track(trajectory: BimanualTrajectory, scene: CuriScene | None = None,
           cfg: ControllerConfig = ControllerConfig(), progress: Progress | None = None,
-          source: str = "<trajectory>") -> TrackingResult:
-    """Execute a planned handle trajectory on CURI in MuJoCo at the model's 1 ms step."""
+          source: str = "<trajectory>", strict: bool = False) -> TrackingResult:
+    """Execute a planned handle trajectory on CURI in MuJoCo at the model's 1 ms step.
+
+    ``strict`` refuses (InputError, nothing executed) a plan with steps IK cannot reach: a
+    deployment must not start a motion it cannot finish; otherwise they are only counted."""
     import mujoco
 
     scene = scene or CuriScene()
@@ -144,6 +147,9 @@ def track(trajectory: BimanualTrajectory, scene: CuriScene | None = None,
                          f"does not match the controller's {dt:.4g} s (plan at 1000 Hz)")
     q0 = start_configuration(scene, poses[0], cfg, source)
     ik_failures = count_ik_failures(scene, poses, q0, cfg)
+    if strict and ik_failures:
+        raise InputError(source, "plan", f"{ik_failures} of {len(poses[::cfg.ik_check_stride])} checked steps "
+                         "are out of reach for CURI (IK)")
     scene.reset(q0)
     ctl = CartesianImpedance(scene, cfg, q0)
     R_d = quat_to_matrix(poses[:, :, 3:])

@@ -32,7 +32,7 @@ from dgform.errors import InputError
 from dgform.runtime import init_taichi
 from dgform.sim.config import SimConfig
 from dgform.sim.frames import to_board, to_sim
-from dgform.sim.pin import PinState
+from dgform.sim.pin import PinState, start_centre
 from dgform.sim.scene import Scene, SceneSampler
 
 
@@ -109,11 +109,7 @@ class DoughEnv:
         self._place_pins(ids, self.particles()[ids].astype(np.float64))
 
     def _place_pins(self, ids: np.ndarray, pts: np.ndarray) -> None:
-        top = pts[:, :, 2].max(axis=1)
-        centre = np.zeros((len(ids), 3))
-        centre[:, :2] = 0.5 * (pts[:, :, :2].min(axis=1) + pts[:, :, :2].max(axis=1))
-        centre[:, 2] = np.maximum(top - self.cfg.pin.start_depth_m + self.pin_radius, self.pin_radius)
-        self.pin.set(ids, centre, np.zeros(len(ids)))
+        self.pin.set(ids, start_centre(pts, self.cfg.pin), np.zeros(len(ids)))
         self.steps_since_reset[ids] = 0
 
     def set_state(self, particles: np.ndarray, env_ids=None) -> None:

@@ -93,6 +93,17 @@ def move_pin(centre: np.ndarray, yaw: np.ndarray, actions: np.ndarray, cfg: PinC
     return PinMotion(d_centre=d_centre, d_yaw=d_yaw, d_roll=np.einsum("bi,bi->b", d_centre, direction) / cfg.radius_m)
 
 
+def start_centre(points: np.ndarray, cfg: PinConfig) -> np.ndarray:
+    """The pin's initial centre [B, 3] over doughs given by points [B, N, 3] (particles, or a graph's
+    nodes): over the middle of their footprint, ``start_depth_m`` into their top (the paper's pin
+    reset between short horizons; the real robot starts each rollout from the same pose)."""
+    pts = np.asarray(points, dtype=np.float64)
+    centre = np.zeros((len(pts), 3))
+    centre[:, :2] = 0.5 * (pts[:, :, :2].min(axis=1) + pts[:, :, :2].max(axis=1))
+    centre[:, 2] = np.maximum(pts[:, :, 2].max(axis=1) - cfg.start_depth_m + cfg.radius_m, cfg.radius_m)
+    return centre
+
+
 def executed_handle_poses(handle_poses: np.ndarray, targets: np.ndarray, cfg: PinConfig) -> np.ndarray:
     """The one action semantics: handle poses [B, 2, 7] the pin reaches when commanded to handle
     targets [B, 2, 3] from ``handle_poses`` (rigid pin, rolling without slipping, per-step limits).

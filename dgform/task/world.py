@@ -28,6 +28,7 @@ import torch
 from dgform.camera import Camera
 from dgform.errors import InputError
 from dgform.graph.abstraction import N_FEATURES, N_OBJECT_NODES, extract_object_graphs
+from dgform.sim.config import SimConfig
 from dgform.sim.env import DoughEnv
 from dgform.sim.goals import Goal, GoalShape
 from dgform.sim.metrics import evaluate
@@ -41,6 +42,18 @@ PLB_PARTICLE_MASS = (1.0 / 64 / 2) ** 2
 def cameras_for(n: int, jitter: bool, rng: np.random.Generator | None) -> list[Camera]:
     """One top-down camera per env, jittered (the paper's random camera positions) when asked."""
     return [topdown_camera(CameraConfig(), rng if jitter else None) for _ in range(n)]
+
+
+def goal_graph(shape: GoalShape, cfg: SimConfig) -> tuple[Goal, np.ndarray]:
+    """The simulator target of a goal shape and its object graph [9,4] as the unjittered camera sees it
+    (what every policy is conditioned on, also where no simulator runs: a robot on a recording)."""
+    goal = Goal.from_shape(shape, cfg)
+    cam = topdown_camera()
+    r = render_rgbd(goal.particles[None], cam)
+    feats, ok, graphs = extract_object_graphs(r.rgb, r.depth, cam)
+    if not ok[0]:
+        raise InputError("goal", shape.kind, f"the goal shape's graph could not be extracted: {graphs[0].reason}")
+    return goal, feats[0]
 
 
 def _rgbd_array(rgb: np.ndarray, depth: np.ndarray) -> np.ndarray:
@@ -69,15 +82,9 @@ class World:
     def _goal(self, shape: GoalShape) -> tuple[Goal, np.ndarray]:
         """The simulator target and object graph [9,4] of a shape (seen by the unjittered camera)."""
         if shape not in self._goal_cache:
-            goal = Goal.from_shape(shape, self.env.cfg)
-            cam = topdown_camera()
-            r = render_rgbd(goal.particles[None], cam)
-            feats, ok, graphs = extract_object_graphs(r.rgb, r.depth, cam)
-            if not ok[0]:
-                raise InputError("goal", shape.kind, f"the goal shape's graph could not be extracted: {graphs[0].reason}")
             if len(self._goal_cache) > 256:
                 self._goal_cache.clear()
-            self._goal_cache[shape] = (goal, feats[0])
+            self._goal_cache[shape] = goal_graph(shape, self.env.cfg)
         return self._goal_cache[shape]
 
     def set_goals(self, goals: GoalShape | Sequence[GoalShape]) -> None:
