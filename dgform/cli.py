@@ -39,6 +39,7 @@ COMMANDS: list[tuple[str, Any]] = [
     ]),
     ("plan", ("dgform.planning.commands", "Plan")),
     ("robot", ("dgform.robot.commands", "Robot")),
+    ("deploy", ("dgform.deploy_command", "Deploy")),
     ("bench", [
         ("sim", ("dgform.sim.commands", "BenchSim")),
         ("graph", ("dgform.graph.commands", "BenchGraph")),

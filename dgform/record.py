@@ -1,4 +1,4 @@
-"""Rerun (.rrd) recordings of the deployment loop, to inspect rollouts in the rerun viewer.
+"""Rerun (.rrd) recordings of inference and deployment runs, to inspect rollouts in the rerun viewer.
 
 One timeline ``step`` runs over all rollouts: per step the simulated object graph, the graph the model
 predicted, the commanded handles and the pin between them; per rollout the Table-2 metrics as scalars.
@@ -49,6 +49,46 @@ def record_inference(result, path: str | Path, application_id: str = "dgform") -
             for key, value in rollout.metrics.items():
                 if value is not None and np.isfinite(value):
                     rec.log(f"metrics/{key}", rr.Scalars(float(value)))
+        rec.flush()
+        rec.disconnect()
+    return Path(path)
+
+
+def record_deployment(result, path: str | Path, application_id: str = "dgform") -> Path:
+    """Write a ``dgform.deploy.DeployResult`` to ``path`` (.rrd): per rollout (timeline ``rollout``) the
+    head camera's frame and its graph, the plan and the handle path CURI reached, the metrics; per
+    waypoint (timeline ``step``) the predicted graph, the simulated one (sim only) and the pin."""
+    import rerun as rr
+
+    rec = rr.RecordingStream(application_id, recording_id=f"deploy-{Path(path).stem}")
+    with atomic_path(path) as tmp:
+        rec.save(tmp)
+        rec.log("board/goal", rr.Points3D(np.asarray(result.goal_obj)[:, :3], colors=(30, 200, 90), radii=0.006),
+                static=True)
+        step = 0
+        for r in result.rollouts:
+            rec.set_time("rollout", sequence=r.index)
+            rec.log("camera/head/rgb", rr.Image(r.frame.rgb))
+            rec.log("camera/head/depth", rr.DepthImage(np.nan_to_num(r.frame.depth), meter=1.0))
+            _log_graph(rec, "board/observed", r.frame.graph.features, (220, 40, 40))
+            every = max(1, len(r.plan.times) // 500)  # the paths, not every millisecond
+            for name, poses, colour in (("planned", r.plan.poses, (90, 90, 230)),
+                                        ("reached", r.tracking.handle_poses, (240, 160, 30))):
+                rec.log(f"board/robot/{name}", rr.LineStrips3D(np.asarray(poses[::every, :, :3], np.float32)
+                                                               .transpose(1, 0, 2), colors=colour, radii=0.002))
+            metrics = {**r.metrics, "plan_ms": r.plan.stats["solve_ms"],
+                       "tracking_rms_mm": r.tracking.stats["tracking_rms_mm"]}
+            for key, value in metrics.items():
+                if value is not None and np.isfinite(value):
+                    rec.log(f"metrics/{key}", rr.Scalars(float(value)))
+            for t, waypoint in enumerate(r.waypoints[1:]):
+                rec.set_time("step", sequence=step)
+                _log_graph(rec, "board/predicted", r.predicted_obj[t], (30, 170, 80))
+                if r.sim_ok is not None and r.sim_ok[t]:
+                    _log_graph(rec, "board/simulated", r.sim_obj[t], (200, 60, 200))
+                rec.log("board/pin", rr.LineStrips3D([np.asarray(waypoint, np.float32)[:, :3]], colors=(150, 70, 40),
+                                                     radii=0.03))
+                step += 1
         rec.flush()
         rec.disconnect()
     return Path(path)

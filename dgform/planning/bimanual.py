@@ -93,7 +93,7 @@ def plan_bimanual(waypoints, cfg: PlanConfig = PlanConfig(),
     if T < len(wp):
         raise InputError("<plan>", "points", f"need at least as many points ({T}) as waypoints ({len(wp)})")
     start = time.perf_counter()
-    via = np.round(np.linspace(0, T - 1, len(wp))).astype(int)
+    via = via_steps(len(wp), T)
     model = relative_model or rigid_pin_model(cfg.pin_length_m, cfg.rigid_std_m)
 
     q_ref = wp[0, 1, 3:]
@@ -124,6 +124,11 @@ def plan_bimanual(waypoints, cfg: PlanConfig = PlanConfig(),
         "max_accel": float(np.linalg.norm(accel, axis=-1).max()),
     }
     return BimanualTrajectory(np.arange(T) * dt, poses, velocities, stats)
+
+
+def via_steps(n_waypoints: int, points: int) -> np.ndarray:
+    """Trajectory steps [N] the waypoints are via-points at: evenly spaced, the first at 0, the last at T-1."""
+    return np.round(np.linspace(0, points - 1, n_waypoints)).astype(int)
 
 
 def warm_up(cfg: PlanConfig = PlanConfig()) -> None:
