@@ -68,6 +68,7 @@ def record_deployment(result, path: str | Path, application_id: str = "dgform") 
         step = 0
         for r in result.rollouts:
             rec.set_time("rollout", sequence=r.index)
+            rec.set_time("step", sequence=step)  # the rollout's frame and plan sit at its first step
             rec.log("camera/head/rgb", rr.Image(r.frame.rgb))
             rec.log("camera/head/depth", rr.DepthImage(np.nan_to_num(r.frame.depth), meter=1.0))
             _log_graph(rec, "board/observed", r.frame.graph.features, (220, 40, 40))
