@@ -19,7 +19,7 @@ from dgform.errors import Cancelled, InputError
 
 # (subcommand name, module, class). Groups nest one level: ("demos", [...]).
 GROUP_HELP = {
-    "demos": "Demonstrations: inspect, import, list, curate, and synthesise sample captures.",
+    "demos": "Demonstrations: inspect, import, list, curate, record teleoperated ones, and synthesise sample captures.",
     "bench": "Benchmarks: each reports a ratio or speed measured in the same run.",
 }
 COMMANDS: list[tuple[str, Any]] = [
@@ -36,6 +36,7 @@ COMMANDS: list[tuple[str, Any]] = [
         ("list", ("dgform.capture.commands", "DemosList")),
         ("curate", ("dgform.capture.commands", "DemosCurate")),
         ("synth", ("dgform.capture.commands", "DemosSynth")),
+        ("record", ("dgform.capture.commands", "DemosRecord")),
     ]),
     ("plan", ("dgform.planning.commands", "Plan")),
     ("robot", ("dgform.robot.commands", "Robot")),

@@ -79,6 +79,8 @@ class DemoInfo:
     notes: list[str]
     error: str | None = None
     """Why the demonstration could not be read (status "error"); one bad file does not hide the rest."""
+    source: str = "capture"
+    """Where it came from: an imported "capture", or "teleop" (recorded in the simulator)."""
 
 
 @dataclass
@@ -235,7 +237,8 @@ def list_demos(root: str | Path = "demos") -> list[DemoInfo]:
             out.append(DemoInfo(p.stem, str(p), 0, 0, 0.0, "error", None, [], str(e)))
             continue
         out.append(DemoInfo(p.stem, str(p), int(info["frames"]), len(info.get("rollouts", [])),
-                            float(info.get("duration_s", 0.0)), cur.status, cur.trim, cur.notes))
+                            float(info.get("duration_s", 0.0)), cur.status, cur.trim, cur.notes,
+                            source=str(info.get("source", "capture"))))
     return out
 
 

@@ -36,6 +36,7 @@ def _rows(summary: str, entity: str) -> int:
     return sum(int(n) for n in re.findall(rf"^{re.escape(entity)} rows=(\d+)", summary, re.M))
 
 
+@pytest.mark.slow
 def test_sim_deploy_runs_two_rollouts_and_every_file_reads_back(checkpoint, tmp_path, capsys):
     from mcap.reader import make_reader
     from rerun.chunk import RrdReader

@@ -1,0 +1,67 @@
+"""Teleoperated demonstrations: a scripted session recorded in the imported captures' format, then trained on."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from dgform.cli import main
+
+STROKE = 12  # action steps per stroke
+
+
+def _script(path, h0: np.ndarray) -> list:
+    """Roll away from the robot while pressing down, reset the pin, roll back."""
+    away = [(h0 + [0.0, 0.01 * k, -0.002 * k]).tolist() for k in range(1, STROKE + 1)]
+    back = [(h0 + [0.0, -0.01 * k, -0.002 * k]).tolist() for k in range(1, STROKE + 1)]
+    steps = away + ["reset"] + back
+    path.write_text(json.dumps({"steps": steps}))
+    return steps
+
+
+@pytest.mark.slow
+def test_a_scripted_session_reads_back_as_a_dataset_and_trains_dgform_il(tmp_path, capsys, taichi_cpu):
+    from dgform.dataset import list_demos, load_demo
+    from dgform.learn.config import PPOConfig, TrainConfig
+    from dgform.learn.train import train
+    from dgform.sim.config import SimConfig
+    from dgform.sim.env import DoughEnv
+
+    h0 = DoughEnv(SimConfig.preset("quick"), 1, seed=0).handle_poses()[0, :, :3]
+    steps = _script(tmp_path / "script.json", h0)
+    root = tmp_path / "demos"
+    rc = main(["demos", "record", "--script", str(tmp_path / "script.json"), "--out", str(root / "teleop_a"),
+               "--preset", "quick", "--json"])
+    data = json.loads(capsys.readouterr().out)
+    assert rc == 0 and data["frames"] == len(steps) + 1  # the start, then one frame per step or reset
+    assert data["graph_ok_fraction"] > 0.9
+
+    demo = load_demo(root / "teleop_a")
+    assert demo.frames == len(steps) + 1 and demo.info["source"] == "teleop"
+    assert demo.rollouts == [(0, STROKE + 1), (STROKE + 1, 2 * STROKE + 2)]  # split where the pin was reset
+    manip = np.asarray(demo.graph.manip)
+    assert manip[STROKE, 0, 1] > manip[0, 0, 1] + 0.05 and manip[-1, 0, 1] < manip[STROKE + 1, 0, 1] - 0.05
+    assert demo.thumbnails and np.asarray(demo.graph.obj)[np.asarray(demo.graph.ok)].std() > 0
+    [info] = list_demos(root)
+    assert info.source == "teleop" and info.frames == demo.frames and info.status == "pending"
+
+    main(["demos", "list", "--root", str(root)])
+    assert "teleop_a: 26 frames, 2 rollouts" in capsys.readouterr().out
+
+    cfg = TrainConfig(algo="dgform-il", iterations=1, envs=2, horizon=4, horizons=1, demos=str(root),
+                      ppo=PPOConfig(episodes_per_update=1))
+    assert train(cfg).iterations == 1
+
+
+def test_a_bad_script_names_the_step(tmp_path):
+    from dgform.errors import InputError
+    from dgform.teleop import load_script
+
+    path = tmp_path / "bad.json"
+    path.write_text(json.dumps({"steps": [[[0, 0, 0.1], [0.3, 0, 0.1]], [[0, 0, "x"]]]}))
+    with pytest.raises(InputError, match="step 1"):
+        load_script(path)
+    np.save(tmp_path / "ok.npy", np.zeros((3, 2, 3)))
+    assert len(load_script(tmp_path / "ok.npy")) == 3
