@@ -65,3 +65,25 @@ def test_a_bad_script_names_the_step(tmp_path):
         load_script(path)
     np.save(tmp_path / "ok.npy", np.zeros((3, 2, 3)))
     assert len(load_script(tmp_path / "ok.npy")) == 3
+
+
+def test_the_apps_record_toggle_saves_the_dragged_session(tmp_path, taichi_cpu):
+    from app.main import build
+    from dgform.dataset import list_demos, load_demo
+    from tests.conftest import free_port
+
+    studio = build(port=free_port())
+    try:
+        studio.demos_panel.root = tmp_path
+        panel = studio.teleop_panel
+        panel.set_recording(True)
+        with studio.state.lock:
+            h0 = studio.state.env.handle_poses()[0, :, :3]
+            for k in range(1, 6):
+                panel.step_to(h0 + [0.0, 0.01 * k, -0.002 * k])
+        path = panel.set_recording(False)
+    finally:
+        studio.server.stop()
+    demo = load_demo(path)
+    assert demo.frames == 6 and demo.info["source"] == "teleop"
+    assert [d.source for d in list_demos(tmp_path)] == ["teleop"]

@@ -1,5 +1,6 @@
 """Robot panel: turn the last rollout's handle path into a 1 kHz bimanual plan (Bi-RP + LQT) and
-step CURI through it in MuJoCo with the Cartesian impedance controller."""
+step CURI through it in MuJoCo with the Cartesian impedance controller; or run the paper's closed
+loop (``dgform.deploy``) live, rollout by rollout, CURI's hands driving the simulated pin."""
 
 from __future__ import annotations
 
@@ -30,15 +31,22 @@ class RobotPanel:
             self.birp = gui.add_checkbox("Bi-RP coordination from demonstrations", initial_value=True,
                                          hint="off: the rigid pin length is the relative reference")
             self.plan_button = gui.add_button("Plan + execute last rollout", color="violet")
+            self.rollouts = gui.add_slider("Deploy rollouts", min=1, max=10, step=1, initial_value=5)
+            self.deploy_button = gui.add_button("Deploy: head camera -> policy -> CURI", color="violet",
+                                                hint="the learning panel's checkpoint, the current goal")
+            self.head_image = gui.add_image(np.zeros((180, 320, 3), np.uint8), label="Head camera")
             self.time = gui.add_slider("Time (s)", min=0.0, max=1.0, step=1.0 / REPLAY_HZ, initial_value=0.0,
                                        disabled=True)
             self.drag = gui.add_checkbox("Drag CURI's hands (IK on the pin)", initial_value=False)
             self.info = gui.add_markdown("Run a scripted episode or inference, then plan its last rollout for CURI.")
         self.show.on_update(lambda _: setattr(self.layer, "visible", self.show.value))
         self.plan_button.on_click(lambda _: studio.jobs.start("Plan + execute", self._plan_job))
+        self.deploy_button.on_click(lambda _: studio.jobs.start("Deploy", self._deploy_job))
         self.time.on_update(lambda _: self.seek(float(self.time.value)))
         self.drag.on_update(lambda _: self._toggle_drag())
         self._gizmos: list = []
+        with studio.state.lock:
+            self.hold(studio.state.env.handle_poses()[0])
 
     def _plan_job(self, progress) -> str:
         from dgform.planning.bimanual import PlanConfig, plan_bimanual
@@ -64,21 +72,51 @@ class RobotPanel:
         return f"CURI tracked the plan: RMS {s['tracking_rms_mm']:.2f} mm"
 
     def relative_model(self):
-        """Bi-RP's relative-motion GMM fitted on every rollout of the demonstrations not rejected
-        (within their trim); None when there are none (the plan then keeps the pin's length)."""
-        from dgform.dataset import list_demos, load_demo
-        from dgform.planning.relative import fit_relative_model
+        """Bi-RP's relative-motion GMM from the demonstrations (None without any: the rigid pin)."""
+        from dgform.deploy import relative_model_from_demos
 
-        root = self.studio.demos_panel.root
-        rollouts = []
-        for info in list_demos(root) if root.is_dir() else []:
-            if info.status in ("rejected", "error"):
-                continue
-            demo = load_demo(info.path)
-            lo, hi = demo.curation.trim or (0, demo.frames)
-            manip = np.asarray(demo.graph.manip)
-            rollouts += [manip[max(a, lo):min(b, hi)] for a, b in demo.rollouts if min(b, hi) - max(a, lo) >= 2]
-        return fit_relative_model(rollouts) if rollouts else None
+        return relative_model_from_demos(self.studio.demos_panel.root)[0]
+
+    def hold(self, handles: np.ndarray) -> bool:
+        """Put CURI's hands at the simulated pin's handle poses [2, 7] (one frame for sim and robot)."""
+        from dgform.robot.ik import solve_ik
+
+        result = solve_ik(self.curi, handles, q_init=self.curi.joint_positions())
+        if result.ok:
+            self.curi.reset(result.q)
+            self.layer.update()
+        return result.ok
+
+    def _deploy_job(self, progress) -> str:
+        """The closed loop on the app's simulator: after each rollout the head camera's frame, its
+        graph, the dough CURI rolled and CURI where it stopped are shown."""
+        from dgform.deploy import DeployConfig, Deployment, SimFrames
+        from dgform.errors import InputError
+        from dgform.learn.checkpoint import load_policy
+
+        studio, state = self.studio, self.studio.state
+        checkpoint = studio.learn_panel.checkpoint.value
+        if checkpoint == "(none)":
+            raise InputError("deploy", "checkpoint", "no checkpoint: train one first")
+        cfg = DeployConfig(rollouts=int(self.rollouts.value), points=int(self.points.value))
+        model = self.relative_model() if self.birp.value else None
+        with state.lock:
+            frames = SimFrames(state.env, state.goal_shape, self.curi.head_camera(cfg.camera_width, cfg.camera_height))
+        deployment = Deployment(load_policy(checkpoint), frames, cfg, model, scene=self.curi)
+        rms = []
+        for k in range(cfg.rollouts):
+            with state.lock:
+                r = deployment.rollout(k, progress)
+                particles, handles = state.env.particles()[0], state.env.handle_poses()[0]
+            self.tracking = r.tracking
+            self.head_image.image = r.frame.rgb
+            studio.show_frame(particles, handles)
+            self.layer.update(r.tracking.qpos[-1])
+            rms.append(r.tracking.stats["tracking_rms_mm"])
+            self.info.content = (f"rollout {k + 1}/{cfg.rollouts}: binary IoU {r.metrics['binary_iou']:.3f}, "
+                                 f"reward {r.metrics['reward']:.2f} % of the initial loss, plan "
+                                 f"{r.plan.stats['solve_ms']:.0f} ms, tracking RMS {rms[-1]:.2f} mm")
+        return f"deployed {cfg.rollouts} rollouts; tracking RMS up to {max(rms):.2f} mm"
 
     def _toggle_drag(self) -> None:
         """A gizmo on the pin between CURI's hands: the hands follow it rigidly, by IK."""

@@ -2,6 +2,8 @@
 
 The gizmo gives a desired pin centre and yaw; they become left/right handle targets (the same action
 the policy emits), and a teleoperation job steps the simulator toward them until they are reached.
+With Record on, the steps go through a ``dgform.teleop.TeleopRecorder`` and the session becomes a
+demonstration (``source: teleop``) in the demonstrations folder when Record is turned off.
 """
 
 from __future__ import annotations
@@ -38,8 +40,13 @@ class TeleopPanel:
         self._gizmo = None
         with gui.add_folder("Teleoperation", order=30, expand_by_default=False):
             self.enabled = gui.add_checkbox("Drag the pin", initial_value=False)
+            self.record = gui.add_checkbox("Record a demonstration", initial_value=False,
+                                           hint="off again: saved under the demonstrations folder as teleop_<time>")
             gui.add_markdown("Drag the gizmo: the pin rolls toward it within the per-step limits.")
         self.enabled.on_update(lambda _: self._toggle())
+        self.record.on_update(lambda _: self.set_recording(self.record.value))
+        self.recorder = None
+        self._t0 = 0.0
 
     def _toggle(self) -> None:
         if self.enabled.value:
@@ -67,6 +74,31 @@ class TeleopPanel:
             with self._target_lock:
                 self._target = target
 
+    def set_recording(self, on: bool) -> str | None:
+        """Start recording the session, or stop and save it; returns the saved dataset's path."""
+        from dgform.teleop import TeleopConfig, TeleopRecorder
+
+        with self.studio.state.lock:
+            if on and self.recorder is None:
+                cfg = TeleopConfig()
+                camera = self.studio.robot_panel.curi.head_camera(cfg.camera_width, cfg.camera_height)
+                self.recorder, self._t0 = TeleopRecorder(self.studio.state.env, camera, cfg), time.monotonic()
+                return None
+            recorder, self.recorder = self.recorder, None
+        if on or recorder is None:
+            return None
+        name = time.strftime("teleop_%Y%m%d_%H%M%S")
+        path = recorder.save(self.studio.demos_panel.root / name)
+        self.studio.demos_panel._refresh()
+        return str(path)
+
+    def step_to(self, target: np.ndarray) -> None:
+        """One action step toward handle targets [2, 3], recorded when Record is on (caller holds the lock)."""
+        if self.recorder is not None:
+            self.recorder.step(target, time.monotonic() - self._t0)
+        else:
+            self.studio.state.env.step(target[None])
+
     def _teleop_job(self, progress) -> str:
         studio, state = self.studio, self.studio.state
         steps = 0
@@ -81,7 +113,7 @@ class TeleopPanel:
                 env = state.env
                 before = env.handle_poses()[0, :, :3]
                 if np.abs(before - target).max() > REACHED_M:
-                    env.step(target[None])
+                    self.step_to(target)
                 particles, handles = env.particles()[0], env.handle_poses()[0]
             moved = np.abs(handles[:, :3] - before).max()
             if moved < STUCK_M:  # reached, or as close as the pin's limits allow
