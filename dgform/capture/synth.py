@@ -43,7 +43,10 @@ class SynthConfig:
     stroke_m: float = 0.1
     """Half the stroke length (the scripted policy's amplitude)."""
     lift_steps: int = 18
-    """Steps to lift the pin (and as many to set it down); the pin rises 1 mm per step."""
+    """Steps to lift the pin (and as many to set it down)."""
+    lift_m_per_step: float = 0.001
+    """How far the pin rises (and comes back down) per step between rollouts: a slow lift, as the
+    shipped samples were recorded (PlasticineLab's 1 mm, below the task's 5 mm limit)."""
     step_s: float = 1.0 / 30.0
     """Demonstrator time per simulator action step."""
     camera_every: int = 2
@@ -119,7 +122,7 @@ def plan_and_simulate(cfg: SynthConfig, progress: Progress):
             roll_step += 1
         else:
             target = h[..., :3].copy()
-            target[..., 2] += sim_cfg.pin.max_dz_m * (1.0 if phase == "up" else -1.0)
+            target[..., 2] += cfg.lift_m_per_step * (1.0 if phase == "up" else -1.0)
         env.step(target)
         poses.append(env.handle_poses()[0])
         progress.update(s + 1, len(phases) + 1, f"simulating step {s + 1}/{len(phases)}")
