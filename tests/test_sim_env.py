@@ -14,6 +14,7 @@ from dgform.sim.config import SceneConfig, SimConfig
 from dgform.sim.env import DoughEnv
 from dgform.sim.goals import Goal, GoalShape
 from dgform.sim.metrics import evaluate
+from dgform.sim.pin import start_centre
 from dgform.sim.runs import run_scripted
 from dgform.sim.scene import SceneSampler
 
@@ -63,10 +64,10 @@ def test_rest_on_the_board_does_not_drift_for_1000_substeps(env4):
     assert np.abs(x1.mean(axis=1) - x0.mean(axis=1)).max() < 0.003
     assert np.abs(x1 - x_settled).max() < 0.008
     assert np.abs(env.velocities()).max() < 0.2
-    handles = env.handle_poses()
-    env.step_lowlevel(np.array([[1.0, 0.0, 0.0]] * 4))
-    env.reset_pin()
-    assert np.allclose(env.handle_poses(), handles)
+    env.step_lowlevel(np.array([[1.0, 0.0, -1.0]] * 4))
+    env.reset_pin()  # over the dough as it is now: centred on its footprint, start_depth into its top
+    centre, yaw = env.pin_pose()
+    assert np.allclose(centre, start_centre(env.particles().astype(np.float64), env.cfg.pin)) and np.all(yaw == 0)
 
 
 def test_scripted_rolling_flattens_toward_the_disc(taichi_cpu):
