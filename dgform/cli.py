@@ -43,7 +43,7 @@ COMMANDS: list[tuple[str, Any]] = [
         ("list", ("dgform.capture.commands", "DemosList")),
         ("curate", ("dgform.capture.commands", "DemosCurate")),
         ("synth", ("dgform.capture.commands", "DemosSynth")),
-        ("record", ("dgform.capture.commands", "DemosRecord")),
+        ("record", ("dgform.deploy_command", "DemosRecord")),
     ]),
     ("plan", ("dgform.planning.commands", "Plan")),
     ("robot", ("dgform.robot.commands", "Robot")),

@@ -1,8 +1,9 @@
-"""CLI: ``dgform deploy`` (the robot experiment's closed loop, ``dgform.deploy``)."""
+"""CLI: ``dgform deploy`` (the robot experiment's closed loop, ``dgform.deploy``) and ``dgform demos record``
+(a teleoperated demonstration, ``dgform.teleop``)."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from dgform.command import Command, CommandResult, summary_lines
@@ -74,3 +75,36 @@ def sim_frames(sim, goal, seed: int, cfg):
     env = DoughEnv(sim, 1)
     env.reset(seeds=scene_seeds("test", 1, start=seed))
     return SimFrames(env, goal, CuriScene().head_camera(cfg.camera_width, cfg.camera_height))
+
+
+@dataclass
+class DemosRecord(Command):
+    """Record a teleoperated demonstration headless: a script of handle targets drives the simulated pin
+    (as the app's Record toggle does), written as ``OUT.mcap`` in the imported captures' format."""
+
+    script: Path = field(kw_only=True)
+    """Handle targets per step: .npy [T, 2, 3], or JSON {"steps": [[[x, y, z], [x, y, z]] | "reset", ...]}."""
+    out: Path = field(kw_only=True)
+    """Dataset path without suffix: writes OUT.mcap and OUT.curation.json."""
+    preset: str = "paper"
+    seed: int = 0
+    """Scene seed of the initial dough (training scenes)."""
+    overwrite: bool = False
+
+    def run(self) -> CommandResult:
+        from dgform.progress import stderr_progress
+        from dgform.robot.scene import CuriScene
+        from dgform.sim.config import SimConfig
+        from dgform.sim.env import DoughEnv
+        from dgform.teleop import TeleopConfig, load_script, record_script
+
+        steps = load_script(self.script)
+        cfg = TeleopConfig()
+        env = DoughEnv(SimConfig.preset(self.preset), 1, seed=self.seed)
+        camera = CuriScene().head_camera(cfg.camera_width, cfg.camera_height)
+        rec = record_script(env, camera, steps, self.out, cfg, self.overwrite, {"script": str(self.script)},
+                            None if self.json else stderr_progress())
+        data = {"path": str(self.out.with_name(self.out.name + ".mcap")), "frames": rec.frames,
+                "rollouts": len(rec.rollouts()), "graph_ok_fraction": float(sum(rec.proc.ok)) / rec.frames,
+                "source": "teleop"}
+        return CommandResult(data, summary_lines(f"recorded teleoperated demonstration {data['path']}", data))

@@ -158,7 +158,9 @@ class TrainConfig:
         if self.goal is not None:
             parse_goal(self.goal)
         require(self.threads >= 1, o, "threads", "must be >= 1")
-        if self.policy is None:
+        if self.policy is None or (self.policy.name != self.algo and self.policy == type(self.policy)()):
+            # None, or another algorithm's untouched defaults (what the CLI carries over from the
+            # default config when only --algo changes): this algorithm's defaults
             object.__setattr__(self, "policy", policy_config(self.algo))
         require(self.policy.name == self.algo, o, "policy", f"config is for {self.policy.name!r}, not {self.algo!r}")
 

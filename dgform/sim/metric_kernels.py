@@ -95,9 +95,11 @@ def _particles(x: ti.types.ndarray(dtype=ti.math.vec3, ndim=2), p_mass: ti.f64, 
 
 @ti.kernel
 def _nodes(mass: f64_4, target: f64_4, sdf: f64_4, goal_of: ti.types.ndarray(dtype=ti.i32, ndim=1),
-           cols: i32_3, threshold: ti.f64, spread: ti.i32, box: i32_2, goal_box: i32_2, stats: f64_2):
+           cols: i32_3, threshold: ti.f64, spread: ti.i32, box: i32_2, goal_box: i32_2, stats: f64_3):
     """Over the box holding this env's and its goal's mass (nothing outside it adds to any sum);
-    env e is scored against goal ``goal_of[e]`` of the stacked targets."""
+    env e is scored against goal ``goal_of[e]`` of the stacked targets. Each work item writes its
+    partial sums to its own row of ``stats`` [B, spread, 8]: the host adds them in a fixed order, so
+    the metrics (and the rewards) repeat to the last bit, which atomic float adds would not."""
     for t in range(mass.shape[0] * spread):
         e, c = t // spread, t % spread
         g = goal_of[e]
@@ -125,14 +127,14 @@ def _nodes(mass: f64_4, target: f64_4, sdf: f64_4, goal_of: ti.types.ndarray(dty
             if k == lo[2]:
                 area += ti.cast(cols[e, i, j], ti.f64)
                 cols[e, i, j] = 0
-        stats[e, 0] += dens
-        stats[e, 1] += sd
-        stats[e, 2] += mt
-        stats[e, 3] += ms
-        ti.atomic_max(stats[e, 4], mmax)
-        stats[e, 5] += both
-        stats[e, 6] += either
-        stats[e, 7] += area
+        stats[e, c, 0] = dens
+        stats[e, c, 1] = sd
+        stats[e, c, 2] = mt
+        stats[e, c, 3] = ms
+        stats[e, c, 4] = mmax
+        stats[e, c, 5] = both
+        stats[e, c, 6] = either
+        stats[e, c, 7] = area
 
 
 class _Grids:
@@ -278,10 +280,12 @@ def env_stats(env, goals, threshold: float) -> tuple[np.ndarray, np.ndarray, Goa
         g = goal_stack(goals, env)
         grids = _grids(env.solver)
         pstats, box = _scatter(env, grids)
-        nstats = np.zeros((env.n_envs, N_NODE_STATS))
-        _nodes(grids.mass, g.mass, g.sdf, g.goal_of, grids.cols, float(threshold),
-               _spread(env.solver, env.cfg.n_grid ** 3), box, g.box, nstats)
+        spread = _spread(env.solver, env.cfg.n_grid ** 3)
+        partial = np.zeros((env.n_envs, spread, N_NODE_STATS))
+        _nodes(grids.mass, g.mass, g.sdf, g.goal_of, grids.cols, float(threshold), spread, box, g.box, partial)
         grids.dirty = False
+    nstats = partial.sum(axis=1)
+    nstats[:, 4] = partial[:, :, 4].max(axis=1)
     return nstats, pstats, g
 
 

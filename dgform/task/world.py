@@ -33,7 +33,7 @@ from dgform.sim.config import SimConfig
 from dgform.sim.env import DoughEnv
 from dgform.sim.goals import Goal, GoalShape
 from dgform.sim.metrics import evaluate
-from dgform.sim.render import CameraConfig, render_rgbd, topdown_camera
+from dgform.sim.render import CameraConfig, render_env, render_rgbd, topdown_camera
 from dgform.task.obs import Obs
 
 TASK_GRAPH = GraphConfig(mode="height")
@@ -155,16 +155,14 @@ class World:
     # ------------------------------------------------------------------ observations
     def _graphs(self, with_pin: bool) -> tuple[np.ndarray, np.ndarray]:
         """Object graphs [B,9,4] and ok [B]; the last good graph is held where extraction fails."""
-        particles = self.env.particles()
-        pin = dict(pin_ends=self.env.handle_poses()[:, :, :3], pin_radius=self.env.pin_radius) if with_pin else {}
-        r = render_rgbd(particles, self.cameras, **pin)
+        r = render_env(self.env, self.cameras, pin=with_pin)
         feats, ok, _ = extract_object_graphs(r.rgb, r.depth, self.cameras, TASK_GRAPH)
         last, have = self.last_obj[with_pin], self.have_obj[with_pin]
         retry = np.flatnonzero(~ok & ~have) if with_pin else np.zeros(0, np.int64)
         if retry.size:  # no earlier graph to hold: look once more without the pin in the way
             cams = [self.cameras[i] for i in retry]
-            r = render_rgbd(particles[retry], cams)
-            feats[retry], ok[retry], _ = extract_object_graphs(r.rgb, r.depth, cams, TASK_GRAPH)
+            r = render_env(self.env, self.cameras, pin=False)
+            feats[retry], ok[retry], _ = extract_object_graphs(r.rgb[retry], r.depth[retry], cams, TASK_GRAPH)
         last[ok] = feats[ok]
         have |= ok
         return last.copy(), ok
@@ -177,8 +175,7 @@ class World:
         ok = np.ones(B, bool)
         obj = np.zeros((B, N_OBJECT_NODES, N_FEATURES), np.float32)
         if self.obs_kind == "rgbd":
-            pin = dict(pin_ends=handles[:, :, :3], pin_radius=self.env.pin_radius) if self.occlusion else {}
-            r = render_rgbd(self.env.particles(), self.cameras, **pin)
+            r = render_env(self.env, self.cameras, pin=self.occlusion)
             rgbd_t = torch.as_tensor(_rgbd_array(r.rgb, r.depth))
         elif self.obs_kind in ("hetero", "homo"):
             obj, ok = self._graphs(with_pin=self.occlusion)
