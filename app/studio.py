@@ -47,8 +47,9 @@ class Studio:
         server.on_client_disconnect(lambda _: self._show_clients())
         self._show_clients()
         server.scene.set_up_direction("+z")
-        server.initial_camera.position = (0.85, -0.55, 0.65)
-        server.initial_camera.look_at = (0.0, -0.15, 0.1)
+        # from the far side of the board, over the dough and the pin: CURI stands at -y, behind them
+        server.initial_camera.position = (0.55, 0.75, 0.75)
+        server.initial_camera.look_at = (0.0, 0.0, 0.05)
         server.initial_camera.up = (0.0, 0.0, 1.0)
         BoardLayer(server.scene)
         self.dough = DoughLayer(server.scene)

@@ -54,8 +54,10 @@ class SimPanel:
         end = evaluate(env, goal)
         metrics = {k: float(np.asarray(end[k])[0]) for k in ("iou", "binary_iou", "sdf", "density", "max_height_m",
                                                             "area_m2")}
-        metrics["reward"] = float(np.asarray(start["loss"])[0] - np.asarray(end["loss"])[0])
+        l0, l1 = float(np.asarray(start["loss"])[0]), float(np.asarray(end["loss"])[0])
+        metrics["reward"] = 100.0 * (l0 - l1) / l0  # percent of the initial loss removed, as the task's return
         with state.lock:
             state.episode = Episode(np.stack(handles), metrics, rollout_steps=steps)
         self.metrics.content = "\n".join(f"- **{k}**: {v:.4g}" for k, v in metrics.items())
-        return f"rolled {steps} steps; binary IoU {metrics['binary_iou']:.3f}, reward {metrics['reward']:.1f}"
+        return (f"rolled {steps} steps; binary IoU {metrics['binary_iou']:.3f}, reward {metrics['reward']:.1f} "
+                "(% of the initial loss removed)")
