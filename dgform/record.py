@@ -8,6 +8,7 @@ The goal graph is static. Files are written atomically (temp file, then rename).
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -26,15 +27,26 @@ def _log_graph(rec, path: str, nodes: np.ndarray, colour) -> None:
     rec.log(f"{path}/edges", rr.LineStrips3D(p[EDGES], colors=colour, radii=0.002))
 
 
+@contextmanager
+def _recording(path: str | Path, application_id: str, recording_id: str, goal_obj: np.ndarray):
+    """A rerun stream saved atomically to ``path``, the goal graph logged static; flushed on exit."""
+    import rerun as rr
+
+    rec = rr.RecordingStream(application_id, recording_id=recording_id)
+    with atomic_path(path) as tmp:
+        rec.save(tmp)
+        rec.log("board/goal", rr.Points3D(np.asarray(goal_obj)[:, :3], colors=(30, 200, 90), radii=0.006),
+                static=True)
+        yield rec
+        rec.flush()
+        rec.disconnect()
+
+
 def record_inference(result, path: str | Path, application_id: str = "dgform") -> Path:
     """Write a ``dgform.learn.evaluate.InferenceResult`` to ``path`` (.rrd)."""
     import rerun as rr
 
-    rec = rr.RecordingStream(application_id, recording_id=f"{result.algo}-{Path(path).stem}")
-    with atomic_path(path) as tmp:
-        rec.save(tmp)
-        rec.log("board/goal", rr.Points3D(np.asarray(result.goal_obj)[:, :3], colors=(30, 200, 90), radii=0.006),
-                static=True)
+    with _recording(path, application_id, f"{result.algo}-{Path(path).stem}", result.goal_obj) as rec:
         step = 0
         for rollout in result.rollouts:
             for t, waypoint in enumerate(rollout.waypoints):
@@ -49,8 +61,6 @@ def record_inference(result, path: str | Path, application_id: str = "dgform") -
             for key, value in rollout.metrics.items():
                 if value is not None and np.isfinite(value):
                     rec.log(f"metrics/{key}", rr.Scalars(float(value)))
-        rec.flush()
-        rec.disconnect()
     return Path(path)
 
 
@@ -60,11 +70,7 @@ def record_deployment(result, path: str | Path, application_id: str = "dgform") 
     waypoint (timeline ``step``) the predicted graph, the simulated one (sim only) and the pin."""
     import rerun as rr
 
-    rec = rr.RecordingStream(application_id, recording_id=f"deploy-{Path(path).stem}")
-    with atomic_path(path) as tmp:
-        rec.save(tmp)
-        rec.log("board/goal", rr.Points3D(np.asarray(result.goal_obj)[:, :3], colors=(30, 200, 90), radii=0.006),
-                static=True)
+    with _recording(path, application_id, f"deploy-{Path(path).stem}", result.goal_obj) as rec:
         step = 0
         for r in result.rollouts:
             rec.set_time("rollout", sequence=r.index)
@@ -90,6 +96,4 @@ def record_deployment(result, path: str | Path, application_id: str = "dgform") 
                 rec.log("board/pin", rr.LineStrips3D([np.asarray(waypoint, np.float32)[:, :3]], colors=(150, 70, 40),
                                                      radii=0.03))
                 step += 1
-        rec.flush()
-        rec.disconnect()
     return Path(path)

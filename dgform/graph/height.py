@@ -11,7 +11,7 @@ import numpy as np
 
 from dgform.camera import Camera
 from dgform.graph.config import GraphConfig
-from dgform.graph.segment import Segmentation, bridged, disc, largest_filled, outline_check, touches
+from dgform.graph.segment import Segmentation, bridged, disc, dough_region, largest_filled, outline_check, touches
 
 
 def heights(depth: np.ndarray, camera: Camera, offset=(0, 0), stride: int = 1) -> np.ndarray:
@@ -145,15 +145,7 @@ def _segment_window(rgb, depth, camera, cfg, exclude_mask, window, shape, top, z
     if far is None:
         far = np.zeros(z.shape, bool)
     dough, excluded = _masks(z, far, top, cfg)
-    if exclude_mask is not None:
-        excluded = excluded | np.asarray(exclude_mask, bool)[window]
-        dough &= ~excluded
-    m = dough.view(np.uint8)
-    if cfg.open_px > 0:
-        m = cv2.morphologyEx(m, cv2.MORPH_OPEN, disc(cfg.open_px))
-    if cfg.close_px > 0:
-        m = cv2.morphologyEx(m, cv2.MORPH_CLOSE, disc(cfg.close_px))
-    region = largest_filled(bridged(m > 0, excluded, cfg.bridge_px))
+    region, dough, excluded = dough_region(dough, excluded, exclude_mask, window, cfg)
     area = int(np.count_nonzero(region & dough))
     if area < cfg.min_area_px:
         return Segmentation(region, excluded, f"no dough above the board plane (largest region standing "

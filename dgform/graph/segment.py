@@ -183,6 +183,22 @@ def touches(region: np.ndarray, window: tuple[slice, slice], shape: tuple[int, i
     return any(t and b for t, b in edges), any(t and not b for t, b in edges)
 
 
+def dough_region(dough: np.ndarray, excluded: np.ndarray, exclude_mask: np.ndarray | None,
+                 window: tuple[slice, slice], cfg: GraphConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The dough's region in ``window`` from candidate pixels, whatever found them (colour or height):
+    the caller's exclusions removed, opened and closed, bridged across what hides it, the largest
+    piece with its holes filled (holes count as dough). Returns (region, dough, excluded)."""
+    if exclude_mask is not None:
+        excluded = excluded | np.asarray(exclude_mask, bool)[window]
+        dough = dough & ~excluded
+    m = dough.astype(np.uint8)
+    if cfg.open_px > 0:
+        m = cv2.morphologyEx(m, cv2.MORPH_OPEN, disc(cfg.open_px))
+    if cfg.close_px > 0:
+        m = cv2.morphologyEx(m, cv2.MORPH_CLOSE, disc(cfg.close_px))
+    return largest_filled(bridged(m > 0, excluded, cfg.bridge_px)), dough, excluded
+
+
 def segment(rgb: np.ndarray, cfg: GraphConfig = GraphConfig(), exclude_mask: np.ndarray | None = None) -> Segmentation:
     """The dough region of an RGB frame, or the reason there is none (``Segmentation.reason``)."""
     shape = rgb.shape[:2]
@@ -199,15 +215,7 @@ def segment(rgb: np.ndarray, cfg: GraphConfig = GraphConfig(), exclude_mask: np.
 
 def _segment_window(rgb, cfg, exclude_mask, window, shape, background) -> Segmentation:
     dough, excluded = dough_candidates(np.ascontiguousarray(rgb[window]), cfg, background)
-    if exclude_mask is not None:
-        excluded = excluded | np.asarray(exclude_mask, bool)[window]
-        dough &= ~excluded
-    m = dough.astype(np.uint8)
-    if cfg.open_px > 0:
-        m = cv2.morphologyEx(m, cv2.MORPH_OPEN, disc(cfg.open_px))
-    if cfg.close_px > 0:
-        m = cv2.morphologyEx(m, cv2.MORPH_CLOSE, disc(cfg.close_px))
-    region = largest_filled(bridged(m > 0, excluded, cfg.bridge_px))  # holes count as dough
+    region, dough, excluded = dough_region(dough, excluded, exclude_mask, window, cfg)
 
     def result(reason: str | None) -> Segmentation:
         return Segmentation(region, excluded, reason, window, shape)
