@@ -54,7 +54,11 @@ def test_evaluate_equals_numpy(rolled, shape):
         assert got[key].shape == (rolled.n_envs,) and got[key].dtype == np.float64
         np.testing.assert_allclose(got[key], ref[key], rtol=RTOL, atol=0, err_msg=key)
     assert ref["contact"][-1] > 0 and np.all(ref["density"] > 0)
-    np.testing.assert_array_equal(evaluate(rolled, goal)["loss"], got["loss"])  # repeatable: grids reset
+    again = evaluate(rolled, goal)["loss"]  # repeatable: the grids were reset
+    if rolled.solver.serial:  # one thread per env's grid: bit for bit
+        np.testing.assert_array_equal(again, got["loss"])
+    else:  # atomic adds may sum in another order
+        np.testing.assert_allclose(again, got["loss"], rtol=1e-12)
 
 
 def test_goal_targets_go_to_the_device_once_per_goal(rolled):
@@ -66,10 +70,11 @@ def test_goal_targets_go_to_the_device_once_per_goal(rolled):
     other = Goal.from_shape(GoalShape(radii=(0.2, 0.2)), RANDOM)
     assert metric_kernels.goal_arrays(other, rolled) is not first
     metric_kernels._STACK.clear()  # the last stack keeps its goals alive
-    n = len(metric_kernels._GOALS)
+    key = (id(goal), bool(rolled.solver.serial))
+    assert key in metric_kernels._GOALS
     del goal, first
     gc.collect()
-    assert len(metric_kernels._GOALS) == n - 1
+    assert key not in metric_kernels._GOALS
 
 
 def test_each_env_against_its_own_goal_matches_numpy(rolled):
