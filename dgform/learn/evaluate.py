@@ -83,16 +83,16 @@ def evaluate_split(policy: Policy | str, split: Split = "all", scenes: int = 8, 
     if scenes < 1 or (rollouts is not None and rollouts < 1):
         raise InputError("evaluate", "scenes/rollouts", f"must be >= 1, got {scenes}/{rollouts}")
     progress = progress or silent()
-    scripted = isinstance(policy, str)
-    cfg = cfg if scripted else policy.cfg
+    is_scripted = isinstance(policy, str)
+    cfg = cfg if is_scripted else policy.cfg
     torch.set_num_threads(cfg.threads)
     rollouts = rollouts or cfg.horizons
-    world = split_world(cfg, "hetero" if scripted else cfg.policy.obs, split, scenes, seed, goal)
+    world = split_world(cfg, "hetero" if is_scripted else cfg.policy.obs, split, scenes, seed, goal)
     horizon = cfg.sim_horizon(world.env.cfg.horizon)
     start, end = world.metrics(), {}
     returns = np.zeros(scenes)
     for k in range(rollouts):
-        if scripted:
+        if is_scripted:
             rewards, end = run_horizon(scripted, world, horizon, k * horizon, np.random.default_rng(seed))
         else:
             seg = collect(policy.agent, world, horizon, policy.model_based, deterministic=True, record_graphs=False,
@@ -100,7 +100,7 @@ def evaluate_split(policy: Policy | str, split: Split = "all", scenes: int = 8, 
             rewards, end = seg.rewards, seg.metrics
         returns += rewards.sum(axis=0)
         world.reset_pin()
-    out = {"algo": SCRIPTED if scripted else cfg.algo, "split": split, "scenes": scenes, "rollouts": rollouts}
+    out = {"algo": SCRIPTED if is_scripted else cfg.algo, "split": split, "scenes": scenes, "rollouts": rollouts}
     out.update(mean_std(_summarise(world, start, end, returns)))
     return out
 

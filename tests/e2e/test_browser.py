@@ -28,7 +28,8 @@ def test_clicking_the_board_places_the_goal(page):
     before = info.inner_text()
     canvas = page.locator("canvas").first
     box = canvas.bounding_box()
-    # The initial camera looks at the board from the robot's right side.
-    page.mouse.click(box["x"] + box["width"] * 0.55, box["y"] + box["height"] * 0.53)  # on the dough
+    # The initial camera looks at the board centre from its far side: a click a little off the
+    # middle of the view lands on the board a few centimetres from the centre, inside the goal range.
+    page.mouse.click(box["x"] + box["width"] * 0.47, box["y"] + box["height"] * 0.55)  # on the dough, left of the pin
     page.wait_for_function(f"() => !document.body.innerText.includes({before!r})", timeout=30_000)
     assert "disc at" in page.get_by_text("disc at").first.inner_text()

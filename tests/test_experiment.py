@@ -1,0 +1,58 @@
+"""``dgform experiment`` on a tiny budget: every (method, seed) runs as a Ray task, the table and the
+learning-curve PNG are written, and an interrupted experiment continues where it stopped."""
+
+from __future__ import annotations
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from dgform.errors import Cancelled, InputError
+from dgform.learn.config import PPOConfig, TrainConfig
+from dgform.learn.experiment import ExperimentConfig, run_experiment
+from dgform.progress import Progress
+
+pytestmark = pytest.mark.slow
+TINY = TrainConfig(envs=2, horizon=3, horizons=1, demos="demos", ppo=PPOConfig(episodes_per_update=1, epochs=1))
+
+
+def _config(steps: int) -> ExperimentConfig:
+    return ExperimentConfig(methods=("dgform-il", "ppo-he"), seeds=2, steps=steps, train=TINY,
+                            splits=("initial", "all"), scenes=2)
+
+
+def test_experiment_writes_table_and_curves_and_resumes(taichi_cpu, tmp_path):
+    out = tmp_path / "exp"
+    progress = Progress(lambda fraction, message: progress.cancel() if fraction > 0 else None)
+    with pytest.raises(Cancelled):  # interrupted once the first run has finished
+        run_experiment(_config(steps=12), out, progress)
+    finished = sorted(p.parent.name for p in out.glob("*/*/eval.json"))
+    assert finished and not (out / "table.json").exists()
+    stamps = {p: p.stat().st_mtime_ns for p in out.glob("*/*/eval.json")}
+
+    data = run_experiment(_config(steps=12), out)  # the same command again: it continues
+    assert all(p.stat().st_mtime_ns == t for p, t in stamps.items())  # finished runs are not redone
+    table = json.loads((out / "table.json").read_text())
+    assert table == data["table"]
+    assert set(table) == {"dgform-il", "ppo-he", "dgform-il (untrained)", "ppo-he (untrained)", "scripted"}
+    for per_split in table.values():
+        assert set(per_split) == {"initial", "all"}
+        for metric in ("reward", "iou", "binary_iou", "sdf", "density"):
+            cell = per_split["all"][metric]
+            assert np.isfinite(cell["mean"]) and cell["std"] >= 0
+    assert table["ppo-he"]["all"]["binary_iou"]["n"] == 2  # both seeds
+    assert data["env_steps_per_run"] == 12 and len(data["runs"]) == 4
+    for run in data["runs"]:  # 12 env steps = 2 updates of 2 envs x 3 steps
+        assert len((tmp_path / run / "metrics.jsonl").read_text().splitlines()) == 2
+    assert "| dgform-il |" in (out / "table.md").read_text()
+    png = cv2.imread(data["plot"])
+    assert png is not None and png.shape[0] > 300 and png.std() > 5  # a real figure, not a blank canvas
+
+
+def test_bad_experiments_are_refused(tmp_path):
+    with pytest.raises(InputError, match="methods"):
+        ExperimentConfig(methods=("ppo-x",))
+    with pytest.raises(InputError, match="splits"):
+        ExperimentConfig(splits=("nowhere",))
