@@ -113,8 +113,8 @@ def execute(spec: RunSpec, splits: tuple[str, ...], scenes: int, threads: int = 
     done = folder / EVAL_FILE
     if done.exists():
         cached = json.loads(done.read_text())
-        if cached.get("config") == spec.config and cached.get("splits") == list(splits) \
-                and cached.get("scenes") == scenes:
+        same_config = cached.get("config") == json.loads(json.dumps(spec.config))  # JSON has no tuples
+        if same_config and cached.get("splits") == list(splits) and cached.get("scenes") == scenes:
             return cached["results"]
     if spec.kind == "train":
         have = (folder / CHECKPOINT).exists()
