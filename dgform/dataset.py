@@ -314,33 +314,3 @@ def transitions(demo: Demo) -> np.ndarray:
     keep[:-1] &= ok[:-1] & ok[1:]
     keep[-1] = False
     return np.flatnonzero(keep)
-
-
-def demo_batches(demos: list[Demo], batch_size: int, rng: np.random.Generator,
-                 device: str = "cpu") -> Iterator[tuple[Any, Any]]:
-    """One shuffled epoch over all usable transitions of non-rejected demos.
-
-    Yields (state, next_handles): state is a batched ``HeteroGraph`` (object nodes [B,9,4],
-    manipulator nodes = handle poses now [B,2,7]); next_handles [B,2,7] (torch) are the demonstrated
-    handle poses one frame later, the imitation target.
-    """
-    import torch
-
-    from dgform.graph.hetero import HeteroGraph
-
-    objs, manips, nexts = [], [], []
-    for d in demos:
-        if d.curation.status == "rejected":
-            continue
-        idx = transitions(d)
-        objs.append(np.asarray(d.graph.obj)[idx])
-        manips.append(np.asarray(d.graph.manip)[idx])
-        nexts.append(np.asarray(d.graph.manip)[idx + 1])
-    if not objs or sum(len(o) for o in objs) == 0:
-        return
-    obj, manip, nxt = (torch.as_tensor(np.concatenate(a), dtype=torch.float32, device=device)
-                       for a in (objs, manips, nexts))
-    order = torch.as_tensor(rng.permutation(len(obj)), device=device)
-    for s in range(0, len(order), batch_size):
-        i = order[s:s + batch_size]
-        yield HeteroGraph.build(obj[i], manip[i]), nxt[i]

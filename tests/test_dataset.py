@@ -7,10 +7,11 @@ import json
 import numpy as np
 import pytest
 
-from dgform.dataset import (T_GRAPH, T_HANDLES, T_THUMBS, DemoRecord, demo_batches, list_demos, load_demo,
+from dgform.dataset import (T_GRAPH, T_HANDLES, T_THUMBS, DemoRecord, list_demos, load_demo,
                             save_curation, transitions, write_demo)
 from dgform.errors import InputError
-from dgform.graph.hetero import HeteroGraph
+from dgform.learn.imitation import DemoSampler, load_demos
+from dgform.task.actions import ActionConfig
 
 
 def _record(n=30, rollouts=((0, 12), (15, 30)), seed=0) -> DemoRecord:
@@ -78,20 +79,24 @@ def test_transitions_stay_inside_rollouts_trim_and_ok_frames(tmp_path):
     assert idx.tolist() == expected
 
 
-def test_demo_batches_pair_each_state_with_the_next_handles(tmp_path):
+def test_demonstrations_pair_each_state_with_the_next_handles_and_their_final_shape(tmp_path):
     write_demo(tmp_path / "d1", _record(seed=3))
     write_demo(tmp_path / "d2", _record(seed=4))
     write_demo(tmp_path / "d3", _record(seed=5))
     save_curation(tmp_path / "d3", status="rejected")
-    demos = [load_demo(tmp_path / n) for n in ("d1", "d2", "d3")]
-    batches = list(demo_batches(demos, 8, np.random.default_rng(0)))
-    n = 2 * len(transitions(demos[0]))
-    assert sum(len(s) for s, _ in batches) == n and len(batches) == -(-n // 8)
-    for state, nxt in batches:
-        assert isinstance(state, HeteroGraph)
-        assert state.obj.shape[1:] == (9, 4) and state.manip.shape[1:] == (2, 7) and nxt.shape[1:] == (2, 7)
-        # x of each handle encodes the frame index: the target is exactly one frame later
-        np.testing.assert_allclose((nxt[:, 0, 0] - state.manip[:, 0, 0]).round().numpy(), 1.0)
+    demos = load_demos(tmp_path)
+    assert sorted(d.name for d in demos) == ["d1", "d2"]  # rejected demonstrations guide nothing
+    sampler = DemoSampler.from_demos(demos, 8, seed=0, action=ActionConfig(step_xy_m=1.0, demo_clip=10.0))
+    assert sampler.n_pairs == 2 * len(transitions(demos[0]))
+    obs, actions = sampler.obs, sampler.actions
+    assert obs.obj.shape[1:] == (9, 4) and obs.manip.shape[1:] == (2, 7) and actions.shape[1:] == (6,)
+    # x of each handle encodes the frame index: the demonstrated action moves it exactly one frame on
+    np.testing.assert_allclose(actions[:, 0].numpy(), 1.0, atol=0.05)
+    # each state is conditioned on its demonstration's last good graph (frame 29 of _record)
+    first = sampler.obs.goal[: len(transitions(demos[0]))]
+    np.testing.assert_allclose(first.numpy(), np.broadcast_to(demos[0].graph.obj[29], first.shape), rtol=1e-6)
+    batch_obs, batch_actions = sampler.sample()
+    assert len(batch_obs) == len(batch_actions) == 8
 
 
 def test_corrupt_files_are_input_errors(tmp_path):
