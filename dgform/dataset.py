@@ -5,7 +5,8 @@ source, sync, camera), ``/graph/object`` (the 9-node object graph per frame), ``
 (foxglove.PosesInFrame, left then right handle, board frame), ``/thumbnails``
 (foxglove.CompressedImage, every k-th frame) and ``/rollouts`` (frame ranges). ``demos/<name>.curation.json``
 holds status (pending/accepted/rejected), trim range [start, end) in frames, and notes. Both are
-written atomically; the loader yields batched training tensors (state graph, next handle poses).
+written atomically; ``transitions`` says which frame pairs a learner may use (same rollout, inside the
+trim, both graphs good).
 """
 
 from __future__ import annotations
