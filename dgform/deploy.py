@@ -47,7 +47,7 @@ from dgform.sim.env import DoughEnv
 from dgform.sim.goals import GoalShape
 from dgform.sim.pin import handle_poses_of, start_centre
 from dgform.task.obs import Obs
-from dgform.task.world import World, goal_graph
+from dgform.task.world import World
 
 ROLLING_AXIS = np.array([0.0, 1.0])
 """Only the importer's clock sync reads the rolling axis; deployment needs none (any unit vector)."""

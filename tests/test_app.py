@@ -123,7 +123,6 @@ def test_teleop_target_moves_the_pin(studio):
 def test_demos_panel_plays_and_curates_a_copy(studio, tmp_path):
     import shutil
 
-    from app.jobs import JobRunner  # noqa: F401  (the panel reports through the studio's runner)
     from app.panels.demos import DemosPanel
     from dgform.dataset import load_curation
 

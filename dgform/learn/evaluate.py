@@ -19,7 +19,7 @@ same loop: the bar a learned policy must clear.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Callable, Literal
+from typing import Literal
 
 import numpy as np
 import torch
