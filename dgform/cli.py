@@ -56,6 +56,7 @@ COMMANDS: list[tuple[str, Any]] = [
         ("lqt", ("dgform.planning.commands", "BenchLqt")),
         ("robot", ("dgform.robot.commands", "BenchRobot")),
         ("task", ("dgform.task.commands", "BenchTask")),
+        ("learn", ("dgform.bench.learn", "BenchLearn")),
     ]),
 ]
 

@@ -137,7 +137,10 @@ class TrainConfig:
     threads: int = 1
     """torch CPU threads (the machines this runs on are shared)."""
     arch: Literal["cpu", "cuda"] = "cpu"
-    """Taichi arch of the simulator; the networks are small and stay on the CPU."""
+    """Taichi arch of the simulator (and of the renders and metrics, which run on its fields)."""
+    device: str = "cpu"
+    """torch device of the learner: the networks, the rollout buffers and the PPO update (cpu, cuda,
+    cuda:N). Observations move to it once per step; the simulator's arch is ``arch``."""
     ppo: PPOConfig = field(default_factory=PPOConfig)
     imitation: ImitationConfig = field(default_factory=ImitationConfig)
     action: ActionConfig = field(default_factory=ActionConfig)
@@ -158,6 +161,9 @@ class TrainConfig:
         if self.goal is not None:
             parse_goal(self.goal)
         require(self.threads >= 1, o, "threads", "must be >= 1")
+        require(self.device == "cpu" or self.device == "cuda" or
+                (self.device.startswith("cuda:") and self.device[5:].isdigit()), o, "device",
+                f"must be cpu, cuda or cuda:N, got {self.device!r}")
         if self.policy is None or (self.policy.name != self.algo and self.policy == type(self.policy)()):
             # None, or another algorithm's untouched defaults (what the CLI carries over from the
             # default config when only --algo changes): this algorithm's defaults

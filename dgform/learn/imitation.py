@@ -45,7 +45,8 @@ class DemoSampler:
         self.rng = np.random.default_rng([seed, 0xDE30])
 
     @classmethod
-    def from_demos(cls, demos: list[Demo], batch_size: int, seed: int, action: ActionConfig) -> "DemoSampler":
+    def from_demos(cls, demos: list[Demo], batch_size: int, seed: int, action: ActionConfig,
+                   device: torch.device | str = "cpu") -> "DemoSampler":
         objs, manips, nexts, goals = [], [], [], []
         for d in demos:
             idx = transitions(d)
@@ -53,13 +54,14 @@ class DemoSampler:
             final = obj[np.flatnonzero(ok[:idx[-1] + 2])[-1]]  # the last good frame a transition reaches
             objs.append(obj[idx]), manips.append(manip[idx]), nexts.append(manip[idx + 1])
             goals.append(np.repeat(final[None], len(idx), axis=0))
-        obj, manip, nxt, goal = (torch.as_tensor(np.concatenate(a), dtype=torch.float32)
+        obj, manip, nxt, goal = (torch.as_tensor(np.concatenate(a), dtype=torch.float32, device=device)
                                  for a in (objs, manips, nexts, goals))
         return cls(Obs(obj=obj, manip=manip, goal=goal), action_from_handles(manip, nxt, action), batch_size, seed)
 
     def sample(self) -> tuple[Obs, torch.Tensor]:
         """(demonstrated states with their goal, demonstrated actions [b,6])."""
-        i = torch.as_tensor(self.rng.integers(0, self.n_pairs, min(self.batch_size, self.n_pairs)))
+        i = torch.as_tensor(self.rng.integers(0, self.n_pairs, min(self.batch_size, self.n_pairs)),
+                            device=self.actions.device)
         return self.obs[i], self.actions[i]
 
     def threshold(self, agent: Agent, fraction: float) -> float:

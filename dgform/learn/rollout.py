@@ -25,6 +25,7 @@ from dgform.sim.pin import executed_handle_poses
 from dgform.task.actions import handles_from_action
 from dgform.task.obs import Obs
 from dgform.task.world import World
+from dgform.timing import section
 
 
 @dataclass
@@ -44,11 +45,12 @@ def next_handles(manip: torch.Tensor, action: torch.Tensor, agent: Agent, pin: P
     """Handle poses [B,2,7] the pin reaches under ``action`` from ``manip``: the commanded poses
     passed through the simulator's own executed-pose function (rigid pin, no slip, per-step limits)."""
     cmd = handles_from_action(manip, action, agent.action_cfg)
-    done = executed_handle_poses(manip.double().numpy(), cmd[..., :3].double().numpy(), pin)
-    return torch.as_tensor(done, dtype=manip.dtype)
+    done = executed_handle_poses(manip.double().cpu().numpy(), cmd[..., :3].double().cpu().numpy(), pin)
+    return torch.as_tensor(done, dtype=manip.dtype, device=manip.device)
 
 
 @torch.no_grad()
+@section("learner")
 def imagine(agent: Agent, obs0: Obs, horizon: int, pin: PinConfig, deterministic: bool = False) -> Imagined:
     """pi and Tr alternately from ``obs0`` for ``horizon`` steps (paper Eq. 5a-5b), on executed poses."""
     obs, states, acts, logps, vals, wps, preds = obs0, [], [], [], [], [], []
@@ -82,16 +84,16 @@ class Segment:
 
 def collect(agent: Agent, world: World, horizon: int, model_based: bool, deterministic: bool = False,
             record_graphs: bool = True, on_step=None) -> Segment:
-    """Run one short horizon in ``world``; ``record_graphs`` observes the object graph after each step."""
-    graph_obs = world.obs_kind in ("hetero", "homo") and not world.occlusion
-
+    """Run one short horizon in ``world``; ``record_graphs`` observes the object graph after each step.
+    Observations move to the agent's device once per step; the returned tensors live there."""
+    device = agent.log_std.device
     def observe(need_obs: bool):
-        """(obs or None, graph, ok): one render serves both when the policy reads graphs."""
+        """(obs or None, graph, ok): one render serves the observation and the dynamics target."""
+        if need_obs and record_graphs:
+            o, _, g, ok = world.observe_with_target()
+            return o.to(device), g, ok
         if need_obs:
-            o, ok = world.observe()
-            if not record_graphs:
-                return o, None, None
-            return (o, o.obj.numpy(), ok) if graph_obs else (o, *world.observe_graph())
+            return world.observe()[0].to(device), None, None
         return (None, *world.observe_graph()) if record_graphs else (None, None, None)
 
     obs, g, ok = observe(True)
@@ -104,11 +106,11 @@ def collect(agent: Agent, world: World, horizon: int, model_based: bool, determi
         if imagined is not None:
             target = imagined.waypoints[t]
         else:
-            with torch.no_grad():
+            with torch.no_grad(), section("learner"):
                 a, logp, _, v = agent.act(obs, deterministic=deterministic)
-            target = next_handles(obs.manip, a, agent, pin)
+                target = next_handles(obs.manip, a, agent, pin)
             states.append(obs), acts.append(a), logps.append(logp), vals.append(v), wps.append(target)
-        r, metrics = world.step(target[..., :3].numpy())
+        r, metrics = world.step(target[..., :3].cpu().numpy())
         rewards.append(r)
         handles.append(world.env.handle_poses())
         obs, g, ok = observe(imagined is None and t + 1 < horizon)
@@ -117,10 +119,10 @@ def collect(agent: Agent, world: World, horizon: int, model_based: bool, determi
             on_step(t + 1, horizon)
     if imagined is not None:
         states, actions, logp, values = imagined.obs, imagined.actions, imagined.logp, imagined.values
-        waypoints, pred = imagined.waypoints.numpy(), imagined.pred_obj.numpy()
+        waypoints, pred = imagined.waypoints.cpu().numpy(), imagined.pred_obj.cpu().numpy()
     else:
         actions, logp, values = torch.stack(acts), torch.stack(logps), torch.stack(vals)
-        waypoints, pred = torch.stack(wps).numpy(), None
+        waypoints, pred = torch.stack(wps).cpu().numpy(), None
     return Segment(Obs.stack(states), actions, logp, values, np.stack(rewards), waypoints, np.stack(handles),
                    np.stack(graphs) if record_graphs else None, np.stack(oks) if record_graphs else None,
                    pred, metrics)

@@ -41,6 +41,7 @@ from dgform.task.actions import ACTION_DIM
 from dgform.task.goals import parse_goal
 from dgform.task.obs import Obs
 from dgform.task.world import World, cameras_for
+from dgform.timing import section
 
 CONFIG, METRICS, CHECKPOINT = "config.json", "metrics.jsonl", "checkpoint.pt"
 
@@ -77,14 +78,14 @@ def _scene_reset(world: World, cfg: TrainConfig, episode: int) -> None:
     world.reset(seeds, cameras_for(cfg.envs, cfg.camera_jitter, rng), episode_goals(cfg, episode))
 
 
-def _dyn_targets(seg: Segment, norm):
+def _dyn_targets(seg: Segment, norm, device):
     """Observed transitions (graph_t, handles_t, handles_t+1) -> graph_t+1 (normalised), valid mask."""
     H, B = seg.rewards.shape
 
     def flat(a: np.ndarray) -> torch.Tensor:
-        return torch.as_tensor(a.reshape(H * B, *a.shape[2:]), dtype=torch.float32)
+        return torch.as_tensor(a.reshape(H * B, *a.shape[2:]), dtype=torch.float32, device=device)
 
-    ok = torch.as_tensor((seg.obs_ok[:H] & seg.obs_ok[1:]).reshape(-1))
+    ok = torch.as_tensor((seg.obs_ok[:H] & seg.obs_ok[1:]).reshape(-1), device=device)
     return (flat(seg.obs_obj[:H]), flat(seg.handles[:H]), flat(seg.handles[1:]),
             norm_obj(flat(seg.obs_obj[1:]), norm), ok)
 
@@ -115,16 +116,17 @@ def collect_episode(agent, world: World, cfg: TrainConfig, horizon: int, on_step
     return segs, summary
 
 
+@section("learner")
 def _episode_batch(segs: list[Segment], p, norm, with_dyn: bool) -> Batch:
-    """GAE over one episode's K x H steps; the last step is terminal."""
-    rewards = torch.as_tensor(np.concatenate([s.rewards for s in segs]), dtype=torch.float32)
+    """GAE over one episode's K x H steps (on the learner's device); the last step is terminal."""
     values = torch.cat([s.values for s in segs])
+    rewards = torch.as_tensor(np.concatenate([s.rewards for s in segs]), dtype=torch.float32, device=values.device)
     dones = torch.zeros_like(rewards)
     dones[-1] = 1.0
-    adv, returns = losses.gae(rewards, values, dones, torch.zeros(rewards.shape[1]), p.gamma, p.gae_lambda)
+    adv, returns = losses.gae(rewards, values, dones, torch.zeros_like(rewards[0]), p.gamma, p.gae_lambda)
     dyn = None
     if with_dyn:
-        parts = [_dyn_targets(s, norm) for s in segs]
+        parts = [_dyn_targets(s, norm, values.device) for s in segs]
         dyn = tuple(torch.cat(x) for x in zip(*parts))
     return Batch(Obs.stack([s.obs for s in segs]), torch.cat([s.actions for s in segs]).reshape(-1, ACTION_DIM),
                  torch.cat([s.logp for s in segs]).reshape(-1), adv.reshape(-1), returns.reshape(-1), dyn)
@@ -180,6 +182,60 @@ def _metrics_upto(path: Path, iteration: int) -> list[dict]:
     return rows
 
 
+LOSS_TERMS = ("clip", "value", "dyn", "entropy", "imi", "kl")
+
+
+@section("learner")
+def ppo_update(agent, opt: torch.optim.Optimizer, b: Batch, cfg: TrainConfig, demos: DemoSampler | None,
+               weight: float) -> dict[str, float]:
+    """``epochs`` x ``minibatches`` gradient steps on one update's batch; the mean of each loss term
+    (read back once at the end, so a GPU is not made to wait at every minibatch)."""
+    p = cfg.ppo
+    n = len(b.logp)
+    mb = max(1, n // p.minibatches)
+    sums: dict[str, list[torch.Tensor]] = {k: [] for k in LOSS_TERMS}
+    for _ in range(p.epochs):
+        order = torch.randperm(n, device=b.logp.device)
+        for s in range(0, n, mb):
+            i = order[s:s + mb]
+            _, logp, ent, value = agent.act(b.obs[i], b.actions[i])
+            a = b.adv[i]
+            if p.norm_adv and len(i) > 1:
+                a = (a - a.mean()) / (a.std() + 1e-8)
+            l_clip = losses.ppo_clip_loss(logp, b.logp[i], a, p.clip)
+            l_vf = losses.value_loss(value, b.returns[i])
+            zero = l_clip.new_zeros(())
+            l_dyn = zero
+            if b.dyn is not None:
+                obj, m0, m1, target, ok = (x[i] for x in b.dyn)
+                l_dyn = losses.dynamics_loss(norm_obj(agent.transition(obj, m0, m1), cfg.norm), target, ok)
+            l_imi = zero
+            if demos is not None:
+                l_imi = losses.imitation_loss(demo_log_prob(agent, *demos.sample()))
+            terms = losses.total_loss(l_clip, l_vf, l_dyn, ent.mean(), l_imi, p.vf_coef, p.dyn_coef,
+                                      p.ent_coef, weight)
+            opt.zero_grad()
+            terms.total.backward()
+            torch.nn.utils.clip_grad_norm_(agent.parameters(), p.max_grad_norm)
+            opt.step()
+            with torch.no_grad():
+                kl = ((logp - b.logp[i]).exp() - 1 - (logp - b.logp[i])).mean()
+            for k, v in zip(LOSS_TERMS, (l_clip, l_vf, l_dyn, ent.mean(), l_imi, kl)):
+                sums[k].append(v.detach())
+    return {k: float(torch.stack(v).mean()) for k, v in sums.items()}
+
+
+def learner_device(name: str) -> torch.device:
+    """The torch device ``name``, refused with a clear message where this machine has none."""
+    if name.startswith("cuda"):
+        if not torch.cuda.is_available():
+            raise InputError("--device", name, "this machine's torch has no CUDA device (use --device cpu)")
+        index = int(name[5:] or 0) if ":" in name else 0
+        if index >= torch.cuda.device_count():
+            raise InputError("--device", name, f"only {torch.cuda.device_count()} CUDA device(s) here")
+    return torch.device(name)
+
+
 def train(cfg: TrainConfig, progress: Progress | None = None, on_metrics: Callable[[dict], None] | None = None,
           out: str | Path | None = None, resume: bool = False) -> TrainResult:
     """Run (or, with ``resume``, continue) training; ``on_metrics`` gets each iteration's metrics row.
@@ -197,11 +253,12 @@ def train(cfg: TrainConfig, progress: Progress | None = None, on_metrics: Callab
     sim = sim_config(cfg)
     world = World(DoughEnv(sim, cfg.envs, seed=0), episode_goals(cfg, 0), cfg.policy.obs, occlusion=cfg.occlusion)
     horizon = cfg.sim_horizon(sim.horizon)
-    agent = build_agent(cfg)
+    device = learner_device(cfg.device)
+    agent = build_agent(cfg).to(device)
     opt = torch.optim.Adam(agent.parameters(), lr=cfg.ppo.learning_rate, eps=1e-5)
     imitation = cfg.policy.imitation
     demos = DemoSampler.from_demos(load_demos(cfg.demos if cfg.demos else "demos"), cfg.imitation.batch_size, cfg.seed,
-                        cfg.action) if imitation != "off" else None
+                        cfg.action, device) if imitation != "off" else None
     tau = cfg.imitation.tau
     if tau is None and demos is not None:
         tau = demos.threshold(agent, cfg.imitation.tau_fraction)
@@ -230,43 +287,12 @@ def train(cfg: TrainConfig, progress: Progress | None = None, on_metrics: Callab
         b = _concat(batches)
 
         # ---- 2./3. PPO epochs over minibatches
-        n = len(b.logp)
-        mb = max(1, n // p.minibatches)
         weight = cfg.imitation.weight if imitation == "fixed" else state["alpha"]
-        sums: dict[str, list[float]] = {k: [] for k in ("clip", "value", "dyn", "entropy", "imi", "kl")}
-        for _ in range(p.epochs):
-            order = torch.randperm(n)
-            for s in range(0, n, mb):
-                i = order[s:s + mb]
-                _, logp, ent, value = agent.act(b.obs[i], b.actions[i])
-                a = b.adv[i]
-                if p.norm_adv and len(i) > 1:
-                    a = (a - a.mean()) / (a.std() + 1e-8)
-                l_clip = losses.ppo_clip_loss(logp, b.logp[i], a, p.clip)
-                l_vf = losses.value_loss(value, b.returns[i])
-                zero = l_clip.new_zeros(())
-                l_dyn = zero
-                if b.dyn is not None:
-                    obj, m0, m1, target, ok = (x[i] for x in b.dyn)
-                    l_dyn = losses.dynamics_loss(norm_obj(agent.transition(obj, m0, m1), cfg.norm), target, ok)
-                l_imi = zero
-                if demos is not None:
-                    l_imi = losses.imitation_loss(demo_log_prob(agent, *demos.sample()))
-                terms = losses.total_loss(l_clip, l_vf, l_dyn, ent.mean(), l_imi, p.vf_coef, p.dyn_coef,
-                                          p.ent_coef, weight)
-                opt.zero_grad()
-                terms.total.backward()
-                torch.nn.utils.clip_grad_norm_(agent.parameters(), p.max_grad_norm)
-                opt.step()
-                with torch.no_grad():
-                    kl = ((logp - b.logp[i]).exp() - 1 - (logp - b.logp[i])).mean()
-                for k, v in zip(("clip", "value", "dyn", "entropy", "imi", "kl"),
-                                (l_clip, l_vf, l_dyn, ent.mean(), l_imi, kl)):
-                    sums[k].append(float(v.detach()))
+        sums = ppo_update(agent, opt, b, cfg, demos, weight)
 
         # ---- 4. dual ascent on the Lagrange multiplier
         if imitation == "lagrange":
-            state["alpha"] = losses.dual_ascent(state["alpha"], float(np.mean(sums["imi"])), tau,
+            state["alpha"] = losses.dual_ascent(state["alpha"], sums["imi"], tau,
                                                 cfg.imitation.alpha_lr)
 
         # ---- 5. bookkeeping
@@ -281,8 +307,7 @@ def train(cfg: TrainConfig, progress: Progress | None = None, on_metrics: Callab
                "iou": float(ep["iou"].mean()), "sdf": float(ep["sdf"].mean()), "density": float(ep["density"].mean()),
                "alpha": state["alpha"] if imitation == "lagrange" else (weight if imitation == "fixed" else None),
                "tau": tau if imitation == "lagrange" else None, "action_std": float(agent.log_std.detach().exp().mean()),
-               **{f"loss_{k}": float(np.mean(v)) for k, v in sums.items() if k != "kl"},
-               "approx_kl": float(np.mean(sums["kl"]))}
+               **{f"loss_{k}": v for k, v in sums.items() if k != "kl"}, "approx_kl": sums["kl"]}
         history.append(row)
         if out is not None:  # a metrics row past the checkpoint is dropped when resuming
             atomic.append_jsonl(out / METRICS, row)

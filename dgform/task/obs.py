@@ -29,6 +29,9 @@ class Obs:
     def __getitem__(self, idx) -> "Obs":
         return self._map(lambda t: t[idx])
 
+    def to(self, device) -> "Obs":
+        return self._map(lambda t: t.to(device))
+
     def __len__(self) -> int:
         return self.obj.shape[0]
 

@@ -33,8 +33,9 @@ from dgform.sim.config import SimConfig
 from dgform.sim.env import DoughEnv
 from dgform.sim.goals import Goal, GoalShape
 from dgform.sim.metrics import evaluate
-from dgform.sim.render import CameraConfig, render_env, render_rgbd, topdown_camera
+from dgform.sim.render import RGBD, CameraConfig, render_env, render_rgbd, topdown_camera
 from dgform.task.obs import Obs
+from dgform.timing import section
 
 TASK_GRAPH = GraphConfig(mode="height")
 """The task's camera is calibrated and gives metric depth, so the dough is what stands above the board:
@@ -54,8 +55,10 @@ def goal_graph(shape: GoalShape, cfg: SimConfig) -> tuple[Goal, np.ndarray]:
     (what every policy is conditioned on, also where no simulator runs: a robot on a recording)."""
     goal = Goal.from_shape(shape, cfg)
     cam = topdown_camera()
-    r = render_rgbd(goal.particles[None], cam)
-    feats, ok, graphs = extract_object_graphs(r.rgb, r.depth, cam, TASK_GRAPH)
+    with section("render"):
+        r = render_rgbd(goal.particles[None], cam)
+    with section("graph"):
+        feats, ok, graphs = extract_object_graphs(r.rgb, r.depth, cam, TASK_GRAPH)
     if not ok[0]:
         raise InputError("goal", shape.kind, f"the goal shape's graph could not be extracted: {graphs[0].reason}")
     return goal, feats[0]
@@ -119,7 +122,8 @@ class World:
     def reset(self, seeds: np.ndarray, cameras: Sequence[Camera] | None = None,
               goals: GoalShape | Sequence[GoalShape] | None = None) -> None:
         """Fresh scenes (and cameras, goals) for every env; L_0 is measured here."""
-        self.env.reset(seeds=np.asarray(seeds, np.int64))
+        with section("sim"):
+            self.env.reset(seeds=np.asarray(seeds, np.int64))
         if cameras is not None:
             self.cameras = list(cameras)
         for have in self.have_obj.values():
@@ -128,11 +132,13 @@ class World:
 
     def reset_pin(self) -> None:
         """The paper's pin reset between short horizons; the loss it changes (contact) is no one's reward."""
-        self.env.reset_pin()
+        with section("sim"):
+            self.env.reset_pin()
         self.l_prev = self.metrics()["loss"]
 
     def metrics(self) -> dict[str, np.ndarray]:
-        return evaluate(self.env, self.goals)
+        with section("metrics"):
+            return evaluate(self.env, self.goals)
 
     @property
     def paper_scale(self) -> float:
@@ -141,7 +147,8 @@ class World:
 
     def step(self, handle_targets: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         """Move the pins toward handle targets [B,2,3]; returns (rewards [B], metrics after the step)."""
-        faulted = self.env.step(np.asarray(handle_targets, np.float64))
+        with section("sim"):
+            faulted = self.env.step(np.asarray(handle_targets, np.float64))
         m = self.metrics()
         if faulted.size:  # the env restarted these from fresh scenes: their episode starts over
             self.l0[faulted] = self.l_prev[faulted] = m["loss"][faulted]
@@ -153,39 +160,79 @@ class World:
         return reward, m
 
     # ------------------------------------------------------------------ observations
-    def _graphs(self, with_pin: bool) -> tuple[np.ndarray, np.ndarray]:
-        """Object graphs [B,9,4] and ok [B]; the last good graph is held where extraction fails."""
-        r = render_env(self.env, self.cameras, pin=with_pin)
-        feats, ok, _ = extract_object_graphs(r.rgb, r.depth, self.cameras, TASK_GRAPH)
-        last, have = self.last_obj[with_pin], self.have_obj[with_pin]
-        retry = np.flatnonzero(~ok & ~have) if with_pin else np.zeros(0, np.int64)
-        if retry.size:  # no earlier graph to hold: look once more without the pin in the way
-            cams = [self.cameras[i] for i in retry]
-            r = render_env(self.env, self.cameras, pin=False)
-            feats[retry], ok[retry], _ = extract_object_graphs(r.rgb[retry], r.depth[retry], cams, TASK_GRAPH)
-        last[ok] = feats[ok]
-        have |= ok
-        return last.copy(), ok
+    def _render(self, pin: bool | str):
+        with section("render"):
+            return render_env(self.env, self.cameras, pin=pin)
+
+    def _extract(self, r: RGBD, ids: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Object graphs [b,9,4] and ok [b] of the frames ``ids`` (all by default)."""
+        with section("graph"):
+            if ids is None:
+                feats, ok, _ = extract_object_graphs(r.rgb, r.depth, self.cameras, TASK_GRAPH)
+            else:
+                feats, ok, _ = extract_object_graphs(r.rgb[ids], r.depth[ids], [self.cameras[i] for i in ids],
+                                                     TASK_GRAPH)
+        return feats, ok
+
+    def _graphs(self, views: dict[bool, RGBD]) -> dict[bool, tuple[np.ndarray, np.ndarray]]:
+        """Per view (with the pin True / without False): object graphs [B,9,4] and ok [B], the last
+        good graph held where extraction fails. An env whose pin view has no earlier graph to hold
+        (just after a reset) is looked at once more without the pin in the way."""
+        out = {view: self._extract(r) for view, r in views.items()}
+        if True in out:
+            feats, ok = out[True]
+            retry = np.flatnonzero(~ok & ~self.have_obj[True])
+            if retry.size:
+                if False in out:
+                    feats[retry], ok[retry] = out[False][0][retry], out[False][1][retry]
+                else:
+                    feats[retry], ok[retry] = self._extract(self._render(False), retry)
+        held = {}
+        for view, (feats, ok) in out.items():
+            last, have = self.last_obj[view], self.have_obj[view]
+            last[ok] = feats[ok]
+            have |= ok
+            held[view] = (last.copy(), ok)
+        return held
+
+    def _layers(self, views: set[bool]) -> dict[bool, RGBD]:
+        """The frames of the asked views (pin drawn True / hidden False); both views from one pass."""
+        if views == {True, False}:
+            both = self._render("both")
+            return {True: both.with_pin, False: both.no_pin}
+        return {v: self._render(v) for v in views}
+
+    def _observation(self, target: bool) -> tuple[Obs, np.ndarray, dict[bool, tuple[np.ndarray, np.ndarray]]]:
+        """The observation, its ok, and the held graphs per view (the pin-free one too with ``target``)."""
+        seen = set() if self.obs_kind == "particles" else {self.occlusion}
+        graph_views = (seen if self.obs_kind in ("hetero", "homo") else set()) | ({False} if target else set())
+        layers = self._layers(seen | graph_views)
+        graphs = self._graphs({v: layers[v] for v in graph_views})
+        B = self.n_envs
+        obj, ok = np.zeros((B, N_OBJECT_NODES, N_FEATURES), np.float32), np.ones(B, bool)
+        rgbd_t = parts = None
+        if self.obs_kind == "rgbd":
+            r = layers[self.occlusion]
+            rgbd_t = torch.as_tensor(_rgbd_array(r.rgb, r.depth))
+        elif self.obs_kind == "particles":
+            parts = torch.as_tensor(np.concatenate([self.env.particles(), self.env.velocities()], axis=-1))
+        else:
+            obj, ok = graphs[self.occlusion]
+        obs = Obs(obj=torch.as_tensor(obj), manip=torch.as_tensor(self.env.handle_poses().astype(np.float32)),
+                  goal=self.goal_obj, particles=parts, rgbd=rgbd_t, goal_rgbd=self.goal_rgbd)
+        return obs, ok, graphs
 
     def observe(self) -> tuple[Obs, np.ndarray]:
         """The current observation of every env and ok [B] (False where the graph was held or failed)."""
-        handles = self.env.handle_poses().astype(np.float32)
-        B = self.n_envs
-        rgbd_t = parts = None
-        ok = np.ones(B, bool)
-        obj = np.zeros((B, N_OBJECT_NODES, N_FEATURES), np.float32)
-        if self.obs_kind == "rgbd":
-            r = render_env(self.env, self.cameras, pin=self.occlusion)
-            rgbd_t = torch.as_tensor(_rgbd_array(r.rgb, r.depth))
-        elif self.obs_kind in ("hetero", "homo"):
-            obj, ok = self._graphs(with_pin=self.occlusion)
-        if self.obs_kind == "particles":
-            parts = torch.as_tensor(np.concatenate([self.env.particles(), self.env.velocities()], axis=-1))
-        obs = Obs(obj=torch.as_tensor(obj), manip=torch.as_tensor(handles), goal=self.goal_obj,
-                  particles=parts, rgbd=rgbd_t, goal_rgbd=self.goal_rgbd)
+        obs, ok, _ = self._observation(target=False)
         return obs, ok
+
+    def observe_with_target(self) -> tuple[Obs, np.ndarray, np.ndarray, np.ndarray]:
+        """``observe()`` and ``observe_graph()`` from one render: (obs, ok, graphs [B,9,4], graphs' ok)."""
+        obs, ok, graphs = self._observation(target=True)
+        return (obs, ok, *graphs[False])
 
     def observe_graph(self) -> tuple[np.ndarray, np.ndarray]:
         """The dough's own object graphs [B,9,4] and ok [B], rendered without the pin (the simulator
         can look past it): the supervision target of L_dyn and the "simulated" graph of the app."""
-        return self._graphs(with_pin=False)
+        return self._graphs({False: self._render(False)})[False]

@@ -1,0 +1,207 @@
+"""``dgform bench learn``: training throughput (env steps per second) and where its wall time goes.
+
+Each row trains one method for ``warmup`` + ``iterations`` PPO iterations on a preset at a batch size
+B and times the measured iterations only (the warm-up pays kernel compilation and first-touch memory).
+Wall time is split into ``sim, render, metrics, graph, learner, other`` by the task's and the learner's
+own timing sections (``dgform.timing``); the shares add to 1. ``env_mb`` is the resident memory the
+batch of B envs added when it was built and first stepped.
+
+``--baseline-commit C`` also trains ``dgform-il`` at B = 8 on ``quick`` with the code of commit C (a
+temporary git worktree, the same Python) and with this checkout, each through ``dgform train`` in a
+child process for the same number of env steps, alternating so both see the same load; the ratio of
+their env steps per second is ``speedup_vs_baseline``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+from dgform.command import Command, CommandResult
+from dgform.errors import InputError
+
+SPLIT = ("sim", "render", "metrics", "graph", "learner")
+ALL_METHODS = ("dgform-il", "dgform-i", "dgform", "ppo-he", "ppo-ho", "ppo-f", "diffskill")
+
+
+def rss_mb() -> float:
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+
+
+def env_memory_mb(preset: str, envs: int, arch: str) -> float:
+    """Resident memory added by a batch of ``envs`` envs (solver fields, render and metric buffers) once
+    built, reset, stepped, rendered and scored; the solver stays pooled for the training that follows."""
+    from dgform.learn.config import TrainConfig
+    from dgform.learn.checkpoint import sim_config
+    from dgform.sim.env import DoughEnv
+    from dgform.task.goals import GoalDistribution
+    from dgform.task.world import World
+
+    before = rss_mb()
+    sim = sim_config(TrainConfig(preset=preset, envs=envs, arch=arch))
+    world = World(DoughEnv(sim, envs, seed=0), GoalDistribution().sample_split("train", envs), "hetero")
+    world.step(world.env.handle_poses()[:, :, :3])
+    world.observe_with_target()
+    return rss_mb() - before  # the env's solver goes back to the pool with ``world``
+
+
+def measure(method: str, preset: str, envs: int, iterations: int, warmup: int, episodes: int, arch: str,
+            device: str) -> dict:
+    """One row: env steps/s over the measured iterations and the shares of their wall time."""
+    import taichi as ti
+    import torch
+
+    from dgform.learn.config import PPOConfig, TrainConfig
+    from dgform.learn.policies import policy_config
+    from dgform.learn.train import train
+    from dgform.timing import Stopwatch, measuring
+
+    def sync() -> None:
+        if arch == "cuda":
+            ti.sync()
+        if device.startswith("cuda"):
+            torch.cuda.synchronize()
+
+    cfg = TrainConfig(algo=method, policy=policy_config(method), preset=preset, envs=envs,
+                      iterations=warmup + iterations, arch=arch, device=device,
+                      ppo=PPOConfig(episodes_per_update=episodes))
+    sw = Stopwatch(sync=sync if "cuda" in (arch, device[:4]) else None)
+    marks: dict[str, float] = {}
+
+    def on_metrics(row: dict) -> None:
+        if row["iteration"] == warmup - 1:  # the measured iterations start now
+            sw.seconds.clear()
+            marks.update(t0=time.perf_counter(), steps0=row["env_steps"])
+
+    with measuring(sw):
+        if warmup == 0:
+            marks.update(t0=time.perf_counter(), steps0=0)
+        result = train(cfg, on_metrics=on_metrics)
+    wall = time.perf_counter() - marks["t0"]
+    steps = result.env_steps - marks["steps0"]
+    return {"method": method, "preset": preset, "envs": envs, "env_steps": steps, "wall_s": wall,
+            "env_steps_per_s": steps / wall, "split": sw.shares(wall, SPLIT)}
+
+
+def _train_rate(python: str, root: Path, steps_per_iteration: int, env_steps: int, out: Path) -> float:
+    """Env steps/s of ``dgform train --algo dgform-il --envs 8 --preset quick`` with the code in ``root``."""
+    iterations = max(1, round(env_steps / steps_per_iteration))
+    cmd = [python, "-m", "dgform.cli", "train", "--algo", "dgform-il", "--envs", "8", "--preset", "quick",
+           "--iterations", str(iterations), "--out", str(out), "--json"]
+    env = {**os.environ, "PYTHONPATH": str(root)}
+    p = subprocess.run(cmd, cwd=root, env=env, capture_output=True, text=True)
+    if p.returncode != 0:
+        raise InputError(root, "dgform train", f"failed: {p.stderr.strip().splitlines()[-1:]}")
+    r = json.loads(p.stdout)
+    return r["env_steps"] / r["wall_s"]
+
+
+def baseline_speedup(commit: str, env_steps: int, repeats: int) -> dict:
+    """dgform-il, B = 8, quick: this checkout's training rate over commit ``commit``'s (same Python)."""
+    here = _check_commit(commit)
+    with tempfile.TemporaryDirectory(prefix="dgform-baseline-") as tmp:
+        old = Path(tmp) / "baseline"
+        subprocess.run(["git", "-C", str(here), "worktree", "add", "--detach", str(old), commit], check=True,
+                       capture_output=True)
+        try:
+            old_steps = _steps_per_iteration(old)
+            new_steps = _steps_per_iteration(here)
+            rates: dict[str, list[float]] = {"baseline": [], "current": []}
+            for r in range(repeats):
+                rates["baseline"].append(_train_rate(sys.executable, old, old_steps, env_steps, Path(tmp) / f"b{r}"))
+                rates["current"].append(_train_rate(sys.executable, here, new_steps, env_steps, Path(tmp) / f"c{r}"))
+        finally:
+            subprocess.run(["git", "-C", str(here), "worktree", "remove", "--force", str(old)], capture_output=True)
+    b, c = (float(np.median(rates[k])) for k in ("baseline", "current"))
+    return {"commit": commit, "baseline_env_steps_per_s": b, "current_env_steps_per_s": c,
+            "speedup_vs_baseline": c / b, "repeats": repeats}
+
+
+def _check_commit(commit: str) -> Path:
+    """This checkout's root, once ``commit`` is known to be one of its commits."""
+    here = Path(__file__).resolve().parents[2]
+    probe = subprocess.run(["git", "-C", str(here), "rev-parse", "--verify", "--quiet", f"{commit}^{{commit}}"],
+                           capture_output=True, text=True)
+    if probe.returncode != 0:
+        raise InputError("--baseline-commit", commit, "not a commit of this repository")
+    return here
+
+
+def _steps_per_iteration(root: Path) -> int:
+    """Env steps one ``dgform train`` iteration takes at B = 8 on quick, with the code in ``root``."""
+    code = ("import dataclasses as d; from dgform.learn.config import TrainConfig as T; c = T(envs=8);"
+            "f = {x.name for x in d.fields(c)}; h = 25 if c.horizon is None else c.horizon;"
+            "k = c.horizons if 'horizons' in f else 1;"
+            "e = c.ppo.episodes_per_update if hasattr(c.ppo, 'episodes_per_update') else 1; print(h * k * e * 8)")
+    p = subprocess.run([sys.executable, "-c", code], cwd=root, env={**os.environ, "PYTHONPATH": str(root)},
+                       capture_output=True, text=True, check=True)
+    return int(p.stdout.strip())
+
+
+@dataclass
+class BenchLearn(Command):
+    """Training env steps/s per method, preset and B, the split of wall time, memory per env."""
+
+    methods: tuple[str, ...] = ALL_METHODS
+    presets: tuple[Literal["quick", "paper"], ...] = ("quick",)
+    envs: tuple[int, ...] = (8, 32)
+    iterations: int = 1
+    """PPO iterations measured per row, after ``warmup`` more."""
+    warmup: int = 1
+    episodes: int = 1
+    """Episodes (of K short horizons) per PPO update."""
+    arch: Literal["cpu", "cuda"] = "cpu"
+    device: str = "cpu"
+    """torch device of the learner."""
+    baseline_commit: str | None = None
+    """Also compare dgform-il training at B = 8 on quick against this commit's code."""
+    baseline_steps: int = 4800
+    """Env steps per baseline / current training run."""
+    repeats: int = 1
+    """Alternating baseline / current runs; the medians are compared."""
+
+    def run(self) -> CommandResult:
+        from dgform.learn.policies import POLICIES
+
+        if self.iterations < 1 or self.warmup < 0 or self.episodes < 1 or self.repeats < 1:
+            raise InputError("dgform bench learn", "--iterations/--warmup/--episodes/--repeats",
+                             "need iterations, episodes, repeats >= 1 and warmup >= 0")
+        if not self.envs or min(self.envs) < 1:
+            raise InputError("dgform bench learn", "--envs", "need batch sizes >= 1")
+        for m in self.methods:
+            if m not in POLICIES:
+                raise InputError("dgform bench learn", "--methods", f"unknown method {m!r}; one of {sorted(POLICIES)}")
+        if self.baseline_commit:
+            _check_commit(self.baseline_commit)
+        rows, memory = [], {}
+        for preset in self.presets:
+            for b in self.envs:
+                memory[(preset, b)] = env_memory_mb(preset, b, self.arch)
+                for m in self.methods:
+                    row = measure(m, preset, b, self.iterations, self.warmup, self.episodes, self.arch, self.device)
+                    row["env_mb"], row["mb_per_env"] = memory[(preset, b)], memory[(preset, b)] / b
+                    rows.append(row)
+        data = {"rows": rows, "arch": self.arch, "device": self.device, "load_avg": os.getloadavg()[0],
+                "baseline": (baseline_speedup(self.baseline_commit, self.baseline_steps, self.repeats)
+                             if self.baseline_commit else None)}
+        lines = ["dgform bench learn (env steps/s; shares of wall time)"]
+        for r in rows:
+            split = " ".join(f"{k} {v:.2f}" for k, v in r["split"].items())
+            lines.append(f"  {r['method']:<10} {r['preset']:<5} B={r['envs']:<3} {r['env_steps_per_s']:7.1f}/s  "
+                         f"{split}  ({r['mb_per_env']:.1f} MB/env)")
+        if data["baseline"]:
+            bl = data["baseline"]
+            lines.append(f"  vs {bl['commit']}: {bl['current_env_steps_per_s']:.1f} vs {bl['baseline_env_steps_per_s']:.1f}"
+                         f" env steps/s = {bl['speedup_vs_baseline']:.2f}x")
+        lines.append(f"  load average {data['load_avg']:.2f}")
+        return CommandResult(data, "\n".join(lines))

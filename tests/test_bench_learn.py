@@ -1,0 +1,42 @@
+"""``dgform bench learn``: training rates per method and batch size, a wall-time split that adds to 1,
+memory per env, and one-line refusals of bad arguments."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from dgform.cli import main
+
+pytestmark = pytest.mark.slow
+
+
+def test_bench_learn_reports_rate_split_and_memory(taichi_cpu, capsys):
+    assert main(["bench", "learn", "--methods", "dgform-il", "ppo-f", "--envs", "2", "--warmup", "0",
+                 "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["device"] == "cpu" and data["baseline"] is None and data["load_avg"] >= 0
+    assert [(r["method"], r["envs"]) for r in data["rows"]] == [("dgform-il", 2), ("ppo-f", 2)]
+    for r in data["rows"]:
+        assert r["env_steps"] == 2 * 25 * 2 and r["env_steps_per_s"] > 0
+        assert set(r["split"]) == {"sim", "render", "metrics", "graph", "learner", "other"}
+        assert sum(r["split"].values()) == pytest.approx(1.0)
+        assert r["split"]["sim"] > 0.05 and r["split"]["learner"] > 0.0
+        assert r["mb_per_env"] > 0
+    il, f = data["rows"]
+    assert il["split"]["graph"] > 0.01 and il["split"]["render"] > 0.01
+    # PPO-f observes the particles and has no dynamics target: only the goals' graphs are rendered
+    assert f["split"]["graph"] < il["split"]["graph"] and f["split"]["render"] < il["split"]["render"]
+
+
+@pytest.mark.parametrize("args, says", [
+    (["--methods", "nope"], "unknown method"),
+    (["--envs", "0"], "batch sizes"),
+    (["--iterations", "0"], "iterations"),
+    (["--baseline-commit", "not-a-commit-xyz"], "not a commit"),
+])
+def test_bench_learn_refuses_bad_arguments(args, says, capsys):
+    assert main(["bench", "learn", "--methods", "ppo-he", "--envs", "1", *args]) == 2
+    err = capsys.readouterr().err
+    assert says in err and len(err.strip().splitlines()) == 1
