@@ -245,6 +245,7 @@ def train(cfg: TrainConfig, progress: Progress | None = None, on_metrics: Callab
     """
     progress = progress or silent()
     out = Path(out) if out is not None else None
+    device = learner_device(cfg.device)  # before the run folder is touched
     torch.set_num_threads(cfg.threads)
     torch.manual_seed(cfg.seed)
     blob = _open_run(out, cfg, resume)
@@ -253,7 +254,6 @@ def train(cfg: TrainConfig, progress: Progress | None = None, on_metrics: Callab
     sim = sim_config(cfg)
     world = World(DoughEnv(sim, cfg.envs, seed=0), episode_goals(cfg, 0), cfg.policy.obs, occlusion=cfg.occlusion)
     horizon = cfg.sim_horizon(sim.horizon)
-    device = learner_device(cfg.device)
     agent = build_agent(cfg).to(device)
     opt = torch.optim.Adam(agent.parameters(), lr=cfg.ppo.learning_rate, eps=1e-5)
     imitation = cfg.policy.imitation
