@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 from dgform.errors import InputError, require
+from dgform.rig import FromRig, rig_field
 
 ShapeKind = Literal["box", "cylinder", "ball"]
 KernelKind = Literal["auto", "env_serial", "parallel"]
@@ -56,15 +57,15 @@ class MaterialConfig:
 
 
 @dataclass(frozen=True)
-class PinConfig:
+class PinConfig(FromRig):
     """The rolling pin: a capsule with its axis horizontal, rolling without slipping.
 
     Per-step limits (``max_roll``, ``max_yaw``, ``max_dz``) are PlasticineLab's action scale; a
     low-level action in [-1, 1] is multiplied by them and spread evenly over the substeps.
     """
 
-    radius_m: float = 0.03
-    half_length_m: float = 0.15
+    radius_m: float = rig_field(lambda rig: rig.pin_radius_m)
+    half_length_m: float = rig_field(lambda rig: rig.pin_half_length_m)
     friction: float = 0.9
     softness: float = 666.0
     """Grid nodes within about 3/softness sim units outside the surface are blended toward the pin."""
@@ -99,19 +100,19 @@ class PinConfig:
 
 
 @dataclass(frozen=True)
-class SceneConfig:
+class SceneConfig(FromRig):
     """Initial dough: a shape of fixed volume with sampled kind, proportions, position and yaw.
 
     The volume is fixed (the dough's mass does not change between scenes), so a goal of the
-    dough's volume is always reachable. Degenerate ranges (the default) give PlasticineLab's
-    0.3 x 0.3 x 0.1 m box at the board centre; ``SceneConfig.random()`` is the generalisation set.
+    dough's volume is always reachable. Degenerate ranges (the default) give the rig's box (PlasticineLab's
+    0.3 x 0.3 x 0.1 m) at the board centre; ``SceneConfig.random()`` is the generalisation set.
     """
 
     kinds: tuple[ShapeKind, ...] = ("box",)
-    volume_m3: float = 0.009
-    height_m: tuple[float, float] = (0.1, 0.1)
+    volume_m3: float = rig_field(lambda rig: rig.dough_volume_m3)
+    height_m: tuple[float, float] = rig_field(lambda rig: (rig.dough_box_m[2],) * 2)
     """Box and cylinder height; a ball's size follows from the volume."""
-    aspect: tuple[float, float] = (1.0, 1.0)
+    aspect: tuple[float, float] = rig_field(lambda rig: (rig.dough_box_m[0] / rig.dough_box_m[1],) * 2)
     """Box footprint x/y side ratio."""
     centre_xy_m: tuple[float, float] = (0.0, 0.0)
     """Range of each of the centre's x and y on the board."""
@@ -144,7 +145,7 @@ class SceneConfig:
 
 
 @dataclass(frozen=True)
-class SimConfig:
+class SimConfig(FromRig):
     """One simulator setup. ``SimConfig.preset("paper" | "quick")``; override with dataclasses.replace."""
 
     n_particles: int = 10_000
@@ -163,8 +164,8 @@ class SimConfig:
     """env_serial: one thread owns each env's grid (no atomics; CPU). parallel: atomics (GPU).
     auto: env_serial on cpu, parallel on cuda."""
     material: MaterialConfig = field(default_factory=MaterialConfig)
-    pin: PinConfig = field(default_factory=PinConfig)
-    scene: SceneConfig = field(default_factory=SceneConfig)
+    pin: PinConfig = rig_field(PinConfig.from_rig)
+    scene: SceneConfig = rig_field(SceneConfig.from_rig)
 
     def __post_init__(self) -> None:
         o = "SimConfig"

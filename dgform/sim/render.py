@@ -28,6 +28,7 @@ from typing import Literal, NamedTuple, Sequence
 import numpy as np
 
 from dgform.camera import Camera, intrinsics, look_at
+from dgform.rig import RIG, FromRig, rig_field
 
 
 @dataclass(frozen=True)
@@ -70,10 +71,10 @@ class HeadCameraConfig:
 
 
 @dataclass(frozen=True)
-class RenderConfig:
+class RenderConfig(FromRig):
     """Scene look: colours chosen so dough, board, table and pin separate cleanly in HSV."""
 
-    board_size_m: tuple[float, float] = (0.8, 0.6)
+    board_size_m: tuple[float, float] = rig_field(lambda rig: rig.board_size_m)
     board_rgb: tuple[int, int, int] = (165, 180, 200)
     """Light grey-blue board."""
     table_rgb: tuple[int, int, int] = (95, 95, 100)
@@ -81,7 +82,7 @@ class RenderConfig:
     """Warm yellow-beige dough (HSV hue about 20 on OpenCV's 0..180 scale)."""
     pin_rgb: tuple[int, int, int] = (120, 45, 35)
     """Dark red-brown rolling pin."""
-    dough_volume_m3: float = 0.3 * 0.3 * 0.1
+    dough_volume_m3: float = rig_field(lambda rig: rig.dough_volume_m3)
     """Volume the particles fill (the default dough), to derive their spacing from their count."""
     splat_spacing: float = 0.75
     """Sphere radius per particle as a fraction of the particle spacing (V / N)^(1/3): large enough
@@ -203,7 +204,7 @@ def _kernels():
 
 
 def render_rgbd(particles: np.ndarray, camera: Camera | Sequence[Camera], *,
-                pin_ends: np.ndarray | None = None, pin_radius: float = 0.03,
+                pin_ends: np.ndarray | None = None, pin_radius: float = RIG.pin_radius_m,
                 cfg: RenderConfig = RenderConfig()) -> RGBD:
     """Render particles [N,3] or [B,N,3] (board frame) with an optional pin capsule.
 

@@ -13,11 +13,12 @@ from typing import Sequence
 import numpy as np
 
 from dgform.camera import Camera
+from dgform.rig import RIG
 from dgform.sim.render import RGBD, RenderConfig, frames, pin_windows
 
 
 def render_rgbd_numpy(particles: np.ndarray, camera: Camera | Sequence[Camera], *,
-                      pin_ends: np.ndarray | None = None, pin_radius: float = 0.03,
+                      pin_ends: np.ndarray | None = None, pin_radius: float = RIG.pin_radius_m,
                       cfg: RenderConfig = RenderConfig()) -> RGBD:
     """``dgform.sim.render.render_rgbd`` computed in NumPy (same arguments, same result)."""
     P, cams, single = frames(particles, camera)
