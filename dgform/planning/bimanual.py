@@ -25,12 +25,13 @@ from dgform.errors import InputError
 from dgform.geometry import quat_conj, quat_exp, quat_log, quat_mul, quat_normalize, quat_from_yaw, quat_to_matrix
 from dgform.planning.lqt import LqtProblem, compile_kernels, solve_batch, solve_riccati
 from dgform.planning.relative import RelativeModel, rigid_pin_model
+from dgform.rig import FromRig, rig_field
 
 
 @dataclass(frozen=True)
-class PlanConfig:
+class PlanConfig(FromRig):
     points: int = 10_000                 # the paper: 50 waypoints -> 10,000 points
-    rate_hz: float = 1000.0              # control loop rate (1 kHz on CURI)
+    rate_hz: float = rig_field(lambda rig: rig.control_rate_hz)
     order: int = 2                       # 2: control = acceleration; 3: control = jerk
     via_pos_std_m: float = 5e-4          # via-point precision 1/std^2, same for both hands
     via_rot_std_rad: float = 5e-3
@@ -38,7 +39,7 @@ class PlanConfig:
     jerk_weight: float = 1e-3            # order 3: the same for the jerk
     stop_vel_std: float = 1e-3           # zero velocity at the end (m/s, rad/s)
     couple: bool = True                  # Bi-RP coupling on; False plans each hand on its own
-    pin_length_m: float = 0.30           # rigid relative reference without demonstrations
+    pin_length_m: float = rig_field(lambda rig: rig.pin_length_m)   # rigid relative reference without demonstrations
     rigid_std_m: float = 2e-4
     rot_coupling_std_rad: float = 2e-3   # the pin is rigid: both handles share one orientation
     coupling_weight: float = 1.0         # scales the relative precision at every step

@@ -13,6 +13,7 @@ import numpy as np
 from dgform.command import Command, CommandResult, summary_lines
 from dgform.errors import InputError
 from dgform.npio import read_archive, read_numpy
+from dgform.rig import RIG
 
 MAX_POINTS = 1_000_000
 """100 x the paper's 10,000 points (about 1 GB of solver state)."""
@@ -64,8 +65,8 @@ class Plan(Command):
     waypoints: Path = Path("waypoints.npy")
     """Waypoints [N, 2, 7] (position + quaternion wxyz per handle) or [N, 2, 3], .npy (or .npz 'waypoints')."""
     points: int = 10_000
-    rate: float = 1000.0
-    """Trajectory rate (Hz); the CURI controller runs at 1000."""
+    rate: float = RIG.control_rate_hz
+    """Trajectory rate (Hz); the CURI controller runs at the rig's control rate."""
     out: Path | None = None
     """Write times, poses [T, 2, 7] and velocities [T, 2, 6] to this .npz."""
     order: Literal[2, 3] = 2
@@ -129,7 +130,7 @@ class BenchLqt(Command):
                 times.append((time.perf_counter() - start) * 1e3)
             return min(times), last
 
-        rate = 1000.0
+        rate = RIG.control_rate_hz
         riccati_ms, _ = best_ms(PlanConfig(points=self.points, rate_hz=rate))
         small_ms, small = best_ms(PlanConfig(points=self.batch_points, rate_hz=rate * self.batch_points / self.points))
         start = time.perf_counter()

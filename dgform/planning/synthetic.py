@@ -11,16 +11,17 @@ from dataclasses import dataclass
 import numpy as np
 
 from dgform.geometry import quat_from_yaw, quat_mul, quat_exp
+from dgform.rig import FromRig, rig_field
 
 
 @dataclass(frozen=True)
-class RollingMotion:
-    pin_length: float = 0.30        # distance between the handles (m)
+class RollingMotion(FromRig):
+    pin_length: float = rig_field(lambda rig: rig.pin_length_m)   # distance between the handles (m)
     stroke_m: float = 0.08          # amplitude of the back-and-forth roll along y
     stroke_hz: float = 0.35
     yaw_amplitude_rad: float = 0.35
     yaw_hz: float = 0.07
-    height_start_m: float = 0.13    # pin centre on top of 0.1 m dough (radius 0.03)
+    height_start_m: float = rig_field(lambda rig: rig.pin_rest_height_m)   # the pin on the initial dough
     height_end_m: float = 0.06
     centre_xy: tuple[float, float] = (0.0, 0.0)
 
