@@ -41,8 +41,8 @@ def test_sim_deploy_runs_two_rollouts_and_every_file_reads_back(checkpoint, tmp_
     from mcap.reader import make_reader
     from rerun.chunk import RrdReader
 
+    from dgform.rig import RIG
     from dgform.robot.commands import load_trajectory
-    from dgform.robot.scene import ARM_JOINTS
     from dgform.sim.config import SimConfig
     from dgform.sim.pin import executed_handle_poses
 
@@ -71,7 +71,7 @@ def test_sim_deploy_runs_two_rollouts_and_every_file_reads_back(checkpoint, tmp_
             messages = [(m.log_time, json.loads(m.data)) for _, _, m in make_reader(f).iter_messages()]
         assert len(messages) == int(POINTS)
         assert np.all(np.diff([t for t, _ in messages]) == 1_000_000)  # 1 kHz
-        assert messages[0][1]["name"][-7:] == list(ARM_JOINTS[1]) and len(messages[0][1]["position"]) == 19
+        assert messages[0][1]["name"][-7:] == list(RIG.arm_joints[1]) and len(messages[0][1]["position"]) == 19
         # the simulated pin moved exactly as CURI's reached handle poses, at the via-points, command it
         ex = np.load(folder / "execution.npz")
         sim, reached = ex["sim_handles"], ex["reached_steps"]

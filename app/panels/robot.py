@@ -156,5 +156,5 @@ class RobotPanel:
         if self.tracking is None:
             return
         qpos = self.tracking.qpos
-        k = int(np.clip(round(t * 1000.0), 0, len(qpos) - 1))
+        k = int(np.clip(round(t * self.curi.rig.control_rate_hz), 0, len(qpos) - 1))
         self.layer.update(qpos[k])

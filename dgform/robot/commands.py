@@ -11,6 +11,7 @@ import numpy as np
 from dgform.command import Command, CommandResult, summary_lines
 from dgform.errors import InputError
 from dgform.npio import read_archive
+from dgform.rig import RIG
 
 ROBOT_KEYS = ["steps", "tracking_rms_mm", "tracking_max_mm", "joint_limit_violations", "realtime_factor",
               "ik_failures"]
@@ -81,7 +82,7 @@ class BenchRobot(Command):
 
         if not 0.1 <= self.seconds <= 600:
             raise InputError("dgform bench robot", "--seconds", f"must be in [0.1, 600], got {self.seconds}")
-        points = int(round(self.seconds * 1000))
+        points = int(round(self.seconds * RIG.control_rate_hz))
         plan = plan_bimanual(rolling_handles(np.linspace(0.0, self.seconds, 50)), PlanConfig(points=points))
         scene = CuriScene()
         result = track(plan, scene)

@@ -50,14 +50,11 @@ class CartesianImpedance:
     def __init__(self, scene: CuriScene, cfg: ControllerConfig, q_posture: np.ndarray):
         m = scene.model
         self.scene, self.cfg = scene, cfg
-        self.arm_dofs = scene.dof_idx[5:].reshape(2, 7)
-        self.arm_qpos = scene.qpos_idx[5:].reshape(2, 7)
-        self.body_dofs = scene.dof_idx[:5]                        # torso + head
-        self.body_qpos = scene.qpos_idx[:5]
-        self.arm_act = scene.actuator_of_joint[5:].reshape(2, 7)
-        self.body_act = scene.actuator_of_joint[:5]
-        self.q_arm0 = q_posture[5:].reshape(2, 7)
-        self.q_body0 = q_posture[:5]
+        split = scene.rig.split_joints                           # torso + head, arms [2, 7]
+        self.body_dofs, self.arm_dofs = split(scene.dof_idx)
+        self.body_qpos, self.arm_qpos = split(scene.qpos_idx)
+        self.body_act, self.arm_act = split(scene.actuator_of_joint)
+        self.q_body0, self.q_arm0 = split(q_posture)
         w = 2 * np.pi * cfg.bandwidth_hz
         self.kp, self.kd = w * w, 2 * cfg.damping_ratio * w
         self.payload = np.zeros((2, 6, 1))
@@ -131,7 +128,7 @@ def count_ik_failures(scene: CuriScene, poses: np.ndarray, q_start: np.ndarray, 
 def track(trajectory: BimanualTrajectory, scene: CuriScene | None = None,
           cfg: ControllerConfig = ControllerConfig(), progress: Progress | None = None,
           source: str = "<trajectory>", strict: bool = False) -> TrackingResult:
-    """Execute a planned handle trajectory on CURI in MuJoCo at the model's 1 ms step.
+    """Execute a planned handle trajectory on CURI in MuJoCo at the model's step (the rig's control rate).
 
     ``strict`` refuses (InputError, nothing executed) a plan with steps IK cannot reach: a
     deployment must not start a motion it cannot finish; otherwise they are only counted."""
@@ -144,7 +141,7 @@ def track(trajectory: BimanualTrajectory, scene: CuriScene | None = None,
     dt = float(m.opt.timestep)
     if len(trajectory.times) > 1 and not np.isclose(trajectory.times[1] - trajectory.times[0], dt, rtol=1e-3):
         raise InputError(source, "times", f"trajectory step {trajectory.times[1] - trajectory.times[0]:.4g} s "
-                         f"does not match the controller's {dt:.4g} s (plan at 1000 Hz)")
+                         f"does not match the controller's {dt:.4g} s (plan at {scene.rig.control_rate_hz:g} Hz)")
     q0 = start_configuration(scene, poses[0], cfg, source)
     ik_failures = count_ik_failures(scene, poses, q0, cfg)
     if strict and ik_failures:

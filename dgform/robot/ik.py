@@ -48,7 +48,8 @@ def solve_ik(scene: CuriScene, targets: np.ndarray, *, q_init: np.ndarray | None
         if best.ok:
             break
         seed = q_start.copy()
-        seed[5:] = rng.uniform(scene.lower[5:], scene.upper[5:])
+        arms = scene.rig.arm_slice
+        seed[arms] = rng.uniform(scene.lower[arms], scene.upper[arms])
         attempt = _dls(scene, targets, seed, cfg)
         if attempt.ok or attempt.error.sum() < best.error.sum():
             best = attempt
@@ -63,8 +64,9 @@ def _dls(scene: CuriScene, targets: np.ndarray, q: np.ndarray, cfg: IKConfig) ->
     targets = np.asarray(targets, dtype=float)
     goal = [pin.SE3(pin.Quaternion(*t[3:7]).normalized().matrix(), t[:3]) for t in targets]
     q = q.copy()
-    arms = np.arange(5, 19)                                           # scene order: torso, head, arms
-    active = np.r_[np.arange(3), arms] if cfg.use_torso else arms
+    joints = np.arange(len(scene.joint_names))                        # scene order: torso, head, arms
+    arms = joints[scene.rig.arm_slice]
+    active = np.r_[joints[scene.rig.torso_slice], arms] if cfg.use_torso else arms
     lo = scene.lower[active] + cfg.limit_margin_rad
     hi = scene.upper[active] - cfg.limit_margin_rad
     q[active] = np.clip(q[active], lo, hi)

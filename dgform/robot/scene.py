@@ -3,7 +3,8 @@
 ``static/curi/curi.xml`` holds the robot (3-DoF torso, two Panda-kinematics arms, pan/tilt head with
 the ZED camera), the table with the board and the rolling pin welded to both hands at its handles.
 The world frame is the board frame. Each hand's ``*_tcp`` site is the handle frame it holds, so a
-planned handle pose is directly the hand's target.
+planned handle pose is directly the hand's target. The pin, the board and the time step are the
+scene's ``Rig``'s, set on the MJCF as it loads; the joints are the rig's groups.
 """
 
 from __future__ import annotations
@@ -15,13 +16,22 @@ import numpy as np
 
 from dgform.camera import Camera, intrinsics
 from dgform.geometry import matrix_to_quat, quat_to_matrix
+from dgform.rig import HANDS, RIG, Rig
 
 CURI_XML = Path(__file__).resolve().parents[2] / "static" / "curi" / "curi.xml"
 
-HANDS = ("left", "right")
-TORSO_JOINTS = ("torso_joint1", "torso_joint2", "torso_joint3")
-HEAD_JOINTS = ("head_joint1", "head_joint2")
-ARM_JOINTS = tuple(tuple(f"{h}_joint{i}" for i in range(1, 8)) for h in HANDS)
+
+def _rig_model(path: Path, rig: Rig):
+    """The MJCF compiled with the rig's pin (capsule and handle sites), board size and control step."""
+    import mujoco
+
+    spec = mujoco.MjSpec.from_file(str(path))
+    spec.option.timestep = 1.0 / rig.control_rate_hz
+    spec.geom("pin_geom").size[:2] = rig.pin_radius_m, rig.pin_half_length_m
+    for sign, hand in zip((-1.0, 1.0), HANDS):
+        spec.site(f"pin_{hand}").pos[0] = sign * rig.pin_half_length_m
+    spec.geom("board").size[:2] = rig.board_size_m[0] / 2, rig.board_size_m[1] / 2
+    return spec.compile()
 
 
 @dataclass(frozen=True)
@@ -39,7 +49,7 @@ class SceneConfig:
     camera_height: int = 720
 
     def home(self) -> np.ndarray:
-        """The 19 robot joints in scene order: torso (3), head (2), left arm (7), right arm (7)."""
+        """The robot joints in scene order (``Rig.joint_names``): torso (3), head (2), left arm (7), right arm (7)."""
         return np.concatenate([self.torso_home, self.head_home, *self.arm_home])
 
 
@@ -59,16 +69,17 @@ class GeomPoses:
 class CuriScene:
     path: Path = CURI_XML
     cfg: SceneConfig = field(default_factory=SceneConfig)
+    rig: Rig = RIG
 
     def __post_init__(self):
         import mujoco
         import pinocchio as pin
 
-        self.model = mujoco.MjModel.from_xml_path(str(self.path))
+        self.model = _rig_model(self.path, self.rig)
         self.data = mujoco.MjData(self.model)
-        self.pin_model = pin.buildModelFromMJCF(str(self.path))
+        self.pin_model = pin.buildModelFromMJCF(str(self.path))   # the robot's kinematics: no rig part
         self.pin_data = self.pin_model.createData()
-        names = TORSO_JOINTS + HEAD_JOINTS + ARM_JOINTS[0] + ARM_JOINTS[1]
+        names = self.rig.joint_names
         self.joint_names = names
         jid = [mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, n) for n in names]
         self.qpos_idx = self.model.jnt_qposadr[jid]                    # robot joints in MuJoCo qpos

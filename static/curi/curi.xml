@@ -2,7 +2,9 @@
      Board frame = world: origin at the board centre on the table, x right, y away from the robot,
      z up, metres. Two Franka Panda kinematics arms on a 3-DoF torso, pan/tilt head with a ZED 2i
      camera, a table with the board, and the rolling pin welded to both hands at its handles.
-     Only pos/quat frames are used (no euler), so MuJoCo and Pinocchio read identical kinematics. -->
+     Only pos/quat frames are used (no euler), so MuJoCo and Pinocchio read identical kinematics.
+     dgform.robot.scene.CuriScene sets the pin (capsule, handle sites), the board size and the time
+     step from its dgform.rig.Rig as it loads; the values here are the default rig's. -->
 <mujoco model="curi">
   <compiler angle="radian" autolimits="true"/>
   <option timestep="0.001" integrator="implicitfast" gravity="0 0 -9.81">
@@ -23,7 +25,7 @@
     <light name="top" pos="0 0 2.5" dir="0 0 -1" directional="true"/>
     <geom name="floor" type="plane" pos="0 0 -0.75" size="3 3 0.1" material="floor"/>
     <geom name="table" type="box" pos="0 0.1 -0.39" size="0.5 0.4 0.36" material="table"/>
-    <geom name="board" type="box" pos="0 0 -0.015" size="0.3 0.3 0.015" material="wood"/>
+    <geom name="board" type="box" pos="0 0 -0.015" size="0.4 0.3 0.015" material="wood"/>
 
     <!-- The mobile base is static here; its geoms sit in the world because Pinocchio drops the pose
          of a jointless body under the world, so the first torso link carries the base pose. The robot faces +y (its x axis), its left arm toward -x. -->
