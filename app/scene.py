@@ -10,8 +10,8 @@ import numpy as np
 import viser
 
 from dgform.geometry import quat_from_yaw
+from dgform.rig import RIG
 
-BOARD_SIZE = (0.8, 0.6)
 HEIGHT_COLOURS = np.array([[68, 1, 84], [59, 82, 139], [33, 145, 140], [94, 201, 98], [253, 231, 37]], float)
 
 
@@ -41,7 +41,7 @@ def segment_pose(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, 
 
 class BoardLayer:
     def __init__(self, scene: viser.SceneApi):
-        w, h = BOARD_SIZE
+        w, h = RIG.board_size_m
         scene.add_box("/world/table", dimensions=(1.6, 1.2, 0.04), color=(120, 96, 72), position=(0, 0, -0.032))
         scene.add_box("/world/board", dimensions=(w, h, 0.012), color=(196, 206, 220), position=(0, 0, -0.006))
         scene.add_frame("/world/board_frame", axes_length=0.08, axes_radius=0.003, position=(-w / 2 + 0.02, -h / 2 + 0.02, 0.001))
@@ -143,7 +143,7 @@ class GraphLayer:
         ]
 
 
-def ray_hits_board(origin, direction, board=BOARD_SIZE) -> np.ndarray | None:
+def ray_hits_board(origin, direction, board=RIG.board_size_m) -> np.ndarray | None:
     """Where a click ray meets the board plane z = 0, or None if it misses the board."""
     o, d = np.asarray(origin, float), np.asarray(direction, float)
     if o.shape != (3,) or d.shape != (3,) or not (np.isfinite(o).all() and np.isfinite(d).all()):

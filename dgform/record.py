@@ -15,6 +15,7 @@ import numpy as np
 
 from dgform.atomic import atomic_path
 from dgform.graph.abstraction import EDGES_OO
+from dgform.rig import RIG
 
 EDGES = np.asarray(EDGES_OO)
 
@@ -56,7 +57,7 @@ def record_inference(result, path: str | Path, application_id: str = "dgform") -
                 if rollout.predicted_obj is not None:
                     _log_graph(rec, "board/predicted", rollout.predicted_obj[t], (30, 170, 80))
                 handles = np.asarray(waypoint, np.float32)[:, :3]
-                rec.log("board/pin", rr.LineStrips3D([handles], colors=(150, 70, 40), radii=0.03))
+                rec.log("board/pin", rr.LineStrips3D([handles], colors=(150, 70, 40), radii=RIG.pin_radius_m))
                 step += 1
             for key, value in rollout.metrics.items():
                 if value is not None and np.isfinite(value):
@@ -94,6 +95,6 @@ def record_deployment(result, path: str | Path, application_id: str = "dgform") 
                 if r.sim_ok is not None and r.sim_ok[t]:
                     _log_graph(rec, "board/simulated", r.sim_obj[t], (200, 60, 200))
                 rec.log("board/pin", rr.LineStrips3D([np.asarray(waypoint, np.float32)[:, :3]], colors=(150, 70, 40),
-                                                     radii=0.03))
+                                                     radii=RIG.pin_radius_m))
                 step += 1
     return Path(path)

@@ -26,15 +26,14 @@ from dgform.capture.rosbag import (COLOR_TOPIC, DEPTH_TOPIC, INFO_TOPIC, Rosbag2
 from dgform.capture.synth import STAMP_EPOCH_NS, SynthConfig, mocap_streams
 from dgform.capture.optitrack import write_motive_csv
 from dgform.geometry import quat_from_yaw
+from dgform.rig import FromRig, rig_field
 
 # Look of the analytic frames (colours as the simulator's renderer uses, so segmentation behaves alike).
 BOARD_RGB, TABLE_RGB, DOUGH_RGB, PIN_RGB = (165, 180, 200), (95, 95, 100), (225, 190, 120), (120, 45, 35)
-BOARD_HALF = (0.4, 0.3)
-PIN_RADIUS, PIN_HALF_LENGTH = 0.03, 0.15
 
 
 @dataclass(frozen=True)
-class BenchConfig:
+class BenchConfig(FromRig):
     seconds: float = 60.0
     width: int = 1280
     height: int = 720
@@ -42,6 +41,10 @@ class BenchConfig:
     mocap_hz: float = 120.0
     rollout_s: float = 5.0
     lift_s: float = 1.0
+    pin_radius_m: float = rig_field(lambda rig: rig.pin_radius_m)
+    pin_half_length_m: float = rig_field(lambda rig: rig.pin_half_length_m)
+    board_size_m: tuple[float, float] = rig_field(lambda rig: rig.board_size_m)
+    dough_volume_m3: float = rig_field(lambda rig: rig.dough_volume_m3)
 
 
 def pin_trajectory(t: np.ndarray, cfg: BenchConfig) -> np.ndarray:
@@ -53,17 +56,18 @@ def pin_trajectory(t: np.ndarray, cfg: BenchConfig) -> np.ndarray:
     stroke = 0.1 * np.sin(2 * np.pi * np.minimum(phase, cfg.rollout_s) / 2.5)
     lift = np.where(rolling, 0.0, 0.04 * np.sin(np.pi * (phase - cfg.rollout_s) / cfg.lift_s))
     height = 0.05 + 0.04 * np.exp(-t / 30.0)
-    centre = np.stack([-np.sin(yaw) * stroke, np.cos(yaw) * stroke, height + PIN_RADIUS + lift], axis=-1)
+    centre = np.stack([-np.sin(yaw) * stroke, np.cos(yaw) * stroke, height + cfg.pin_radius_m + lift], axis=-1)
     axis = np.stack([np.cos(yaw), np.sin(yaw), np.zeros_like(yaw)], axis=-1)
     q = quat_from_yaw(yaw)
-    return np.stack([np.concatenate([centre - PIN_HALF_LENGTH * axis, q], -1),
-                     np.concatenate([centre + PIN_HALF_LENGTH * axis, q], -1)], axis=1)
+    return np.stack([np.concatenate([centre - cfg.pin_half_length_m * axis, q], -1),
+                     np.concatenate([centre + cfg.pin_half_length_m * axis, q], -1)], axis=1)
 
 
 class FastFrames:
     """Analytic RGB-D frames of the scene from a fixed head camera (a few ms each at 720p)."""
 
     def __init__(self, cfg: BenchConfig):
+        self.cfg = cfg
         K = intrinsics(cfg.width, cfg.height, 44.0)
         self.camera = Camera(K, look_at(np.array([0.0, -0.75, 0.65]), np.zeros(3)), cfg.width, cfg.height)
         v, u = np.mgrid[0:cfg.height, 0:cfg.width].astype(np.float32)
@@ -73,7 +77,7 @@ class FastFrames:
         self.inv_az = (1.0 / A[..., 2]).astype(np.float32)  # z-depth of the plane z = h is (h - o_z) / A_z
         d0 = -self.o[2] * self.inv_az
         x, y = self.o[0] + A[..., 0] * d0, self.o[1] + A[..., 1] * d0
-        on_board = (np.abs(x) < BOARD_HALF[0]) & (np.abs(y) < BOARD_HALF[1])
+        on_board = (np.abs(x) < cfg.board_size_m[0] / 2) & (np.abs(y) < cfg.board_size_m[1] / 2)
         self.bg = np.where(on_board[..., None], BOARD_RGB, TABLE_RGB).astype(np.uint8)
         self.bg_depth = np.where(d0 > 0, d0, np.nan).astype(np.float32)
 
@@ -81,7 +85,7 @@ class FastFrames:
         import cv2
 
         h = 0.05 + 0.04 * np.exp(-t / 30.0)
-        r = np.sqrt(0.009 / (np.pi * h))
+        r = np.sqrt(self.cfg.dough_volume_m3 / (np.pi * h))
         a = np.linspace(0, 2 * np.pi, 64, endpoint=False)
         outline = np.stack([1.15 * r * np.cos(a), 0.87 * r * np.sin(a), np.full_like(a, h)], axis=-1)
         poly = np.round(self.camera.project(outline)[0]).astype(np.int32)
@@ -92,15 +96,15 @@ class FastFrames:
         depth = self.bg_depth.copy()
         np.copyto(depth, (h - self.o[2]) * self.inv_az, where=mask.astype(bool))
         uv, z = self.camera.project(handles[:, :3])
-        thick = max(2, int(2 * PIN_RADIUS * self.camera.K[0, 0] / z.mean()))
+        thick = max(2, int(2 * self.cfg.pin_radius_m * self.camera.K[0, 0] / z.mean()))
         p0, p1 = tuple(int(v) for v in uv[0]), tuple(int(v) for v in uv[1])
         cv2.line(rgb, p0, p1, PIN_RGB, thick)
-        cv2.line(depth, p0, p1, float(z.mean() - PIN_RADIUS), thick)
+        cv2.line(depth, p0, p1, float(z.mean() - self.cfg.pin_radius_m), thick)
         return rgb, depth
 
 
 def write_bench_capture(directory: Path, cfg: BenchConfig) -> tuple[Path, Path, Path]:
-    synth = SynthConfig(mocap_hz=cfg.mocap_hz, clock_offset_s=0.25, gap_rate_hz=0.2)
+    synth = SynthConfig(mocap_hz=cfg.mocap_hz, clock_offset_s=0.25, gap_rate_hz=0.2, board_size_m=cfg.board_size_m)
     rng = np.random.default_rng(0)
     frames = FastFrames(cfg)
     t_steps = np.arange(0.0, cfg.seconds, 1.0 / cfg.camera_hz)

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from dgform.rig import FromRig, rig_field
+
 # Motive length units -> metres.
 UNIT_SCALE = {"millimeters": 1e-3, "centimeters": 1e-2, "meters": 1.0}
 
@@ -106,10 +108,10 @@ class RGBDConfig:
 
 
 @dataclass
-class ImportConfig:
+class ImportConfig(FromRig):
     board: BoardConfig = field(default_factory=BoardConfig)
     wrists: WristConfig = field(default_factory=WristConfig)
     sync: SyncConfig = field(default_factory=SyncConfig)
     rollouts: RolloutConfig = field(default_factory=RolloutConfig)
     rgbd: RGBDConfig = field(default_factory=RGBDConfig)
-    pin_radius_m: float = 0.03
+    pin_radius_m: float = rig_field(lambda rig: rig.pin_radius_m)

@@ -24,6 +24,7 @@ from dgform.capture.rosbag import (COLOR_TOPIC, DEPTH_TOPIC, INFO_TOPIC, Rosbag2
 from dgform.geometry import (invert_transform, make_transform, matrix_to_quat, pose_to_transform,
                              quat_from_yaw, transform_points)
 from dgform.progress import Progress, silent
+from dgform.rig import FromRig, rig_field
 
 # Motive world (y-up) from the board frame: board x -> Motive x, board z (up) -> Motive y.
 R_MOTIVE_BOARD = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
@@ -33,7 +34,7 @@ STAMP_EPOCH_NS = 1_767_225_600_000_000_000  # 2026-01-01T00:00:00Z
 
 
 @dataclass(frozen=True)
-class SynthConfig:
+class SynthConfig(FromRig):
     name: str = "sample"
     seed: int = 0
     preset: str = "paper"
@@ -66,7 +67,7 @@ class SynthConfig:
     """Track the camera with a rigid body (``ZED``) instead of shipping a calibration file."""
     csv_version: str = "1.24"
     units: str = "Millimeters"
-    board_size_m: tuple[float, float] = (0.8, 0.6)
+    board_size_m: tuple[float, float] = rig_field(lambda rig: rig.board_size_m)
     motive_origin_m: tuple[float, float, float] = (0.4, 0.92, -0.3)
     """Board centre in Motive's world (its origin is on the floor, y up)."""
     motive_yaw: float = 0.3
