@@ -39,6 +39,7 @@ from dgform.learn.rollout import imagine
 from dgform.planning.bimanual import BimanualTrajectory, PlanConfig, plan_bimanual, via_steps, warm_up
 from dgform.planning.relative import RelativeModel
 from dgform.progress import Progress, silent
+from dgform.rig import FromRig, rig_field
 from dgform.robot.controller import TrackingResult, track
 from dgform.robot.joint_log import write_joint_trajectory
 from dgform.robot.scene import CuriScene
@@ -54,10 +55,10 @@ ROLLING_AXIS = np.array([0.0, 1.0])
 
 
 @dataclass(frozen=True)
-class DeployConfig:
+class DeployConfig(FromRig):
     rollouts: int = 5                  # the paper's real-robot experiment
     points: int = 10_000               # 1 kHz plan points per rollout (paper: 50 waypoints -> 10,000)
-    rate_hz: float = 1000.0            # CURI's control loop
+    rate_hz: float = rig_field(lambda rig: rig.control_rate_hz)   # CURI's control loop
     camera_width: int = 640            # simulated head camera (the ZED's field of view at 16:9)
     camera_height: int = 360
     frame_stride: int = 1              # recordings: rollout k reads frame k * frame_stride

@@ -89,7 +89,8 @@ def test_actions_and_handle_poses_round_trip():
     a = torch.tensor([[0.0, 1.0, -1.0, 0.0, 1.0, -1.0], [0.5, 0.2, 0.0, -0.5, 0.4, 0.0],
                       [0.0, 0.0, 0.0, 0.0, 0.0, 0.0], [2.0, -1.0, 1.0, 1.0, -1.0, 1.0]])
     nxt = handles_from_action(manip, a, cfg)
-    assert torch.allclose(nxt[0, :, :3], torch.tensor([[-0.15, 0.02, 0.095], [0.15, 0.02, 0.095]]))
+    xy, z = cfg.step_xy_m, 0.1 - cfg.step_z_m
+    assert torch.allclose(nxt[0, :, :3], torch.tensor([[-0.15, xy, z], [0.15, xy, z]]))
     assert torch.allclose(nxt[..., 3:].norm(dim=-1), torch.ones(4, 2))
     assert torch.allclose(action_from_handles(manip, nxt, cfg), a, atol=1e-5)
     # a yawed span gets the yaw quaternion (qw, 0, 0, qz)

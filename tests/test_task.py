@@ -44,11 +44,12 @@ def test_simulator_executes_exactly_the_shared_executed_poses(env):
 
 def test_imagined_poses_are_the_executed_ones(env):
     env.reset(seeds=np.arange(3))
-    agent = make_agent(policy_config("dgform"), env.cfg.n_particles, FeatureNorm(), ActionConfig())
+    a = ActionConfig()
+    agent = make_agent(policy_config("dgform"), env.cfg.n_particles, FeatureNorm(), a)
     manip = torch.as_tensor(env.handle_poses())  # float64: the exact state
     action = torch.randn(3, 6, dtype=torch.float64) * 3
     imagined = next_handles(manip, action, agent, env.cfg.pin)
-    commanded = manip[..., :3] + action.reshape(3, 2, 3) * manip.new_tensor([0.02, 0.02, 0.005])
+    commanded = manip[..., :3] + action.reshape(3, 2, 3) * manip.new_tensor([a.step_xy_m, a.step_xy_m, a.step_z_m])
     env.step(commanded.numpy())
     assert torch.equal(imagined, torch.as_tensor(env.handle_poses()))
 

@@ -12,12 +12,14 @@ from dataclasses import dataclass
 import torch
 
 from dgform.errors import require
+from dgform.rig import FromRig, rig_field
+from dgform.sim.config import PinConfig
 
 ACTION_DIM = 6
 
 
 @dataclass(frozen=True)
-class ActionConfig:
+class ActionConfig(FromRig):
     """The action is a displacement of the two handles (left, right: dx, dy, dz each), in units of
     the pin's per-step limits, so a unit-variance Gaussian explores about one step's reach.
 
@@ -25,9 +27,9 @@ class ActionConfig:
     ``action * scale``; their orientation is the yaw of the left -> right span.
     """
 
-    step_xy_m: float = 0.02
+    step_xy_m: float = rig_field(lambda rig: PinConfig.from_rig(rig).max_roll * rig.pin_radius_m)
     """PinConfig.max_roll * radius_m: the farthest the pin rolls in one step."""
-    step_z_m: float = 0.005
+    step_z_m: float = rig_field(lambda rig: PinConfig.from_rig(rig).max_dz_m)
     """PinConfig.max_dz_m."""
     demo_clip: float = 3.0
     """Demonstrated displacements are clipped to +-clip (demos may be recorded at a lower rate)."""
