@@ -15,7 +15,7 @@ from app.panels.learn import LearnPanel
 from app.panels.robot import RobotPanel
 from app.panels.sim import SimPanel
 from app.panels.teleop import TeleopPanel
-from app.scene import BoardLayer, DoughLayer, GoalLayer, GraphLayer, PinLayer
+from app.scene_layers import BoardLayer, DoughLayer, GoalLayer, GraphLayer, PinLayer
 from app.state import GOALS, PRESETS, StudioState
 from dgform.graph.abstraction import EDGES_OO
 from dgform.sim.config import SimConfig

@@ -31,7 +31,7 @@ import torch
 from dgform import atomic
 from dgform.camera import Camera
 from dgform.capture.config import ImportConfig
-from dgform.capture.frames import FrameProcessor
+from dgform.capture.frame_processor import FrameProcessor
 from dgform.capture.zed import RGBDFrame
 from dgform.errors import InputError
 from dgform.learn.checkpoint import Policy, sim_config
@@ -40,8 +40,8 @@ from dgform.planning.bimanual import BimanualTrajectory, PlanConfig, plan_bimanu
 from dgform.planning.relative import RelativeModel
 from dgform.progress import Progress, silent
 from dgform.robot.controller import TrackingResult, track
+from dgform.robot.curi import CuriScene
 from dgform.robot.joint_log import write_joint_trajectory
-from dgform.robot.scene import CuriScene
 from dgform.sim.config import PinConfig
 from dgform.sim.env import DoughEnv
 from dgform.sim.goals import GoalShape

@@ -68,9 +68,9 @@ class Deploy(Command):
 def sim_frames(sim, goal, seed: int, cfg):
     """A single-env simulator on test scene ``seed``, seen by CURI's head camera at its home posture."""
     from dgform.deploy import SimFrames
-    from dgform.robot.scene import CuriScene
+    from dgform.robot.curi import CuriScene
     from dgform.sim.env import DoughEnv
-    from dgform.sim.scene import scene_seeds
+    from dgform.sim.initial_dough import scene_seeds
 
     env = DoughEnv(sim, 1)
     env.reset(seeds=scene_seeds("test", 1, start=seed))
@@ -93,7 +93,7 @@ class DemosRecord(Command):
 
     def run(self) -> CommandResult:
         from dgform.progress import stderr_progress
-        from dgform.robot.scene import CuriScene
+        from dgform.robot.curi import CuriScene
         from dgform.sim.config import SimConfig
         from dgform.sim.env import DoughEnv
         from dgform.teleop import TeleopConfig, load_script, record_script

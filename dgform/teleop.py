@@ -20,7 +20,7 @@ import numpy as np
 from dgform import atomic
 from dgform.camera import Camera
 from dgform.capture.config import ImportConfig
-from dgform.capture.frames import FrameProcessor
+from dgform.capture.frame_processor import FrameProcessor
 from dgform.capture.rollouts import split_rollouts
 from dgform.capture.zed import RGBDFrame
 from dgform.dataset import Curation, DemoRecord, demo_paths, write_demo

@@ -21,7 +21,7 @@ def studio(taichi_cpu):
 
 
 def test_click_ray_hits_board_plane():
-    from app.scene import ray_hits_board
+    from app.scene_layers import ray_hits_board
 
     hit = ray_hits_board((0.1, -1.0, 1.0), (0.0, 1.0, -1.0) / np.sqrt(2))
     assert hit == pytest.approx((0.1, 0.0))

@@ -143,7 +143,7 @@ def test_names_and_import_paths_stay_in_their_roots(tmp_path):
 
 
 def test_a_crafted_click_ray_hits_nothing():
-    from app.scene import ray_hits_board
+    from app.scene_layers import ray_hits_board
 
     assert ray_hits_board((0.0, 0.0, 1.0), (float("nan"), 0.0, -1.0)) is None
     assert ray_hits_board((0.0, 0.0, float("inf")), (0.0, 0.0, -1.0)) is None

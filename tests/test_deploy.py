@@ -42,7 +42,7 @@ def test_sim_deploy_runs_two_rollouts_and_every_file_reads_back(checkpoint, tmp_
     from rerun.chunk import RrdReader
 
     from dgform.robot.commands import load_trajectory
-    from dgform.robot.scene import ARM_JOINTS
+    from dgform.robot.curi import ARM_JOINTS
     from dgform.sim.config import SimConfig
     from dgform.sim.pin import executed_handle_poses
 
@@ -106,7 +106,7 @@ def test_deploy_on_a_sample_recording_starts_from_its_frame(checkpoint, tmp_path
 def test_a_frame_without_dough_stops_with_exit_2_naming_the_frame(checkpoint, tmp_path, capsys):
     import cv2
 
-    from dgform.robot.scene import CuriScene
+    from dgform.robot.curi import CuriScene
     from dgform.sim.render import render_rgbd
 
     cam = CuriScene().head_camera(320, 180)

@@ -59,7 +59,7 @@ def test_robot_cli_json_and_bad_files(taichi_cpu, tmp_path, capsys):
 
 
 def test_replaying_recorded_states_reproduces_the_handles(taichi_cpu):
-    from dgform.robot.scene import CuriScene
+    from dgform.robot.curi import CuriScene
 
     plan = plan_bimanual(rolling_handles(np.linspace(0.0, 1.0, 10)), PlanConfig(points=1000))
     scene = CuriScene()

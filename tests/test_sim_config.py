@@ -13,7 +13,7 @@ from dgform.sim.goals import Goal, GoalShape
 from dgform.sim.gridmass import grid_mass
 from dgform.sim.metrics import binary_iou, footprint_area, soft_iou
 from dgform.sim.pin import PinState, capsule_sdf
-from dgform.sim.scene import SceneSampler, scene_seeds
+from dgform.sim.initial_dough import SceneSampler, scene_seeds
 
 
 @pytest.mark.parametrize("make, field", [

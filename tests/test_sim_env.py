@@ -16,7 +16,7 @@ from dgform.sim.goals import Goal, GoalShape
 from dgform.sim.metrics import evaluate
 from dgform.sim.pin import start_centre
 from dgform.sim.runs import run_scripted
-from dgform.sim.scene import SceneSampler
+from dgform.sim.initial_dough import SceneSampler
 
 POS_TOL = 1e-4
 QUICK = SimConfig.preset("quick")

@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from app.jobs import notify_all
-from app.scene import GraphLayer, PinLayer
+from app.scene_layers import GraphLayer, PinLayer
 from dgform.dataset import named_path
 from dgform.errors import InputError
 

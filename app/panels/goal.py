@@ -7,7 +7,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from app.jobs import notify_all
-from app.scene import ray_hits_board
+from app.scene_layers import ray_hits_board
 from app.state import GOALS
 from dgform.errors import InputError
 

@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from viser import uplot
 
-from app.scene import GraphLayer, PinLayer
+from app.scene_layers import GraphLayer, PinLayer
 from app.state import Episode
 from dgform.dataset import named_path
 

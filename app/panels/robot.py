@@ -18,7 +18,7 @@ REPLAY_HZ = 50  # frames per second of robot replay on the slider
 
 class RobotPanel:
     def __init__(self, studio: "Studio"):
-        from dgform.robot.scene import CuriScene
+        from dgform.robot.curi import CuriScene
 
         self.studio = studio
         self.curi = CuriScene()

@@ -19,7 +19,7 @@ from dgform import __version__, atomic
 from dgform.camera import Camera
 from dgform.capture.board import camera_from_body, find_board, handle_poses
 from dgform.capture.config import ImportConfig
-from dgform.capture.frames import FrameProcessor
+from dgform.capture.frame_processor import FrameProcessor
 from dgform.capture.optitrack import read_motive_csv
 from dgform.capture.rollouts import split_rollouts
 from dgform.capture.sync import estimate_offset, mocap_signal, rolling_axis, sample_handles

@@ -109,7 +109,7 @@ class Infer(Command):
         from dgform.learn.checkpoint import load_policy, sim_config
         from dgform.learn.evaluate import run_inference
         from dgform.sim.env import DoughEnv
-        from dgform.sim.scene import scene_seeds
+        from dgform.sim.initial_dough import scene_seeds
         from dgform.task.goals import parse_goal
 
         if self.out is not None and self.out.suffix != ".npy":

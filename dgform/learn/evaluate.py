@@ -31,7 +31,7 @@ from dgform.progress import Progress, silent
 from dgform.sim.config import SceneConfig
 from dgform.sim.env import DoughEnv
 from dgform.sim.goals import GoalShape
-from dgform.sim.scene import scene_seeds
+from dgform.sim.initial_dough import scene_seeds
 from dgform.task.baselines import run_horizon, scripted
 from dgform.task.goals import parse_goal
 from dgform.task.world import World, cameras_for

@@ -36,7 +36,7 @@ from dgform.learn.rollout import Segment, collect
 from dgform.progress import Progress, silent
 from dgform.sim.env import DoughEnv
 from dgform.sim.goals import GoalShape
-from dgform.sim.scene import scene_seeds
+from dgform.sim.initial_dough import scene_seeds
 from dgform.task.actions import ACTION_DIM
 from dgform.task.goals import parse_goal
 from dgform.task.obs import Obs

@@ -77,7 +77,7 @@ class BenchRobot(Command):
         from dgform.planning.bimanual import PlanConfig, plan_bimanual
         from dgform.planning.synthetic import rolling_handles
         from dgform.robot.controller import track
-        from dgform.robot.scene import CuriScene
+        from dgform.robot.curi import CuriScene
 
         if not 0.1 <= self.seconds <= 600:
             raise InputError("dgform bench robot", "--seconds", f"must be in [0.1, 600], got {self.seconds}")

@@ -19,7 +19,7 @@ from dgform.geometry import matrix_to_quat, quat_conj, quat_log, quat_mul, quat_
 from dgform.planning.bimanual import BimanualTrajectory
 from dgform.progress import Progress
 from dgform.robot.ik import IKConfig, solve_ik
-from dgform.robot.scene import CuriScene
+from dgform.robot.curi import CuriScene
 
 
 @dataclass(frozen=True)

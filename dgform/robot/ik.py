@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dgform.robot.scene import CuriScene
+from dgform.robot.curi import CuriScene
 
 
 @dataclass(frozen=True)

@@ -31,9 +31,9 @@ import numpy as np
 from dgform.errors import InputError
 from dgform.runtime import init_taichi
 from dgform.sim.config import SimConfig
-from dgform.sim.frames import to_board, to_sim
+from dgform.sim.initial_dough import Scene, SceneSampler
 from dgform.sim.pin import PinState, start_centre
-from dgform.sim.scene import Scene, SceneSampler
+from dgform.sim.units import to_board, to_sim
 
 
 class DoughEnv:

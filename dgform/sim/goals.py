@@ -16,7 +16,7 @@ from scipy.ndimage import distance_transform_edt
 
 from dgform.errors import InputError
 from dgform.sim.config import SimConfig
-from dgform.sim.frames import to_sim
+from dgform.sim.units import to_sim
 from dgform.sim.gridmass import grid_mass
 
 GOAL_PARTICLE_SEED = 0x60A1

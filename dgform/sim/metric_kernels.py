@@ -202,8 +202,8 @@ def _run_particles(x, p_mass: float, solver, centre: np.ndarray, yaw: np.ndarray
     """Scatter positions ``x`` [B, N] (sim units) onto ``mass``; returns the per-particle stats
     [B, 2] (nearest gap to the pins at ``centre``, ``yaw``, in sim units; top height) and the box of
     nodes each env's mass reached [B, 6]."""
-    from dgform.sim.frames import sim_offset
     from dgform.sim.pin import pin_axis
+    from dgform.sim.units import sim_offset
 
     cfg = solver.cfg
     B = len(centre)
@@ -226,7 +226,7 @@ def goal_arrays(goal, env) -> GoalArrays:
     The target mass is scattered from the goal's particles by the same kernel as the env's, so a
     state equal to the goal matches it bit for bit (NumPy's ``goal.grid_mass`` agrees to rounding).
     """
-    from dgform.sim.frames import to_sim
+    from dgform.sim.units import to_sim
 
     key = (id(goal), bool(env.solver.serial))
     if key not in _GOALS:

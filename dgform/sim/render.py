@@ -232,7 +232,7 @@ def render_env(env, cameras: Camera | Sequence[Camera], *, pin: bool | Literal["
     The result equals ``render_rgbd(env.particles(), cameras, pin_ends=..., pin_radius=...)``.
     """
     from dgform.sim.device import positions
-    from dgform.sim.frames import sim_offset
+    from dgform.sim.units import sim_offset
 
     if pin not in (True, False, "both"):
         raise ValueError(f"render_env: pin must be True, False or 'both', got {pin!r}")

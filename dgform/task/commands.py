@@ -24,7 +24,7 @@ def task_gains(preset: str, scenes: int, horizons: int, seed: int, pin_changes: 
     """Mean binary-IoU gain per controller over one episode of held-out scenes/goals."""
     from dgform.sim.config import SceneConfig, SimConfig
     from dgform.sim.env import DoughEnv
-    from dgform.sim.scene import scene_seeds
+    from dgform.sim.initial_dough import scene_seeds
     from dgform.task.baselines import CONTROLLERS, run_horizon
     from dgform.task.goals import GoalDistribution
     from dgform.task.world import World, cameras_for

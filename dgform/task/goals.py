@@ -2,7 +2,7 @@
 
 Every goal is a flat disc or ellipse holding the dough's volume (its thickness follows from the area).
 Train and held-out goals come from disjoint seed sets, as the initial scenes do
-(``dgform.sim.scene.scene_seeds``), so a held-out evaluation never sees a training goal.
+(``dgform.sim.initial_dough.scene_seeds``), so a held-out evaluation never sees a training goal.
 
 ``--goal`` syntax (board frame, metres, degrees): ``disc:R[:X:Y]`` or ``ellipse:A:B:YAW_DEG[:X:Y]``.
 """
@@ -17,7 +17,7 @@ import numpy as np
 
 from dgform.errors import InputError, require
 from dgform.sim.goals import GoalShape
-from dgform.sim.scene import scene_seeds
+from dgform.sim.initial_dough import scene_seeds
 
 
 @dataclass(frozen=True)

@@ -21,7 +21,7 @@ import numpy as np
 
 from dgform.sim.config import SceneConfig, SimConfig
 from dgform.sim.env import DoughEnv
-from dgform.sim.scene import scene_seeds
+from dgform.sim.initial_dough import scene_seeds
 from dgform.task.actions import ActionConfig
 from dgform.task.goals import GoalDistribution
 from dgform.task.world import World, cameras_for

@@ -7,7 +7,7 @@ import pytest
 
 from dgform.geometry import quat_conj, quat_from_yaw, quat_log, quat_mul
 from dgform.robot.ik import solve_ik
-from dgform.robot.scene import CuriScene
+from dgform.robot.curi import CuriScene
 
 
 @pytest.fixture(scope="module")
