@@ -1,7 +1,9 @@
 """The ``dgform`` command line: every subcommand of the app, headless.
 
-Subcommands are dataclasses defined next to the code they drive (``dgform/<area>/commands.py``);
-this module only assembles them into one tyro CLI and handles output and errors:
+Subcommands are dataclasses defined next to the code they drive (``dgform/<area>/commands.py``),
+plus those other packages register under the ``dgform.commands`` entry-point group (the app's
+``serve``: the library never imports the app); this module only assembles them into one tyro CLI and
+handles output and errors:
 ``--json`` prints one JSON object on stdout; bad input prints one line on stderr and exits with 2
 (so does a file the OS refuses to read or write); SIGTERM stops a command as Ctrl-C does (exit 130),
 so atomic writes in flight clean up their temp files.
@@ -15,6 +17,7 @@ import math
 import signal
 import sys
 import threading
+from importlib.metadata import EntryPoint, entry_points
 from pathlib import Path
 from typing import Annotated, Any, Union
 
@@ -30,7 +33,6 @@ GROUP_HELP = {
     "bench": "Benchmarks: each reports a ratio or speed measured in the same run.",
 }
 COMMANDS: list[tuple[str, Any]] = [
-    ("serve", ("dgform.serve_command", "Serve")),
     ("sim", ("dgform.sim.commands", "Sim")),
     ("graph", ("dgform.graph.commands", "Graph")),
     ("train", ("dgform.learn.commands", "Train")),
@@ -60,7 +62,37 @@ COMMANDS: list[tuple[str, Any]] = [
 ]
 
 
-def _load(spec: tuple[str, str]) -> type:
+PLUGIN_GROUP = "dgform.commands"
+"""Entry-point group of subcommands defined outside the library: pyproject.toml registers the app's
+``serve = "app.serve_command:Serve"`` there, which ``pip install -e .`` (``make``) writes into the
+installed metadata."""
+
+
+def plugin_commands() -> list[tuple[str, EntryPoint]]:
+    """The installed ``dgform.commands`` entry points, by name; names of built-in subcommands stay
+    built-in, and a name listed twice (an editable install can show two copies of its metadata) counts once."""
+    builtin = {name for name, _ in COMMANDS}
+    found: dict[str, EntryPoint] = {}
+    for ep in entry_points(group=PLUGIN_GROUP):
+        if ep.name not in builtin:
+            found.setdefault(ep.name, ep)
+    return sorted(found.items())
+
+
+def all_commands() -> list[tuple[str, Any]]:
+    return [*plugin_commands(), *COMMANDS]
+
+
+def _load(spec: tuple[str, str] | EntryPoint) -> type | None:
+    """A subcommand's class; a plugin that fails to load is left out with a warning (the rest of the
+    CLI still works: a stale install, say, whose package is gone)."""
+    if isinstance(spec, EntryPoint):
+        try:
+            return spec.load()
+        except Exception as e:  # any failure of another package
+            print(f"warning: dgform command {spec.name!r} ({spec.value}) is left out: {one_line(str(e))}",
+                  file=sys.stderr)
+            return None
     module, name = spec
     return getattr(importlib.import_module(module), name)
 
@@ -73,8 +105,8 @@ def _union(entries: list[tuple[str, Any]]) -> Any:
             group = dataclasses.make_dataclass(f"{name.title()}Group", [("command", _union(spec))])
             group.__doc__ = GROUP_HELP.get(name, "")
             options.append(Annotated[group, tyro.conf.subcommand(name)])
-        else:
-            options.append(Annotated[_load(spec), tyro.conf.subcommand(name)])
+        elif (cls := _load(spec)) is not None:
+            options.append(Annotated[cls, tyro.conf.subcommand(name)])
     return Union[tuple(options)]  # type: ignore[valid-type]
 
 
@@ -135,9 +167,10 @@ def run_command(command: Any) -> int:
     return 0
 
 
-def main(argv: list[str] | None = None) -> int:
+def main(argv: list[str] | None = None, command: type | None = None) -> int:
+    """``dgform ARGV``; with ``command``, that one command's options only (``python server.py``)."""
     try:  # configs validate themselves while tyro builds them
-        parsed = tyro.cli(_union(COMMANDS), args=argv, config=(tyro.conf.OmitArgPrefixes,))
+        parsed = tyro.cli(command or _union(all_commands()), args=argv, config=(tyro.conf.OmitArgPrefixes,))
     except InputError as e:
         print(f"error: {one_line(str(e))}", file=sys.stderr)
         return 2

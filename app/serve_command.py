@@ -1,8 +1,12 @@
-"""``dgform serve``: start the browser app (same as ``python server.py``)."""
+"""``dgform serve`` (and ``python server.py``): start the browser app.
+
+The library never imports the app: this command reaches ``dgform``'s CLI as a plugin, through the
+``dgform.commands`` entry point that pyproject.toml declares (see ``dgform.cli.plugin_commands``).
+It stays light to import (the CLI loads it on every call); viser and the studio load when it runs.
+"""
 
 from __future__ import annotations
 
-import importlib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -28,9 +32,8 @@ class Serve(Command):
     """Folders the browser may import captures from (default: the current directory and your home)."""
 
     def run(self) -> CommandResult:
-        # The app depends on dgform, never the reverse: it is looked up by name only when serving.
-        app_main = importlib.import_module("app.main")
-        app_main.serve(host=self.host, port=self.port, arch=self.arch, demos=self.demos,
-                       allow_origins=self.allow_origin, auth=not self.no_auth,
-                       import_roots=self.import_root or None)
+        from app.main import serve
+
+        serve(host=self.host, port=self.port, arch=self.arch, demos=self.demos, allow_origins=self.allow_origin,
+              auth=not self.no_auth, import_roots=self.import_root or None)
         return CommandResult({"host": self.host, "port": self.port}, "server stopped")
