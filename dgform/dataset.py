@@ -5,8 +5,9 @@ source, sync, camera), ``/graph/object`` (the 9-node object graph per frame), ``
 (foxglove.PosesInFrame, left then right handle, board frame), ``/thumbnails``
 (foxglove.CompressedImage, every k-th frame) and ``/rollouts`` (frame ranges). ``demos/<name>.curation.json``
 holds status (pending/accepted/rejected), trim range [start, end) in frames, and notes. Both are
-written atomically; ``transitions`` says which frame pairs a learner may use (same rollout, inside the
-trim, both graphs good).
+written atomically. ``usable_demos`` is the one curation filter every consumer applies (imitation,
+Bi-RP's relative motion); ``trimmed_rollouts`` the frame ranges a demonstration contributes and
+``transitions`` which frame pairs a learner may use (same rollout, inside the trim, both graphs good).
 """
 
 from __future__ import annotations
@@ -301,16 +302,34 @@ def load_demo(path: str | Path) -> Demo:
                 load_curation(mcap_path), thumbs, info)
 
 
+UNUSED_STATUSES = ("rejected", "error")
+"""Curation statuses whose demonstrations nothing learns or plans from (``error``: ``list_demos``
+could not read the file)."""
+
+
+def usable_demos(root: str | Path) -> list[Demo]:
+    """The demonstrations under ``root`` that learning and planning use, loaded: every readable
+    dataset not rejected (pending or accepted). Each consumer then takes what it needs of them
+    (``transitions``, ``trimmed_rollouts``)."""
+    root = Path(root)
+    if not root.is_dir():
+        raise InputError(root, "", "demonstration folder not found")
+    return [load_demo(d.path) for d in list_demos(root) if d.status not in UNUSED_STATUSES]
+
+
+def trimmed_rollouts(demo: Demo) -> list[tuple[int, int]]:
+    """Each rollout's frame range [start, end) cut to the curation's trim; ranges left empty drop out."""
+    lo, hi = demo.curation.trim or (0, demo.frames)
+    cut = [(max(a, lo), min(b, hi, demo.frames)) for a, b in demo.rollouts]
+    return [(a, b) for a, b in cut if b > a]
+
+
 def transitions(demo: Demo) -> np.ndarray:
     """Frame indices t whose transition t -> t+1 is usable: same rollout, inside the trim, both graphs ok."""
     n = demo.frames
     keep = np.zeros(n, bool)
-    for a, b in demo.rollouts:
+    for a, b in trimmed_rollouts(demo):
         keep[a:b - 1] = True
-    if demo.curation.trim is not None:
-        a, b = demo.curation.trim
-        keep[:a] = False
-        keep[max(b - 1, 0):] = False
     ok = np.asarray(demo.graph.ok, bool)
     keep[:-1] &= ok[:-1] & ok[1:]
     keep[-1] = False

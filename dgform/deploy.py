@@ -187,25 +187,6 @@ class RecordedFrames:
         return dict(metrics={"iou": None, "binary_iou": None, "reward": None})
 
 
-def relative_model_from_demos(root: str | Path | None) -> tuple[RelativeModel | None, int]:
-    """Bi-RP's relative-motion GMM fitted on every rollout (within its trim) of the demonstrations
-    under ``root`` that are not rejected; (None, 0) when there are none (the plan keeps the pin's length)."""
-    from dgform.dataset import list_demos, load_demo
-    from dgform.planning.relative import fit_relative_model
-
-    if root is None or not Path(root).is_dir():
-        return None, 0
-    rollouts = []
-    for info in list_demos(root):
-        if info.status in ("rejected", "error"):
-            continue
-        demo = load_demo(info.path)
-        lo, hi = demo.curation.trim or (0, demo.frames)
-        manip = np.asarray(demo.graph.manip)
-        rollouts += [manip[max(a, lo):min(b, hi)] for a, b in demo.rollouts if min(b, hi) - max(a, lo) >= 2]
-    return (fit_relative_model(rollouts), len(rollouts)) if rollouts else (None, 0)
-
-
 def check_policy(policy: Policy) -> None:
     """The loop observes once per rollout, so it needs a policy that plans H steps from its own predictions."""
     if not policy.model_based or policy.cfg.policy.obs not in ("hetero", "homo"):

@@ -30,13 +30,15 @@ class Deploy(Command):
     frame_stride: int = 1
     """Recordings: rollout k observes frame k * frame_stride."""
     demos: Path | None = Path("demos")
-    """Fit Bi-RP's relative motion on these demonstrations (not rejected); none there: the rigid pin."""
+    """Fit Bi-RP's relative motion on the demonstration datasets in this folder (as ``dgform plan
+    --demos`` and the app do; a folder without any is an error); ``None``: the rigid pin."""
     seed: int = 0
     """Sim: test-scene seed of the initial dough."""
     out: Path = Path("runs/deploy")
 
     def run(self) -> CommandResult:
-        from dgform.deploy import DeployConfig, RecordedFrames, relative_model_from_demos, run_deployment
+        from dgform.demo_planning import relative_model_from_demos
+        from dgform.deploy import DeployConfig, RecordedFrames, run_deployment
         from dgform.learn.checkpoint import load_policy, sim_config
         from dgform.progress import stderr_progress
         from dgform.task.goals import parse_goal
@@ -51,8 +53,8 @@ class Deploy(Command):
         else:
             frames = RecordedFrames(self.source, self.camera_calib, sim.pin, goal_graph(goal, sim)[1],
                                     cfg.frame_stride)
-        model, n = relative_model_from_demos(self.demos)
-        name = f"Bi-RP from {n} demonstrated rollouts in {self.demos}" if model else "rigid pin (no demonstrations)"
+        demonstrated = relative_model_from_demos(self.demos) if self.demos is not None else None
+        model, name = (demonstrated.model, demonstrated.name) if demonstrated else (None, "rigid pin")
         res = run_deployment(policy, frames, cfg, self.out, model, name, None if self.json else stderr_progress())
         rs = res.rollouts
         data = {"rollouts": len(rs),

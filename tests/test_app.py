@@ -202,6 +202,25 @@ def test_bi_rp_model_comes_from_the_demonstrations(studio):
     assert np.linalg.norm(mean, axis=1) == pytest.approx(0.30, abs=0.03)
 
 
+def test_plan_cli_on_the_demos_folder_uses_the_apps_bi_rp_model(studio, tmp_path, capsys):
+    import json
+
+    from dgform.cli import main
+    from dgform.planning.bimanual import PlanConfig, plan_bimanual
+    from dgform.planning.synthetic import rolling_handles
+
+    waypoints = rolling_handles(np.linspace(0.0, 10.0, 50))
+    np.save(tmp_path / "w.npy", waypoints)
+    root = studio.demos_panel.root
+    assert main(["plan", "--waypoints", str(tmp_path / "w.npy"), "--demos", str(root), "--points", "1000",
+                 "--rate", "100", "--out", str(tmp_path / "t.npz"), "--json"]) == 0
+    name = json.loads(capsys.readouterr().out)["relative_model"]
+    assert name.startswith("Bi-RP from ") and name.endswith(f"demonstrated rollouts in {root}")
+    app_plan = plan_bimanual(waypoints, PlanConfig(points=1000, rate_hz=100.0), studio.robot_panel.relative_model())
+    with np.load(tmp_path / "t.npz") as cli_plan:
+        np.testing.assert_array_equal(cli_plan["poses"], app_plan.poses)
+
+
 def test_dragging_the_held_pin_moves_both_hands_by_ik_or_refuses(studio):
     panel = studio.robot_panel
     panel.curi.reset()

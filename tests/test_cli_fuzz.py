@@ -39,12 +39,9 @@ def _seeds() -> dict[str, bytes]:
         buf = io.BytesIO()
         np.save(buf, array)
         seeds[name] = buf.getvalue()
-    for name, arrays in (("trajectory", {"times": np.arange(40) / 1000.0, "poses": handles,
-                                         "velocities": np.zeros((40, 2, 6))}),
-                         ("demos", {"a": handles, "b": handles[::2]})):
-        buf = io.BytesIO()
-        np.savez_compressed(buf, **arrays)
-        seeds[name] = buf.getvalue()
+    buf = io.BytesIO()
+    np.savez_compressed(buf, times=np.arange(40) / 1000.0, poses=handles, velocities=np.zeros((40, 2, 6)))
+    seeds["trajectory"] = buf.getvalue()
     csv = (ROOT / "demos" / "captures" / "rolling_c" / "optitrack.csv").read_bytes()
     seeds["csv"] = csv[:csv.rfind(b"\n", 0, 40_000) + 1]  # the first ~300 frames, whole lines
     seeds["mcap"] = (ROOT / "demos" / "rolling_c.mcap").read_bytes()
@@ -62,8 +59,8 @@ CASES = {
               {"rgb": "rgb", "depth": "depth", "camera": "camera"}),
     "graph-png-depth": (["graph", "--rgb", "{rgb}.png", "--depth", "{depth}.png"], {"rgb": "rgb", "depth": "rgb"}),
     "plan": (["plan", "--waypoints", "{w}.npy", "--points", "300", "--rate", "100"], {"w": "waypoints"}),
-    "plan-demos": (["plan", "--waypoints", "{w}.npy", "--demos", "{d}.npz", "--points", "300", "--rate", "100"],
-                   {"w": "waypoints", "d": "demos"}),
+    "plan-demos": (["plan", "--waypoints", "{w}.npy", "--demos", "{dir}", "--points", "300", "--rate", "100"],
+                   {"w": "waypoints", "demo": "mcap"}),
     "robot": (["robot", "--trajectory", "{t}.npz"], {"t": "trajectory"}),
     "eval": (["eval", "--checkpoint", "{c}.pt", "--scenes", "1", "--rollouts", "1"], {"c": "checkpoint"}),
     "infer": (["infer", "--checkpoint", "{c}.pt", "--rollouts", "1"], {"c": "checkpoint"}),
@@ -75,7 +72,7 @@ CASES = {
     "demos-curate": (["demos", "curate", "d", "--root", "{dir}", "--note", "n"], {"demo": "mcap"}),
     "demos-list": (["demos", "list", "--root", "{dir}"], {"demo": "mcap"}),
 }
-WHOLE = {"rgb", "depth", "camera", "waypoints", "trajectory", "demos", "csv", "mcap"}  # safe to run unchanged
+WHOLE = {"rgb", "depth", "camera", "waypoints", "trajectory", "csv", "mcap"}  # safe to run unchanged
 
 
 @st.composite

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from dgform.dataset import (T_GRAPH, T_HANDLES, T_THUMBS, DemoRecord, list_demos, load_demo,
-                            save_curation, transitions, write_demo)
+                            save_curation, transitions, trimmed_rollouts, usable_demos, write_demo)
 from dgform.errors import InputError
 from dgform.learn.imitation import DemoSampler, load_demos
 from dgform.task.actions import ActionConfig
@@ -97,6 +97,31 @@ def test_demonstrations_pair_each_state_with_the_next_handles_and_their_final_sh
     np.testing.assert_allclose(first.numpy(), np.broadcast_to(demos[0].graph.obj[29], first.shape), rtol=1e-6)
     batch_obs, batch_actions = sampler.sample()
     assert len(batch_obs) == len(batch_actions) == 8
+
+
+def test_imitation_and_bi_rp_take_the_same_demonstrations(tmp_path):
+    from dgform.demo_planning import demonstrated_handles, relative_model_from_demos
+
+    for name, seed in (("a", 1), ("b", 2), ("c", 3), ("d", 4)):
+        write_demo(tmp_path / name, _record(seed=seed))
+    save_curation(tmp_path / "a", status="accepted", trim=(2, 14))
+    save_curation(tmp_path / "c", status="rejected")
+    (tmp_path / "d.curation.json").write_text("{not json")  # listed with status "error"
+    usable = usable_demos(tmp_path)
+    assert [d.name for d in usable] == [d.name for d in load_demos(tmp_path)] == ["a", "b"]
+    assert trimmed_rollouts(usable[0]) == [(2, 12)]  # the trim cuts rollout (15, 30) away entirely
+    assert trimmed_rollouts(usable[1]) == [(0, 12), (15, 30)]
+    handles = demonstrated_handles(usable)
+    assert len(handles) == 3
+    np.testing.assert_allclose(handles[0], usable[0].graph.manip[2:12])
+    fitted = relative_model_from_demos(tmp_path)
+    assert fitted.rollouts == 3 and fitted.name == f"Bi-RP from 3 demonstrated rollouts in {tmp_path}"
+    for name in "ab":
+        save_curation(tmp_path / name, status="rejected")
+    with pytest.raises(InputError, match="no demonstrated rollouts"):
+        relative_model_from_demos(tmp_path)
+    with pytest.raises(InputError, match="not found"):
+        relative_model_from_demos(tmp_path / "missing")
 
 
 def test_corrupt_files_are_input_errors(tmp_path):

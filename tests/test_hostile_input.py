@@ -115,7 +115,16 @@ def test_truncated_npz(frame):
     np.savez_compressed(buf, times=np.arange(50.0), poses=np.zeros((50, 2, 7)), velocities=np.zeros((50, 2, 6)))
     (frame / "traj.npz").write_bytes(buf.getvalue()[:300])
     assert_refused(["robot", "--trajectory", frame / "traj.npz"], "traj.npz", frame)
-    assert_refused(["plan", "--waypoints", frame / "w.npy", "--demos", frame / "traj.npz"], "traj.npz", frame)
+
+
+def test_demos_folder_without_a_usable_dataset(frame):
+    demos = frame / "demos"
+    demos.mkdir()
+    (demos / "cut.mcap").write_bytes((ROOT / "demos" / "rolling_c.mcap").read_bytes()[:300])  # listed as error
+    assert "no demonstrated rollouts" in assert_refused(
+        ["plan", "--waypoints", frame / "w.npy", "--demos", demos], str(demos), frame)
+    assert "not found" in assert_refused(["plan", "--waypoints", frame / "w.npy", "--demos", frame / "none"],
+                                         "none", frame)
 
 
 def test_waypoints_off_the_pins_length(frame):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -103,3 +104,26 @@ def test_plan_cli_json_and_exit_codes(taichi_cpu, clean_waypoints, tmp_path, cap
     assert cli.main(["plan", "--waypoints", str(tmp_path / "bad.npy"), "--json"]) == 2
     err = capsys.readouterr().err
     assert "bad.npy" in err and "waypoint 3" in err
+
+
+def test_plan_cli_fits_bi_rp_on_a_demos_folder_or_says_there_is_none(taichi_cpu, clean_waypoints, tmp_path, capsys):
+    import shutil
+
+    np.save(tmp_path / "w.npy", clean_waypoints)
+    shipped = Path(__file__).resolve().parents[1] / "demos"
+    args = ["plan", "--waypoints", str(tmp_path / "w.npy"), "--points", "1000", "--rate", "100", "--json"]
+    assert cli.main([*args, "--demos", str(shipped)]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["relative_model"].startswith("Bi-RP from ") and data["via_error_mm"] < 1.0
+    rejected = tmp_path / "rejected"
+    rejected.mkdir()
+    for f in shipped.glob("*.mcap"):
+        shutil.copy(f, rejected / f.name)
+        (rejected / f"{f.stem}.curation.json").write_text('{"status": "rejected"}')
+    for folder in (rejected, tmp_path / "empty"):
+        folder.mkdir(exist_ok=True)
+        assert cli.main([*args, "--demos", str(folder)]) == 2
+        captured = capsys.readouterr()
+        lines = captured.err.strip().splitlines()
+        assert captured.out == "" and len(lines) == 1 and str(folder) in lines[0], captured.err
+        assert "no demonstrated rollouts" in lines[0]

@@ -72,10 +72,11 @@ class RobotPanel:
         return f"CURI tracked the plan: RMS {s['tracking_rms_mm']:.2f} mm"
 
     def relative_model(self):
-        """Bi-RP's relative-motion GMM from the demonstrations (None without any: the rigid pin)."""
-        from dgform.deploy import relative_model_from_demos
+        """Bi-RP's relative-motion GMM from the demonstration datasets the demos panel browses (an
+        InputError, shown by the job, when there are none: untick Bi-RP for the rigid pin)."""
+        from dgform.demo_planning import relative_model_from_demos
 
-        return relative_model_from_demos(self.studio.demos_panel.root)[0]
+        return relative_model_from_demos(self.studio.demos_panel.root).model
 
     def hold(self, handles: np.ndarray) -> bool:
         """Put CURI's hands at the simulated pin's handle poses [2, 7] (one frame for sim and robot)."""

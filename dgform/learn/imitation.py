@@ -12,7 +12,7 @@ import numpy as np
 import torch
 from torch.distributions import Normal
 
-from dgform.dataset import Demo, list_demos, load_demo, transitions
+from dgform.dataset import Demo, transitions, usable_demos
 from dgform.errors import InputError
 from dgform.learn.agents import Agent
 from dgform.task.actions import ActionConfig, action_from_handles
@@ -20,12 +20,8 @@ from dgform.task.obs import Obs
 
 
 def load_demos(root: str | Path) -> list[Demo]:
-    """The usable (not rejected, with at least one transition) demonstrations under ``root``."""
-    root = Path(root)
-    if not root.is_dir():
-        raise InputError(root, "", "demonstration folder not found")
-    demos = [load_demo(d.path) for d in list_demos(root) if d.status != "rejected"]
-    demos = [d for d in demos if len(transitions(d))]
+    """The usable demonstrations under ``root`` (``dgform.dataset.usable_demos``) with at least one transition."""
+    demos = [d for d in usable_demos(root) if len(transitions(d))]
     if not demos:
         raise InputError(root, "", "no usable demonstrations (*.mcap, not rejected, with valid graph pairs)")
     return demos
