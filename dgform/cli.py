@@ -64,8 +64,7 @@ COMMANDS: list[tuple[str, Any]] = [
 
 PLUGIN_GROUP = "dgform.commands"
 """Entry-point group of subcommands defined outside the library: pyproject.toml registers the app's
-``serve = "app.serve_command:Serve"`` there, which ``pip install -e .`` (``make``) writes into the
-installed metadata."""
+``serve`` there, and ``pip install -e .`` (``make``) writes it into the installed metadata."""
 
 
 def plugin_commands() -> list[tuple[str, EntryPoint]]:
