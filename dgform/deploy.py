@@ -31,7 +31,7 @@ import torch
 from dgform import atomic
 from dgform.camera import Camera
 from dgform.capture.config import ImportConfig
-from dgform.capture.frames import FrameProcessor
+from dgform.capture.frame_processor import FrameProcessor
 from dgform.capture.zed import RGBDFrame
 from dgform.errors import InputError
 from dgform.learn.checkpoint import Policy, sim_config
@@ -41,8 +41,8 @@ from dgform.planning.relative import RelativeModel
 from dgform.progress import Progress, silent
 from dgform.rig import FromRig, rig_field
 from dgform.robot.controller import TrackingResult, track
+from dgform.robot.curi import CuriScene
 from dgform.robot.joint_log import write_joint_trajectory
-from dgform.robot.scene import CuriScene
 from dgform.sim.config import PinConfig
 from dgform.sim.env import DoughEnv
 from dgform.sim.goals import GoalShape
@@ -186,25 +186,6 @@ class RecordedFrames:
 
     def execute(self, reached_steps: np.ndarray) -> dict:
         return dict(metrics={"iou": None, "binary_iou": None, "reward": None})
-
-
-def relative_model_from_demos(root: str | Path | None) -> tuple[RelativeModel | None, int]:
-    """Bi-RP's relative-motion GMM fitted on every rollout (within its trim) of the demonstrations
-    under ``root`` that are not rejected; (None, 0) when there are none (the plan keeps the pin's length)."""
-    from dgform.dataset import list_demos, load_demo
-    from dgform.planning.relative import fit_relative_model
-
-    if root is None or not Path(root).is_dir():
-        return None, 0
-    rollouts = []
-    for info in list_demos(root):
-        if info.status in ("rejected", "error"):
-            continue
-        demo = load_demo(info.path)
-        lo, hi = demo.curation.trim or (0, demo.frames)
-        manip = np.asarray(demo.graph.manip)
-        rollouts += [manip[max(a, lo):min(b, hi)] for a, b in demo.rollouts if min(b, hi) - max(a, lo) >= 2]
-    return (fit_relative_model(rollouts), len(rollouts)) if rollouts else (None, 0)
 
 
 def check_policy(policy: Policy) -> None:

@@ -106,7 +106,7 @@ def test_deploy_on_a_sample_recording_starts_from_its_frame(checkpoint, tmp_path
 def test_a_frame_without_dough_stops_with_exit_2_naming_the_frame(checkpoint, tmp_path, capsys):
     import cv2
 
-    from dgform.robot.scene import CuriScene
+    from dgform.robot.curi import CuriScene
     from dgform.sim.render import render_rgbd
 
     cam = CuriScene().head_camera(320, 180)

@@ -16,7 +16,7 @@ from dgform.planning.bimanual import BimanualTrajectory, PlanConfig
 from dgform.planning.synthetic import RollingMotion
 from dgform.rig import RIG, Rig
 from dgform.robot.controller import CartesianImpedance, ControllerConfig, track
-from dgform.robot.scene import CuriScene
+from dgform.robot.curi import CuriScene
 from dgform.sim.config import PinConfig, SceneConfig, SimConfig
 from dgform.sim.render import RenderConfig
 from dgform.task.actions import ActionConfig
