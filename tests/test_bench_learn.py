@@ -23,7 +23,9 @@ def test_bench_learn_reports_rate_split_and_memory(taichi_cpu, capsys):
         assert set(r["split"]) == {"sim", "render", "metrics", "graph", "learner", "other"}
         assert sum(r["split"].values()) == pytest.approx(1.0)
         assert r["split"]["sim"] > 0.05 and r["split"]["learner"] > 0.0
-        assert r["mb_per_env"] > 0
+        # quick: 2,000 particles x (x, v, C, F) = 24 floats, a 32^3 grid x 4 floats, and the pin
+        assert r["mb_per_env"] * 2**20 == pytest.approx(4 * (2000 * 24 + 32 ** 3 * 4), rel=0.01)
+        assert r["rss_mb"] > 100
     il, f = data["rows"]
     assert il["split"]["graph"] > 0.01 and il["split"]["render"] > 0.01
     # PPO-f observes the particles and has no dynamics target: only the goals' graphs are rendered

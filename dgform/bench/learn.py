@@ -3,8 +3,8 @@
 Each row trains one method for ``warmup`` + ``iterations`` PPO iterations on a preset at a batch size
 B and times the measured iterations only (the warm-up pays kernel compilation and first-touch memory).
 Wall time is split into ``sim, render, metrics, graph, learner, other`` by the task's and the learner's
-own timing sections (``dgform.timing``); the shares add to 1. ``env_mb`` is the resident memory the
-batch of B envs added when it was built and first stepped.
+own timing sections (``dgform.timing``); the shares add to 1. ``mb_per_env`` is the simulator state
+each env adds (its share of the solver's fields), ``rss_mb`` the process's resident memory after the row.
 
 ``--baseline-commit C`` also trains ``dgform-il`` at B = 8 on ``quick`` with the code of commit C (a
 temporary git worktree, the same Python) and with this checkout, each through ``dgform train`` in a
@@ -34,25 +34,23 @@ ALL_METHODS = ("dgform-il", "dgform-i", "dgform", "ppo-he", "ppo-ho", "ppo-f", "
 
 
 def rss_mb() -> float:
+    """This process's resident memory."""
     with open("/proc/self/statm") as f:
         return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
 
 
-def env_memory_mb(preset: str, envs: int, arch: str) -> float:
-    """Resident memory added by a batch of ``envs`` envs (solver fields, render and metric buffers) once
-    built, reset, stepped, rendered and scored; the solver stays pooled for the training that follows."""
-    from dgform.learn.config import TrainConfig
-    from dgform.learn.checkpoint import sim_config
-    from dgform.sim.env import DoughEnv
-    from dgform.task.goals import GoalDistribution
-    from dgform.task.world import World
+def solver_mb_per_env(env) -> float:
+    """Simulator state per env: the bytes of the solver's batched Taichi fields (particles, grid, pin)
+    divided by B. This is what grows with B; render and metric scratch are shared by the batch."""
+    import taichi as ti
 
-    before = rss_mb()
-    sim = sim_config(TrainConfig(preset=preset, envs=envs, arch=arch))
-    world = World(DoughEnv(sim, envs, seed=0), GoalDistribution().sample_split("train", envs), "hetero")
-    world.step(world.env.handle_poses()[:, :, :3])
-    world.observe_with_target()
-    return rss_mb() - before  # the env's solver goes back to the pool with ``world``
+    size = {ti.f32: 4, ti.i32: 4, ti.f64: 8, ti.i64: 8, ti.u8: 1}
+    total = 0
+    for f in vars(env.solver).values():
+        if isinstance(f, ti.Field):
+            lanes = getattr(f, "n", 1) * (getattr(f, "m", 1) or 1)
+            total += int(np.prod(f.shape)) * lanes * size[f.dtype]
+    return total / env.n_envs / 2**20
 
 
 def measure(method: str, preset: str, envs: int, iterations: int, warmup: int, episodes: int, arch: str,
@@ -90,7 +88,7 @@ def measure(method: str, preset: str, envs: int, iterations: int, warmup: int, e
     wall = time.perf_counter() - marks["t0"]
     steps = result.env_steps - marks["steps0"]
     return {"method": method, "preset": preset, "envs": envs, "env_steps": steps, "wall_s": wall,
-            "env_steps_per_s": steps / wall, "split": sw.shares(wall, SPLIT)}
+            "env_steps_per_s": steps / wall, "split": sw.shares(wall, SPLIT), "rss_mb": rss_mb()}
 
 
 def _train_rate(python: str, root: Path, steps_per_iteration: int, env_steps: int, out: Path) -> float:
@@ -183,14 +181,19 @@ class BenchLearn(Command):
                 raise InputError("dgform bench learn", "--methods", f"unknown method {m!r}; one of {sorted(POLICIES)}")
         if self.baseline_commit:
             _check_commit(self.baseline_commit)
-        rows, memory = [], {}
+        from dgform.learn.checkpoint import sim_config
+        from dgform.learn.config import TrainConfig
+        from dgform.sim.env import DoughEnv
+
+        rows = []
         for preset in self.presets:
             for b in self.envs:
-                memory[(preset, b)] = env_memory_mb(preset, b, self.arch)
+                # the training below takes this env's solver from the pool
+                sim = sim_config(TrainConfig(preset=preset, envs=b, arch=self.arch))
+                per_env = solver_mb_per_env(DoughEnv(sim, b))
                 for m in self.methods:
                     row = measure(m, preset, b, self.iterations, self.warmup, self.episodes, self.arch, self.device)
-                    row["env_mb"], row["mb_per_env"] = memory[(preset, b)], memory[(preset, b)] / b
-                    rows.append(row)
+                    rows.append({**row, "mb_per_env": per_env})
         data = {"rows": rows, "arch": self.arch, "device": self.device, "load_avg": os.getloadavg()[0],
                 "baseline": (baseline_speedup(self.baseline_commit, self.baseline_steps, self.repeats)
                              if self.baseline_commit else None)}
