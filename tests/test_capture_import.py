@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dgform.capture.bench import BenchConfig, pin_trajectory, write_bench_capture
+from dgform.bench.demos import BenchConfig, pin_trajectory, write_bench_capture
 from dgform.capture.commands import DemosCurate, DemosImport, DemosInspect, DemosList
 from dgform.capture.config import ImportConfig
 from dgform.capture.importer import import_capture

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from dgform.camera import Camera, intrinsics, look_at
-from dgform.capture.bench import BenchConfig, pin_trajectory
+from dgform.bench.demos import BenchConfig, pin_trajectory
 from dgform.capture.importer import import_capture
 from dgform.capture.optitrack import write_motive_csv
 from dgform.capture.rosbag import COLOR_TOPIC, DEPTH_TOPIC, INFO_TOPIC, Rosbag2Writer, camera_info_msg, image_msg

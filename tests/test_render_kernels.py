@@ -84,7 +84,7 @@ def test_env_render_takes_one_camera_for_all_and_refuses_bad_arguments(rolled):
 
 
 def test_bench_render_reports_each_ratio_with_the_load(rolled):
-    from dgform.sim.commands import BenchRender
+    from dgform.bench.render import BenchRender
 
     data = BenchRender(presets=("quick",), batch_sizes=(4,), repeats=1).run().data  # the pooled 4-env solver
     for name in ("render", "render_both", "metrics"):

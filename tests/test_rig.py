@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from dgform.capture.bench import BenchConfig
+from dgform.bench.demos import BenchConfig
 from dgform.capture.config import ImportConfig
 from dgform.capture.synth import SynthConfig
 from dgform.deploy import DeployConfig

@@ -2,6 +2,6 @@
 
 ``optitrack`` (Motive CSV), ``zed`` (rosbag2 MCAP, frame folders), ``board`` (board frame, wrist and
 camera poses), ``sync`` (clock offset), ``rollouts`` (splitting), ``frame_processor`` (per-frame graph
-and sync signal), ``importer`` (capture -> ``dgform.dataset`` file); ``synth`` and ``bench`` write
-captures in the same formats from the simulator or analytic frames.
+and sync signal), ``importer`` (capture -> ``dgform.dataset`` file); ``synth`` writes
+captures in the same formats from the simulator (``dgform.bench.demos`` writes analytic ones).
 """

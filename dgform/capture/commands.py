@@ -1,4 +1,4 @@
-"""CLI: ``dgform demos inspect|import|list|curate|synth`` and ``dgform bench demos``."""
+"""CLI: ``dgform demos inspect|import|list|curate|synth``."""
 
 from __future__ import annotations
 
@@ -167,20 +167,3 @@ class DemosSynth(Command):
                      f"{r['sync_offset_ms']:.0f} ms (true {r['true_offset_ms']:.0f})" if "frames" in r else "")
                   for r in rows]
         return CommandResult({"captures": rows}, "\n".join(lines))
-
-
-@dataclass
-class BenchDemos(Command):
-    """Time the import of a long capture (synthesised quickly into a temp dir; see bench.py)."""
-
-    seconds: float = 60.0
-    width: int = 1280
-    height: int = 720
-    camera_hz: float = 30.0
-    mocap_hz: float = 120.0
-
-    def run(self) -> CommandResult:
-        from dgform.capture.bench import BenchConfig, bench_import
-
-        data = bench_import(BenchConfig(self.seconds, self.width, self.height, self.camera_hz, self.mocap_hz))
-        return CommandResult(data, summary_lines("demonstration import benchmark", data))

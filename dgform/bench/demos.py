@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from dgform.command import Command, CommandResult, summary_lines
 from dgform.camera import Camera, intrinsics, look_at
 from dgform.capture.rosbag import (COLOR_TOPIC, DEPTH_TOPIC, INFO_TOPIC, Rosbag2Writer, camera_info_msg,
                                    image_msg)
@@ -144,3 +145,18 @@ def bench_import(cfg: BenchConfig) -> dict:
             "realtime_factor": cfg.seconds / import_s, "capture_s": cfg.seconds, "imported_frames": r.frames,
             "rollouts": r.rollouts, "sync_offset_ms": r.sync_offset_ms, "true_offset_ms": 250.0,
             "bag_mb": bag_bytes / 1e6, "synthesis_s": synth_s}
+
+
+@dataclass
+class BenchDemos(Command):
+    """Time the import of a long capture (synthesised quickly into a temp dir first)."""
+
+    seconds: float = 60.0
+    width: int = 1280
+    height: int = 720
+    camera_hz: float = 30.0
+    mocap_hz: float = 120.0
+
+    def run(self) -> CommandResult:
+        data = bench_import(BenchConfig(self.seconds, self.width, self.height, self.camera_hz, self.mocap_hz))
+        return CommandResult(data, summary_lines("demonstration import benchmark", data))

@@ -15,9 +15,13 @@ from __future__ import annotations
 
 import os
 import time
+from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 
+from dgform.command import Command, CommandResult, summary_lines
+from dgform.errors import InputError
 from dgform.sim.config import SimConfig
 from dgform.sim.env import DoughEnv
 from dgform.sim.goals import Goal, GoalShape
@@ -77,3 +81,29 @@ def run_bench_render(presets: tuple[str, ...], batch_sizes: tuple[int, ...], rep
                 out[f"{preset}_b{b}_{k}"] = v
     out["load_after"] = list(os.getloadavg())
     return out
+
+
+@dataclass
+class BenchRender(Command):
+    """Render and metrics: NumPy oracle vs Taichi kernels, ms per batch and their ratio (same run).
+
+    Keys ``<preset>_b<B>_{render,render_both,metrics}_{numpy_ms,kernel_ms,speedup}`` and the load
+    average before and after (the module docstring says what each times).
+    """
+
+    repeats: int = 15
+    """Timed calls of each, after one warm-up call."""
+    arch: Literal["cpu", "cuda"] = "cpu"
+    presets: tuple[Literal["paper", "quick"], ...] = ("quick", "paper")
+    batch_sizes: tuple[int, ...] = (8, 32)
+
+    def run(self) -> CommandResult:
+        from dgform.runtime import init_taichi
+
+        if self.repeats < 1:
+            raise InputError("dgform bench render", "--repeats", f"must be >= 1, got {self.repeats}")
+        if not self.batch_sizes or min(self.batch_sizes) < 1:
+            raise InputError("dgform bench render", "--batch-sizes", f"must be ints >= 1, got {self.batch_sizes}")
+        init_taichi(self.arch)
+        data = run_bench_render(tuple(self.presets), tuple(self.batch_sizes), self.repeats, self.arch)
+        return CommandResult(data, summary_lines("dgform bench render (ms per batch; speedup = numpy / kernel)", data))
