@@ -34,6 +34,7 @@ from dgform.capture.config import ImportConfig
 from dgform.capture.frame_processor import FrameProcessor
 from dgform.capture.zed import RGBDFrame
 from dgform.errors import InputError
+from dgform.graph.batch import Obs
 from dgform.learn.checkpoint import Policy, sim_config
 from dgform.learn.rollout import imagine
 from dgform.planning.bimanual import BimanualTrajectory, PlanConfig, plan_bimanual, via_steps, warm_up
@@ -47,7 +48,6 @@ from dgform.sim.config import PinConfig
 from dgform.sim.env import DoughEnv
 from dgform.sim.goals import GoalShape
 from dgform.sim.pin import handle_poses_of, start_centre
-from dgform.task.obs import Obs
 from dgform.task.world import World
 
 ROLLING_AXIS = np.array([0.0, 1.0])

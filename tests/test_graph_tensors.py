@@ -1,4 +1,4 @@
-"""Batched heterogeneous / homogeneous graph tensors and dynamic graph sequences."""
+"""The batched graph type (``Obs``), its fixed adjacency, and dynamic graph sequences."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import torch
 from dgform.errors import InputError
 from dgform.graph.abstraction import EDGES_OO, extract_object_graphs
 from dgform.graph.dynamic import DynamicGraph
-from dgform.graph.hetero import HeteroGraph, object_adjacency
+from dgform.graph.batch import Obs, manipulator_adjacency, object_adjacency
 from dgform.sim.render import render_rgbd, topdown_camera
 
 
@@ -28,29 +28,25 @@ def test_object_adjacency_is_the_papers_graph():
     assert int(a.sum()) == 2 * len(EDGES_OO)
 
 
-def test_hetero_build_stack_slice_and_homogeneous():
-    obj, manip = frames(5)
-    goal = np.ones((9, 4))
-    g = HeteroGraph.build(obj, manip, goal[None])
-    assert g.obj.shape == (5, 9, 4) and g.manip.shape == (5, 2, 7) and g.goal.shape == (5, 9, 4)
-    assert g.obj.dtype == torch.float32
-    assert g.adj_mo.shape == (2, 9) and g.adj_om.shape == (9, 2) and torch.all(g.adj_mo == 1)
-    np.testing.assert_allclose(g.obj.numpy(), obj, rtol=1e-6)
-    both = HeteroGraph.stack([g[:2], g[2:]])
-    assert torch.equal(both.obj, g.obj) and torch.equal(both.goal, g.goal)
-    assert len(g[3]) == 1 and torch.equal(g[3].manip[0], g.manip[3])
-    single = HeteroGraph(obj[0], manip[0])
-    assert single.batch_size == 1 and single.goal is None
-    homo = g.homogeneous()
-    assert homo.x is g.obj and torch.equal(homo.adj, g.adj_oo) and homo.goal is g.goal
-    assert g.edge_index("oo").shape == (2, 32) and g.edge_index("mo").shape == (2, 18)
-    assert g.to("cpu").obj.device.type == "cpu"
-    with pytest.raises(ValueError):
-        HeteroGraph.build(obj, manip[:3])
-    with pytest.raises(ValueError):
-        HeteroGraph.build(obj[:, :8], manip)
-    with pytest.raises(ValueError):
-        HeteroGraph.stack([g, HeteroGraph.build(obj, manip)])
+def test_manipulators_connect_to_every_object_node():
+    a = manipulator_adjacency()
+    assert a.shape == (2, 9) and torch.all(a == 1)
+
+
+def test_obs_slices_stacks_and_moves_every_field_it_has():
+    obj, manip = (torch.as_tensor(a, dtype=torch.float32) for a in frames(5))
+    goal = torch.ones(5, 9, 4)
+    parts = torch.randn(5, 7, 6)
+    o = Obs(obj=obj, manip=manip, goal=goal, particles=parts)
+    assert len(o) == 5 and len(o[1:3]) == 2 and torch.equal(o[3].manip, manip[3])
+    assert torch.equal(o[[0, 4]].particles, parts[[0, 4]]) and o[1:3].rgbd is None
+    both = Obs.stack([o[:2], o[2:]])  # time-major concatenation
+    for name in ("obj", "manip", "goal", "particles"):
+        assert torch.equal(getattr(both, name), getattr(o, name))
+    assert both.rgbd is None and both.goal_rgbd is None
+    moved = o.with_graph(obj + 1, manip)
+    assert torch.equal(moved.obj, obj + 1) and moved.goal is goal and moved.particles is parts
+    assert o.to("cpu").obj.device.type == "cpu"
 
 
 def test_batch_of_sim_frames_becomes_one_tensor():
@@ -64,8 +60,8 @@ def test_batch_of_sim_frames_becomes_one_tensor():
     feats, ok, graphs = extract_object_graphs(f.rgb, f.depth, f.camera)
     assert feats.shape == (4, 9, 4) and ok.tolist() == [True, True, True, False]
     assert np.all(np.isfinite(feats))
-    g = HeteroGraph.build(feats, np.zeros((4, 2, 7)))
-    assert g.obj.shape == (4, 9, 4)
+    g = DynamicGraph(np.arange(4) * 0.1, feats, np.zeros((4, 2, 7)), ok, goal=feats[0]).batch()
+    assert g.obj.shape == g.goal.shape == (4, 9, 4) and g.manip.shape == (4, 2, 7)
     np.testing.assert_allclose(g.obj[0].numpy(), graphs[0].features, rtol=1e-6)
 
 
@@ -86,9 +82,16 @@ def test_dynamic_graph_time_access_slicing_and_round_trip():
     back = DynamicGraph.from_dict({k: v.copy() for k, v in dg.to_dict().items()})
     for k in ("times", "obj", "manip", "ok", "goal"):
         np.testing.assert_array_equal(getattr(back, k), getattr(dg, k))
-    h = dg.hetero()
-    assert h.obj.shape == (6, 9, 4) and h.goal.shape == (6, 9, 4)
+    b = dg.batch()
+    assert b.obj.shape == b.goal.shape == (6, 9, 4) and b.manip.shape == (6, 2, 7) and b.obj.dtype == torch.float32
+    np.testing.assert_allclose(b.obj.numpy(), obj, rtol=1e-6)
+    np.testing.assert_allclose(b.manip[2].numpy(), manip[2], rtol=1e-6)
+    assert torch.all(b.goal == 0) and b.particles is None and b.rgbd is None
+    towards = dg[2:4].batch(goal=np.ones((9, 4)))  # another goal (imitation relabels with the final shape)
+    assert len(towards) == 2 and torch.all(towards.goal == 1) and torch.equal(towards.obj, b.obj[2:4])
     with pytest.raises(ValueError):
+        DynamicGraph(times, obj, manip, ok).batch()  # no goal to condition on
+    with pytest.raises(InputError):
         DynamicGraph(times[::-1], obj, manip, ok)
 
 

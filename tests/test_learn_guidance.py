@@ -7,12 +7,12 @@ import numpy as np
 import pytest
 import torch
 
+from dgform.graph.batch import Obs
 from dgform.learn import losses
 from dgform.learn.config import FeatureNorm
 from dgform.learn.imitation import DemoSampler, demo_log_prob
 from dgform.learn.policies import make_agent, policy_config
 from dgform.task.actions import ActionConfig
-from dgform.task.obs import Obs
 
 
 def _demo_sampler(n: int = 256) -> DemoSampler:

@@ -7,11 +7,11 @@ import math
 import pytest
 import torch
 
+from dgform.graph.batch import Obs
 from dgform.learn import losses
 from dgform.learn.config import FeatureNorm
 from dgform.task.actions import ActionConfig
 from dgform.learn.imitation import demo_log_prob
-from dgform.task.obs import Obs
 from dgform.learn.policies import make_agent, policy_config
 
 

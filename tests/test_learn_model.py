@@ -6,11 +6,11 @@ import pytest
 import torch
 
 from dgform.errors import InputError
+from dgform.graph.batch import Obs
 from dgform.learn.agents import HeteroAgent
 from dgform.learn.config import FeatureNorm, TrainConfig
 from dgform.task.actions import ActionConfig, action_from_handles, handles_from_action
 from dgform.learn.gcn import GCNLayer, HeteroGCNLayer
-from dgform.task.obs import Obs
 from dgform.learn.policies import POLICIES, make_agent, policy_config
 
 B, N = 3, 50

@@ -3,6 +3,7 @@
 - ``abstraction``: ``extract_object_graph(rgb, depth, camera)`` -> 9-node ``ObjectGraph`` (board frame)
 - ``height`` / ``segment``: the dough by height above the board plane, or by colour
 - ``outline`` / ``contour`` / ``rectify``: footprint polygon and crossings, depth helpers
-- ``hetero``: batched ``HeteroGraph`` / ``HomoGraph`` torch tensors
-- ``dynamic``: ``DynamicGraph`` time sequences (demonstrations, rollouts, the app)
+- ``dynamic``: ``DynamicGraph`` time sequences (demonstrations, rollouts, the app), numpy
+- ``batch``: ``Obs``, the one batched graph type (torch tensors, the fixed typed adjacency) that
+  ``DynamicGraph.batch()`` gives and the task, the agents and imitation exchange
 """

@@ -2,8 +2,9 @@
 app exchange (paper Section III-B: each static graph G_t is a snapshot of the dynamic graph).
 
 Stored as plain numpy (times [T] s, obj [T,9,4], manip [T,2,7], ok [T]); frames where the graph
-abstraction failed keep ok = False (their object features are not meaningful). ``hetero()`` turns a
-sequence into one batched torch ``HeteroGraph``.
+abstraction failed keep ok = False (their object features are not meaningful). ``batch()`` turns a
+sequence into the one batched graph type, ``dgform.graph.batch.Obs`` (torch is imported only then, so
+reading demonstrations stays torch-free).
 """
 
 from __future__ import annotations
@@ -44,7 +45,7 @@ class DynamicGraph:
         if self.goal is not None:
             self.goal = np.asarray(self.goal, dtype=np.float32).reshape(_SHAPES["obj"])
         if T > 1 and np.any(np.diff(self.times) < 0):
-            raise ValueError("DynamicGraph.times must be non-decreasing")
+            raise InputError("DynamicGraph", "times", "timestamps must be non-decreasing")
 
     @classmethod
     def empty(cls, goal: np.ndarray | None = None) -> "DynamicGraph":
@@ -91,12 +92,18 @@ class DynamicGraph:
                             np.concatenate([p.manip for p in parts]), np.concatenate([p.ok for p in parts]),
                             parts[0].goal)
 
-    def hetero(self, device="cpu"):
-        """All frames as one batched ``HeteroGraph`` (B = T)."""
-        from dgform.graph.hetero import HeteroGraph
+    def batch(self, goal: np.ndarray | None = None, device="cpu"):
+        """All frames as one ``Obs`` batch (B = T) towards ``goal`` [9,4] (default: the sequence's own)."""
+        import torch
 
-        goal = None if self.goal is None else self.goal[None]
-        return HeteroGraph.build(self.obj, self.manip, goal).to(device)
+        from dgform.graph.batch import Obs
+
+        goal = self.goal if goal is None else np.asarray(goal, dtype=np.float32).reshape(_SHAPES["obj"])
+        if goal is None:  # a programming error: demonstrations carry no goal, their user picks one
+            raise ValueError("DynamicGraph.batch: the sequence has no goal; pass one")
+        obj = torch.as_tensor(self.obj)
+        return Obs(obj=obj, manip=torch.as_tensor(self.manip),
+                   goal=torch.as_tensor(goal).expand_as(obj).contiguous()).to(device)
 
     def to_dict(self) -> dict[str, np.ndarray]:
         d = {"times": self.times, "obj": self.obj, "manip": self.manip, "ok": self.ok}

@@ -23,11 +23,11 @@ import torch
 from torch import nn
 from torch.distributions import Normal
 
+from dgform.graph.batch import Obs
 from dgform.learn.config import FeatureNorm
 from dgform.learn.gcn import GCN, HeteroGCN
 from dgform.learn.obs import denorm_obj, norm_manip, norm_obj, norm_points
 from dgform.task.actions import ACTION_DIM, ActionConfig, handles_from_action
-from dgform.task.obs import Obs
 
 OBJ_F, MANIP_F = 4, 7
 

@@ -1,4 +1,4 @@
-"""Graph convolutions in plain torch on the dense, typed adjacency of ``dgform.graph.hetero``.
+"""Graph convolutions in plain torch on the dense, typed adjacency of ``dgform.graph.batch``.
 
 The structure (9 object nodes, 2 manipulator nodes) is the same for every frame, so the normalised
 adjacency matrices are fixed buffers and a layer is a few batched matmuls.
@@ -15,7 +15,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from dgform.graph.hetero import N_MANIPULATOR_NODES, object_adjacency
+from dgform.graph.batch import manipulator_adjacency, object_adjacency
 
 
 def kipf_normalised(a: torch.Tensor) -> torch.Tensor:
@@ -48,10 +48,10 @@ class HeteroGCNLayer(nn.Module):
         self.mo = nn.Linear(d_manip, d_out, bias=False)
         self.om = nn.Linear(d_obj, d_out)
         self.mm = nn.Linear(d_manip, d_out, bias=False)
-        full = torch.ones(N_MANIPULATOR_NODES, object_adjacency().shape[0])
+        mo = manipulator_adjacency()
         self.register_buffer("a_oo", kipf_normalised(object_adjacency()))
-        self.register_buffer("a_mo", mean_aggregation(full))  # [9 objects, 2 manipulators]
-        self.register_buffer("a_om", mean_aggregation(full.T))  # [2 manipulators, 9 objects]
+        self.register_buffer("a_mo", mean_aggregation(mo))  # [9 objects, 2 manipulators]
+        self.register_buffer("a_om", mean_aggregation(mo.T))  # [2 manipulators, 9 objects]
 
     def forward(self, h_obj: torch.Tensor, h_manip: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         obj = self.a_oo @ self.oo(h_obj) + self.a_mo @ self.mo(h_manip)

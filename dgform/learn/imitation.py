@@ -14,9 +14,9 @@ from torch.distributions import Normal
 
 from dgform.dataset import Demo, transitions, usable_demos
 from dgform.errors import InputError
+from dgform.graph.batch import Obs
 from dgform.learn.agents import Agent
 from dgform.task.actions import ActionConfig, action_from_handles
-from dgform.task.obs import Obs
 
 
 def load_demos(root: str | Path) -> list[Demo]:
@@ -43,16 +43,15 @@ class DemoSampler:
     @classmethod
     def from_demos(cls, demos: list[Demo], batch_size: int, seed: int, action: ActionConfig,
                    device: torch.device | str = "cpu") -> "DemoSampler":
-        objs, manips, nexts, goals = [], [], [], []
+        states, nexts = [], []
         for d in demos:
             idx = transitions(d)
-            obj, manip, ok = (np.asarray(a) for a in (d.graph.obj, d.graph.manip, d.graph.ok))
-            final = obj[np.flatnonzero(ok[:idx[-1] + 2])[-1]]  # the last good frame a transition reaches
-            objs.append(obj[idx]), manips.append(manip[idx]), nexts.append(manip[idx + 1])
-            goals.append(np.repeat(final[None], len(idx), axis=0))
-        obj, manip, nxt, goal = (torch.as_tensor(np.concatenate(a), dtype=torch.float32, device=device)
-                                 for a in (objs, manips, nexts, goals))
-        return cls(Obs(obj=obj, manip=manip, goal=goal), action_from_handles(manip, nxt, action), batch_size, seed)
+            final = d.graph.obj[np.flatnonzero(d.graph.ok[:idx[-1] + 2])[-1]]  # the last good frame reached
+            states.append(d.graph[idx].batch(goal=final, device=device))
+            nexts.append(d.graph.manip[idx + 1])
+        obs = Obs.stack(states)
+        nxt = torch.as_tensor(np.concatenate(nexts), dtype=torch.float32, device=device)
+        return cls(obs, action_from_handles(obs.manip, nxt, action), batch_size, seed)
 
     def sample(self) -> tuple[Obs, torch.Tensor]:
         """(demonstrated states with their goal, demonstrated actions [b,6])."""

@@ -1,4 +1,4 @@
-"""The fixed feature normalisation of observations (``dgform.task.obs.Obs``) into network inputs."""
+"""The fixed feature normalisation of observations (``dgform.graph.batch.Obs``) into network inputs."""
 
 from __future__ import annotations
 

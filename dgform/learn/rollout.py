@@ -19,11 +19,11 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from dgform.graph.batch import Obs
 from dgform.learn.agents import Agent
 from dgform.sim.config import PinConfig
 from dgform.sim.pin import executed_handle_poses
 from dgform.task.actions import handles_from_action
-from dgform.task.obs import Obs
 from dgform.task.world import World
 from dgform.timing import section
 

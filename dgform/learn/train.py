@@ -27,6 +27,7 @@ import torch
 
 from dgform import atomic
 from dgform.errors import InputError
+from dgform.graph.batch import Obs
 from dgform.learn import losses
 from dgform.learn.checkpoint import build_agent, read_checkpoint, save_checkpoint, sim_config
 from dgform.learn.config import TrainConfig
@@ -39,7 +40,6 @@ from dgform.sim.goals import GoalShape
 from dgform.sim.initial_dough import scene_seeds
 from dgform.task.actions import ACTION_DIM
 from dgform.task.goals import parse_goal
-from dgform.task.obs import Obs
 from dgform.task.world import World, cameras_for
 from dgform.timing import section
 

@@ -28,13 +28,13 @@ import torch
 from dgform.camera import Camera
 from dgform.errors import InputError
 from dgform.graph.abstraction import N_FEATURES, N_OBJECT_NODES, extract_object_graphs
+from dgform.graph.batch import Obs
 from dgform.graph.config import GraphConfig
 from dgform.sim.config import SimConfig
 from dgform.sim.env import DoughEnv
 from dgform.sim.goals import Goal, GoalShape
 from dgform.sim.metrics import evaluate
 from dgform.sim.render import RGBD, CameraConfig, render_env, render_rgbd, topdown_camera
-from dgform.task.obs import Obs
 from dgform.timing import section
 
 TASK_GRAPH = GraphConfig(mode="height")
