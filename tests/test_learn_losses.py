@@ -9,10 +9,11 @@ import torch
 
 from dgform.graph.batch import Obs
 from dgform.learn import losses
+from dgform.learn.agents import make_agent
 from dgform.learn.config import FeatureNorm
 from dgform.task.actions import ActionConfig
 from dgform.learn.imitation import demo_log_prob
-from dgform.learn.policies import make_agent, policy_config
+from dgform.learn.policies import policy_config
 
 
 def test_ppo_clip_at_ratio_one_is_minus_mean_advantage():

@@ -7,11 +7,11 @@ import torch
 
 from dgform.errors import InputError
 from dgform.graph.batch import Obs
-from dgform.learn.agents import HeteroAgent
+from dgform.learn.agents import HeteroAgent, make_agent
 from dgform.learn.config import FeatureNorm, TrainConfig
 from dgform.task.actions import ActionConfig, action_from_handles, handles_from_action
 from dgform.learn.gcn import GCNLayer, HeteroGCNLayer
-from dgform.learn.policies import POLICIES, make_agent, policy_config
+from dgform.learn.policies import POLICIES, policy_config
 
 B, N = 3, 50
 

@@ -9,9 +9,10 @@ import pytest
 import torch
 
 from dgform.errors import InputError
+from dgform.learn.agents import make_agent
 from dgform.learn.config import FeatureNorm
 from dgform.task.actions import ActionConfig
-from dgform.learn.policies import make_agent, policy_config
+from dgform.learn.policies import policy_config
 from dgform.learn.rollout import next_handles
 from dgform.sim.config import SimConfig
 from dgform.sim.env import DoughEnv

@@ -1,7 +1,7 @@
 """DGform policy learning (paper Sections III-B to III-D and the Table 2 experiments).
 
-Reading order: ``config`` (every number) -> ``policies`` (one config per algorithm, registry,
-factory) -> ``gcn`` and ``agents`` (the heterogeneous GCN model and the baselines' networks) ->
+Reading order: ``config`` (every number) -> ``policies`` (one config per algorithm, registry)
+-> ``gcn`` and ``agents`` (the heterogeneous GCN model, the baselines' networks, ``make_agent``) ->
 ``losses`` (pure functions) -> ``world`` and ``rollout`` (observations, rewards, model-based or
 step-by-step horizons) -> ``imitation`` (demonstration batches) -> ``train`` (the algorithm, top to
 bottom) -> ``checkpoint`` and ``evaluate`` (Table 2, the deployment loop).

@@ -27,6 +27,7 @@ from dgform.graph.batch import Obs
 from dgform.learn.config import FeatureNorm
 from dgform.learn.gcn import GCN, HeteroGCN
 from dgform.learn.obs import denorm_obj, norm_manip, norm_obj, norm_points
+from dgform.learn.policies import PolicyConfig
 from dgform.task.actions import ACTION_DIM, ActionConfig, handles_from_action
 
 OBJ_F, MANIP_F = 4, 7
@@ -177,3 +178,14 @@ class RGBDAgent(Agent):
         x = torch.cat([rgbd_channels(obs.rgbd, self.norm), rgbd_channels(obs.goal_rgbd, self.norm)], dim=1)
         z = self.cnn(x)
         return self.policy_head(z), self.value_head(z).squeeze(-1)
+
+
+def make_agent(cfg: PolicyConfig, n_particles: int, norm: FeatureNorm, action: ActionConfig) -> Agent:
+    """The network for a policy config (``n_particles`` sizes PPO-f's input)."""
+    if cfg.obs == "hetero":
+        return HeteroAgent(cfg, norm, action, with_dynamics=cfg.model_based)
+    if cfg.obs == "homo":
+        return HomoAgent(cfg, norm, action)
+    if cfg.obs == "particles":
+        return ParticleAgent(cfg, norm, action, n_particles)
+    return RGBDAgent(cfg, norm, action)

@@ -20,9 +20,8 @@ import torch
 
 from dgform import atomic
 from dgform.errors import InputError
-from dgform.learn.agents import Agent
+from dgform.learn.agents import Agent, make_agent
 from dgform.learn.config import TrainConfig
-from dgform.learn.policies import make_agent
 from dgform.sim.config import SceneConfig, SimConfig
 
 FORMAT = "dgform-learn-1"

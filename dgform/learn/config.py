@@ -17,6 +17,7 @@ from typing import Any, Literal
 import tyro
 
 from dgform.errors import InputError, require
+from dgform.learn.policies import POLICIES, policy_config
 from dgform.task.actions import ActionConfig
 from dgform.task.goals import GoalDistribution, parse_goal
 
@@ -149,8 +150,6 @@ class TrainConfig:
     """The policy config (a registered dataclass); None = the registered default for ``algo``."""
 
     def __post_init__(self) -> None:
-        from dgform.learn.policies import POLICIES, policy_config
-
         o = "TrainConfig"
         require(self.algo in POLICIES, o, "algo", f"unknown algorithm {self.algo!r}; expected one of {sorted(POLICIES)}")
         require(self.preset in ("quick", "paper"), o, "preset", f"must be quick or paper, got {self.preset!r}")
@@ -181,8 +180,6 @@ class TrainConfig:
     @classmethod
     def from_dict(cls, d: dict, source: str = "<train config>") -> "TrainConfig":
         """Inverse of ``to_dict`` (a run's config.json or a checkpoint's stored config)."""
-        from dgform.learn.policies import policy_config
-
         try:
             d = dict(d)
             pol = d.pop("policy", None)  # a hand-written config may leave the algorithm's defaults

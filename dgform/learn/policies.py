@@ -1,4 +1,5 @@
-"""One dataclass config per policy, registered by name; ``make_agent`` builds the network (LeRobot style).
+"""One dataclass config per policy, registered by name (LeRobot style); ``agents.make_agent`` builds
+the network. Plain dataclasses without torch, so ``config`` can import them at module level.
 
 The paper's Table 2 compares state representations (PPO-f: full particles, DiffSkill: RGB-D image,
 PPO-Ho: homogeneous object graph, PPO-He: heterogeneous graph), all trained by PPO with step-by-step
@@ -106,16 +107,3 @@ def policy_config(name: str, **fields) -> PolicyConfig:
         return POLICIES[name](**fields)
     except TypeError as e:
         raise InputError("policy", name, f"bad policy fields ({e})") from None
-
-
-def make_agent(cfg: PolicyConfig, n_particles: int, norm, action):
-    """The network for a policy config (``n_particles`` sizes PPO-f's input)."""
-    from dgform.learn import agents
-
-    if cfg.obs == "hetero":
-        return agents.HeteroAgent(cfg, norm, action, with_dynamics=cfg.model_based)
-    if cfg.obs == "homo":
-        return agents.HomoAgent(cfg, norm, action)
-    if cfg.obs == "particles":
-        return agents.ParticleAgent(cfg, norm, action, n_particles)
-    return agents.RGBDAgent(cfg, norm, action)
