@@ -10,7 +10,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from dgform.graph.abstraction import EDGES_OO, GraphConfig, extract_object_graph
+from dgform.errors import InputError
+from dgform.graph.abstraction import EDGES_OO, GraphConfig, extract_object_graph, extract_object_graphs
 
 DOUGH = np.array([225.0, 190.0, 120.0])
 BOARD = np.array([165.0, 180.0, 200.0])
@@ -230,11 +231,25 @@ def test_failures_are_explicit():
     assert not g.ok and "occluded" in g.reason
 
 
-def test_input_shapes_are_checked():
-    with pytest.raises(ValueError):
-        extract_object_graph(np.zeros((10, 10, 3), np.uint8), np.zeros((10, 11)), None)
-    with pytest.raises(ValueError):
-        extract_object_graph(np.zeros((10, 10), np.uint8), np.zeros((10, 10)), None)
+def test_malformed_frames_and_configs_are_input_errors_naming_the_place():
+    rgb, depth = np.zeros((10, 10, 3), np.uint8), np.zeros((10, 10))
+    with pytest.raises(InputError) as e:
+        extract_object_graph(rgb, np.zeros((10, 11)), None, source="take1/depth_0007.png")
+    assert e.value.source == "take1/depth_0007.png" and e.value.where == "depth"
+    with pytest.raises(InputError) as e:
+        extract_object_graph(rgb[..., 0], depth, None)
+    assert e.value.where == "rgb" and "uint8 [H,W,3]" in str(e.value)
+    with pytest.raises(InputError) as e:  # a batch names the frame that is malformed
+        extract_object_graphs([rgb, rgb[..., :2]], [depth, depth])
+    assert e.value.source == "frame 1" and e.value.where == "rgb"
+    with pytest.raises(InputError) as e:
+        extract_object_graphs(np.stack([rgb] * 2), np.stack([depth] * 2), [None])
+    assert e.value.where == "batch"
+    with pytest.raises(InputError) as e:
+        extract_object_graph(rgb, depth, None, GraphConfig(mode="height"))
+    assert (e.value.source, e.value.where) == ("GraphConfig", "mode") and "camera" in str(e.value)
+    with pytest.raises(InputError, match="GraphConfig: mode: must be one of best, height, auto, hsv"):
+        GraphConfig(mode="colour")
 
 
 def test_pin_lying_across_the_dough_and_beyond():

@@ -67,6 +67,18 @@ def test_learned_relative_model_from_demonstrations(taichi_cpu, clean_waypoints)
     assert pin_length_error_mm(plan_bimanual(noisy, relative_model=model).poses) < 2.0
 
 
+@pytest.mark.parametrize("demos, where, problem", [
+    ([], "", "at least one"),
+    ([np.zeros((10, 2, 3))], "demonstration 0", "[T, 2, 7]"),
+    ([rolling_handles(np.linspace(0.0, 6.0, 50)), np.zeros((1, 2, 7))], "demonstration 1", "T >= 2"),
+    ([np.full((5, 2, 7), np.nan)], "demonstration 0", "NaN"),
+])
+def test_bad_demonstrations_for_the_relative_model_are_input_errors(demos, where, problem):
+    with pytest.raises(InputError) as e:
+        fit_relative_model(demos)
+    assert e.value.source == "demonstrations" and e.value.where == where and problem in e.value.problem
+
+
 def test_position_only_waypoints_get_the_pin_yaw(taichi_cpu, clean_waypoints):
     traj = plan_bimanual(clean_waypoints[:, :, :3], PlanConfig(points=2000, rate_hz=200.0))
     full = validate_waypoints(clean_waypoints[:, :, :3])

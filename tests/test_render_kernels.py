@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from dgform.errors import InputError
 from dgform.sim.config import SceneConfig, SimConfig
 from dgform.sim.env import DoughEnv
 from dgform.sim.render import HeadCameraConfig, RGBD, head_camera, render_env, render_rgbd, topdown_camera
@@ -77,10 +78,11 @@ def test_env_render_takes_one_camera_for_all_and_refuses_bad_arguments(rolled):
     env, cams = rolled
     one = render_env(env, cams[0], pin=False)
     assert one.rgb.shape == (4, 128, 128, 3) and len(one.camera) == 4
-    with pytest.raises(ValueError):
+    with pytest.raises(InputError, match="3 cameras for 4 frames"):
         render_env(env, cams[:3])
-    with pytest.raises(ValueError):
+    with pytest.raises(InputError) as e:
         render_env(env, cams, pin="yes")
+    assert (e.value.source, e.value.where) == ("render_env", "pin")
 
 
 def test_bench_render_reports_each_ratio_with_the_load(rolled):

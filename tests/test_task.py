@@ -91,6 +91,8 @@ def test_each_env_is_scored_against_its_own_goal(env):
     shapes = [GoalShape("disc", radii=(0.2, 0.2)), GoalShape("disc", radii=(0.26, 0.26)),
               GoalShape("disc", radii=(0.2, 0.2))]
     world = World(env, shapes, "hetero")
+    with pytest.raises(InputError, match="World: cameras: need one camera per env"):
+        World(env, shapes, "hetero", cameras=world.cameras[:2])
     m = world.metrics()
     assert m["loss"][0] == pytest.approx(m["loss"][2]) and m["loss"][0] != pytest.approx(m["loss"][1])
     assert world.goal_obj[1, 1:, 0].abs().max() > world.goal_obj[0, 1:, 0].abs().max()  # the wider goal's graph

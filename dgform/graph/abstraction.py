@@ -33,6 +33,7 @@ import cv2
 import numpy as np
 
 from dgform.camera import Camera
+from dgform.errors import InputError
 from dgform.graph import contour
 from dgform.graph.config import TOPDOWN_HEIGHT_M, TOPDOWN_METERS_PER_PIXEL, GraphConfig
 from dgform.graph.height import heights, segment_by_height
@@ -180,7 +181,7 @@ def _segment(rgb, depth, camera, cfg: GraphConfig, exclude_mask) -> tuple[Segmen
         mode = "height" if camera is not None and _has_depth(depth, cfg) else "auto"
     if mode == "height":
         if camera is None:
-            raise ValueError("GraphConfig.mode 'height' needs a calibrated camera (K, T_board_camera)")
+            raise InputError("GraphConfig", "mode", "'height' needs a calibrated camera (K, T_board_camera)")
         return segment_by_height(rgb, depth, camera, cfg, exclude_mask), mode
     return segment(rgb, replace(cfg, mode=mode), exclude_mask), mode
 
@@ -191,16 +192,23 @@ def _has_depth(depth: np.ndarray, cfg: GraphConfig) -> bool:
 
 
 def extract_object_graph(rgb: np.ndarray, depth: np.ndarray, camera: Camera | None = None,
-                         cfg: GraphConfig = GraphConfig(), exclude_mask: np.ndarray | None = None) -> ObjectGraph:
-    """The 9-node object graph of one RGB-D frame (rgb uint8 [H,W,3], depth float metres [H,W])."""
+                         cfg: GraphConfig = GraphConfig(), exclude_mask: np.ndarray | None = None,
+                         source: str = "frame") -> ObjectGraph:
+    """The 9-node object graph of one RGB-D frame (rgb uint8 [H,W,3], depth float metres [H,W]).
+
+    A malformed frame raises ``InputError`` naming ``source`` (the file or frame it came from)."""
     rgb = np.asarray(rgb)
-    depth = np.asarray(depth, dtype=np.float32)
+    try:
+        depth = np.asarray(depth, dtype=np.float32)
+    except (TypeError, ValueError):
+        raise InputError(source, "depth", "expected a float array of metres [H,W]") from None
     if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
-        raise ValueError(f"rgb must be uint8 [H,W,3], got {rgb.dtype} {rgb.shape}")
+        raise InputError(source, "rgb", f"expected uint8 [H,W,3], got {rgb.dtype} {list(rgb.shape)}")
     if depth.shape != rgb.shape[:2]:
-        raise ValueError(f"depth shape {depth.shape} does not match the image {rgb.shape[:2]}")
+        raise InputError(source, "depth", f"shape {list(depth.shape)} does not match the image {list(rgb.shape[:2])}")
     if camera is not None and (camera.width, camera.height) != (rgb.shape[1], rgb.shape[0]):
-        raise ValueError(f"camera is {camera.width}x{camera.height} but the image is {rgb.shape[1]}x{rgb.shape[0]}")
+        raise InputError(source, "camera", f"camera is {camera.width}x{camera.height} but the image is "
+                         f"{rgb.shape[1]}x{rgb.shape[0]}")
     seg, mode = _segment(rgb, depth, camera, cfg, exclude_mask)
     if seg.reason is not None:
         return ObjectGraph.failed(seg.reason, seg.full_mask(), mode)
@@ -217,11 +225,16 @@ def extract_object_graph(rgb: np.ndarray, depth: np.ndarray, camera: Camera | No
 
 
 def extract_object_graphs(rgb: np.ndarray, depth: np.ndarray, cameras: Camera | Sequence[Camera] | None = None,
-                          cfg: GraphConfig = GraphConfig()) -> tuple[np.ndarray, np.ndarray, list[ObjectGraph]]:
-    """A batch of frames (rgb [B,H,W,3], depth [B,H,W]) -> features [B,9,4], ok [B], the graphs."""
+                          cfg: GraphConfig = GraphConfig(), source: str = "frame"
+                          ) -> tuple[np.ndarray, np.ndarray, list[ObjectGraph]]:
+    """A batch of frames (rgb [B,H,W,3], depth [B,H,W]) -> features [B,9,4], ok [B], the graphs
+    (a malformed frame b raises ``InputError`` naming ``f"{source} {b}"``)."""
     B = len(rgb)
     cams = list(cameras) if isinstance(cameras, (list, tuple)) else [cameras] * B
-    graphs = [extract_object_graph(rgb[b], depth[b], cams[b], cfg) for b in range(B)]
+    if len(cams) != B or len(depth) != B:
+        raise InputError(source, "batch", f"{B} colour images, {len(depth)} depth images and {len(cams)} cameras; "
+                         "expected one of each per frame")
+    graphs = [extract_object_graph(rgb[b], depth[b], cams[b], cfg, source=f"{source} {b}") for b in range(B)]
     features = np.stack([g.features for g in graphs]).astype(np.float32)
     ok = np.array([g.ok for g in graphs], bool)
     return features, ok, graphs

@@ -7,6 +7,8 @@ import math
 from dataclasses import dataclass
 from typing import Literal
 
+from dgform.errors import require
+
 MODES = ("best", "height", "auto", "hsv")
 TOPDOWN_HEIGHT_M = 1.0
 TOPDOWN_METERS_PER_PIXEL = 2.0 * TOPDOWN_HEIGHT_M * math.tan(math.radians(25.0)) / 128
@@ -81,3 +83,6 @@ class GraphConfig:
     """Top-down orthographic scale used without a camera; None = ``TOPDOWN_METERS_PER_PIXEL``."""
     board_depth_m: float | None = None
     """Orthographic mode: depth of the board plane; None = median depth of the non-dough pixels."""
+
+    def __post_init__(self) -> None:
+        require(self.mode in MODES, "GraphConfig", "mode", f"must be one of {', '.join(MODES)}, got {self.mode!r}")

@@ -12,7 +12,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from dgform.graph.config import MODES, GraphConfig
+from dgform.errors import InputError
+from dgform.graph.config import GraphConfig
 
 
 @dataclass
@@ -93,7 +94,7 @@ def dough_candidates(rgb: np.ndarray, cfg: GraphConfig, background: np.ndarray |
         lab = cv2.cvtColor(rgb, cv2.COLOR_RGB2LAB).astype(np.float32)
         dough = _far_from(lab, learn_background(rgb, cfg) if background is None else background, cfg)
     else:
-        raise ValueError(f"GraphConfig.mode must be one of {MODES}, got {cfg.mode!r}")
+        raise InputError("GraphConfig", "mode", f"colour segmentation needs auto or hsv, got {cfg.mode!r}")
     return dough & ~pin, pin
 
 

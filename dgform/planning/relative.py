@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dgform.errors import InputError
 from dgform.geometry import quat_to_matrix
 
 
@@ -61,16 +62,24 @@ def relative_motion(poses: np.ndarray) -> np.ndarray:
 
 def fit_relative_model(demo_handle_trajectories: list[np.ndarray],
                        cfg: RelativeConfig = RelativeConfig()) -> RelativeModel:
-    """EM on the demonstrations' relative motion against normalised phase (demos may differ in length)."""
+    """EM on the demonstrations' relative motion against normalised phase (demos may differ in length).
+
+    Bad demonstrations raise ``InputError`` naming the demonstration (its index in the list)."""
     from sklearn.mixture import GaussianMixture
 
-    if not demo_handle_trajectories:
-        raise ValueError("fit_relative_model needs at least one demonstration")
+    if not len(demo_handle_trajectories):
+        raise InputError("demonstrations", "", "no demonstration to fit the relative motion to; expected at least one")
     rows = []
-    for demo in demo_handle_trajectories:
-        demo = np.asarray(demo, dtype=float)
+    for i, demo in enumerate(demo_handle_trajectories):
+        try:
+            demo = np.asarray(demo, dtype=float)
+        except (TypeError, ValueError):
+            raise InputError("demonstrations", f"demonstration {i}", "expected an array of handle poses") from None
         if demo.ndim != 3 or demo.shape[1:] != (2, 7) or len(demo) < 2:
-            raise ValueError(f"a demonstration must be [T, 2, 7] with T >= 2, got {demo.shape}")
+            raise InputError("demonstrations", f"demonstration {i}",
+                             f"handle poses must be [T, 2, 7] with T >= 2, got {list(demo.shape)}")
+        if not np.all(np.isfinite(demo)):
+            raise InputError("demonstrations", f"demonstration {i}", "handle poses contain NaN or inf")
         zeta = relative_motion(demo)
         phase = np.linspace(0.0, 1.0, len(demo))
         query = np.linspace(0.0, 1.0, cfg.samples_per_demo)

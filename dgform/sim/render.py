@@ -28,6 +28,7 @@ from typing import Literal, NamedTuple, Sequence
 import numpy as np
 
 from dgform.camera import Camera, intrinsics, look_at
+from dgform.errors import InputError
 from dgform.rig import RIG, FromRig, rig_field
 
 
@@ -168,10 +169,11 @@ def batch_cameras(camera: Camera | Sequence[Camera], B: int) -> list[Camera]:
     """One camera per frame of a batch of B (one camera is shared); all must have one image size."""
     cams = [camera] * B if isinstance(camera, Camera) else list(camera)
     if len(cams) != B:
-        raise ValueError(f"render: {len(cams)} cameras for {B} frames")
+        raise InputError("render", "cameras", f"{len(cams)} cameras for {B} frames; expected one, or one per frame")
     W, H = cams[0].width, cams[0].height
     if any((c.width, c.height) != (W, H) for c in cams):
-        raise ValueError("render: all cameras of a batch must have the same image size")
+        raise InputError("render", "cameras", f"all cameras of a batch must have one image size ({W}x{H}), got "
+                         f"{sorted({(c.width, c.height) for c in cams})}")
     return cams
 
 
@@ -236,7 +238,7 @@ def render_env(env, cameras: Camera | Sequence[Camera], *, pin: bool | Literal["
     from dgform.sim.units import sim_offset
 
     if pin not in (True, False, "both"):
-        raise ValueError(f"render_env: pin must be True, False or 'both', got {pin!r}")
+        raise InputError("render_env", "pin", f"must be True, False or 'both', got {pin!r}")
     cams = batch_cameras(cameras, env.n_envs)
     rk = _kernels()
     c = env.cfg

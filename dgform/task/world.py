@@ -74,7 +74,7 @@ class World:
     def __init__(self, env: DoughEnv, goals: GoalShape | Sequence[GoalShape], obs_kind: str,
                  cameras: Sequence[Camera] | None = None, occlusion: bool = True):
         self.env, self.obs_kind, self.occlusion = env, obs_kind, occlusion
-        self.cameras = list(cameras) if cameras is not None else cameras_for(env.n_envs, False, None)
+        self.cameras = self._cameras(cameras) if cameras is not None else cameras_for(env.n_envs, False, None)
         self._goal_cache: dict[GoalShape, tuple[Goal, np.ndarray]] = {}
         B = env.n_envs
         # the last good graph per view (camera with the pin in view, and the simulator's pin-free one)
@@ -85,6 +85,12 @@ class World:
     @property
     def n_envs(self) -> int:
         return self.env.n_envs
+
+    def _cameras(self, cameras: Sequence[Camera]) -> list[Camera]:
+        cams = list(cameras)
+        if len(cams) != self.n_envs:
+            raise InputError("World", "cameras", f"need one camera per env ({self.n_envs}), got {len(cams)}")
+        return cams
 
     # ------------------------------------------------------------------ goals
     def _goal(self, shape: GoalShape) -> tuple[Goal, np.ndarray]:
@@ -125,7 +131,7 @@ class World:
         with section("sim"):
             self.env.reset(seeds=np.asarray(seeds, np.int64))
         if cameras is not None:
-            self.cameras = list(cameras)
+            self.cameras = self._cameras(cameras)
         for have in self.have_obj.values():
             have[:] = False
         self.set_goals(self.goal_shapes if goals is None else goals)
