@@ -36,8 +36,8 @@ def frame_files(tmp_path_factory):
 def graph_cli(monkeypatch):
     """The real CLI entry point, assembled with this area's subcommands only."""
     monkeypatch.setattr(cli, "COMMANDS", [("graph", ("dgform.graph.commands", "Graph")),
-                                          ("bench", [("graph", ("dgform.graph.commands", "BenchGraph")),
-                                                     ("sim", ("dgform.sim.commands", "BenchSim"))])])
+                                          ("bench", [("graph", ("dgform.bench.graph", "BenchGraph")),
+                                                     ("sim", ("dgform.bench.sim", "BenchSim"))])])
     return cli.main
 
 
