@@ -177,23 +177,6 @@ def batch_cameras(camera: Camera | Sequence[Camera], B: int) -> list[Camera]:
     return cams
 
 
-def pin_windows(K: np.ndarray, ends_cam: np.ndarray, r: float, H: int, W: int) -> np.ndarray:
-    """Image windows [B, 4] (row start, row stop, column start, column stop) holding each frame's pin
-    capsule, its ends [B, 2, 3] given in the camera frames, for intrinsics K [B, 3, 3] (the whole
-    image where an end is behind the camera): no pixel outside its window can see the pin."""
-    z = ends_cam[..., 2] - r
-    behind = np.any(z <= 1e-3, axis=1)
-    focal = np.stack([K[:, 0, 0], K[:, 1, 1]], axis=-1)[:, None]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        uv = ends_cam[..., :2] / ends_cam[..., 2:] * focal + K[:, None, :2, 2]
-        pad = (r * K[:, 0, 0] / z.min(axis=1) + 2)[:, None]
-    lo, hi = np.floor(uv.min(axis=1) - pad), np.ceil(uv.max(axis=1) + pad) + 1
-    win = np.stack([np.clip(lo[:, 1], 0, H), np.clip(hi[:, 1], 0, H), np.clip(lo[:, 0], 0, W),
-                    np.clip(hi[:, 0], 0, W)], axis=-1)
-    win[behind] = (0, H, 0, W)
-    return win.astype(np.int32)
-
-
 def _kernels():
     """The Taichi renderer, imported on first use so that importing cameras and configs stays light;
     Taichi starts on the arch already in use (the simulator's), or on the CPU."""

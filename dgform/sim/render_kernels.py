@@ -17,13 +17,15 @@ sentinel ``FAR`` inside the kernels and becomes NaN on the host.
 
 import threading
 from functools import lru_cache
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 import taichi as ti
 
-from dgform.camera import Camera
-from dgform.sim.render import RenderConfig, pin_windows
+from dgform.camera import Camera, capsule_windows
+
+if TYPE_CHECKING:  # the settings are passed in; render.py imports this module, not the reverse
+    from dgform.sim.render import RenderConfig
 
 FAR = 1e30
 """Depth of "no surface" inside the kernels (returned to callers as NaN)."""
@@ -329,7 +331,7 @@ def _scratch(B: int, H: int, W: int) -> _Scratch:
     return _SCRATCH[key]
 
 
-def camera_arrays(cams: list[Camera], cfg: RenderConfig) -> dict[str, np.ndarray]:
+def camera_arrays(cams: list[Camera], cfg: "RenderConfig") -> dict[str, np.ndarray]:
     """Per-frame camera parameters as the kernels take them (f32 for the splat, f64 for shading)."""
     Tcb = np.stack([c.T_camera_board for c in cams])
     Tbc = np.stack([c.T_board_camera for c in cams])
@@ -345,7 +347,7 @@ def camera_arrays(cams: list[Camera], cfg: RenderConfig) -> dict[str, np.ndarray
 
 
 def render_layers(x, offset: np.ndarray, scale: float, n_particles: int, cams: list[Camera],
-                  pins: np.ndarray | None, pin_radius: float, cfg: RenderConfig,
+                  pins: np.ndarray | None, pin_radius: float, cfg: "RenderConfig",
                   plain: bool, pinned: bool) -> tuple[np.ndarray, np.ndarray]:
     """Render a batch: ``x`` is [B, N] positions (a Taichi ndarray or an f32 NumPy [B, N, 3]) mapped
     to board metres by ``(x - offset) * scale``; ``pins`` [B, 2, 3] are the pin ends (board frame).
@@ -362,7 +364,7 @@ def render_layers(x, offset: np.ndarray, scale: float, n_particles: int, cams: l
     if pinned:
         ends = np.broadcast_to(np.asarray(pins, dtype=np.float64), (B, 2, 3))
         pin_cam = np.einsum("bij,bkj->bki", ca["Tcb"][:, :3, :3], ends) + ca["Tcb"][:, None, :3, 3]
-        windows = pin_windows(ca["Kmat"], pin_cam, pin_radius, H, W)
+        windows = capsule_windows(ca["Kmat"], pin_cam, pin_radius, H, W)
     rgb = np.empty((int(plain) + int(pinned), B, H, W, 3), np.uint8)
     depth = np.empty(rgb.shape[:-1], np.float32)
     colour = lambda t: ti.Vector([float(a) for a in t], ti.f64)  # noqa: E731

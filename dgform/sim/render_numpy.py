@@ -12,9 +12,9 @@ from typing import Sequence
 
 import numpy as np
 
-from dgform.camera import Camera
+from dgform.camera import Camera, capsule_windows
 from dgform.rig import RIG
-from dgform.sim.render import RGBD, RenderConfig, frames, pin_windows
+from dgform.sim.render import RGBD, RenderConfig, frames
 
 
 def render_rgbd_numpy(particles: np.ndarray, camera: Camera | Sequence[Camera], *,
@@ -239,7 +239,7 @@ def _compose(dough_z: np.ndarray, cam: Camera, pin: np.ndarray | None, pin_radiu
 
     if pin is not None:
         ends = pin @ Rcb.T + cam.T_camera_board[:3, 3]
-        r0, r1, c0, c1 = pin_windows(cam.K[None], ends[None], pin_radius, cam.height, cam.width)[0]
+        r0, r1, c0, c1 = capsule_windows(cam.K[None], ends[None], pin_radius, cam.height, cam.width)[0]
         win = slice(r0, r1), slice(c0, c1)
         pin_z, pin_n = _capsule_depth(rays[win], ends[0], ends[1], pin_radius)
         front = pin_z < depth[win]
