@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from dgform.task.goals import GoalDistribution
+from dgform.task.goal_distribution import GoalDistribution
 
 PRESETS = ("quick", "paper")
 GOALS = GoalDistribution()

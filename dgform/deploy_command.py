@@ -41,7 +41,7 @@ class Deploy(Command):
         from dgform.deploy import DeployConfig, RecordedFrames, run_deployment
         from dgform.learn.checkpoint import load_policy, sim_config
         from dgform.progress import stderr_progress
-        from dgform.task.goals import parse_goal
+        from dgform.task.goal_distribution import parse_goal
         from dgform.task.world import goal_graph
 
         cfg = DeployConfig(rollouts=self.rollouts, points=self.points, frame_stride=self.frame_stride)

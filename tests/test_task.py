@@ -18,7 +18,7 @@ from dgform.sim.config import SimConfig
 from dgform.sim.env import DoughEnv
 from dgform.sim.goals import Goal, GoalShape
 from dgform.sim.pin import executed_handle_poses
-from dgform.task.goals import GoalDistribution, goal_seeds, parse_goal
+from dgform.task.goal_distribution import GoalDistribution, goal_seeds, parse_goal
 from dgform.task.world import World
 
 

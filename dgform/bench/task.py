@@ -26,7 +26,7 @@ def task_gains(preset: str, scenes: int, horizons: int, seed: int, pin_changes: 
     from dgform.sim.env import DoughEnv
     from dgform.sim.initial_dough import scene_seeds
     from dgform.task.baselines import CONTROLLERS, run_horizon
-    from dgform.task.goals import GoalDistribution
+    from dgform.task.goal_distribution import GoalDistribution
     from dgform.task.world import World, cameras_for
 
     sim = SimConfig.preset(preset).replace(scene=SceneConfig.random())

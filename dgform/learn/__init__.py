@@ -1,9 +1,9 @@
 """DGform policy learning (paper Sections III-B to III-D and the Table 2 experiments).
 
 Reading order: ``config`` (every number) -> ``policies`` (one config per algorithm, registry)
--> ``gcn`` and ``agents`` (the heterogeneous GCN model, the baselines' networks, ``make_agent``) ->
-``losses`` (pure functions) -> ``world`` and ``rollout`` (observations, rewards, model-based or
-step-by-step horizons) -> ``imitation`` (demonstration batches) -> ``train`` (the algorithm, top to
+-> ``features`` (fixed normalisation of observations) -> ``gcn`` and ``agents`` (the heterogeneous GCN
+model, the baselines' networks, ``make_agent``) -> ``losses`` (pure functions) -> ``rollout``
+(model-based or step-by-step horizons in a ``dgform.task`` world) -> ``imitation`` (demonstration batches) -> ``train`` (the algorithm, top to
 bottom) -> ``checkpoint`` and ``evaluate`` (Table 2, the deployment loop).
 
 The app's entry points: ``train.train(cfg, progress, on_metrics)``, ``checkpoint.load_policy(path)``,

@@ -26,7 +26,7 @@ from torch.distributions import Normal
 from dgform.graph.batch import Obs
 from dgform.learn.config import FeatureNorm
 from dgform.learn.gcn import GCN, HeteroGCN
-from dgform.learn.obs import denorm_obj, norm_manip, norm_obj, norm_points
+from dgform.learn.features import denorm_obj, norm_manip, norm_obj, norm_points
 from dgform.learn.policies import PolicyConfig
 from dgform.task.actions import ACTION_DIM, ActionConfig, handles_from_action
 

@@ -110,7 +110,7 @@ class Infer(Command):
         from dgform.learn.evaluate import run_inference
         from dgform.sim.env import DoughEnv
         from dgform.sim.initial_dough import scene_seeds
-        from dgform.task.goals import parse_goal
+        from dgform.task.goal_distribution import parse_goal
 
         if self.out is not None and self.out.suffix != ".npy":
             raise InputError(self.out, "", "waypoints are written as .npy; give a path ending in .npy")

@@ -19,7 +19,7 @@ import tyro
 from dgform.errors import InputError, require
 from dgform.learn.policies import POLICIES, policy_config
 from dgform.task.actions import ActionConfig
-from dgform.task.goals import GoalDistribution, parse_goal
+from dgform.task.goal_distribution import GoalDistribution, parse_goal
 
 
 

@@ -33,7 +33,7 @@ from dgform.sim.env import DoughEnv
 from dgform.sim.goals import GoalShape
 from dgform.sim.initial_dough import scene_seeds
 from dgform.task.baselines import run_horizon, scripted
-from dgform.task.goals import parse_goal
+from dgform.task.goal_distribution import parse_goal
 from dgform.task.world import World, cameras_for
 
 Split = Literal["initial", "camera", "goal", "all"]

@@ -32,14 +32,14 @@ from dgform.learn import losses
 from dgform.learn.checkpoint import build_agent, read_checkpoint, save_checkpoint, sim_config
 from dgform.learn.config import TrainConfig
 from dgform.learn.imitation import DemoSampler, demo_log_prob, load_demos
-from dgform.learn.obs import norm_obj
+from dgform.learn.features import norm_obj
 from dgform.learn.rollout import Segment, collect
 from dgform.progress import Progress, silent
 from dgform.sim.env import DoughEnv
 from dgform.sim.goals import GoalShape
 from dgform.sim.initial_dough import scene_seeds
 from dgform.task.actions import ACTION_DIM
-from dgform.task.goals import parse_goal
+from dgform.task.goal_distribution import parse_goal
 from dgform.task.world import World, cameras_for
 from dgform.timing import section
 

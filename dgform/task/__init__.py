@@ -1,6 +1,9 @@
 """The task the learner sees: a batched dough env with a goal per env, cameras, observations and rewards.
 
-``goals`` samples the goal shapes (seeded, train / held-out disjoint) and parses ``--goal`` specs;
-``world`` turns the simulator into observations (the paper's camera -> graph pipeline) and rewards.
+``goal_distribution`` samples the goal shapes (seeded, train / held-out disjoint) and parses ``--goal``
+specs; ``actions`` is what an action means (handle displacements, executed as the simulator does);
+``world`` turns the simulator into observations (the paper's camera -> graph pipeline, batched as
+``dgform.graph.batch.Obs``) and rewards; ``baselines`` are hand-written controllers; ``gym_env`` is the
+gymnasium vector env ``DGform/DoughRolling-v0``.
 Nothing here trains: ``dgform.learn`` and any other RL library sit on top.
 """

@@ -23,7 +23,7 @@ from dgform.sim.config import SceneConfig, SimConfig
 from dgform.sim.env import DoughEnv
 from dgform.sim.initial_dough import scene_seeds
 from dgform.task.actions import ActionConfig
-from dgform.task.goals import GoalDistribution
+from dgform.task.goal_distribution import GoalDistribution
 from dgform.task.world import World, cameras_for
 
 ENV_ID = "DGform/DoughRolling-v0"
