@@ -119,6 +119,24 @@ def test_handle_actions_drive_the_same_motion_as_lowlevel(env4):
     assert np.allclose(env4.handle_poses()[..., :3], target, atol=1e-6)
 
 
+def test_watching_the_substeps_changes_nothing(env4):
+    """``on_substep`` sees each substep's new state, and the steps end bit for bit where they would."""
+    actions = _actions(3, 4, seed=4)
+    env4.reset(seeds=[5, 6, 7, 8])
+    for a in actions:
+        env4.step_lowlevel(a)
+    plain = env4.solver.x.to_numpy(), env4.solver.F.to_numpy(), env4.handle_poses()
+    env4.reset(seeds=[5, 6, 7, 8])
+    seen = []
+    for a in actions:
+        env4.step_lowlevel(a, on_substep=lambda done, n: seen.append((done, n, env4.particles())))
+    assert [(d, n) for d, n, _ in seen] == [(d, QUICK.substeps) for _ in actions for d in range(1, QUICK.substeps + 1)]
+    assert all(np.abs(b[2] - a[2]).max() > 0 for a, b in zip(seen, seen[1:]))  # every one a new state
+    watched = env4.solver.x.to_numpy(), env4.solver.F.to_numpy(), env4.handle_poses()
+    for p, w in zip(plain, watched):
+        np.testing.assert_array_equal(p, w)
+
+
 def test_a_faulty_env_is_reset_and_counted_without_touching_the_others(env4, env1):
     seeds = [21, 22, 23, 24]
     actions = _actions(3, 4, seed=9)

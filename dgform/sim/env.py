@@ -25,6 +25,7 @@ its next scene seed, and ``nan_resets`` counts it; the other envs are untouched.
 from __future__ import annotations
 
 import weakref
+from typing import Callable
 
 import numpy as np
 
@@ -145,16 +146,22 @@ class DoughEnv:
         self._scene_pin_start[ids] = self._place_pins(ids, self.to_board(x[ids]).astype(np.float64))
 
     # ------------------------------------------------------------------ step
-    def step(self, handle_targets: np.ndarray) -> np.ndarray:
-        """Move each pin toward its handle targets [B, 2, 3]; returns the ids of envs reset for faults."""
+    def step(self, handle_targets: np.ndarray, on_substep: Callable[[int, int], None] | None = None) -> np.ndarray:
+        """Move each pin toward its handle targets [B, 2, 3]; returns the ids of envs reset for faults.
+
+        ``on_substep(done, n)``, if given, is called after each of the step's ``n`` substeps, while
+        ``particles()`` holds the dough as it is then (a viewer shows the states between steps);
+        ``handle_poses()`` already reports the step's end. The step's result is the same with or
+        without it."""
         t = np.asarray(handle_targets, dtype=np.float64)
         if t.shape != (self.n_envs, 2, 3) or not np.isfinite(t).all():
             raise InputError("DoughEnv.step", "handle_targets",
                              f"expected finite array of shape {(self.n_envs, 2, 3)}, got {t.shape}")
-        return self.step_lowlevel(self.pin.lowlevel_from_handles(t))
+        return self.step_lowlevel(self.pin.lowlevel_from_handles(t), on_substep)
 
-    def step_lowlevel(self, actions: np.ndarray) -> np.ndarray:
-        """Apply (roll, yaw, height) actions [B, 3], clipped to [-1, 1]; returns faulted env ids."""
+    def step_lowlevel(self, actions: np.ndarray, on_substep: Callable[[int, int], None] | None = None) -> np.ndarray:
+        """Apply (roll, yaw, height) actions [B, 3], clipped to [-1, 1]; returns faulted env ids.
+        ``on_substep`` as in ``step``."""
         a = np.asarray(actions, dtype=np.float64)
         if a.shape != (self.n_envs, 3) or not np.isfinite(a).all():
             raise InputError("DoughEnv.step_lowlevel", "actions",
@@ -167,7 +174,12 @@ class DoughEnv:
             motion.d_centre / self.cfg.m_per_unit / n, motion.d_yaw[:, None] / n, motion.d_roll[:, None] / n,
         ], axis=1).astype(np.float32)
         self.solver.pin.from_numpy(pin)
-        self.solver.advance(n)
+        if on_substep is None:
+            self.solver.advance(n)
+        else:
+            for s in range(n):
+                self.solver.advance(1, first=s)
+                on_substep(s + 1, n)
         self.substeps_done += n
         self.steps_since_reset += 1
         faulted = np.flatnonzero(self.solver.fault.to_numpy())

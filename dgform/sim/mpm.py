@@ -72,12 +72,14 @@ class MPMSolver:
         self.fault = ti.field(ti.i32, shape=B)
         self.pin = ti.Vector.field(PIN_FIELDS, ti.f32, shape=B)
 
-    def advance(self, n_substeps: int) -> None:
-        """Advance all envs by n substeps using the pin motion in ``self.pin``."""
+    def advance(self, n_substeps: int, first: int = 0) -> None:
+        """Advance all envs by n substeps using the pin motion in ``self.pin``, the first of them
+        being substep ``first`` of the action step (so a step may be advanced in pieces, with the
+        same result as in one call)."""
         if self.serial:
-            self._advance_serial(n_substeps)
+            self._advance_serial(n_substeps, first)
         else:
-            for s in range(n_substeps):
+            for s in range(first, first + n_substeps):
                 self._grid_clear()
                 self._p2g_parallel()
                 self._grid_update_parallel(s)
@@ -238,11 +240,11 @@ class MPMSolver:
 
     # ---------------------------------------------------------------- env_serial driver
     @ti.kernel
-    def _advance_serial(self, n_substeps: ti.i32):
+    def _advance_serial(self, n_substeps: ti.i32, first: ti.i32):
         for t in range(self.B * self.spread):
             if t % self.spread == 0:
                 e = t // self.spread
-                for s in range(n_substeps):
+                for s in range(first, first + n_substeps):
                     if self.fault[e] == 0:
                         self._substep_env(e, s)
 
