@@ -59,7 +59,7 @@ class DoughLayer:
         colours = height_colours(points[:, 2])
         if self._handle is None or len(self._handle.points) != len(points):
             self._handle = self._scene.add_point_cloud(self._name, points, colours, point_size=self._point_size,
-                                                       point_shape="circle", precision="float32")
+                                                       point_shape="circle", precision="float16")
         else:
             self._handle.points = points
             self._handle.colors = colours
@@ -135,6 +135,12 @@ class GraphLayer:
             return
         p = np.asarray(nodes, np.float32)[:, :3].copy()
         p[:, 2] += self._lift
+        if self._handles and len(self._handles[0].points) == len(p):  # moved in place, not re-created
+            nodes_h, edges_h = self._handles
+            nodes_h.points, edges_h.points = p, p[self._edges]
+            if not nodes_h.visible:
+                nodes_h.visible = edges_h.visible = True
+            return
         colours = np.tile(np.array(self._colour, np.uint8), (len(p), 1))
         colours[0] = (20, 20, 20)
         self._handles = [

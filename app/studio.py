@@ -9,6 +9,7 @@ import viser
 
 from app.handshake import Access
 from app.jobs import JobRunner
+from app.live import LiveView
 from app.panels.demos import DemosPanel
 from app.panels.goal import GoalPanel
 from app.panels.learn import LearnPanel
@@ -41,6 +42,7 @@ class Studio:
         self.import_roots = import_roots
         self.state = StudioState(preset=preset, arch=arch)
         self.envs: dict[str, object] = {}
+        self._compiled: set[str] = set()
         server.gui.configure_theme(control_width="large", dark_mode=False)
         self.clients = server.gui.add_markdown("", order=-1)
         server.on_client_connect(lambda _: self._show_clients())
@@ -57,6 +59,7 @@ class Studio:
         self.graph_layer = GraphLayer(server.scene, np.asarray(EDGES_OO))
         self.pin = PinLayer(server.scene, SimConfig.preset(preset).pin.radius_m)
         self.jobs = JobRunner(server)
+        self.live = LiveView(self)
         self.make_env()
         self.set_goal(GoalShape(kind="disc", centre=(0.0, 0.0), radii=(0.23, 0.23), yaw=0.0))
         self.sim_panel = SimPanel(self)
@@ -100,6 +103,9 @@ class Studio:
             # new preset's board leaves everything as it was.
             goal = None if state.goal_shape is None else Goal.from_shape(state.goal_shape, env.cfg)
             env.reset(seeds=[seed])
+            if preset not in self._compiled:  # the step kernel compiles now, not in the first episode's view
+                env.solver.advance(0)
+                self._compiled.add(preset)
             state.env, state.goal, state.episode = env, goal, None
             state.preset, state.seed = preset, seed
         self.refresh()

@@ -258,3 +258,31 @@ def test_the_panel_shows_how_many_clients_share_the_studio(studio):
         ws.send(msgspec.msgpack.encode(camera.as_serializable_dict()))  # viser counts a client from its camera
         assert count_reads(1) and "share" in studio.clients.content
     assert count_reads(0)
+
+
+def test_the_live_view_draws_only_new_simulator_states(studio, monkeypatch):
+    """Every frame the scripted episode draws is a state the simulator passed through (between or at the
+    end of steps), none twice, the last one the episode's end; the result line counts them."""
+    from dgform.sim.scripted import scripted_rolling_targets
+
+    panel, steps = studio.sim_panel, 20
+    panel.steps.value = steps
+    studio.make_env("quick", 3)
+    drawn = []
+    update = studio.dough.update
+    monkeypatch.setattr(studio.dough, "update", lambda p: (drawn.append(np.array(p)), update(p))[1])
+    assert studio.jobs.start("Scripted rolling", panel._rolling_job)
+    studio.jobs.wait(300)
+    assert studio.jobs.last_error is None, studio.jobs.last_error
+    assert f"shown live in {len(drawn)} frames" in studio.jobs.last_result
+    monkeypatch.undo()
+    studio.make_env("quick", 3)  # the same episode again, every substep recorded
+    env, centre = studio.state.env, studio.state.goal_shape.centre
+    env.reset_pin()
+    states = []
+    for t in range(steps):
+        env.step(scripted_rolling_targets(env.handle_poses(), t, env.pin_radius, centre_xy=centre),
+                 on_substep=lambda done, n: states.append(env.particles()[0].tobytes()))
+    assert len(drawn) >= 2 and all(f.tobytes() in states for f in drawn)
+    assert len({f.tobytes() for f in drawn}) == len(drawn)
+    assert drawn[-1].tobytes() == states[-1]

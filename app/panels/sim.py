@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -44,14 +45,18 @@ class SimPanel:
             start = evaluate(env, goal)
         steps = int(self.steps.value)
         handles = []
+        live = studio.live  # draws the dough between and at the end of steps, at a fixed frame rate
+        t0, frames0 = time.monotonic(), live.frames
         for t in range(steps):
             with state.lock:
-                env.step(scripted_rolling_targets(env.handle_poses(), t, env.pin_radius, centre_xy=centre))
-                frame = env.particles()[0]
+                env.step(scripted_rolling_targets(env.handle_poses(), t, env.pin_radius, centre_xy=centre),
+                         on_substep=live.hook(env))
                 handles.append(env.handle_poses()[0])
-            studio.show_frame(frame, handles[-1])
             progress.update(t + 1, steps, f"step {t + 1}/{steps}")
-        end = evaluate(env, goal)
+        with state.lock:
+            live.finish(env)
+            wall_s, frames = time.monotonic() - t0, live.frames - frames0
+            end = evaluate(env, goal)
         metrics = {k: float(np.asarray(end[k])[0]) for k in ("iou", "binary_iou", "sdf", "density", "max_height_m",
                                                             "area_m2")}
         l0, l1 = float(np.asarray(start["loss"])[0]), float(np.asarray(end["loss"])[0])
@@ -59,5 +64,5 @@ class SimPanel:
         with state.lock:
             state.episode = Episode(np.stack(handles), metrics, rollout_steps=steps)
         self.metrics.content = "\n".join(f"- **{k}**: {v:.4g}" for k, v in metrics.items())
-        return (f"rolled {steps} steps; binary IoU {metrics['binary_iou']:.3f}, reward {metrics['reward']:.1f} "
-                "(% of the initial loss removed)")
+        return (f"rolled {steps} steps in {wall_s:.2f} s, shown live in {frames} frames; "
+                f"binary IoU {metrics['binary_iou']:.3f}, reward {metrics['reward']:.1f} (% of the initial loss removed)")
