@@ -282,7 +282,7 @@ def test_the_panel_shows_how_many_clients_share_the_studio(studio):
 def test_the_live_view_draws_only_new_simulator_states(studio, monkeypatch):
     """Every frame the scripted episode draws is a state the simulator passed through (between or at the
     end of steps), none twice, the last one the episode's end; the result line counts them."""
-    from dgform.sim.scripted import scripted_rolling_targets
+    from dgform.sim.scripted import goal_script, scripted_rolling_targets
 
     panel, steps = studio.sim_panel, 20
     panel.steps.value = steps
@@ -298,9 +298,10 @@ def test_the_live_view_draws_only_new_simulator_states(studio, monkeypatch):
     studio.make_env("quick", 3)  # the same episode again, every substep recorded
     env, centre = studio.state.env, studio.state.goal_shape.centre
     env.reset_pin()
+    script = goal_script(env.cfg.pin, [studio.state.goal])
     states = []
     for t in range(steps):
-        env.step(scripted_rolling_targets(env.handle_poses(), t, env.pin_radius, centre_xy=centre),
+        env.step(scripted_rolling_targets(env.handle_poses(), t, env.pin_radius, centre, script),
                  on_substep=lambda done, n: states.append(env.particles()[0].tobytes()))
     assert len(drawn) >= 2 and all(f.tobytes() in states for f in drawn)
     assert len({f.tobytes() for f in drawn}) == len(drawn)

@@ -34,7 +34,7 @@ class SimPanel:
 
     def _rolling_job(self, progress) -> str:
         from dgform.sim.metrics import evaluate
-        from dgform.sim.scripted import scripted_rolling_targets
+        from dgform.sim.scripted import goal_script, scripted_rolling_targets
 
         studio, state = self.studio, self.studio.state
         if state.preset != self.preset.value:
@@ -43,13 +43,14 @@ class SimPanel:
             env, goal, centre = state.env, state.goal, state.goal_shape.centre
             env.reset_pin()
             start = evaluate(env, goal)
+            script = goal_script(env.cfg.pin, [goal])
         steps = int(self.steps.value)
         handles = []
         live = studio.live  # draws the dough between and at the end of steps, at a fixed frame rate
         t0, frames0 = time.monotonic(), live.frames
         for t in range(steps):
             with state.lock:
-                env.step(scripted_rolling_targets(env.handle_poses(), t, env.pin_radius, centre_xy=centre),
+                env.step(scripted_rolling_targets(env.handle_poses(), t, env.pin_radius, centre, script),
                          on_substep=live.hook(env))
                 handles.append(env.handle_poses()[0])
             progress.update(t + 1, steps, f"step {t + 1}/{steps}")

@@ -9,9 +9,12 @@ can synthesise human-like demonstrations from any env state.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Sequence
 
 import numpy as np
 
+from dgform.sim.config import PinConfig
+from dgform.sim.goals import Goal
 from dgform.sim.pin import pin_axis
 
 
@@ -28,6 +31,12 @@ class RollingScript:
     yaw_amplitude: float = 0.0
     """Yaw sway (rad) about the board's z axis; 0 keeps the pin across x."""
     yaw_period_steps: int = 56
+
+
+def goal_script(pin: PinConfig, goals: Sequence[Goal]) -> RollingScript:
+    """The stroke for these goals: lowered at the pin's height limit per step, down to the thinnest
+    goal's thickness (deeper would thin the dough past every goal)."""
+    return RollingScript(descent_m=pin.max_dz_m, bottom_m=min(g.shape.height(g.volume_m3) for g in goals))
 
 
 def scripted_rolling_targets(handle_poses: np.ndarray, step: int, pin_radius: float,

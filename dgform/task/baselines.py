@@ -12,7 +12,7 @@ from typing import Callable
 
 import numpy as np
 
-from dgform.sim.scripted import RollingScript, scripted_rolling_targets
+from dgform.sim.scripted import goal_script, scripted_rolling_targets
 from dgform.task.actions import ActionConfig
 from dgform.task.world import World
 
@@ -21,11 +21,9 @@ Controller = Callable[[World, int, np.random.Generator], np.ndarray]
 
 
 def scripted(world: World, step: int, rng: np.random.Generator) -> np.ndarray:
-    pin = world.env.cfg.pin
     centres = np.array([g.shape.centre for g in world.goals])
-    bottom = min(g.shape.height(g.volume_m3) for g in world.goals)
-    script = RollingScript(descent_m=pin.max_dz_m, bottom_m=bottom)
-    return scripted_rolling_targets(world.env.handle_poses(), step, pin.radius_m, centres, script)
+    return scripted_rolling_targets(world.env.handle_poses(), step, world.env.pin_radius, centres,
+                                    goal_script(world.env.cfg.pin, world.goals))
 
 
 def random_commands(world: World, step: int, rng: np.random.Generator) -> np.ndarray:
