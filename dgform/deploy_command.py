@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from dgform.command import Command, CommandResult, summary_lines
+from dgform.errors import InputError
 
 DEPLOY_KEYS = ["rollouts", "iou_per_rollout", "binary_iou_per_rollout", "plan_ms_per_rollout",
                "tracking_rms_mm_per_rollout", "relative_model", "out"]
@@ -84,10 +85,14 @@ class DemosRecord(Command):
     """Record a teleoperated demonstration headless: a script of handle targets drives the simulated pin
     (as the app's Record toggle does), written as ``OUT.mcap`` in the imported captures' format."""
 
-    script: Path = field(kw_only=True)
-    """Handle targets per step: .npy [T, 2, 3], or JSON {"steps": [[[x, y, z], [x, y, z]] | "reset", ...]}."""
     out: Path = field(kw_only=True)
     """Dataset path without suffix: writes OUT.mcap and OUT.curation.json."""
+    script: Path | None = None
+    """Handle targets per step: .npy [T, 2, 3], or JSON {"steps": [[[x, y, z], [x, y, z]] | "reset", ...]}."""
+    scripted_goal: str | None = None
+    """Instead of a script: the task's scripted stroke toward this goal (``disc:R[:X:Y]`` or
+    ``ellipse:A:B:YAW_DEG[:X:Y]``) for ``--horizons`` short horizons, a pin reset after each."""
+    horizons: int = 2
     preset: str = "paper"
     seed: int = 0
     """Scene seed of the initial dough (training scenes)."""
@@ -98,13 +103,20 @@ class DemosRecord(Command):
         from dgform.robot.curi import CuriScene
         from dgform.sim.config import SimConfig
         from dgform.sim.env import DoughEnv
-        from dgform.teleop import TeleopConfig, load_script, record_script
+        from dgform.task.goal_distribution import parse_goal
+        from dgform.teleop import TeleopConfig, load_script, record_script, scripted_demonstration
 
-        steps = load_script(self.script)
+        if (self.script is None) == (self.scripted_goal is None):
+            raise InputError("dgform demos record", "--script/--scripted-goal", "give exactly one of them")
+        if self.horizons < 1:
+            raise InputError("dgform demos record", "--horizons", f"must be >= 1, got {self.horizons}")
+        sim = SimConfig.preset(self.preset)
+        steps = (load_script(self.script) if self.script is not None else
+                 scripted_demonstration(sim, self.seed, parse_goal(self.scripted_goal), self.horizons))
         cfg = TeleopConfig()
-        env = DoughEnv(SimConfig.preset(self.preset), 1, seed=self.seed)
+        env = DoughEnv(sim, 1, seed=self.seed)
         camera = CuriScene().head_camera(cfg.camera_width, cfg.camera_height)
-        rec = record_script(env, camera, steps, self.out, cfg, self.overwrite, {"script": str(self.script)},
+        rec = record_script(env, camera, steps, self.out, cfg, self.overwrite, {"script": str(self.script or f"scripted:{self.scripted_goal}")},
                             None if self.json else stderr_progress())
         data = {"path": str(self.out.with_name(self.out.name + ".mcap")), "frames": rec.frames,
                 "rollouts": len(rec.rollouts()), "graph_ok_fraction": float(sum(rec.proc.ok)) / rec.frames,

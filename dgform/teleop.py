@@ -6,7 +6,8 @@ turns it into the object graph and a thumbnail, and the handle poses are the pin
 where the pin is reset (explicitly) or lifted (the importer's ``split_rollouts``). The dataset is
 marked ``source: teleop``; it is listed, curated and trained on like any other.
 
-The app's Record toggle and ``dgform demos record --script FILE`` both drive a ``TeleopRecorder``.
+The app's Record toggle and ``dgform demos record --script FILE`` both drive a ``TeleopRecorder``;
+``dgform demos record --scripted-goal G`` records the task's scripted stroke instead of a file.
 """
 
 from __future__ import annotations
@@ -25,7 +26,10 @@ from dgform.capture.rollouts import split_rollouts
 from dgform.capture.zed import RGBDFrame
 from dgform.dataset import Curation, DemoRecord, demo_paths, write_demo
 from dgform.errors import InputError
+from dgform.sim.config import SimConfig
 from dgform.sim.env import DoughEnv
+from dgform.sim.goals import Goal, GoalShape
+from dgform.sim.scripted import goal_script, scripted_rolling_targets
 
 RESET = "reset"
 """A script step that puts the pin back at its initial pose (a rollout boundary)."""
@@ -146,6 +150,25 @@ def load_script(path: str | Path) -> list[np.ndarray | str]:
         steps.append(t[:, :3])
     if not any(isinstance(s, np.ndarray) for s in steps):
         raise InputError(path, "", "no handle targets in the script")
+    return steps
+
+
+def scripted_demonstration(sim: SimConfig, seed: int, goal: GoalShape, horizons: int) -> list[np.ndarray | str]:
+    """The script of the task's scripted stroke toward ``goal`` from scene ``seed``: ``horizons`` short
+    horizons of the preset's length with a pin reset after each (a stand-in demonstrator that rolls at
+    the task's own pin limits). Stepped on a twin env: the simulator is deterministic, so replaying the
+    targets on a fresh env of the same seed passes through the same states."""
+    env = DoughEnv(sim, 1, seed=seed)
+    target = Goal.from_shape(goal, sim)
+    script = goal_script(sim.pin, [target])
+    steps: list[np.ndarray | str] = []
+    for _ in range(horizons):
+        for t in range(sim.horizon):
+            s = scripted_rolling_targets(env.handle_poses(), t, env.pin_radius, goal.centre, script)
+            env.step(s)
+            steps.append(s[0])
+        env.reset_pin()
+        steps.append(RESET)
     return steps
 
 
