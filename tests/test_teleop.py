@@ -87,3 +87,40 @@ def test_the_apps_record_toggle_saves_the_dragged_session(tmp_path, taichi_cpu):
     demo = load_demo(path)
     assert demo.frames == 6 and demo.info["source"] == "teleop"
     assert [d.source for d in list_demos(tmp_path)] == ["teleop"]
+
+
+@pytest.mark.slow
+def test_the_scripted_stroke_records_as_a_demonstration_that_gains_on_its_goal(tmp_path, capsys, taichi_cpu):
+    """``--scripted-goal``: the task's scripted stroke as a demonstrator; the recorded handles are the
+    executed ones, one rollout per horizon, and the dough ends closer to the goal than it started."""
+    from dgform.dataset import load_demo
+    from dgform.sim.config import SimConfig
+    from dgform.sim.env import DoughEnv
+    from dgform.sim.goals import Goal
+    from dgform.sim.metrics import evaluate
+    from dgform.task.goal_distribution import parse_goal
+    from dgform.teleop import RESET, scripted_demonstration
+
+    sim = SimConfig.preset("quick")
+    steps = scripted_demonstration(sim, 2, parse_goal("disc:0.23"), horizons=2)
+    assert len(steps) == 2 * (sim.horizon + 1) and steps[sim.horizon] == RESET == steps[-1]
+    env = DoughEnv(sim, 1, seed=2)
+    goal = Goal.from_shape(parse_goal("disc:0.23"), sim)
+    before = evaluate(env, goal)["binary_iou"][0]
+    for s in steps:
+        env.reset_pin() if isinstance(s, str) else env.step(s[None])
+    assert evaluate(env, goal)["binary_iou"][0] > before + 0.05
+
+    out = tmp_path / "demos" / "stroke"
+    assert main(["demos", "record", "--scripted-goal", "disc:0.23", "--horizons", "1", "--preset", "quick",
+                 "--seed", "2", "--out", str(out), "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["rollouts"] == 1 and data["frames"] == sim.horizon + 2
+    assert load_demo(out).info["script"] == "scripted:disc:0.23"
+
+
+@pytest.mark.parametrize("args", [[], ["--script", "s.json", "--scripted-goal", "disc:0.23"],
+                                  ["--scripted-goal", "disc:0.23", "--horizons", "0"]])
+def test_record_needs_one_source_of_steps(tmp_path, capsys, args):
+    assert main(["demos", "record", "--out", str(tmp_path / "x"), *args]) == 2
+    assert len(capsys.readouterr().err.strip().splitlines()) == 1
