@@ -15,7 +15,8 @@ pytestmark = pytest.mark.slow
 def test_bench_learn_reports_rate_split_and_memory(taichi_cpu, capsys):
     assert main(["bench", "learn", "--methods", "dgform-il", "ppo-f", "--envs", "2", "--warmup", "0",
                  "--json"]) == 0
-    data = json.loads(capsys.readouterr().out)
+    # the JSON object is the last line (an earlier test's viser server may print as it stops)
+    data = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert data["device"] == "cpu" and data["baseline"] is None and data["load_avg"] >= 0
     assert [(r["method"], r["envs"]) for r in data["rows"]] == [("dgform-il", 2), ("ppo-f", 2)]
     for r in data["rows"]:
