@@ -27,15 +27,31 @@ def soft_coverage(rgb: np.ndarray, mask: np.ndarray, band: int, min_contrast: fl
     cov = mask.astype(np.float32)
     if not ring_in.any() or not ring_out.any():
         return cov
-    c_in = np.median(rgb[ring_in], axis=0)
-    c_out = np.median(rgb[ring_out], axis=0)
+    c_in, c_out = median_colour(rgb, ring_in), median_colour(rgb, ring_out)
     diff = (c_in - c_out).astype(np.float32)
     contrast2 = float(diff @ diff)
     if contrast2 < min_contrast ** 2:
         return cov
-    alpha = ((rgb[edge].astype(np.float32) - c_out) @ diff) / contrast2
+    alpha = ((masked(rgb, edge).astype(np.float32) - c_out) @ diff) / contrast2
     cov[edge] = np.clip(alpha, 0.0, 1.0)
     return cov
+
+
+def masked(img: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """``img[mask]``: the [n,C] pixels of an [H,W,C] image under a [H,W] mask, row by row (a flat
+    take where the image is contiguous: several times faster than boolean indexing in 2-D)."""
+    if not img.flags.c_contiguous:
+        return img[mask]
+    return img.reshape(-1, img.shape[-1])[np.flatnonzero(mask)]
+
+
+def median_colour(img: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """``np.median(img[mask], axis=0)`` (float64 [C]) of an integer image, from one partition
+    (exact: the mean of two integers is)."""
+    p = masked(img, mask).T
+    n = p.shape[1]
+    q = np.partition(p, [(n - 1) // 2, n // 2], axis=1)
+    return 0.5 * (q[:, (n - 1) // 2].astype(np.float64) + q[:, n // 2])
 
 
 def centroid_of(coverage: np.ndarray) -> tuple[float, float] | None:
@@ -67,7 +83,7 @@ def outermost_falling(profile: np.ndarray, s: np.ndarray, level: float = 0.5) ->
     last = falls.shape[1] - 1 - np.argmax(falls[:, ::-1], axis=1)
     rows = np.arange(len(profile))
     a, b = profile[rows, last], profile[rows, last + 1]
-    frac = np.clip((a - level) / np.maximum(a - b, 1e-9), 0.0, 1.0)
+    frac = (a - level) / np.maximum(a - b, 1e-9)  # in [0, 1] where it falls: a >= level > b
     t = s[last] + frac * (s[last + 1] - s[last])
     return np.where(any_fall, t, np.nan)
 
@@ -95,17 +111,15 @@ def refine_by_colour(rgb: np.ndarray, centre, dirs: np.ndarray, t0: np.ndarray,
     """
     offs = np.arange(-band, band + step / 2, step)
     s = t0[:, None] + offs
-    c = np.broadcast_to(np.asarray(centre, float), dirs.shape)
+    c = np.asarray(centre, float).reshape(-1, 2)
     x = c[:, :1] + dirs[:, :1] * s
     y = c[:, 1:] + dirs[:, 1:] * s
     col = sample(rgb, x, y)  # [L,S,3]
-    inner = offs <= -1.0
-    outer = offs >= 1.0
-    c_in = col[:, inner].mean(axis=1)
-    c_out = col[:, outer].mean(axis=1)
+    c_in = col[:, offs <= -1.0].mean(axis=1)
+    c_out = col[:, offs >= 1.0].mean(axis=1)
     diff = c_in - c_out
     contrast2 = (diff ** 2).sum(-1)
     alpha = ((col - c_out[:, None]) * diff[:, None]).sum(-1) / np.maximum(contrast2, 1e-9)[:, None]
     t = outermost_falling(alpha, offs)
     ok = np.isfinite(t) & (contrast2 >= min_contrast ** 2) & np.isfinite(t0)
-    return np.where(ok, t0 + np.nan_to_num(t), t0)
+    return np.where(ok, t0 + t, t0)

@@ -11,6 +11,7 @@ import numpy as np
 
 from dgform.camera import Camera
 from dgform.graph.config import GraphConfig
+from dgform.graph.contour import masked, median_colour
 from dgform.graph.segment import Segmentation, bridged, disc, dough_region, largest_filled, outline_check, touches
 
 
@@ -31,13 +32,24 @@ def heights(depth: np.ndarray, camera: Camera, offset=(0, 0), stride: int = 1) -
     return z
 
 
-def board_xy_far(z: np.ndarray, depth: np.ndarray, camera: Camera, offset, stride: int, limit: float) -> np.ndarray:
+def board_xy_far(z: np.ndarray, depth: np.ndarray, camera: Camera, offset, stride: int,
+                 limit: float) -> np.ndarray | None:
     """Pixels whose board point lies more than ``limit`` from the board origin in x or y (the room
-    beyond the table can stand above the board plane too, but holds no dough)."""
+    beyond the table can stand above the board plane too, but holds no dough); None when no pixel's
+    can (the usual view of the board alone: checked from the corner rays and the depth range)."""
     K, T = camera.K, camera.T_board_camera
     h, w = depth.shape
+    if not depth.size:
+        return None
     u = ((offset[0] + stride * np.arange(w) - K[0, 2]) / K[0, 0])[None, :]
     v = ((offset[1] + stride * np.arange(h) - K[1, 2]) / K[1, 1])[:, None]
+    # x, y are affine in the ray (u, v, 1) times depth: largest at a corner ray and the extreme depth
+    reach = max(np.fmax.reduce(depth, axis=None, initial=-np.inf),  # NaN depth: no board point
+                -np.fmin.reduce(depth, axis=None, initial=np.inf))
+    corners = np.array([[uc, vc, 1.0] for uc in u[0, [0, -1]] for vc in v[[0, -1], 0]])
+    bound = np.abs(corners @ T[:2, :3].T).max(axis=0) * reach + np.abs(T[:2, 3])
+    if np.all(bound < limit * (1 - 1e-6)):  # the margin covers rounding in the per-pixel sums
+        return None
     with np.errstate(invalid="ignore"):
         x = (T[0, 0] * u + T[0, 1] * v + T[0, 2]) * depth + T[0, 3]
         y = (T[1, 0] * u + T[1, 1] * v + T[1, 2]) * depth + T[1, 3]
@@ -57,11 +69,15 @@ def dough_top(z: np.ndarray, cfg: GraphConfig) -> float | None:
     return float((np.argmax(bins) + 0.5) * cfg.height_bin_m)
 
 
-def _masks(z: np.ndarray, far: np.ndarray, top: float, cfg: GraphConfig) -> tuple[np.ndarray, np.ndarray]:
-    """(dough candidates, raised) of a height window; unknown depth next to dough counts as dough."""
+def _masks(z: np.ndarray, far: np.ndarray | None, top: float, cfg: GraphConfig) -> tuple[np.ndarray, np.ndarray]:
+    """(dough candidates, raised) of a height window (``far``: pixels out of the board's reach, None
+    for none); unknown depth next to dough counts as dough."""
     with np.errstate(invalid="ignore"):
-        raised = (z > top + cfg.above_top_m) & ~far
-        dough = (z > cfg.height_min_m) & ~raised & ~far
+        raised = z > top + cfg.above_top_m
+        dough = (z > cfg.height_min_m) & ~raised
+    if far is not None:
+        raised &= ~far
+        dough &= ~far
     unknown = np.isnan(z)
     if unknown.any():
         dough |= unknown & (cv2.dilate(dough.view(np.uint8), disc(1)) > 0)
@@ -79,16 +95,16 @@ def colour_edge(rgb: np.ndarray, region: np.ndarray, excluded: np.ndarray, cfg: 
     core = cv2.erode(r8, disc(band)) > 0
     ring_in = region & ~core & ~excluded
     ring_out = (cv2.dilate(r8, disc(2 * band)) > 0) & ~grown & ~excluded
-    if ring_in.sum() < cfg.min_area_px or ring_out.sum() < cfg.min_area_px:
+    if np.count_nonzero(ring_in) < cfg.min_area_px or np.count_nonzero(ring_out) < cfg.min_area_px:
         return region
-    c_in = np.median(rgb[ring_in], axis=0).astype(np.float32)
-    c_out = np.median(rgb[ring_out], axis=0).astype(np.float32)
+    c_in = median_colour(rgb, ring_in).astype(np.float32)
+    c_out = median_colour(rgb, ring_out).astype(np.float32)
     diff = c_in - c_out
     contrast2 = float(diff @ diff)
-    band_px = grown & ~core & ~excluded
     if contrast2 < cfg.min_contrast ** 2:
         return region
-    alpha = ((rgb[band_px].astype(np.float32) - c_out) @ diff) / contrast2
+    band_px = grown & ~core & ~excluded
+    alpha = ((masked(rgb, band_px).astype(np.float32) - c_out) @ diff) / contrast2
     out = region.copy()
     out[band_px] = alpha > 0.5
     return largest_filled(out)
@@ -104,7 +120,7 @@ def segment_by_height(rgb: np.ndarray, depth: np.ndarray, camera: Camera, cfg: G
     s = max(1, int(np.ceil(np.sqrt(H * W / cfg.coarse_pixels))))
     zc = heights(depth[::s, ::s], camera, (0, 0), s)
     far_c = board_xy_far(zc, depth[::s, ::s], camera, (0, 0), s, cfg.board_reach_m)
-    top = dough_top(np.where(far_c, np.nan, zc), cfg)
+    top = dough_top(zc if far_c is None else np.where(far_c, np.nan, zc), cfg)
     if top is None:
         return Segmentation(np.zeros(shape, bool), np.zeros(shape, bool),
                             f"no region above the board plane (fewer than {cfg.min_area_px} pixels stand "
@@ -130,7 +146,7 @@ def segment_by_height(rgb: np.ndarray, depth: np.ndarray, camera: Camera, cfg: G
 def _far_in(far_c: np.ndarray, s: int, window: tuple[slice, slice]) -> np.ndarray | None:
     """The coarse far-away mask at full resolution in ``window`` (None when there is none: the
     usual case, the whole view within reach of the board)."""
-    if not far_c.any():
+    if far_c is None or not far_c.any():
         return None
     rows = np.arange(window[0].start, window[0].stop) // s
     cols = np.arange(window[1].start, window[1].stop) // s
@@ -142,14 +158,12 @@ def _segment_window(rgb, depth, camera, cfg, exclude_mask, window, shape, top, z
     has them at full resolution; ``far``: pixels out of the board's reach, None for none)."""
     if z is None:
         z = heights(depth[window], camera, (window[1].start, window[0].start))
-    if far is None:
-        far = np.zeros(z.shape, bool)
     dough, excluded = _masks(z, far, top, cfg)
     region, dough, excluded = dough_region(dough, excluded, exclude_mask, window, cfg)
     area = int(np.count_nonzero(region & dough))
     if area < cfg.min_area_px:
         return Segmentation(region, excluded, f"no dough above the board plane (largest region standing "
                             f"above it {area} px < {cfg.min_area_px} px)", window, shape)
-    region = colour_edge(np.ascontiguousarray(rgb[window]), region, excluded | far, cfg)
+    region = colour_edge(np.ascontiguousarray(rgb[window]), region, excluded if far is None else excluded | far, cfg)
     reason = outline_check(region, excluded, window, shape, cfg, "the region above the board plane")
     return Segmentation(region, excluded, reason, window, shape, z)

@@ -20,7 +20,7 @@ import numpy as np
 
 from dgform.camera import Camera
 from dgform.graph import contour
-from dgform.graph.rectify import window_median
+from dgform.graph.rectify import window_medians
 
 
 @dataclass
@@ -42,17 +42,27 @@ def image_outline(region: np.ndarray) -> np.ndarray | None:
     c = max(cs, key=len).reshape(-1, 2).astype(np.float64)
     if len(c) < 8:
         return None
-    tangent = np.roll(c, -2, axis=0) - np.roll(c, 2, axis=0)
+    tangent = _cyclic(c, 2) - _cyclic(c, -2)
     normal = np.column_stack([tangent[:, 1], -tangent[:, 0]])
-    normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-9)
+    normal /= np.maximum(_norm(normal), 1e-9)
     if np.sum(normal * (c - c.mean(axis=0))) < 0:
         normal = -normal
     return c + 0.5 * normal
 
 
-def _plane_hits(camera: Camera, uv: np.ndarray, z: np.ndarray) -> np.ndarray:
-    """Board (x, y) where the rays through pixels ``uv`` [n,2] meet the planes at heights ``z`` [n]."""
-    o, d = camera.pixel_rays(uv)
+def _cyclic(p: np.ndarray, k: int) -> np.ndarray:
+    """``p[(i + k) % n]`` for every row i: ``np.roll(p, -k, axis=0)`` without its overhead."""
+    return np.concatenate([p[k:], p[:k]])
+
+
+def _norm(v: np.ndarray) -> np.ndarray:
+    """Row lengths [n,1] of v [n,2], as ``np.linalg.norm(v, axis=1, keepdims=True)`` computes them."""
+    return np.sqrt((v * v).sum(axis=1, keepdims=True))
+
+
+def _plane_hits(rays: tuple[np.ndarray, np.ndarray], z) -> np.ndarray:
+    """Board (x, y) where ``rays`` (origins, directions [n,3]) meet the planes at heights ``z`` [n]."""
+    o, d = rays
     with np.errstate(divide="ignore", invalid="ignore"):
         t = (z - o[:, 2]) / d[:, 2]
     return o[:, :2] + t[:, None] * d[:, :2]
@@ -60,7 +70,7 @@ def _plane_hits(camera: Camera, uv: np.ndarray, z: np.ndarray) -> np.ndarray:
 
 def polygon_centroid(p: np.ndarray) -> np.ndarray | None:
     x, y = p[:, 0], p[:, 1]
-    xn, yn = np.roll(x, -1), np.roll(y, -1)
+    xn, yn = _cyclic(x, 1), _cyclic(y, 1)
     cross = x * yn - xn * y
     a = cross.sum() / 2
     if abs(a) < 1e-12:
@@ -76,27 +86,26 @@ def board_outline(region: np.ndarray, height: np.ndarray | None, depth: np.ndarr
     if local is None:
         return None
     uv = local + offset
-    on_board = _plane_hits(camera, uv, np.zeros(len(uv)))
+    rays = camera.pixel_rays(uv)
+    on_board = _plane_hits(rays, 0.0)
     if height is None:
         return Outline(on_board, np.zeros(len(uv)), uv)
     # the local top height, read a few pixels inside the outline (sparse along it: heights vary slowly)
     k = max(1, len(local) // 256)
     c_img = local.mean(axis=0)
     inward = c_img - local[::k]
-    inward /= np.maximum(np.linalg.norm(inward, axis=1, keepdims=True), 1e-9)
+    inward /= np.maximum(_norm(inward), 1e-9)
     probe = local[::k] + inset_px * inward
-    h = window_median(height, visible, probe[:, ::-1], window_px)
-    d = window_median(depth, visible, probe[:, ::-1], window_px, depth=True)
+    h, d = window_medians((height, depth), visible, probe[:, ::-1], window_px, depth=(False, True))
     idx = np.arange(0, len(local), k)
     ok = np.isfinite(h) & (h > 0) & np.isfinite(d)
     if not ok.any():
         return Outline(on_board, np.zeros(len(uv)), uv)
-    n = np.arange(len(local))
-    top = np.interp(n, idx[ok], h[ok], period=len(local))
     # the dough seen just inside, where it is (deprojected with its own depth)
     seen = camera.deproject(probe[ok] + offset, d[ok])[:, :2]
-    seen = np.column_stack([np.interp(n, idx[ok], seen[:, j], period=len(local)) for j in range(2)])
-    on_top = _plane_hits(camera, uv, top)
+    top, sx, sy = _closed_interp(len(local), idx[ok], np.column_stack([h[ok], seen])).T
+    seen = np.column_stack([sx, sy])
+    on_top = _plane_hits(rays, top)
     if not np.all(np.isfinite(on_top)):
         return Outline(on_board, np.zeros(len(uv)), uv)
     # of the ray's stretch between the two planes, the point nearest (in the board plane) to the dough
@@ -108,6 +117,21 @@ def board_outline(region: np.ndarray, height: np.ndarray | None, depth: np.ndarr
     return Outline(on_board + tau[:, None] * seg, tau * top, uv)
 
 
+def _closed_interp(n: int, at: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """Values [m,C] known at increasing vertex indices ``at`` [m] of a closed outline of n vertices,
+    linearly interpolated to every vertex [n,C]: ``np.interp(np.arange(n), at, values[:, j],
+    period=n)`` for all columns at once, in its arithmetic (bit for bit, for finite values)."""
+    xp = np.concatenate([at[-1:] - n, at, at[:1] + n]).astype(np.float64)
+    fp = np.concatenate([values[-1:], values, values[:1]]).astype(np.float64)
+    x = np.arange(n, dtype=np.float64)
+    j = np.searchsorted(xp, x, side="right") - 1  # xp[j] <= x < xp[j + 1]
+    slope = (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j])[:, None]
+    out = slope * (x - xp[j])[:, None] + fp[j]
+    hit = x == xp[j]
+    out[hit] = fp[j[hit]]
+    return out
+
+
 def _nearest_on(start: np.ndarray, seg: np.ndarray, p) -> np.ndarray:
     """Fraction along each segment (start, start + seg) of its point nearest ``p``."""
     return np.clip(np.sum((p - start) * seg, axis=1) / np.maximum(np.sum(seg * seg, axis=1), 1e-18), 0.0, 1.0)
@@ -117,7 +141,7 @@ def ray_crossings(poly: np.ndarray, centre: np.ndarray, dirs: np.ndarray) -> tup
     """Outermost crossing of each half-line (unit ``dirs`` [L,2] from ``centre``) with the closed
     polygon [n,2]: distance t [L] (NaN: none) and the crossed edge's index and fraction [L,2]."""
     a = poly - centre
-    e = np.roll(poly, -1, axis=0) - poly
+    e = _cyclic(poly, 1) - poly
     denom = dirs[:, None, 0] * e[None, :, 1] - dirs[:, None, 1] * e[None, :, 0]  # [L,n]
     with np.errstate(divide="ignore", invalid="ignore"):
         t = (a[None, :, 0] * e[None, :, 1] - a[None, :, 1] * e[None, :, 0]) / denom

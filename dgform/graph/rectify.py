@@ -3,6 +3,9 @@ map (heights, depths) around a few points, without filling a copy of the whole m
 
 from __future__ import annotations
 
+import functools
+from typing import Sequence
+
 import numpy as np
 
 
@@ -11,26 +14,48 @@ def valid_depth(depth: np.ndarray) -> np.ndarray:
     return np.isfinite(depth) & (depth > 0)
 
 
-def window_median(values: np.ndarray, valid: np.ndarray, rc: np.ndarray, half: int,
-                  depth: bool = False) -> np.ndarray:
-    """Median of ``values`` over valid pixels in a (2 half + 1)^2 window around each (row, col) in
-    ``rc`` [L,2]; NaN where a window holds no valid pixel. ``depth``: pixels must also hold a valid
-    depth (checked on the windows only, not on the whole image)."""
-    H, W = values.shape
-    d = np.arange(-half, half + 1)
+def window_medians(maps: Sequence[np.ndarray], valid: np.ndarray, rc: np.ndarray, half: int,
+                   depth: Sequence[bool] = ()) -> np.ndarray:
+    """Median of each map [H,W] over valid pixels in a (2 half + 1)^2 window around each (row, col)
+    in ``rc`` [L,2]: [M,L], NaN where a window holds no valid pixel. The windows are found once for
+    all maps. ``depth[m]``: map m's pixels must also hold a valid depth (checked on the windows
+    only, not on the whole image)."""
+    H, W = valid.shape
+    dr, dc = _offsets(half)
     centre = np.rint(np.where(np.isfinite(rc), rc, -1e6)).astype(np.int64)
-    r, c = centre[:, :1] + d, centre[:, 1:] + d  # [L,k] window rows and columns
-    r_in, c_in = (r >= 0) & (r < H), (c >= 0) & (c < W)
-    r, c = np.where(r_in, r, 0)[:, :, None], np.where(c_in, c, 0)[:, None, :]  # any pixel: read only where inside
-    v = values[r, c].reshape(len(rc), -1)
-    ok = (r_in[:, :, None] & c_in[:, None, :] & valid[r, c]).reshape(len(rc), -1)
-    if depth:
-        ok &= valid_depth(v)
+    r, c = centre[:, :1] + dr, centre[:, 1:] + dc  # [L,k*k] window rows and columns
+    inside = (r >= 0) & (r < H) & (c >= 0) & (c < W)
+    flat = np.where(inside, r * W + c, 0)  # any pixel: read only where inside
+    inside &= _at(valid, flat)
+    v = [_at(m, flat) for m in maps]
+    ok = [inside & valid_depth(vm) if m < len(depth) and depth[m] else inside for m, vm in enumerate(v)]
+    v, ok = (v[0], ok[0]) if len(maps) == 1 else (np.concatenate(v), np.concatenate(ok))  # [M*L,k*k]
     v = np.sort(np.where(ok, v, np.nan), axis=1)  # NaNs sort last
     n = ok.sum(axis=1)
-    rows = np.arange(len(rc))
+    rows = np.arange(len(v))
     lo, hi = v[rows, np.maximum(n - 1, 0) // 2], v[rows, np.minimum(n // 2, v.shape[1] - 1)]
-    return np.where(n > 0, 0.5 * (lo + hi), np.nan)
+    return np.where(n > 0, 0.5 * (lo + hi), np.nan).reshape(len(maps), len(rc))
+
+
+@functools.cache
+def _offsets(half: int) -> tuple[np.ndarray, np.ndarray]:
+    """Row and column offsets of a (2 half + 1)^2 window's pixels, row by row."""
+    d = np.arange(-half, half + 1)
+    return np.repeat(d, len(d)), np.tile(d, len(d))
+
+
+def _at(a: np.ndarray, flat: np.ndarray) -> np.ndarray:
+    """``a`` [H,W] at flat pixel indices (a flat take is several times faster than 2-D indexing;
+    a window of a larger image is not contiguous and is read in 2-D)."""
+    if a.flags.c_contiguous:
+        return a.reshape(-1)[flat]
+    return a[np.divmod(flat, a.shape[1])]
+
+
+def window_median(values: np.ndarray, valid: np.ndarray, rc: np.ndarray, half: int,
+                  depth: bool = False) -> np.ndarray:
+    """``window_medians`` of one map: [L]."""
+    return window_medians((values,), valid, rc, half, (depth,))[0]
 
 
 def growing_window_median(values: np.ndarray, valid: np.ndarray, rc: np.ndarray,
