@@ -6,50 +6,90 @@ from the pixels geometry already labelled), because depth at an outline is the l
 
 from __future__ import annotations
 
+import functools
+from dataclasses import dataclass
+
 import cv2
 import numpy as np
 
 from dgform.camera import Camera
 from dgform.graph.config import GraphConfig
 from dgform.graph.contour import masked, median_colour
-from dgform.graph.segment import Segmentation, bridged, disc, dough_region, largest_filled, outline_check, touches
+from dgform.graph.segment import (Segmentation, box_around, bridged, disc, dough_region, largest_filled,
+                                  outline_check, touches)
+
+
+@dataclass(frozen=True)
+class _Rays:
+    """The board-frame rays through a grid of pixels (the image's pixels (offset_v + stride i,
+    offset_u + stride j)), per unit depth: z is linear in depth along each ray, with separable terms."""
+
+    u: np.ndarray
+    """[1,w] normalised image x of the columns."""
+    v: np.ndarray
+    """[h,1] normalised image y of the rows."""
+    z: np.ndarray
+    """[h,w] float32 board z of each ray per unit depth."""
+    xy_reach: np.ndarray
+    """[2] largest |board x|, |board y| of a ray per unit depth (at a corner: they are affine)."""
+
+
+def _rays(camera: Camera, offset, stride: int, shape: tuple[int, int]) -> _Rays:
+    """The rays of a depth window; those of the whole image (the coarse pass) are the same for
+    every frame of a camera and are kept (a task's cameras stay put for an episode)."""
+    K, T = camera.K, camera.T_board_camera
+    if tuple(offset) == (0, 0):
+        return _image_rays(K.tobytes(), T.tobytes(), stride, shape)
+    return _ray_grid(K, T, offset, stride, shape)
+
+
+@functools.lru_cache(maxsize=128)
+def _image_rays(K: bytes, T: bytes, stride: int, shape: tuple[int, int]) -> _Rays:
+    rays = _ray_grid(np.frombuffer(K).reshape(3, 3), np.frombuffer(T).reshape(4, 4), (0, 0), stride, shape)
+    rays.z.flags.writeable = False
+    return rays
+
+
+def _ray_grid(K: np.ndarray, T: np.ndarray, offset, stride: int, shape: tuple[int, int]) -> _Rays:
+    h, w = shape
+    u = ((offset[0] + stride * np.arange(w) - K[0, 2]) / K[0, 0])[None, :]
+    v = ((offset[1] + stride * np.arange(h) - K[1, 2]) / K[1, 1])[:, None]
+    z = (T[2, 0] * u + (T[2, 1] * v + T[2, 2])).astype(np.float32)
+    corners = np.array([[uc, vc, 1.0] for uc in _ends(u[0]) for vc in _ends(v[:, 0])]).reshape(-1, 3)
+    return _Rays(u, v, z, np.abs(corners @ T[:2, :3].T).max(axis=0, initial=0.0))
+
+
+def _ends(a: np.ndarray) -> np.ndarray:
+    return a[[0, -1]] if a.size else a
 
 
 def heights(depth: np.ndarray, camera: Camera, offset=(0, 0), stride: int = 1) -> np.ndarray:
     """Board-frame height z of every pixel of a depth window (NaN where depth is unknown).
 
-    ``depth`` holds the image's pixels (offset_v + stride i, offset_u + stride j); z is linear in
-    depth along each pixel's ray, so one multiply-add per pixel with separable ray terms.
+    ``depth`` holds the image's pixels (offset_v + stride i, offset_u + stride j): one multiply-add
+    per pixel along its ray.
     """
-    K, T = camera.K, camera.T_board_camera
-    h, w = depth.shape
-    u = (offset[0] + stride * np.arange(w) - K[0, 2]) / K[0, 0]
-    v = (offset[1] + stride * np.arange(h) - K[1, 2]) / K[1, 1]
-    ray_z = (T[2, 0] * u[None, :] + (T[2, 1] * v[:, None] + T[2, 2])).astype(np.float32)
     with np.errstate(invalid="ignore"):
-        z = ray_z * depth + np.float32(T[2, 3])
-        z[~((depth > 0) & np.isfinite(depth))] = np.nan
+        z = _rays(camera, offset, stride, depth.shape).z * depth + np.float32(camera.T_board_camera[2, 3])
+        known = (depth > 0) & np.isfinite(depth)
+    if not known.all():
+        z[~known] = np.nan
     return z
 
 
-def board_xy_far(z: np.ndarray, depth: np.ndarray, camera: Camera, offset, stride: int,
-                 limit: float) -> np.ndarray | None:
+def board_xy_far(depth: np.ndarray, camera: Camera, offset, stride: int, limit: float) -> np.ndarray | None:
     """Pixels whose board point lies more than ``limit`` from the board origin in x or y (the room
     beyond the table can stand above the board plane too, but holds no dough); None when no pixel's
     can (the usual view of the board alone: checked from the corner rays and the depth range)."""
-    K, T = camera.K, camera.T_board_camera
-    h, w = depth.shape
     if not depth.size:
         return None
-    u = ((offset[0] + stride * np.arange(w) - K[0, 2]) / K[0, 0])[None, :]
-    v = ((offset[1] + stride * np.arange(h) - K[1, 2]) / K[1, 1])[:, None]
-    # x, y are affine in the ray (u, v, 1) times depth: largest at a corner ray and the extreme depth
+    T = camera.T_board_camera
+    rays = _rays(camera, offset, stride, depth.shape)
     reach = max(np.fmax.reduce(depth, axis=None, initial=-np.inf),  # NaN depth: no board point
                 -np.fmin.reduce(depth, axis=None, initial=np.inf))
-    corners = np.array([[uc, vc, 1.0] for uc in u[0, [0, -1]] for vc in v[[0, -1], 0]])
-    bound = np.abs(corners @ T[:2, :3].T).max(axis=0) * reach + np.abs(T[:2, 3])
-    if np.all(bound < limit * (1 - 1e-6)):  # the margin covers rounding in the per-pixel sums
+    if np.all(rays.xy_reach * reach + np.abs(T[:2, 3]) < limit * (1 - 1e-6)):  # margin: rounding
         return None
+    u, v = rays.u, rays.v
     with np.errstate(invalid="ignore"):
         x = (T[0, 0] * u + T[0, 1] * v + T[0, 2]) * depth + T[0, 3]
         y = (T[1, 0] * u + T[1, 1] * v + T[1, 2]) * depth + T[1, 3]
@@ -89,14 +129,19 @@ def colour_edge(rgb: np.ndarray, region: np.ndarray, excluded: np.ndarray, cfg: 
     pixel is dough when its colour is nearer the dough's just inside than the board's just outside
     (linear unmixing). Depth is least reliable at an outline (mixed pixels, and the foot of a wall
     a tilted camera sees stands less than ``height_min_m`` above the board); colour is not."""
-    r8 = region.view(np.uint8)
     band = int(np.ceil(cfg.colour_band_px))
+    box = box_around(region, 2 * band)  # the rings and the band lie within 2 band of the region
+    if box is None:
+        return region
+    inner, excluded = region[box], excluded[box]
+    r8 = np.ascontiguousarray(inner).view(np.uint8)
     grown = cv2.dilate(r8, disc(band)) > 0
     core = cv2.erode(r8, disc(band)) > 0
-    ring_in = region & ~core & ~excluded
+    ring_in = inner & ~core & ~excluded
     ring_out = (cv2.dilate(r8, disc(2 * band)) > 0) & ~grown & ~excluded
     if np.count_nonzero(ring_in) < cfg.min_area_px or np.count_nonzero(ring_out) < cfg.min_area_px:
         return region
+    rgb = np.ascontiguousarray(rgb[box])
     c_in = median_colour(rgb, ring_in).astype(np.float32)
     c_out = median_colour(rgb, ring_out).astype(np.float32)
     diff = c_in - c_out
@@ -106,7 +151,7 @@ def colour_edge(rgb: np.ndarray, region: np.ndarray, excluded: np.ndarray, cfg: 
     band_px = grown & ~core & ~excluded
     alpha = ((masked(rgb, band_px).astype(np.float32) - c_out) @ diff) / contrast2
     out = region.copy()
-    out[band_px] = alpha > 0.5
+    out[box][band_px] = alpha > 0.5
     return largest_filled(out)
 
 
@@ -119,7 +164,7 @@ def segment_by_height(rgb: np.ndarray, depth: np.ndarray, camera: Camera, cfg: G
     full = (slice(0, H), slice(0, W))
     s = max(1, int(np.ceil(np.sqrt(H * W / cfg.coarse_pixels))))
     zc = heights(depth[::s, ::s], camera, (0, 0), s)
-    far_c = board_xy_far(zc, depth[::s, ::s], camera, (0, 0), s, cfg.board_reach_m)
+    far_c = board_xy_far(depth[::s, ::s], camera, (0, 0), s, cfg.board_reach_m)
     top = dough_top(zc if far_c is None else np.where(far_c, np.nan, zc), cfg)
     if top is None:
         return Segmentation(np.zeros(shape, bool), np.zeros(shape, bool),

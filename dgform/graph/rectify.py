@@ -3,7 +3,6 @@ map (heights, depths) around a few points, without filling a copy of the whole m
 
 from __future__ import annotations
 
-import functools
 from typing import Sequence
 
 import numpy as np
@@ -21,12 +20,15 @@ def window_medians(maps: Sequence[np.ndarray], valid: np.ndarray, rc: np.ndarray
     all maps. ``depth[m]``: map m's pixels must also hold a valid depth (checked on the windows
     only, not on the whole image)."""
     H, W = valid.shape
-    dr, dc = _offsets(half)
+    d = np.arange(-half, half + 1)
     centre = np.rint(np.where(np.isfinite(rc), rc, -1e6)).astype(np.int64)
-    r, c = centre[:, :1] + dr, centre[:, 1:] + dc  # [L,k*k] window rows and columns
-    inside = (r >= 0) & (r < H) & (c >= 0) & (c < W)
-    flat = np.where(inside, r * W + c, 0)  # any pixel: read only where inside
-    inside &= _at(valid, flat)
+    r, c = centre[:, :1] + d, centre[:, 1:] + d  # [L,k] window rows and columns
+    r_in, c_in = (r >= 0) & (r < H), (c >= 0) & (c < W)
+    r, c = np.where(r_in, r, 0), np.where(c_in, c, 0)  # any pixel: read only where inside
+    flat = ((r * W)[:, :, None] + c[:, None, :]).reshape(len(rc), -1)  # [L,k*k] pixels, row by row
+    inside = _at(valid, flat)
+    if not (r_in.all() and c_in.all()):
+        inside &= (r_in[:, :, None] & c_in[:, None, :]).reshape(len(rc), -1)
     v = [_at(m, flat) for m in maps]
     ok = [inside & valid_depth(vm) if m < len(depth) and depth[m] else inside for m, vm in enumerate(v)]
     v, ok = (v[0], ok[0]) if len(maps) == 1 else (np.concatenate(v), np.concatenate(ok))  # [M*L,k*k]
@@ -35,13 +37,6 @@ def window_medians(maps: Sequence[np.ndarray], valid: np.ndarray, rc: np.ndarray
     rows = np.arange(len(v))
     lo, hi = v[rows, np.maximum(n - 1, 0) // 2], v[rows, np.minimum(n // 2, v.shape[1] - 1)]
     return np.where(n > 0, 0.5 * (lo + hi), np.nan).reshape(len(maps), len(rc))
-
-
-@functools.cache
-def _offsets(half: int) -> tuple[np.ndarray, np.ndarray]:
-    """Row and column offsets of a (2 half + 1)^2 window's pixels, row by row."""
-    d = np.arange(-half, half + 1)
-    return np.repeat(d, len(d)), np.tile(d, len(d))
 
 
 def _at(a: np.ndarray, flat: np.ndarray) -> np.ndarray:

@@ -98,6 +98,17 @@ def dough_candidates(rgb: np.ndarray, cfg: GraphConfig, background: np.ndarray |
     return dough & ~pin, pin
 
 
+def box_around(mask: np.ndarray, margin: int) -> tuple[slice, slice] | None:
+    """The box around a mask's pixels grown by ``margin`` on each side (within the mask), None when
+    it has none: an operation that reaches no farther than ``margin`` from them is the same there as
+    on the whole mask, at a fraction of the cost."""
+    x, y, w, h = cv2.boundingRect(np.ascontiguousarray(mask).view(np.uint8))
+    if w == 0:
+        return None
+    H, W = mask.shape
+    return (slice(max(y - margin, 0), min(y + h + margin, H)), slice(max(x - margin, 0), min(x + w + margin, W)))
+
+
 def largest_filled(mask: np.ndarray) -> np.ndarray:
     """The largest 8-connected region of ``mask`` with its holes filled (outer contour, drawn solid)."""
     m = np.ascontiguousarray(mask, dtype=bool).view(np.uint8)
@@ -157,13 +168,15 @@ def _between(dough: np.ndarray, excluded: np.ndarray) -> np.ndarray:
         return out
     d, x = dough[rows], excluded[rows]
     n, W = d.shape
-    cols = np.broadcast_to(np.arange(W), (n, W))
+    cols = np.arange(W)
     # index of the nearest non-excluded pixel at or before / at or after each pixel (-1 / W: none)
     left = np.maximum.accumulate(np.where(~x, cols, -1), axis=1)
     right = np.minimum.accumulate(np.where(~x, cols, W)[:, ::-1], axis=1)[:, ::-1]
-    padded = np.pad(d, ((0, 0), (1, 1)))  # index -1 -> column 0, W -> column W + 1: no dough
-    r = np.arange(n)[:, None]
-    out[rows] = x & padded[r, left + 1] & padded[r, right + 1]
+    padded = np.zeros((n, W + 2), bool)  # index -1 -> column 0, W -> column W + 1: no dough
+    padded[:, 1:-1] = d
+    at = padded.reshape(-1)  # read by flat index: several times faster than 2-D indexing
+    start = np.arange(n)[:, None] * (W + 2) + 1
+    out[rows] = x & at[start + left] & at[start + right]
     return out
 
 
@@ -192,12 +205,17 @@ def dough_region(dough: np.ndarray, excluded: np.ndarray, exclude_mask: np.ndarr
     if exclude_mask is not None:
         excluded = excluded | np.asarray(exclude_mask, bool)[window]
         dough = dough & ~excluded
-    m = dough.astype(np.uint8)
+    region = np.zeros(dough.shape, bool)
+    box = box_around(dough | excluded, cfg.open_px + 2 * cfg.close_px)  # as far as opening and closing reach
+    if box is None:
+        return region, dough, excluded
+    m = dough[box].astype(np.uint8)
     if cfg.open_px > 0:
         m = cv2.morphologyEx(m, cv2.MORPH_OPEN, disc(cfg.open_px))
     if cfg.close_px > 0:
         m = cv2.morphologyEx(m, cv2.MORPH_CLOSE, disc(cfg.close_px))
-    return largest_filled(bridged(m > 0, excluded, cfg.bridge_px)), dough, excluded
+    region[box] = largest_filled(bridged(m > 0, excluded[box], cfg.bridge_px))
+    return region, dough, excluded
 
 
 def segment(rgb: np.ndarray, cfg: GraphConfig = GraphConfig(), exclude_mask: np.ndarray | None = None) -> Segmentation:
@@ -238,7 +256,7 @@ def outline_check(region: np.ndarray, excluded: np.ndarray, window: tuple[slice,
     if not excluded.any():  # nothing can occlude the outline
         return None
     ring = (cv2.dilate(region.astype(np.uint8), disc(1)) > 0) & ~region
-    occluded = float((ring & excluded).sum()) / max(int(ring.sum()), 1)
+    occluded = float(np.count_nonzero(ring & excluded)) / max(np.count_nonzero(ring), 1)
     if occluded > cfg.max_occluded_fraction:
         return (f"dough outline occluded: {occluded:.0%} of it borders the pin or excluded pixels "
                 f"(limit {cfg.max_occluded_fraction:.0%})")
