@@ -38,7 +38,7 @@ from dgform.graph import contour
 from dgform.graph.config import TOPDOWN_HEIGHT_M, TOPDOWN_METERS_PER_PIXEL, GraphConfig
 from dgform.graph.height import heights, segment_by_height
 from dgform.graph.outline import board_outline, polygon_centroid, ray_crossings, refine
-from dgform.graph.rectify import growing_window_median, valid_depth, window_median
+from dgform.graph.rectify import growing_window_median, median, valid_depth, window_median
 from dgform.graph.segment import Segmentation, segment
 
 __all__ = ["GraphConfig", "ObjectGraph", "extract_object_graph", "extract_object_graphs", "EDGES_OO",
@@ -142,25 +142,27 @@ def _orthographic(rgb, depth, seg: Segmentation, cfg: GraphConfig):
 def _with_camera(rgb, depth, seg: Segmentation, camera: Camera, cfg: GraphConfig):
     d = depth[seg.window]
     z = seg.height if seg.height is not None else heights(d, camera, seg.offset)
-    with np.errstate(invalid="ignore"):  # the dough itself: not a pin lying on it, nor board pixels
-        visible = seg.dough & ~seg.excluded & (z > cfg.height_min_m)  # the mask took in at its edge
-    out = board_outline(seg.dough, z if visible.any() else None, d, visible, camera, seg.offset)
+    # the dough itself: not a pin lying on it, nor board pixels the mask took in at its edge
+    visible = seg.dough & ~seg.excluded & (z > cfg.height_min_m)
+    seen = visible.any()
+    out = board_outline(seg.dough, z if seen else None, d, visible, camera, seg.offset)
     c = None if out is None else polygon_centroid(out.board)
     if c is None:
         return "degenerate contour: the outline encloses no area on the board plane"
-    if cv2.pointPolygonTest(out.board.astype(np.float32), (float(c[0]), float(c[1])), False) < 0:
+    board = out.board.astype(np.float32)
+    if cv2.pointPolygonTest(board, (float(c[0]), float(c[1])), False) < 0:
         return "degenerate contour: the contour centre lies outside the dough (ring or crescent shape)"
     dirs = _BOARD_DIRS
     t, edge = ray_crossings(out.board, c, dirs)
     if (reason := _degenerate(t)) is not None:
         return reason
-    i, frac = edge[:, 0].astype(np.int64), np.nan_to_num(edge[:, 1])
+    i, frac = edge[:, 0].astype(np.int64), edge[:, 1]  # every half-line crossed an edge: frac is finite
     z_edge = out.z[i] * (1 - frac) + out.z[(i + 1) % len(out.z)] * frac
     t = refine(np.ascontiguousarray(rgb[seg.window]), camera, seg.offset, c, dirs, t, z_edge,
                cfg.colour_band_px, cfg.line_step_px, cfg.min_contrast)
     xy = np.vstack([c, c + t[:, None] * dirs])
     inside = np.vstack([c, c + np.maximum(t - cfg.edge_inset_m, 0.0)[:, None] * dirs])
-    top = float(np.median(z[visible])) if visible.any() else 0.0
+    top = float(median(z, visible)) if seen else 0.0
     uv_in, _ = camera.project(np.column_stack([inside, np.full(9, top)]))
     # nodes whose window holds no dough depth (under a pin) take the heights around them
     h = growing_window_median(z, visible, (uv_in - seg.offset)[:, ::-1], (cfg.depth_window_px, 8, 32))
@@ -169,7 +171,7 @@ def _with_camera(rgb, depth, seg: Segmentation, camera: Camera, cfg: GraphConfig
     # the depth at which the camera sees each node's surface point: at a grazing far side the sensor
     # depth changes by centimetres per pixel, so a window read there is only as good as its position
     pixels, raw = uv[:9], zc[9:]
-    area = abs(float(cv2.contourArea(out.board.astype(np.float32))))
+    area = abs(float(cv2.contourArea(board)))
     return xy, height, raw, pixels, area
 
 
@@ -218,7 +220,7 @@ def extract_object_graph(rgb: np.ndarray, depth: np.ndarray, camera: Camera | No
     xy, height, raw, pixels, area = out
     nodes = np.column_stack([xy, height])
     features = np.column_stack([nodes, raw])
-    if not np.all(np.isfinite(features)) or not np.all(np.isfinite(pixels)):
+    if not np.isfinite(features).all() or not np.isfinite(pixels).all():
         return ObjectGraph.failed("degenerate contour: non-finite node coordinates", seg.full_mask(), mode)
     return ObjectGraph(True, "", nodes, features, pixels, area, (float(pixels[0, 0]), float(pixels[0, 1])),
                        seg.full_mask(), mode)

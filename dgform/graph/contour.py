@@ -115,8 +115,9 @@ def refine_by_colour(rgb: np.ndarray, centre, dirs: np.ndarray, t0: np.ndarray,
     x = c[:, :1] + dirs[:, :1] * s
     y = c[:, 1:] + dirs[:, 1:] * s
     col = sample(rgb, x, y)  # [L,S,3]
-    c_in = col[:, offs <= -1.0].mean(axis=1)
-    c_out = col[:, offs >= 1.0].mean(axis=1)
+    n_in, n_out = np.count_nonzero(offs <= -1.0), np.count_nonzero(offs >= 1.0)  # offs increase
+    c_in = col[:, :n_in].mean(axis=1)
+    c_out = col[:, len(offs) - n_out:].mean(axis=1)
     diff = c_in - c_out
     contrast2 = (diff ** 2).sum(-1)
     alpha = ((col - c_out[:, None]) * diff[:, None]).sum(-1) / np.maximum(contrast2, 1e-9)[:, None]

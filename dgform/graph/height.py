@@ -100,8 +100,7 @@ def dough_top(z: np.ndarray, cfg: GraphConfig) -> float | None:
     """Height of the dough's top face: the most common height in the largest region above the
     board (the top outnumbers the sides, a pin lying on it and the hands; a pin held clear of the
     dough is a region of its own); None when nothing stands above the board."""
-    with np.errstate(invalid="ignore"):
-        above = (z > cfg.height_min_m) & (z < cfg.height_max_m)
+    above = (z > cfg.height_min_m) & (z < cfg.height_max_m)  # NaN (unknown) compares False
     if np.count_nonzero(above) < cfg.min_area_px:
         return None
     above = z[largest_filled(above) & above]
@@ -112,9 +111,8 @@ def dough_top(z: np.ndarray, cfg: GraphConfig) -> float | None:
 def _masks(z: np.ndarray, far: np.ndarray | None, top: float, cfg: GraphConfig) -> tuple[np.ndarray, np.ndarray]:
     """(dough candidates, raised) of a height window (``far``: pixels out of the board's reach, None
     for none); unknown depth next to dough counts as dough."""
-    with np.errstate(invalid="ignore"):
-        raised = z > top + cfg.above_top_m
-        dough = (z > cfg.height_min_m) & ~raised
+    raised = z > top + cfg.above_top_m  # NaN (unknown) compares False
+    dough = (z > cfg.height_min_m) & ~raised
     if far is not None:
         raised &= ~far
         dough &= ~far

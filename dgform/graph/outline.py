@@ -42,10 +42,9 @@ def image_outline(region: np.ndarray) -> np.ndarray | None:
     c = max(cs, key=len).reshape(-1, 2).astype(np.float64)
     if len(c) < 8:
         return None
-    tangent = _cyclic(c, 2) - _cyclic(c, -2)
-    normal = np.column_stack([tangent[:, 1], -tangent[:, 0]])
+    normal = (_cyclic(c, 2) - _cyclic(c, -2))[:, ::-1] * (1.0, -1.0)  # the tangent turned a quarter
     normal /= np.maximum(_norm(normal), 1e-9)
-    if np.sum(normal * (c - c.mean(axis=0))) < 0:
+    if (normal * (c - c.sum(axis=0) / len(c))).sum() < 0:  # outwards: away from the mean
         normal = -normal
     return c + 0.5 * normal
 
@@ -56,7 +55,8 @@ def _cyclic(p: np.ndarray, k: int) -> np.ndarray:
 
 
 def _norm(v: np.ndarray) -> np.ndarray:
-    """Row lengths [n,1] of v [n,2], as ``np.linalg.norm(v, axis=1, keepdims=True)`` computes them."""
+    """Row lengths [n,1] of v [n,2], as ``np.linalg.norm(v, axis=1, keepdims=True)`` computes them
+    (without its overhead)."""
     return np.sqrt((v * v).sum(axis=1, keepdims=True))
 
 
@@ -70,7 +70,8 @@ def _plane_hits(rays: tuple[np.ndarray, np.ndarray], z) -> np.ndarray:
 
 def polygon_centroid(p: np.ndarray) -> np.ndarray | None:
     x, y = p[:, 0], p[:, 1]
-    xn, yn = _cyclic(x, 1), _cyclic(y, 1)
+    pn = _cyclic(p, 1)
+    xn, yn = pn[:, 0], pn[:, 1]
     cross = x * yn - xn * y
     a = cross.sum() / 2
     if abs(a) < 1e-12:
@@ -92,8 +93,7 @@ def board_outline(region: np.ndarray, height: np.ndarray | None, depth: np.ndarr
         return Outline(on_board, np.zeros(len(uv)), uv)
     # the local top height, read a few pixels inside the outline (sparse along it: heights vary slowly)
     k = max(1, len(local) // 256)
-    c_img = local.mean(axis=0)
-    inward = c_img - local[::k]
+    inward = local.sum(axis=0) / len(local) - local[::k]  # towards the mean
     inward /= np.maximum(_norm(inward), 1e-9)
     probe = local[::k] + inset_px * inward
     h, d = window_medians((height, depth), visible, probe[:, ::-1], window_px, depth=(False, True))
@@ -103,10 +103,10 @@ def board_outline(region: np.ndarray, height: np.ndarray | None, depth: np.ndarr
         return Outline(on_board, np.zeros(len(uv)), uv)
     # the dough seen just inside, where it is (deprojected with its own depth)
     seen = camera.deproject(probe[ok] + offset, d[ok])[:, :2]
-    top, sx, sy = _closed_interp(len(local), idx[ok], np.column_stack([h[ok], seen])).T
-    seen = np.column_stack([sx, sy])
+    known = _closed_interp(len(local), idx[ok], np.column_stack([h[ok], seen]))
+    top, seen = known[:, 0], known[:, 1:]
     on_top = _plane_hits(rays, top)
-    if not np.all(np.isfinite(on_top)):
+    if not np.isfinite(on_top).all():
         return Outline(on_board, np.zeros(len(uv)), uv)
     # of the ray's stretch between the two planes, the point nearest (in the board plane) to the dough
     # seen just inside: the top end at a top edge, the board end at a wall's foot, the grazing point
@@ -121,6 +121,8 @@ def _closed_interp(n: int, at: np.ndarray, values: np.ndarray) -> np.ndarray:
     """Values [m,C] known at increasing vertex indices ``at`` [m] of a closed outline of n vertices,
     linearly interpolated to every vertex [n,C]: ``np.interp(np.arange(n), at, values[:, j],
     period=n)`` for all columns at once, in its arithmetic (bit for bit, for finite values)."""
+    if len(at) == n:  # known at every vertex: np.interp returns the values there
+        return values.astype(np.float64)
     xp = np.concatenate([at[-1:] - n, at, at[:1] + n]).astype(np.float64)
     fp = np.concatenate([values[-1:], values, values[:1]]).astype(np.float64)
     x = np.arange(n, dtype=np.float64)
@@ -134,7 +136,7 @@ def _closed_interp(n: int, at: np.ndarray, values: np.ndarray) -> np.ndarray:
 
 def _nearest_on(start: np.ndarray, seg: np.ndarray, p) -> np.ndarray:
     """Fraction along each segment (start, start + seg) of its point nearest ``p``."""
-    return np.clip(np.sum((p - start) * seg, axis=1) / np.maximum(np.sum(seg * seg, axis=1), 1e-18), 0.0, 1.0)
+    return np.clip(((p - start) * seg).sum(axis=1) / np.maximum((seg * seg).sum(axis=1), 1e-18), 0.0, 1.0)
 
 
 def ray_crossings(poly: np.ndarray, centre: np.ndarray, dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -163,15 +165,20 @@ def refine(rgb: np.ndarray, camera: Camera, offset: np.ndarray, centre: np.ndarr
     outline is already within a pixel of the edge: a colour edge further than ``max_shift_px``
     away is another one (shading on the dough, a mark on the board), and the crossing stays."""
     eps = 1e-3
-    t0, moved = t, np.zeros(len(t))
+    L = len(t)
+    t0, moved, zero = t, np.zeros(L), np.zeros(L)
+    ends = np.empty((2 * L, 3))  # each line's two points eps either side of its crossing, in its plane
+    ends[:L, 2] = ends[L:, 2] = z
     for _ in range(rounds):
-        ends = np.concatenate([centre + (t - eps)[:, None] * dirs, centre + (t + eps)[:, None] * dirs])
-        uv, _ = camera.project(np.column_stack([ends, np.concatenate([z, z])]))
-        a, b = uv[:len(t)], uv[len(t):]
-        px_per_m = np.linalg.norm(b - a, axis=1) / (2 * eps)
-        img_dir = (b - a) / np.maximum(np.linalg.norm(b - a, axis=1, keepdims=True), 1e-12)
+        ends[:L, :2] = centre + (t - eps)[:, None] * dirs
+        ends[L:, :2] = centre + (t + eps)[:, None] * dirs
+        uv, _ = camera.project(ends)
+        a, b = uv[:L], uv[L:]
+        length = _norm(b - a)
+        px_per_m = length[:, 0] / (2 * eps)
+        img_dir = (b - a) / np.maximum(length, 1e-12)
         at = 0.5 * (a + b) - offset
-        shift = contour.refine_by_colour(rgb, at, img_dir, np.zeros(len(t)), band, step, min_contrast)
+        shift = contour.refine_by_colour(rgb, at, img_dir, zero, band, step, min_contrast)
         moved = moved + shift
         t = t + shift / np.maximum(px_per_m, 1e-9)
     return np.where(np.abs(moved) <= max_shift_px, t, t0)

@@ -13,6 +13,15 @@ def valid_depth(depth: np.ndarray) -> np.ndarray:
     return np.isfinite(depth) & (depth > 0)
 
 
+def median(values: np.ndarray, mask: np.ndarray):
+    """``np.median(values[mask])`` of a float map without NaN under the mask (the same value: the
+    mean of the middle two in the map's precision), from one partition."""
+    v = values.reshape(-1)[np.flatnonzero(mask)] if values.flags.c_contiguous else values[mask]
+    n = len(v)
+    v = np.partition(v, [(n - 1) // 2, n // 2])
+    return (v[(n - 1) // 2] + v[n // 2]) / 2
+
+
 def window_medians(maps: Sequence[np.ndarray], valid: np.ndarray, rc: np.ndarray, half: int,
                    depth: Sequence[bool] = ()) -> np.ndarray:
     """Median of each map [H,W] over valid pixels in a (2 half + 1)^2 window around each (row, col)
