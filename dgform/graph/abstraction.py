@@ -26,6 +26,7 @@ occluded outline, degenerate contour), and the node arrays are zeros.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field, replace
 from typing import Sequence
 
@@ -139,40 +140,87 @@ def _orthographic(rgb, depth, seg: Segmentation, cfg: GraphConfig):
     return xy, height, raw, pixels, area
 
 
-def _with_camera(rgb, depth, seg: Segmentation, camera: Camera, cfg: GraphConfig):
+class _PoseOnce(Camera):
+    """A frame's camera with its inverse pose computed once (``Camera.project`` inverts the pose on
+    every call, and one frame's extraction projects four times)."""
+
+    @functools.cached_property
+    def T_camera_board(self) -> np.ndarray:
+        return super().T_camera_board
+
+
+@dataclass
+class _Crossings:
+    """A camera frame between its footprint on the board and the colour refinement of its crossings."""
+
+    camera: Camera
+    seg: Segmentation
+    z: np.ndarray
+    """[h,w] board height of the window's pixels."""
+    visible: np.ndarray
+    """[h,w] the dough itself: not a pin lying on it, nor board pixels the mask took in at its edge."""
+    board: np.ndarray
+    """[n,2] float32 footprint polygon."""
+    centre: np.ndarray
+    t: np.ndarray
+    """[8] distance of each crossing from the centre along its half-line (board m)."""
+    z_edge: np.ndarray
+    """[8] height of the footprint's plane at each crossing."""
+    rgb: np.ndarray
+    """The window's colours (contiguous)."""
+
+
+def _crossings(rgb, depth, seg: Segmentation, camera: Camera, cfg: GraphConfig) -> _Crossings | str:
+    camera = _PoseOnce(camera.K, camera.T_board_camera, camera.width, camera.height)
     d = depth[seg.window]
     z = seg.height if seg.height is not None else heights(d, camera, seg.offset)
-    # the dough itself: not a pin lying on it, nor board pixels the mask took in at its edge
     visible = seg.dough & ~seg.excluded & (z > cfg.height_min_m)
-    seen = visible.any()
-    out = board_outline(seg.dough, z if seen else None, d, visible, camera, seg.offset)
+    out = board_outline(seg.dough, z if visible.any() else None, d, visible, camera, seg.offset)
     c = None if out is None else polygon_centroid(out.board)
     if c is None:
         return "degenerate contour: the outline encloses no area on the board plane"
     board = out.board.astype(np.float32)
     if cv2.pointPolygonTest(board, (float(c[0]), float(c[1])), False) < 0:
         return "degenerate contour: the contour centre lies outside the dough (ring or crescent shape)"
-    dirs = _BOARD_DIRS
-    t, edge = ray_crossings(out.board, c, dirs)
+    t, edge = ray_crossings(out.board, c, _BOARD_DIRS)
     if (reason := _degenerate(t)) is not None:
         return reason
     i, frac = edge[:, 0].astype(np.int64), edge[:, 1]  # every half-line crossed an edge: frac is finite
     z_edge = out.z[i] * (1 - frac) + out.z[(i + 1) % len(out.z)] * frac
-    t = refine(np.ascontiguousarray(rgb[seg.window]), camera, seg.offset, c, dirs, t, z_edge,
-               cfg.colour_band_px, cfg.line_step_px, cfg.min_contrast)
+    return _Crossings(camera, seg, z, visible, board, c, t, z_edge, np.ascontiguousarray(rgb[seg.window]))
+
+
+def _nodes(f: _Crossings, t: np.ndarray, cfg: GraphConfig):
+    """The nodes of a frame from its refined crossings ``t``."""
+    c, dirs, camera, z, visible, offset = f.centre, _BOARD_DIRS, f.camera, f.z, f.visible, f.seg.offset
     xy = np.vstack([c, c + t[:, None] * dirs])
     inside = np.vstack([c, c + np.maximum(t - cfg.edge_inset_m, 0.0)[:, None] * dirs])
-    top = float(median(z, visible)) if seen else 0.0
+    top = float(median(z, visible)) if visible.any() else 0.0
     uv_in, _ = camera.project(np.column_stack([inside, np.full(9, top)]))
     # nodes whose window holds no dough depth (under a pin) take the heights around them
-    h = growing_window_median(z, visible, (uv_in - seg.offset)[:, ::-1], (cfg.depth_window_px, 8, 32))
+    h = growing_window_median(z, visible, (uv_in - offset)[:, ::-1], (cfg.depth_window_px, 8, 32))
     height = np.where(np.isfinite(h), h, 0.0)
     uv, zc = camera.project(np.column_stack([np.vstack([xy, inside]), np.concatenate([height, height])]))
     # the depth at which the camera sees each node's surface point: at a grazing far side the sensor
     # depth changes by centimetres per pixel, so a window read there is only as good as its position
     pixels, raw = uv[:9], zc[9:]
-    area = abs(float(cv2.contourArea(board)))
+    area = abs(float(cv2.contourArea(f.board)))
     return xy, height, raw, pixels, area
+
+
+def _with_cameras(frames: list[tuple], cfg: GraphConfig) -> list:
+    """``_crossings``, ``refine`` and ``_nodes`` of (rgb, depth, seg, camera) frames: the colour
+    refinement of all their crossings at once (one frame's eight lines are mostly call overhead)."""
+    out = [_crossings(rgb, depth, seg, camera, cfg) for rgb, depth, seg, camera in frames]
+    todo = [k for k, f in enumerate(out) if isinstance(f, _Crossings)]
+    if todo:
+        fs = [out[k] for k in todo]
+        t = refine([f.rgb for f in fs], [f.camera for f in fs], np.stack([f.seg.offset for f in fs]),
+                   np.stack([f.centre for f in fs]), _BOARD_DIRS, np.stack([f.t for f in fs]),
+                   np.stack([f.z_edge for f in fs]), cfg.colour_band_px, cfg.line_step_px, cfg.min_contrast)
+        for k, f, tk in zip(todo, fs, t):
+            out[k] = _nodes(f, tk, cfg)
+    return out
 
 
 def _segment(rgb, depth, camera, cfg: GraphConfig, exclude_mask) -> tuple[Segmentation, str]:
@@ -193,12 +241,9 @@ def _has_depth(depth: np.ndarray, cfg: GraphConfig) -> bool:
     return valid_depth(depth[::s, ::s]).mean() >= cfg.min_depth_fraction
 
 
-def extract_object_graph(rgb: np.ndarray, depth: np.ndarray, camera: Camera | None = None,
-                         cfg: GraphConfig = GraphConfig(), exclude_mask: np.ndarray | None = None,
-                         source: str = "frame") -> ObjectGraph:
-    """The 9-node object graph of one RGB-D frame (rgb uint8 [H,W,3], depth float metres [H,W]).
-
-    A malformed frame raises ``InputError`` naming ``source`` (the file or frame it came from)."""
+def _checked(rgb, depth, camera: Camera | None, source: str) -> tuple[np.ndarray, np.ndarray]:
+    """The frame as uint8 rgb [H,W,3] and float32 depth [H,W]; a malformed one raises ``InputError``
+    naming ``source``."""
     rgb = np.asarray(rgb)
     try:
         depth = np.asarray(depth, dtype=np.float32)
@@ -211,10 +256,28 @@ def extract_object_graph(rgb: np.ndarray, depth: np.ndarray, camera: Camera | No
     if camera is not None and (camera.width, camera.height) != (rgb.shape[1], rgb.shape[0]):
         raise InputError(source, "camera", f"camera is {camera.width}x{camera.height} but the image is "
                          f"{rgb.shape[1]}x{rgb.shape[0]}")
-    seg, mode = _segment(rgb, depth, camera, cfg, exclude_mask)
-    if seg.reason is not None:
-        return ObjectGraph.failed(seg.reason, seg.full_mask(), mode)
-    out = _orthographic(rgb, depth, seg, cfg) if camera is None else _with_camera(rgb, depth, seg, camera, cfg)
+    return rgb, depth
+
+
+def _graphs(frames: list[tuple], cfg: GraphConfig, exclude_mask: np.ndarray | None) -> list[ObjectGraph]:
+    """Object graphs of (rgb, depth, camera, source) frames: each checked and segmented in turn, then
+    the camera frames' later stages together (``_with_cameras``)."""
+    checked, segs, out = [], [], []
+    for rgb, depth, camera, source in frames:
+        rgb, depth = _checked(rgb, depth, camera, source)
+        checked.append((rgb, depth, camera))
+        segs.append(_segment(rgb, depth, camera, cfg, exclude_mask))
+        seg = segs[-1][0]
+        out.append(seg.reason if seg.reason is not None else
+                   _orthographic(rgb, depth, seg, cfg) if camera is None else None)
+    todo = [k for k, o in enumerate(out) if o is None]
+    for k, o in zip(todo, _with_cameras([(*checked[k][:2], segs[k][0], checked[k][2]) for k in todo], cfg)):
+        out[k] = o
+    return [_graph(o, seg, mode) for o, (seg, mode) in zip(out, segs)]
+
+
+def _graph(out, seg: Segmentation, mode: str) -> ObjectGraph:
+    """The graph of a frame from its nodes (xy, height, raw, pixels, area), or why it has none."""
     if isinstance(out, str):
         return ObjectGraph.failed(out, seg.full_mask(), mode)
     xy, height, raw, pixels, area = out
@@ -226,17 +289,27 @@ def extract_object_graph(rgb: np.ndarray, depth: np.ndarray, camera: Camera | No
                        seg.full_mask(), mode)
 
 
+def extract_object_graph(rgb: np.ndarray, depth: np.ndarray, camera: Camera | None = None,
+                         cfg: GraphConfig = GraphConfig(), exclude_mask: np.ndarray | None = None,
+                         source: str = "frame") -> ObjectGraph:
+    """The 9-node object graph of one RGB-D frame (rgb uint8 [H,W,3], depth float metres [H,W]).
+
+    A malformed frame raises ``InputError`` naming ``source`` (the file or frame it came from)."""
+    return _graphs([(rgb, depth, camera, source)], cfg, exclude_mask)[0]
+
+
 def extract_object_graphs(rgb: np.ndarray, depth: np.ndarray, cameras: Camera | Sequence[Camera] | None = None,
                           cfg: GraphConfig = GraphConfig(), source: str = "frame"
                           ) -> tuple[np.ndarray, np.ndarray, list[ObjectGraph]]:
     """A batch of frames (rgb [B,H,W,3], depth [B,H,W]) -> features [B,9,4], ok [B], the graphs
-    (a malformed frame b raises ``InputError`` naming ``f"{source} {b}"``)."""
+    (a malformed frame b raises ``InputError`` naming ``f"{source} {b}"``). The frames go through
+    the pipeline together: the same graphs as ``extract_object_graph`` of each, at less cost."""
     B = len(rgb)
     cams = list(cameras) if isinstance(cameras, (list, tuple)) else [cameras] * B
     if len(cams) != B or len(depth) != B:
         raise InputError(source, "batch", f"{B} colour images, {len(depth)} depth images and {len(cams)} cameras; "
                          "expected one of each per frame")
-    graphs = [extract_object_graph(rgb[b], depth[b], cams[b], cfg, source=f"{source} {b}") for b in range(B)]
+    graphs = _graphs([(rgb[b], depth[b], cams[b], f"{source} {b}") for b in range(B)], cfg, None)
     features = np.stack([g.features for g in graphs]).astype(np.float32)
     ok = np.array([g.ok for g in graphs], bool)
     return features, ok, graphs

@@ -100,21 +100,27 @@ def half_line_crossings(coverage: np.ndarray, centre: tuple[float, float], dirs:
     return outermost_falling(sample(coverage, x, y), s)
 
 
-def refine_by_colour(rgb: np.ndarray, centre, dirs: np.ndarray, t0: np.ndarray,
-                     band: float, step: float, min_contrast: float) -> np.ndarray:
-    """Sub-pixel crossings from the colours around each coarse crossing ``t0`` (lines from one
-    ``centre`` (x, y), or from one centre per line [L,2]).
+def colour_offsets(band: float, step: float) -> np.ndarray:
+    """Where along a line, relative to its crossing, its colours are read: every ``step`` within ``band``."""
+    return np.arange(-band, band + step / 2, step)
+
+
+def line_points(centre, dirs: np.ndarray, t0: np.ndarray, offs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Image x, y [..., L, S] at ``offs`` around the crossings ``t0`` [..., L] of lines from
+    ``centre`` ((x, y), or one per line [..., L, 2]) along unit ``dirs`` [..., L, 2]."""
+    s = t0[..., None] + offs
+    c = np.asarray(centre, float)
+    return c[..., :1] + dirs[..., :1] * s, c[..., 1:] + dirs[..., 1:] * s
+
+
+def unmix(col: np.ndarray, offs: np.ndarray, t0: np.ndarray, min_contrast: float) -> np.ndarray:
+    """Sub-pixel crossings from the colours ``col`` [L,S,3] read at ``offs`` around each coarse
+    crossing ``t0`` [L] (any number of lines, from any number of images).
 
     Along the line, pixels near the edge are linear mixtures of the dough colour just inside and
     the background colour just outside (anti-aliasing, optics); unmixing gives a coverage profile
     whose 0.5 level is the edge. Where the two colours are too alike, the coarse crossing stays.
     """
-    offs = np.arange(-band, band + step / 2, step)
-    s = t0[:, None] + offs
-    c = np.asarray(centre, float).reshape(-1, 2)
-    x = c[:, :1] + dirs[:, :1] * s
-    y = c[:, 1:] + dirs[:, 1:] * s
-    col = sample(rgb, x, y)  # [L,S,3]
     n_in, n_out = np.count_nonzero(offs <= -1.0), np.count_nonzero(offs >= 1.0)  # offs increase
     c_in = col[:, :n_in].mean(axis=1)
     c_out = col[:, len(offs) - n_out:].mean(axis=1)
@@ -124,3 +130,11 @@ def refine_by_colour(rgb: np.ndarray, centre, dirs: np.ndarray, t0: np.ndarray,
     t = outermost_falling(alpha, offs)
     ok = np.isfinite(t) & (contrast2 >= min_contrast ** 2) & np.isfinite(t0)
     return np.where(ok, t0 + t, t0)
+
+
+def refine_by_colour(rgb: np.ndarray, centre, dirs: np.ndarray, t0: np.ndarray,
+                     band: float, step: float, min_contrast: float) -> np.ndarray:
+    """Sub-pixel crossings from the colours around each coarse crossing ``t0`` of lines from one
+    ``centre`` (x, y), or from one centre per line [L,2] (``unmix``)."""
+    offs = colour_offsets(band, step)
+    return unmix(sample(rgb, *line_points(centre, dirs, t0, offs)), offs, t0, min_contrast)

@@ -55,9 +55,9 @@ def _cyclic(p: np.ndarray, k: int) -> np.ndarray:
 
 
 def _norm(v: np.ndarray) -> np.ndarray:
-    """Row lengths [n,1] of v [n,2], as ``np.linalg.norm(v, axis=1, keepdims=True)`` computes them
-    (without its overhead)."""
-    return np.sqrt((v * v).sum(axis=1, keepdims=True))
+    """Lengths [...,1] of vectors v [...,2], as ``np.linalg.norm(v, axis=-1, keepdims=True)``
+    computes them (without its overhead)."""
+    return np.sqrt((v * v).sum(axis=-1, keepdims=True))
 
 
 def _plane_hits(rays: tuple[np.ndarray, np.ndarray], z) -> np.ndarray:
@@ -156,29 +156,36 @@ def ray_crossings(poly: np.ndarray, centre: np.ndarray, dirs: np.ndarray) -> tup
     return np.where(np.isfinite(best), best, np.nan), np.column_stack([i, s[rows, i]])
 
 
-def refine(rgb: np.ndarray, camera: Camera, offset: np.ndarray, centre: np.ndarray, dirs: np.ndarray,
-           t: np.ndarray, z: np.ndarray, band: float, step: float, min_contrast: float,
+def refine(rgbs: list[np.ndarray], cameras: list[Camera], offsets: np.ndarray, centres: np.ndarray,
+           dirs: np.ndarray, t: np.ndarray, z: np.ndarray, band: float, step: float, min_contrast: float,
            rounds: int = 2, max_shift_px: float = 1.5) -> np.ndarray:
     """Crossings ``t`` moved onto the colour edge: each board half-line, in its plane z, is a line
-    in the image; along it the colours are unmixed around the crossing (``contour.refine_by_colour``)
-    and the sub-pixel shift is carried back to the board at the line's local pixel scale. The
-    outline is already within a pixel of the edge: a colour edge further than ``max_shift_px``
-    away is another one (shading on the dough, a mark on the board), and the crossing stays."""
+    in the image; along it the colours are unmixed around the crossing (``contour.unmix``) and the
+    sub-pixel shift is carried back to the board at the line's local pixel scale. The outline is
+    already within a pixel of the edge: a colour edge further than ``max_shift_px`` away is another
+    one (shading on the dough, a mark on the board), and the crossing stays.
+
+    F frames at once (their window images, cameras and window ``offsets`` [F,2]; ``centres`` [F,2],
+    ``t`` and ``z`` [F,L]): only the projections and the image reads are per frame, the rest is one
+    array computation over all F L lines (for a frame's eight lines alone it is mostly call overhead).
+    """
     eps = 1e-3
-    L = len(t)
-    t0, moved, zero = t, np.zeros(L), np.zeros(L)
-    ends = np.empty((2 * L, 3))  # each line's two points eps either side of its crossing, in its plane
-    ends[:L, 2] = ends[L:, 2] = z
+    F, L = t.shape
+    offs = contour.colour_offsets(band, step)
+    t0, moved, zero = t, np.zeros((F, L)), np.zeros(F * L)
+    ends = np.empty((F, 2 * L, 3))  # each line's two points eps either side of its crossing, in its plane
+    ends[:, :L, 2] = ends[:, L:, 2] = z
     for _ in range(rounds):
-        ends[:L, :2] = centre + (t - eps)[:, None] * dirs
-        ends[L:, :2] = centre + (t + eps)[:, None] * dirs
-        uv, _ = camera.project(ends)
-        a, b = uv[:L], uv[L:]
+        ends[:, :L, :2] = centres[:, None] + (t - eps)[..., None] * dirs
+        ends[:, L:, :2] = centres[:, None] + (t + eps)[..., None] * dirs
+        uv = np.stack([camera.project(e)[0] for camera, e in zip(cameras, ends)])
+        a, b = uv[:, :L], uv[:, L:]
         length = _norm(b - a)
-        px_per_m = length[:, 0] / (2 * eps)
+        px_per_m = length[..., 0] / (2 * eps)
         img_dir = (b - a) / np.maximum(length, 1e-12)
-        at = 0.5 * (a + b) - offset
-        shift = contour.refine_by_colour(rgb, at, img_dir, zero, band, step, min_contrast)
+        x, y = contour.line_points(0.5 * (a + b) - offsets[:, None], img_dir, zero.reshape(F, L), offs)
+        col = np.concatenate([contour.sample(rgb, xf, yf) for rgb, xf, yf in zip(rgbs, x, y)])
+        shift = contour.unmix(col, offs, zero, min_contrast).reshape(F, L)
         moved = moved + shift
         t = t + shift / np.maximum(px_per_m, 1e-9)
     return np.where(np.abs(moved) <= max_shift_px, t, t0)
