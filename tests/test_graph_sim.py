@@ -161,3 +161,37 @@ def test_auto_colour_mode_finds_the_same_dough(camera):
     auto = extract_object_graph(frame.rgb, frame.depth, cam, GraphConfig(mode="auto"))
     assert hsv.ok and auto.ok, auto.reason
     assert np.abs(auto.nodes - hsv.nodes).max() < 1e-3
+
+
+def test_a_batch_gives_each_frames_own_graph():
+    """``extract_object_graphs`` runs a batch's frames through the later stages together: every
+    frame must get exactly the graph it gets alone, whatever its neighbours (failures in between,
+    other cameras, a pin in view)."""
+    from dgform.graph.abstraction import GraphConfig, extract_object_graphs
+
+    cfg = SimConfig.preset("paper")
+    rng = np.random.default_rng(3)
+    shapes = [GoalShape(kind="ellipse", centre=(0.03, -0.02), radii=(0.24, 0.15), yaw=0.4),
+              GoalShape(kind="disc", centre=(-0.02, 0.01), radii=(0.18, 0.18)),
+              GoalShape(kind="ellipse", centre=(0.0, 0.04), radii=(0.3, 0.1), yaw=-1.0)]
+    frames = []
+    for k, shape in enumerate(shapes):
+        goal = Goal.from_shape(shape, cfg)
+        top = shape.height(cfg.scene.volume_m3)
+        across = np.array([[-0.3, 0.02 * k, top + 0.03], [0.3, -0.02 * k, top + 0.03]])
+        for pin in (None, across):
+            cam = topdown_camera(rng=rng)
+            frames.append(render_rgbd(goal.particles, cam, pin_ends=pin))
+    frames.insert(2, render_rgbd(np.full((10, 3), 5.0), topdown_camera(rng=rng)))  # no dough in view
+    rgb, depth = np.stack([f.rgb for f in frames]), np.stack([f.depth for f in frames])
+    cams = [f.camera for f in frames]
+    for mode in ("height", "best"):
+        feats, ok, graphs = extract_object_graphs(rgb, depth, cams, GraphConfig(mode=mode))
+        assert 3 <= ok.sum() < len(frames)  # failures in between
+        for b, g in enumerate(graphs):
+            alone = extract_object_graph(rgb[b], depth[b], cams[b], GraphConfig(mode=mode))
+            assert (g.ok, g.reason) == (alone.ok, alone.reason), b
+            np.testing.assert_array_equal(g.features, alone.features)
+            np.testing.assert_array_equal(g.pixels, alone.pixels)
+            np.testing.assert_array_equal(g.mask, alone.mask)
+            np.testing.assert_array_equal(feats[b], alone.features.astype(np.float32))
