@@ -190,27 +190,34 @@ def _crossings(rgb, depth, seg: Segmentation, camera: Camera, cfg: GraphConfig) 
     return _Crossings(camera, seg, z, visible, board, c, t, z_edge, np.ascontiguousarray(rgb[seg.window]))
 
 
-def _nodes(f: _Crossings, t: np.ndarray, cfg: GraphConfig):
-    """The nodes of a frame from its refined crossings ``t``."""
-    c, dirs, camera, z, visible, offset = f.centre, _BOARD_DIRS, f.camera, f.z, f.visible, f.seg.offset
-    xy = np.vstack([c, c + t[:, None] * dirs])
-    inside = np.vstack([c, c + np.maximum(t - cfg.edge_inset_m, 0.0)[:, None] * dirs])
-    top = float(median(z, visible)) if visible.any() else 0.0
-    uv_in, _ = camera.project(np.column_stack([inside, np.full(9, top)]))
+def _nodes(fs: list[_Crossings], t: np.ndarray, cfg: GraphConfig) -> list[tuple]:
+    """The nodes (xy, height, raw, pixels, area) of frames from their refined crossings ``t`` [F,8]."""
+    c = np.stack([f.centre for f in fs])[:, None]
+    xy = np.concatenate([c, c + t[..., None] * _BOARD_DIRS], axis=1)  # [F,9,2]
+    inside = np.concatenate([c, c + np.maximum(t - cfg.edge_inset_m, 0.0)[..., None] * _BOARD_DIRS], axis=1)
+    at = np.empty((len(fs), 9, 3))  # where nodes read their heights: inside, at the dough's top
+    at[..., :2] = inside
+    at[..., 2] = [[float(median(f.z, f.visible)) if f.visible.any() else 0.0] for f in fs]
     # nodes whose window holds no dough depth (under a pin) take the heights around them
-    h = growing_window_median(z, visible, (uv_in - offset)[:, ::-1], (cfg.depth_window_px, 8, 32))
+    h = np.stack([growing_window_median(f.z, f.visible, (f.camera.project(p)[0] - f.seg.offset)[:, ::-1],
+                                        (cfg.depth_window_px, 8, 32)) for f, p in zip(fs, at)])
     height = np.where(np.isfinite(h), h, 0.0)
-    uv, zc = camera.project(np.column_stack([np.vstack([xy, inside]), np.concatenate([height, height])]))
-    # the depth at which the camera sees each node's surface point: at a grazing far side the sensor
-    # depth changes by centimetres per pixel, so a window read there is only as good as its position
-    pixels, raw = uv[:9], zc[9:]
-    area = abs(float(cv2.contourArea(f.board)))
-    return xy, height, raw, pixels, area
+    nodes = np.empty((len(fs), 18, 3))  # the nodes and where they read, at their heights
+    nodes[:, :9, :2], nodes[:, 9:, :2] = xy, inside
+    nodes[:, :9, 2] = nodes[:, 9:, 2] = height
+    out = []
+    for f, p, xy_f, height_f in zip(fs, nodes, xy, height):
+        # the depth at which the camera sees each node's surface point: at a grazing far side the
+        # sensor depth changes by centimetres per pixel, so a window read there is only as good as its position
+        uv, zc = f.camera.project(p)
+        out.append((xy_f, height_f, zc[9:], uv[:9], abs(float(cv2.contourArea(f.board)))))
+    return out
 
 
 def _with_cameras(frames: list[tuple], cfg: GraphConfig) -> list:
     """``_crossings``, ``refine`` and ``_nodes`` of (rgb, depth, seg, camera) frames: the colour
-    refinement of all their crossings at once (one frame's eight lines are mostly call overhead)."""
+    refinement of all their crossings at once, and the array work around it (one frame's eight
+    lines are mostly call overhead)."""
     out = [_crossings(rgb, depth, seg, camera, cfg) for rgb, depth, seg, camera in frames]
     todo = [k for k, f in enumerate(out) if isinstance(f, _Crossings)]
     if todo:
@@ -218,8 +225,8 @@ def _with_cameras(frames: list[tuple], cfg: GraphConfig) -> list:
         t = refine([f.rgb for f in fs], [f.camera for f in fs], np.stack([f.seg.offset for f in fs]),
                    np.stack([f.centre for f in fs]), _BOARD_DIRS, np.stack([f.t for f in fs]),
                    np.stack([f.z_edge for f in fs]), cfg.colour_band_px, cfg.line_step_px, cfg.min_contrast)
-        for k, f, tk in zip(todo, fs, t):
-            out[k] = _nodes(f, tk, cfg)
+        for k, nodes in zip(todo, _nodes(fs, t, cfg)):
+            out[k] = nodes
     return out
 
 
