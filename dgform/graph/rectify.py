@@ -42,7 +42,7 @@ def window_medians(maps: Sequence[np.ndarray], valid: np.ndarray, rc: np.ndarray
     ok = [inside & valid_depth(vm) if m < len(depth) and depth[m] else inside for m, vm in enumerate(v)]
     v, ok = (v[0], ok[0]) if len(maps) == 1 else (np.concatenate(v), np.concatenate(ok))  # [M*L,k*k]
     v = np.sort(np.where(ok, v, np.nan), axis=1)  # NaNs sort last
-    n = ok.sum(axis=1)
+    n = (ok.astype(np.float32) @ np.ones(v.shape[1], np.float32)).astype(np.int64)  # counts: faster than a bool sum
     rows = np.arange(len(v))
     lo, hi = v[rows, np.maximum(n - 1, 0) // 2], v[rows, np.minimum(n // 2, v.shape[1] - 1)]
     return np.where(n > 0, 0.5 * (lo + hi), np.nan).reshape(len(maps), len(rc))
