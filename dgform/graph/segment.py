@@ -7,6 +7,7 @@ they lie on the dough they are counted as dough so the outline, not the occluder
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import cv2
@@ -45,8 +46,12 @@ class Segmentation:
         return m
 
 
+@functools.cache
 def disc(radius: int) -> np.ndarray:
-    return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
+    """A disc-shaped structuring element (made once per radius: a frame uses several)."""
+    k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
+    k.flags.writeable = False
+    return k
 
 
 def _hsv_box(hsv: np.ndarray, lo, hi) -> np.ndarray:
@@ -184,7 +189,10 @@ def bridged(dough: np.ndarray, excluded: np.ndarray, bridge_px: int) -> np.ndarr
     """Dough plus the excluded pixels that hide dough: those next to it and those lying across it."""
     if not excluded.any():
         return dough
-    hidden = _between(dough, excluded) | _between(dough.T, excluded.T).T
+    hidden = np.zeros(dough.shape, bool)
+    if (box := box_around(dough, 0)) is not None:  # a run with dough at both ends lies in its box
+        d, x = dough[box], excluded[box]
+        hidden[box] = _between(d, x) | _between(d.T, x.T).T
     if bridge_px > 0:
         hidden |= cv2.dilate(dough.astype(np.uint8), disc(bridge_px)) > 0
     return dough | (excluded & hidden)
