@@ -192,14 +192,14 @@ def _crossings(rgb, depth, seg: Segmentation, camera: Camera, cfg: GraphConfig) 
 
 def _nodes(fs: list[_Crossings], t: np.ndarray, cfg: GraphConfig) -> list[tuple]:
     """The nodes (xy, height, raw, pixels, area) of frames from their refined crossings ``t`` [F,8]."""
-    c = np.stack([f.centre for f in fs])[:, None]
+    c = np.array([f.centre for f in fs])[:, None]  # np.array, not np.stack: less overhead
     xy = np.concatenate([c, c + t[..., None] * _BOARD_DIRS], axis=1)  # [F,9,2]
     inside = np.concatenate([c, c + np.maximum(t - cfg.edge_inset_m, 0.0)[..., None] * _BOARD_DIRS], axis=1)
     at = np.empty((len(fs), 9, 3))  # where nodes read their heights: inside, at the dough's top
     at[..., :2] = inside
     at[..., 2] = [[float(median(f.z, f.visible)) if f.visible.any() else 0.0] for f in fs]
     # nodes whose window holds no dough depth (under a pin) take the heights around them
-    h = np.stack([growing_window_median(f.z, f.visible, (f.camera.project(p)[0] - f.seg.offset)[:, ::-1],
+    h = np.array([growing_window_median(f.z, f.visible, (f.camera.project(p)[0] - f.seg.offset)[:, ::-1],
                                         (cfg.depth_window_px, 8, 32)) for f, p in zip(fs, at)])
     height = np.where(np.isfinite(h), h, 0.0)
     nodes = np.empty((len(fs), 18, 3))  # the nodes and where they read, at their heights
@@ -222,9 +222,9 @@ def _with_cameras(frames: list[tuple], cfg: GraphConfig) -> list:
     todo = [k for k, f in enumerate(out) if isinstance(f, _Crossings)]
     if todo:
         fs = [out[k] for k in todo]
-        t = refine([f.rgb for f in fs], [f.camera for f in fs], np.stack([f.seg.offset for f in fs]),
-                   np.stack([f.centre for f in fs]), _BOARD_DIRS, np.stack([f.t for f in fs]),
-                   np.stack([f.z_edge for f in fs]), cfg.colour_band_px, cfg.line_step_px, cfg.min_contrast)
+        t = refine([f.rgb for f in fs], [f.camera for f in fs], np.array([f.seg.offset for f in fs]),
+                   np.array([f.centre for f in fs]), _BOARD_DIRS, np.array([f.t for f in fs]),
+                   np.array([f.z_edge for f in fs]), cfg.colour_band_px, cfg.line_step_px, cfg.min_contrast)
         for k, nodes in zip(todo, _nodes(fs, t, cfg)):
             out[k] = nodes
     return out

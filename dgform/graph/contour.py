@@ -121,9 +121,9 @@ def unmix(col: np.ndarray, offs: np.ndarray, t0: np.ndarray, min_contrast: float
     the background colour just outside (anti-aliasing, optics); unmixing gives a coverage profile
     whose 0.5 level is the edge. Where the two colours are too alike, the coarse crossing stays.
     """
-    n_in, n_out = np.count_nonzero(offs <= -1.0), np.count_nonzero(offs >= 1.0)  # offs increase
-    c_in = col[:, :n_in].mean(axis=1)
-    c_out = col[:, len(offs) - n_out:].mean(axis=1)
+    n_in, n_out = int(np.count_nonzero(offs <= -1.0)), int(np.count_nonzero(offs >= 1.0))  # offs increase
+    c_in = col[:, :n_in].sum(axis=1) / n_in  # the mean, in float32 (without np.mean's overhead)
+    c_out = col[:, len(offs) - n_out:].sum(axis=1) / n_out
     diff = c_in - c_out
     contrast2 = (diff ** 2).sum(-1)
     alpha = ((col - c_out[:, None]) * diff[:, None]).sum(-1) / np.maximum(contrast2, 1e-9)[:, None]

@@ -178,7 +178,7 @@ def refine(rgbs: list[np.ndarray], cameras: list[Camera], offsets: np.ndarray, c
     for _ in range(rounds):
         ends[:, :L, :2] = centres[:, None] + (t - eps)[..., None] * dirs
         ends[:, L:, :2] = centres[:, None] + (t + eps)[..., None] * dirs
-        uv = np.stack([camera.project(e)[0] for camera, e in zip(cameras, ends)])
+        uv = np.array([camera.project(e)[0] for camera, e in zip(cameras, ends)])
         a, b = uv[:, :L], uv[:, L:]
         length = _norm(b - a)
         px_per_m = length[..., 0] / (2 * eps)
