@@ -10,6 +10,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from dgform.graph.rectify import masked
+
 NODE_ANGLES_DEG = np.arange(8) * 45.0
 """Directions of boundary nodes 1..8 in the board frame, counter-clockwise from +x."""
 
@@ -35,14 +37,6 @@ def soft_coverage(rgb: np.ndarray, mask: np.ndarray, band: int, min_contrast: fl
     alpha = ((masked(rgb, edge).astype(np.float32) - c_out) @ diff) / contrast2
     cov[edge] = np.clip(alpha, 0.0, 1.0)
     return cov
-
-
-def masked(img: np.ndarray, mask: np.ndarray) -> np.ndarray:
-    """``img[mask]``: the [n,C] pixels of an [H,W,C] image under a [H,W] mask, row by row (a flat
-    take where the image is contiguous: several times faster than boolean indexing in 2-D)."""
-    if not img.flags.c_contiguous:
-        return img[mask]
-    return img.reshape(-1, img.shape[-1])[np.flatnonzero(mask)]
 
 
 def median_colour(img: np.ndarray, mask: np.ndarray) -> np.ndarray:

@@ -14,7 +14,8 @@ import numpy as np
 
 from dgform.camera import Camera
 from dgform.graph.config import GraphConfig
-from dgform.graph.contour import masked, median_colour
+from dgform.graph.contour import median_colour
+from dgform.graph.rectify import masked
 from dgform.graph.segment import (Segmentation, box_around, bridged, disc, dough_region, largest_filled,
                                   outline_check, touches)
 
@@ -60,6 +61,7 @@ def _ray_grid(K: np.ndarray, T: np.ndarray, offset, stride: int, shape: tuple[in
 
 
 def _ends(a: np.ndarray) -> np.ndarray:
+    """First and last entries (none of an empty array)."""
     return a[[0, -1]] if a.size else a
 
 

@@ -1,5 +1,6 @@
-"""Depth helpers of the graph abstraction: which depths are valid, and robust reads of a value
-map (heights, depths) around a few points, without filling a copy of the whole map."""
+"""Depth helpers of the graph abstraction: which depths are valid, and reads of a value map
+(heights, depths, colours): under a mask, and robust ones around a few points, without filling a
+copy of the whole map."""
 
 from __future__ import annotations
 
@@ -13,10 +14,18 @@ def valid_depth(depth: np.ndarray) -> np.ndarray:
     return np.isfinite(depth) & (depth > 0)
 
 
+def masked(img: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """``img[mask]`` of an [H,W] or [H,W,C] image and an [H,W] mask, row by row (a flat take where
+    the image is contiguous: several times faster than boolean indexing of an image's channels)."""
+    if not img.flags.c_contiguous:
+        return img[mask]
+    return img.reshape((mask.size,) + img.shape[2:])[np.flatnonzero(mask)]
+
+
 def median(values: np.ndarray, mask: np.ndarray):
     """``np.median(values[mask])`` of a float map without NaN under the mask (the same value: the
     mean of the middle two in the map's precision), from one partition."""
-    v = values.reshape(-1)[np.flatnonzero(mask)] if values.flags.c_contiguous else values[mask]
+    v = masked(values, mask)
     n = len(v)
     v = np.partition(v, [(n - 1) // 2, n // 2])
     return (v[(n - 1) // 2] + v[n // 2]) / 2
