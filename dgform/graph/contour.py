@@ -78,7 +78,8 @@ def outermost_falling(profile: np.ndarray, s: np.ndarray, level: float = 0.5) ->
     rows = np.arange(len(profile))
     a, b = profile[rows, last], profile[rows, last + 1]
     frac = (a - level) / np.maximum(a - b, 1e-9)  # in [0, 1] where it falls: a >= level > b
-    t = s[last] + frac * (s[last + 1] - s[last])
+    s_a = s[last]
+    t = s_a + frac * (s[last + 1] - s_a)
     return np.where(any_fall, t, np.nan)
 
 
@@ -115,9 +116,10 @@ def unmix(col: np.ndarray, offs: np.ndarray, t0: np.ndarray, min_contrast: float
     the background colour just outside (anti-aliasing, optics); unmixing gives a coverage profile
     whose 0.5 level is the edge. Where the two colours are too alike, the coarse crossing stays.
     """
-    n_in, n_out = int(np.count_nonzero(offs <= -1.0)), int(np.count_nonzero(offs >= 1.0))  # offs increase
+    # offs increase: those <= -1 lie inside, those >= 1 outside
+    n_in, out_from = int(np.searchsorted(offs, -1.0, side="right")), int(np.searchsorted(offs, 1.0))
     c_in = col[:, :n_in].sum(axis=1) / n_in  # the mean, in float32 (without np.mean's overhead)
-    c_out = col[:, len(offs) - n_out:].sum(axis=1) / n_out
+    c_out = col[:, out_from:].sum(axis=1) / (len(offs) - out_from)
     diff = c_in - c_out
     contrast2 = (diff ** 2).sum(-1)
     alpha = ((col - c_out[:, None]) * diff[:, None]).sum(-1) / np.maximum(contrast2, 1e-9)[:, None]

@@ -180,9 +180,10 @@ def refine(rgbs: list[np.ndarray], cameras: list[Camera], offsets: np.ndarray, c
         ends[:, L:, :2] = centres[:, None] + (t + eps)[..., None] * dirs
         uv = np.array([camera.project(e)[0] for camera, e in zip(cameras, ends)])
         a, b = uv[:, :L], uv[:, L:]
-        length = _norm(b - a)
+        ab = b - a
+        length = _norm(ab)
         px_per_m = length[..., 0] / (2 * eps)
-        img_dir = (b - a) / np.maximum(length, 1e-12)
+        img_dir = ab / np.maximum(length, 1e-12)
         x, y = contour.line_points(0.5 * (a + b) - offsets[:, None], img_dir, zero.reshape(F, L), offs)
         col = np.concatenate([contour.sample(rgb, xf, yf) for rgb, xf, yf in zip(rgbs, x, y)])
         shift = contour.unmix(col, offs, zero, min_contrast).reshape(F, L)
