@@ -263,8 +263,11 @@ def outline_check(region: np.ndarray, excluded: np.ndarray, window: tuple[slice,
                 f"{share:.0%} of the frame")
     if not excluded.any():  # nothing can occlude the outline
         return None
-    ring = (cv2.dilate(region.astype(np.uint8), disc(1)) > 0) & ~region
-    occluded = float(np.count_nonzero(ring & excluded)) / max(np.count_nonzero(ring), 1)
+    if (box := box_around(region, 1)) is None:  # the ring just outside the outline lies in this box
+        return None
+    inner = region[box]
+    ring = (cv2.dilate(inner.astype(np.uint8), disc(1)) > 0) & ~inner
+    occluded = float(np.count_nonzero(ring & excluded[box])) / max(np.count_nonzero(ring), 1)
     if occluded > cfg.max_occluded_fraction:
         return (f"dough outline occluded: {occluded:.0%} of it borders the pin or excluded pixels "
                 f"(limit {cfg.max_occluded_fraction:.0%})")
