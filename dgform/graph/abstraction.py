@@ -22,6 +22,10 @@ Two ways to read an image:
 
 Failure is explicit: ``ok`` is False with a ``reason`` (no dough, dough touching the image border,
 occluded outline, degenerate contour), and the node arrays are zeros.
+
+``extract_object_graphs`` takes a batch's camera frames through the stages after the segmentation
+together: the same graphs as one frame at a time, with the small-array work of all frames done as
+one array computation (for one frame it is mostly NumPy call overhead).
 """
 
 from __future__ import annotations
@@ -171,6 +175,7 @@ class _Crossings:
 
 
 def _crossings(rgb, depth, seg: Segmentation, camera: Camera, cfg: GraphConfig) -> _Crossings | str:
+    """A camera frame's footprint and the crossings of its four lines, or why it has none."""
     camera = _PoseOnce(camera.K, camera.T_board_camera, camera.width, camera.height)
     d = depth[seg.window]
     z = seg.height if seg.height is not None else heights(d, camera, seg.offset)
