@@ -280,8 +280,12 @@ def _graphs(frames: list[tuple], cfg: GraphConfig, exclude_mask: np.ndarray | No
         checked.append((rgb, depth, camera))
         segs.append(_segment(rgb, depth, camera, cfg, exclude_mask))
         seg = segs[-1][0]
-        out.append(seg.reason if seg.reason is not None else
-                   _orthographic(rgb, depth, seg, cfg) if camera is None else None)
+        if seg.reason is not None:
+            out.append(seg.reason)
+        elif camera is None:
+            out.append(_orthographic(rgb, depth, seg, cfg))
+        else:
+            out.append(None)  # a camera frame: with the others below
     todo = [k for k, o in enumerate(out) if o is None]
     for k, o in zip(todo, _with_cameras([(*checked[k][:2], segs[k][0], checked[k][2]) for k in todo], cfg)):
         out[k] = o

@@ -47,7 +47,8 @@ def _rays(camera: Camera, offset, stride: int, shape: tuple[int, int]) -> _Rays:
 @functools.lru_cache(maxsize=128)
 def _image_rays(K: bytes, T: bytes, stride: int, shape: tuple[int, int]) -> _Rays:
     rays = _ray_grid(np.frombuffer(K).reshape(3, 3), np.frombuffer(T).reshape(4, 4), (0, 0), stride, shape)
-    rays.z.flags.writeable = False
+    for a in (rays.u, rays.v, rays.z, rays.xy_reach):  # shared by every later frame
+        a.flags.writeable = False
     return rays
 
 
