@@ -10,6 +10,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from dgform.graph.rectify import masked
+
 NODE_ANGLES_DEG = np.arange(8) * 45.0
 """Directions of boundary nodes 1..8 in the board frame, counter-clockwise from +x."""
 
@@ -27,15 +29,23 @@ def soft_coverage(rgb: np.ndarray, mask: np.ndarray, band: int, min_contrast: fl
     cov = mask.astype(np.float32)
     if not ring_in.any() or not ring_out.any():
         return cov
-    c_in = np.median(rgb[ring_in], axis=0)
-    c_out = np.median(rgb[ring_out], axis=0)
+    c_in, c_out = median_colour(rgb, ring_in), median_colour(rgb, ring_out)
     diff = (c_in - c_out).astype(np.float32)
     contrast2 = float(diff @ diff)
     if contrast2 < min_contrast ** 2:
         return cov
-    alpha = ((rgb[edge].astype(np.float32) - c_out) @ diff) / contrast2
+    alpha = ((masked(rgb, edge).astype(np.float32) - c_out) @ diff) / contrast2
     cov[edge] = np.clip(alpha, 0.0, 1.0)
     return cov
+
+
+def median_colour(img: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """``np.median(img[mask], axis=0)`` (float64 [C]) of an integer image, from one partition
+    (exact: the mean of two integers is)."""
+    p = masked(img, mask).T
+    n = p.shape[1]
+    q = np.partition(p, [(n - 1) // 2, n // 2], axis=1)
+    return 0.5 * (q[:, (n - 1) // 2].astype(np.float64) + q[:, n // 2])
 
 
 def centroid_of(coverage: np.ndarray) -> tuple[float, float] | None:
@@ -67,8 +77,9 @@ def outermost_falling(profile: np.ndarray, s: np.ndarray, level: float = 0.5) ->
     last = falls.shape[1] - 1 - np.argmax(falls[:, ::-1], axis=1)
     rows = np.arange(len(profile))
     a, b = profile[rows, last], profile[rows, last + 1]
-    frac = np.clip((a - level) / np.maximum(a - b, 1e-9), 0.0, 1.0)
-    t = s[last] + frac * (s[last + 1] - s[last])
+    frac = (a - level) / np.maximum(a - b, 1e-9)  # in [0, 1] where it falls: a >= level > b
+    s_a = s[last]
+    t = s_a + frac * (s[last + 1] - s_a)
     return np.where(any_fall, t, np.nan)
 
 
@@ -84,28 +95,42 @@ def half_line_crossings(coverage: np.ndarray, centre: tuple[float, float], dirs:
     return outermost_falling(sample(coverage, x, y), s)
 
 
-def refine_by_colour(rgb: np.ndarray, centre, dirs: np.ndarray, t0: np.ndarray,
-                     band: float, step: float, min_contrast: float) -> np.ndarray:
-    """Sub-pixel crossings from the colours around each coarse crossing ``t0`` (lines from one
-    ``centre`` (x, y), or from one centre per line [L,2]).
+def colour_offsets(band: float, step: float) -> np.ndarray:
+    """Where along a line, relative to its crossing, its colours are read: every ``step`` within ``band``."""
+    return np.arange(-band, band + step / 2, step)
+
+
+def line_points(centre, dirs: np.ndarray, t0: np.ndarray, offs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Image x, y [..., L, S] at ``offs`` around the crossings ``t0`` [..., L] of lines from
+    ``centre`` ((x, y), or one per line [..., L, 2]) along unit ``dirs`` [..., L, 2]."""
+    s = t0[..., None] + offs
+    c = np.asarray(centre, float)
+    return c[..., :1] + dirs[..., :1] * s, c[..., 1:] + dirs[..., 1:] * s
+
+
+def unmix(col: np.ndarray, offs: np.ndarray, t0: np.ndarray, min_contrast: float) -> np.ndarray:
+    """Sub-pixel crossings from the colours ``col`` [L,S,3] read at ``offs`` around each coarse
+    crossing ``t0`` [L] (any number of lines, from any number of images).
 
     Along the line, pixels near the edge are linear mixtures of the dough colour just inside and
     the background colour just outside (anti-aliasing, optics); unmixing gives a coverage profile
     whose 0.5 level is the edge. Where the two colours are too alike, the coarse crossing stays.
     """
-    offs = np.arange(-band, band + step / 2, step)
-    s = t0[:, None] + offs
-    c = np.broadcast_to(np.asarray(centre, float), dirs.shape)
-    x = c[:, :1] + dirs[:, :1] * s
-    y = c[:, 1:] + dirs[:, 1:] * s
-    col = sample(rgb, x, y)  # [L,S,3]
-    inner = offs <= -1.0
-    outer = offs >= 1.0
-    c_in = col[:, inner].mean(axis=1)
-    c_out = col[:, outer].mean(axis=1)
+    # offs increase: those <= -1 lie inside, those >= 1 outside
+    n_in, out_from = int(np.searchsorted(offs, -1.0, side="right")), int(np.searchsorted(offs, 1.0))
+    c_in = col[:, :n_in].sum(axis=1) / n_in  # the mean, in float32 (without np.mean's overhead)
+    c_out = col[:, out_from:].sum(axis=1) / (len(offs) - out_from)
     diff = c_in - c_out
     contrast2 = (diff ** 2).sum(-1)
     alpha = ((col - c_out[:, None]) * diff[:, None]).sum(-1) / np.maximum(contrast2, 1e-9)[:, None]
     t = outermost_falling(alpha, offs)
     ok = np.isfinite(t) & (contrast2 >= min_contrast ** 2) & np.isfinite(t0)
-    return np.where(ok, t0 + np.nan_to_num(t), t0)
+    return np.where(ok, t0 + t, t0)
+
+
+def refine_by_colour(rgb: np.ndarray, centre, dirs: np.ndarray, t0: np.ndarray,
+                     band: float, step: float, min_contrast: float) -> np.ndarray:
+    """Sub-pixel crossings from the colours around each coarse crossing ``t0`` of lines from one
+    ``centre`` (x, y), or from one centre per line [L,2] (``unmix``)."""
+    offs = colour_offsets(band, step)
+    return unmix(sample(rgb, *line_points(centre, dirs, t0, offs)), offs, t0, min_contrast)

@@ -7,6 +7,7 @@ they lie on the dough they are counted as dough so the outline, not the occluder
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import cv2
@@ -45,8 +46,12 @@ class Segmentation:
         return m
 
 
+@functools.cache
 def disc(radius: int) -> np.ndarray:
-    return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
+    """A disc-shaped structuring element (made once per radius: a frame uses several)."""
+    k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
+    k.flags.writeable = False
+    return k
 
 
 def _hsv_box(hsv: np.ndarray, lo, hi) -> np.ndarray:
@@ -96,6 +101,17 @@ def dough_candidates(rgb: np.ndarray, cfg: GraphConfig, background: np.ndarray |
     else:
         raise InputError("GraphConfig", "mode", f"colour segmentation needs auto or hsv, got {cfg.mode!r}")
     return dough & ~pin, pin
+
+
+def box_around(mask: np.ndarray, margin: int) -> tuple[slice, slice] | None:
+    """The box around a mask's pixels grown by ``margin`` on each side (within the mask), None when
+    it has none: an operation that reaches no farther than ``margin`` from them is the same there as
+    on the whole mask, at a fraction of the cost."""
+    x, y, w, h = cv2.boundingRect(np.ascontiguousarray(mask).view(np.uint8))
+    if w == 0:
+        return None
+    H, W = mask.shape
+    return (slice(max(y - margin, 0), min(y + h + margin, H)), slice(max(x - margin, 0), min(x + w + margin, W)))
 
 
 def largest_filled(mask: np.ndarray) -> np.ndarray:
@@ -157,13 +173,15 @@ def _between(dough: np.ndarray, excluded: np.ndarray) -> np.ndarray:
         return out
     d, x = dough[rows], excluded[rows]
     n, W = d.shape
-    cols = np.broadcast_to(np.arange(W), (n, W))
+    cols = np.arange(W)
     # index of the nearest non-excluded pixel at or before / at or after each pixel (-1 / W: none)
     left = np.maximum.accumulate(np.where(~x, cols, -1), axis=1)
     right = np.minimum.accumulate(np.where(~x, cols, W)[:, ::-1], axis=1)[:, ::-1]
-    padded = np.pad(d, ((0, 0), (1, 1)))  # index -1 -> column 0, W -> column W + 1: no dough
-    r = np.arange(n)[:, None]
-    out[rows] = x & padded[r, left + 1] & padded[r, right + 1]
+    padded = np.zeros((n, W + 2), bool)  # index -1 -> column 0, W -> column W + 1: no dough
+    padded[:, 1:-1] = d
+    at = padded.reshape(-1)  # read by flat index: several times faster than 2-D indexing
+    start = np.arange(n)[:, None] * (W + 2) + 1
+    out[rows] = x & at[start + left] & at[start + right]
     return out
 
 
@@ -171,7 +189,10 @@ def bridged(dough: np.ndarray, excluded: np.ndarray, bridge_px: int) -> np.ndarr
     """Dough plus the excluded pixels that hide dough: those next to it and those lying across it."""
     if not excluded.any():
         return dough
-    hidden = _between(dough, excluded) | _between(dough.T, excluded.T).T
+    hidden = np.zeros(dough.shape, bool)
+    if (box := box_around(dough, 0)) is not None:  # a run with dough at both ends lies in its box
+        d, x = dough[box], excluded[box]
+        hidden[box] = _between(d, x) | _between(d.T, x.T).T
     if bridge_px > 0:
         hidden |= cv2.dilate(dough.astype(np.uint8), disc(bridge_px)) > 0
     return dough | (excluded & hidden)
@@ -192,12 +213,17 @@ def dough_region(dough: np.ndarray, excluded: np.ndarray, exclude_mask: np.ndarr
     if exclude_mask is not None:
         excluded = excluded | np.asarray(exclude_mask, bool)[window]
         dough = dough & ~excluded
-    m = dough.astype(np.uint8)
+    region = np.zeros(dough.shape, bool)
+    box = box_around(dough | excluded, cfg.open_px + 2 * cfg.close_px)  # as far as opening and closing reach
+    if box is None:
+        return region, dough, excluded
+    m = dough[box].astype(np.uint8)
     if cfg.open_px > 0:
         m = cv2.morphologyEx(m, cv2.MORPH_OPEN, disc(cfg.open_px))
     if cfg.close_px > 0:
         m = cv2.morphologyEx(m, cv2.MORPH_CLOSE, disc(cfg.close_px))
-    return largest_filled(bridged(m > 0, excluded, cfg.bridge_px)), dough, excluded
+    region[box] = largest_filled(bridged(m > 0, excluded[box], cfg.bridge_px))
+    return region, dough, excluded
 
 
 def segment(rgb: np.ndarray, cfg: GraphConfig = GraphConfig(), exclude_mask: np.ndarray | None = None) -> Segmentation:
@@ -237,8 +263,11 @@ def outline_check(region: np.ndarray, excluded: np.ndarray, window: tuple[slice,
                 f"{share:.0%} of the frame")
     if not excluded.any():  # nothing can occlude the outline
         return None
-    ring = (cv2.dilate(region.astype(np.uint8), disc(1)) > 0) & ~region
-    occluded = float((ring & excluded).sum()) / max(int(ring.sum()), 1)
+    if (box := box_around(region, 1)) is None:  # the ring just outside the outline lies in this box
+        return None
+    inner = region[box]
+    ring = (cv2.dilate(inner.astype(np.uint8), disc(1)) > 0) & ~inner
+    occluded = float(np.count_nonzero(ring & excluded[box])) / max(np.count_nonzero(ring), 1)
     if occluded > cfg.max_occluded_fraction:
         return (f"dough outline occluded: {occluded:.0%} of it borders the pin or excluded pixels "
                 f"(limit {cfg.max_occluded_fraction:.0%})")
