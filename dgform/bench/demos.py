@@ -151,11 +151,11 @@ def bench_import(cfg: BenchConfig) -> dict:
 class BenchDemos(Command):
     """Time the import of a long capture (synthesised quickly into a temp dir first)."""
 
-    seconds: float = 60.0
-    width: int = 1280
-    height: int = 720
-    camera_hz: float = 30.0
-    mocap_hz: float = 120.0
+    seconds: float = BenchConfig.seconds
+    width: int = BenchConfig.width
+    height: int = BenchConfig.height
+    camera_hz: float = BenchConfig.camera_hz
+    mocap_hz: float = BenchConfig.mocap_hz
 
     def run(self) -> CommandResult:
         data = bench_import(BenchConfig(self.seconds, self.width, self.height, self.camera_hz, self.mocap_hz))
