@@ -19,7 +19,7 @@ def sim_cli(monkeypatch):
     monkeypatch.setattr(cli, "COMMANDS", [
         ("sim", ("dgform.sim.commands", "Sim")),
         # Two entries keep "bench" a choice of subcommands, as in the full CLI (tyro collapses one).
-        ("bench", [("sim", ("dgform.sim.commands", "BenchSim")), ("sim-again", ("dgform.sim.commands", "BenchSim"))]),
+        ("bench", [("sim", ("dgform.bench.sim", "BenchSim")), ("sim-again", ("dgform.bench.sim", "BenchSim"))]),
     ])
     return cli.main
 
