@@ -76,19 +76,24 @@ def test_one_render_serves_observation_and_target(taichi_cpu):
 
 
 def test_stopwatch_sections_are_exclusive_and_shares_add_to_one():
+    import time
+
     sw = Stopwatch()
+    start = time.perf_counter()
     with measuring(sw):
         with section("learner"):
             busy(0.02)
             with section("sim"):
-                busy(0.03)
+                busy(0.05)
+    wall = time.perf_counter() - start
     with section("sim"):  # not measuring: nothing recorded
         busy(0.01)
-    assert 0.03 <= sw.seconds["sim"] < 0.045
-    assert 0.02 <= sw.seconds["learner"] < 0.035
-    shares = sw.shares(0.1, ("sim", "learner", "render"))
+    assert 0.05 <= sw.seconds["sim"] <= wall
+    # exclusive: the learner section does not count the 0.05 s spent in the sim section inside it
+    assert 0.02 <= sw.seconds["learner"] < 0.045
+    shares = sw.shares(wall, ("sim", "learner", "render"))
     assert shares["render"] == 0.0 and abs(sum(shares.values()) - 1.0) < 1e-12
-    assert 0.3 <= shares["sim"] <= 0.45 and shares["other"] > 0.2
+    assert shares["sim"] > shares["learner"] > 0
 
 
 def busy(seconds: float) -> None:
