@@ -33,6 +33,7 @@ from dgform.camera import Camera
 from dgform.capture.config import ImportConfig
 from dgform.capture.frame_processor import FrameProcessor
 from dgform.capture.zed import RGBDFrame
+from dgform.deploy_config import DeployConfig
 from dgform.errors import InputError
 from dgform.graph.batch import Obs
 from dgform.learn.checkpoint import Policy, sim_config
@@ -40,7 +41,6 @@ from dgform.learn.rollout import imagine
 from dgform.planning.bimanual import BimanualTrajectory, PlanConfig, plan_bimanual, via_steps, warm_up
 from dgform.planning.relative import RelativeModel
 from dgform.progress import Progress, silent
-from dgform.rig import FromRig, rig_field
 from dgform.robot.controller import TrackingResult, track
 from dgform.robot.curi import CuriScene
 from dgform.robot.joint_log import write_joint_trajectory
@@ -52,21 +52,6 @@ from dgform.task.world import World
 
 ROLLING_AXIS = np.array([0.0, 1.0])
 """Only the importer's clock sync reads the rolling axis; deployment needs none (any unit vector)."""
-
-
-@dataclass(frozen=True)
-class DeployConfig(FromRig):
-    rollouts: int = 5                  # the paper's real-robot experiment
-    points: int = 10_000               # 1 kHz plan points per rollout (paper: 50 waypoints -> 10,000)
-    rate_hz: float = rig_field(lambda rig: rig.control_rate_hz)   # CURI's control loop
-    camera_width: int = 640            # simulated head camera (the ZED's field of view at 16:9)
-    camera_height: int = 360
-    frame_stride: int = 1              # recordings: rollout k reads frame k * frame_stride
-
-    def __post_init__(self) -> None:
-        if self.rollouts < 1 or self.points < 2 or self.rate_hz <= 0 or self.frame_stride < 1:
-            raise InputError("dgform deploy", "--rollouts/--points/--rate/--frame-stride",
-                             "need rollouts >= 1, points >= 2, rate > 0 and frame_stride >= 1")
 
 
 @dataclass

@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from dgform.command import Command, CommandResult, summary_lines
+from dgform.deploy_config import DeployConfig
 from dgform.errors import InputError
 
 DEPLOY_KEYS = ["rollouts", "iou_per_rollout", "binary_iou_per_rollout", "plan_ms_per_rollout",
@@ -25,10 +26,10 @@ class Deploy(Command):
     a capture folder (with zed/ and camera_calib.json), a rosbag2 folder, an .mcap file or a frame folder."""
     camera_calib: Path | None = None
     """Calibration of a recording (JSON with T_board_camera); default: camera_calib.json beside it."""
-    rollouts: int = 5
-    points: int = 10_000
+    rollouts: int = DeployConfig.rollouts
+    points: int = DeployConfig.points
     """1 kHz plan points per rollout (the paper: 50 waypoints -> 10,000)."""
-    frame_stride: int = 1
+    frame_stride: int = DeployConfig.frame_stride
     """Recordings: rollout k observes frame k * frame_stride."""
     demos: Path | None = Path("demos")
     """Fit Bi-RP's relative motion on the demonstration datasets in this folder (as ``dgform plan
@@ -39,7 +40,7 @@ class Deploy(Command):
 
     def run(self) -> CommandResult:
         from dgform.demo_planning import relative_model_from_demos
-        from dgform.deploy import DeployConfig, RecordedFrames, run_deployment
+        from dgform.deploy import RecordedFrames, run_deployment
         from dgform.learn.checkpoint import load_policy, sim_config
         from dgform.progress import stderr_progress
         from dgform.task.goal_distribution import parse_goal

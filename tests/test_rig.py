@@ -10,7 +10,7 @@ import pytest
 from dgform.bench.demos import BenchConfig
 from dgform.capture.config import ImportConfig
 from dgform.capture.synth import SynthConfig
-from dgform.deploy import DeployConfig
+from dgform.deploy_config import DeployConfig
 from dgform.errors import InputError
 from dgform.planning.bimanual import BimanualTrajectory, PlanConfig
 from dgform.planning.synthetic import RollingMotion

@@ -91,7 +91,8 @@ class RobotPanel:
     def _deploy_job(self, progress) -> str:
         """The closed loop on the app's simulator: after each rollout the head camera's frame, its
         graph, the dough CURI rolled and CURI where it stopped are shown."""
-        from dgform.deploy import DeployConfig, Deployment, SimFrames
+        from dgform.deploy import Deployment, SimFrames
+        from dgform.deploy_config import DeployConfig
         from dgform.errors import InputError
         from dgform.learn.checkpoint import load_policy
 
