@@ -1,4 +1,5 @@
-"""The solver's particle positions as a Taichi ndarray on the solver's arch, for kernels outside it.
+"""What the kernels outside the solver (render, metrics) share: the solver's particle positions as a
+Taichi ndarray on the solver's arch, their argument types and the CPU's parallel-loop size.
 
 The render and metric kernels take ndarrays, so they compile once for every batch size and solver
 (a kernel over a field compiles once per field). ``positions`` copies ``solver.x`` into a cached
@@ -10,11 +11,24 @@ import weakref
 
 import taichi as ti
 
+CPU_MIN_ITEMS = 1024
+"""Taichi on the CPU runs parallel loops shorter than this on one thread: work is split to reach it."""
+
+vec3d = ti.types.vector(3, ti.f64)
+vec3_2 = ti.types.ndarray(dtype=ti.math.vec3, ndim=2)
+f32_2 = ti.types.ndarray(dtype=ti.f32, ndim=2)
+f32_3 = ti.types.ndarray(dtype=ti.f32, ndim=3)
+f64_2 = ti.types.ndarray(dtype=ti.f64, ndim=2)
+f64_3 = ti.types.ndarray(dtype=ti.f64, ndim=3)
+f64_4 = ti.types.ndarray(dtype=ti.f64, ndim=4)
+i32_2 = ti.types.ndarray(dtype=ti.i32, ndim=2)
+i32_3 = ti.types.ndarray(dtype=ti.i32, ndim=3)
+
 _BUFFERS: "weakref.WeakKeyDictionary[object, ti.Ndarray]" = weakref.WeakKeyDictionary()
 
 
 @ti.kernel
-def _copy(x: ti.template(), out: ti.types.ndarray(dtype=ti.math.vec3, ndim=2)):
+def _copy(x: ti.template(), out: vec3_2):
     for e, p in x:
         out[e, p] = x[e, p]
 

@@ -24,26 +24,16 @@ from typing import NamedTuple
 import numpy as np
 import taichi as ti
 
-from dgform.sim.device import positions
+from dgform.sim.device import CPU_MIN_ITEMS, f64_2, f64_3, f64_4, i32_2, i32_3, positions, vec3_2, vec3d
 
 _FAR = 1e30
-_CPU_ITEMS = 1024
-"""Work items per launch on the CPU (Taichi runs shorter parallel loops on one thread)."""
 _GPU_CHUNK = 64
 """Particles or nodes per work item on a GPU."""
 N_NODE_STATS = 8  # density, sdf, sum m m*, sum m, max m, occupied in both, occupied in either, columns
 N_PARTICLE_STATS = 2  # nearest pin gap (sim units), top height (m)
 
-vec3d = ti.types.vector(3, ti.f64)
-f64_2 = ti.types.ndarray(dtype=ti.f64, ndim=2)
-f64_3 = ti.types.ndarray(dtype=ti.f64, ndim=3)
-f64_4 = ti.types.ndarray(dtype=ti.f64, ndim=4)
-i32_2 = ti.types.ndarray(dtype=ti.i32, ndim=2)
-i32_3 = ti.types.ndarray(dtype=ti.i32, ndim=3)
-
-
 @ti.kernel
-def _particles(x: ti.types.ndarray(dtype=ti.math.vec3, ndim=2), p_mass: ti.f64, serial: ti.template(),
+def _particles(x: vec3_2, p_mass: ti.f64, serial: ti.template(),
                spread: ti.i32, offset: vec3d, scale: ti.f64, centre: f64_2, axis: f64_2, radius: ti.f64,
                half_length: ti.f64, cell: ti.f64, mass: f64_4, cols: i32_3, stats: f64_2, box: i32_2):
     B, N, n = x.shape[0], x.shape[1], mass.shape[1]
@@ -193,7 +183,7 @@ def _grids(solver) -> _Grids:
 
 def _spread(solver, per_env: int) -> int:
     if solver.cfg.arch == "cpu":
-        return max(1, math.ceil(_CPU_ITEMS / solver.B))
+        return max(1, math.ceil(CPU_MIN_ITEMS / solver.B))
     return max(1, math.ceil(per_env / _GPU_CHUNK))
 
 

@@ -23,6 +23,7 @@ import numpy as np
 import taichi as ti
 
 from dgform.camera import Camera, capsule_windows
+from dgform.sim.device import CPU_MIN_ITEMS, f32_2, f32_3, f64_2, f64_3, i32_2, i32_3, vec3_2, vec3d
 
 if TYPE_CHECKING:  # the settings are passed in; render.py imports this module, not the reverse
     from dgform.sim.render import RenderConfig
@@ -30,22 +31,12 @@ if TYPE_CHECKING:  # the settings are passed in; render.py imports this module, 
 FAR = 1e30
 """Depth of "no surface" inside the kernels (returned to callers as NaN)."""
 _HALF_FAR = 0.5 * FAR
-_MIN_ITEMS = 1024
-"""Taichi on the CPU runs parallel loops shorter than this on one thread."""
-
-vec3d = ti.types.vector(3, ti.f64)
-f32_3 = ti.types.ndarray(dtype=ti.f32, ndim=3)
-f32_2 = ti.types.ndarray(dtype=ti.f32, ndim=2)
-f64_2 = ti.types.ndarray(dtype=ti.f64, ndim=2)
-f64_3 = ti.types.ndarray(dtype=ti.f64, ndim=3)
-i32_2 = ti.types.ndarray(dtype=ti.i32, ndim=2)
-i32_3 = ti.types.ndarray(dtype=ti.i32, ndim=3)
 
 
 @ti.kernel
-def _splat(x: ti.types.ndarray(dtype=ti.math.vec3, ndim=2), offset: vec3d, scale: ti.f64,
+def _splat(x: vec3_2, offset: vec3d, scale: ti.f64,
            Tcb: f32_3, K: f32_2, radius: ti.f32, max_px: ti.f32, zbuf: f32_3):
-    """Nearest sphere surface per pixel; positions become board metres as ``frames.to_board``."""
+    """Nearest sphere surface per pixel; positions become board metres as ``units.to_board``."""
     H, W = zbuf.shape[1], zbuf.shape[2]
     for i in range(x.shape[0] * x.shape[1]):
         b, p = i // x.shape[1], i % x.shape[1]
@@ -75,7 +66,7 @@ def _splat(x: ti.types.ndarray(dtype=ti.math.vec3, ndim=2), offset: vec3d, scale
 @ti.func
 def _row_span(t, H, W, segs):
     """Work item t of a pixel pass: frame, row and column range (rows are split into ``segs``
-    pieces so that the CPU backend has at least ``_MIN_ITEMS`` items to spread over its threads)."""
+    pieces so that the CPU backend has at least ``CPU_MIN_ITEMS`` items to spread over its threads)."""
     r, s = t // segs, t % segs
     w = (W + segs - 1) // segs
     return r // H, r % H, s * w, ti.min(W, (s + 1) * w)
@@ -358,7 +349,7 @@ def render_layers(x, offset: np.ndarray, scale: float, n_particles: int, cams: l
     B, H, W = len(cams), cams[0].height, cams[0].width
     ca = camera_arrays(cams, cfg)
     se = _structuring_element(cfg.close_px)
-    segs = max(1, -(-_MIN_ITEMS // (B * H)))
+    segs = max(1, -(-CPU_MIN_ITEMS // (B * H)))
     pin_cam = np.zeros((B, 2, 3))
     windows = np.zeros((B, 4), np.int32)
     if pinned:
