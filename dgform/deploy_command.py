@@ -93,6 +93,9 @@ class DemosRecord(Command):
     scripted_goal: str | None = None
     """Instead of a script: the task's scripted stroke toward this goal (``disc:R[:X:Y]`` or
     ``ellipse:A:B:YAW_DEG[:X:Y]``) for ``--horizons`` short horizons, a pin reset after each."""
+    demonstrator: str = "stroke"
+    """Who rolls toward ``--scripted-goal``: ``stroke`` (the task's scripted stroke, clocked by its step
+    index) or ``expert`` (decides from the observed graphs alone, so imitation can learn it)."""
     horizons: int = 2
     preset: str = "paper"
     seed: int = 0
@@ -105,19 +108,22 @@ class DemosRecord(Command):
         from dgform.sim.config import SimConfig
         from dgform.sim.env import DoughEnv
         from dgform.task.goal_distribution import parse_goal
-        from dgform.teleop import TeleopConfig, load_script, record_script, scripted_demonstration
+        from dgform.teleop import DEMONSTRATORS, TeleopConfig, load_script, record_script, scripted_demonstration
 
         if (self.script is None) == (self.scripted_goal is None):
             raise InputError("dgform demos record", "--script/--scripted-goal", "give exactly one of them")
+        if self.demonstrator not in DEMONSTRATORS:
+            raise InputError("dgform demos record", "--demonstrator", f"must be one of {DEMONSTRATORS}, got {self.demonstrator!r}")
         if self.horizons < 1:
             raise InputError("dgform demos record", "--horizons", f"must be >= 1, got {self.horizons}")
         sim = SimConfig.preset(self.preset)
         steps = (load_script(self.script) if self.script is not None else
-                 scripted_demonstration(sim, self.seed, parse_goal(self.scripted_goal), self.horizons))
+                 scripted_demonstration(sim, self.seed, parse_goal(self.scripted_goal), self.horizons,
+                                        self.demonstrator))
         cfg = TeleopConfig()
         env = DoughEnv(sim, 1, seed=self.seed)
         camera = CuriScene().head_camera(cfg.camera_width, cfg.camera_height)
-        rec = record_script(env, camera, steps, self.out, cfg, self.overwrite, {"script": str(self.script or f"scripted:{self.scripted_goal}")},
+        rec = record_script(env, camera, steps, self.out, cfg, self.overwrite, {"script": str(self.script or f"{self.demonstrator}:{self.scripted_goal}")},
                             None if self.json else stderr_progress())
         data = {"path": str(self.out.with_name(self.out.name + ".mcap")), "frames": rec.frames,
                 "rollouts": len(rec.rollouts()), "graph_ok_fraction": float(sum(rec.proc.ok)) / rec.frames,

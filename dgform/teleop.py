@@ -7,7 +7,8 @@ where the pin is reset (explicitly) or lifted (the importer's ``split_rollouts``
 marked ``source: teleop``; it is listed, curated and trained on like any other.
 
 The app's Record toggle and ``dgform demos record --script FILE`` both drive a ``TeleopRecorder``;
-``dgform demos record --scripted-goal G`` records the task's scripted stroke instead of a file.
+``dgform demos record --scripted-goal G [--demonstrator stroke|expert]`` records a stand-in
+demonstrator instead of a file: the task's scripted stroke, or the graph-reading expert.
 """
 
 from __future__ import annotations
@@ -30,6 +31,8 @@ from dgform.sim.config import SimConfig
 from dgform.sim.env import DoughEnv
 from dgform.sim.goals import Goal, GoalShape
 from dgform.sim.scripted import goal_script, scripted_rolling_targets
+from dgform.task.expert import expert_targets
+from dgform.task.world import World
 
 RESET = "reset"
 """A script step that puts the pin back at its initial pose (a rollout boundary)."""
@@ -153,18 +156,29 @@ def load_script(path: str | Path) -> list[np.ndarray | str]:
     return steps
 
 
-def scripted_demonstration(sim: SimConfig, seed: int, goal: GoalShape, horizons: int) -> list[np.ndarray | str]:
-    """The script of the task's scripted stroke toward ``goal`` from scene ``seed``: ``horizons`` short
-    horizons of the preset's length with a pin reset after each (a stand-in demonstrator that rolls at
-    the task's own pin limits). Stepped on a twin env: the simulator is deterministic, so replaying the
-    targets on a fresh env of the same seed passes through the same states."""
+DEMONSTRATORS = ("stroke", "expert")
+"""``stroke``: the task's scripted back-and-forth stroke (``dgform.sim.scripted``, clocked by its step
+index); ``expert``: ``dgform.task.expert``, which decides from the observed graphs alone."""
+
+
+def scripted_demonstration(sim: SimConfig, seed: int, goal: GoalShape, horizons: int,
+                           demonstrator: str = "stroke") -> list[np.ndarray | str]:
+    """The script of a stand-in demonstrator toward ``goal`` from scene ``seed``: ``horizons`` short
+    horizons of the preset's length with a pin reset after each, at the task's own pin limits. Stepped
+    on a twin env (the expert looks at it through the task's top-down camera): the simulator is
+    deterministic, so replaying the targets on a fresh env of the same seed passes through the same
+    states."""
+    if demonstrator not in DEMONSTRATORS:
+        raise InputError("demonstrator", demonstrator, f"must be one of {DEMONSTRATORS}")
     env = DoughEnv(sim, 1, seed=seed)
     target = Goal.from_shape(goal, sim)
     script = goal_script(sim.pin, [target])
+    world = World(env, goal, "hetero") if demonstrator == "expert" else None
     steps: list[np.ndarray | str] = []
     for _ in range(horizons):
         for t in range(sim.horizon):
-            s = scripted_rolling_targets(env.handle_poses(), t, env.pin_radius, goal.centre, script)
+            s = (expert_targets(world.observe()[0], sim.pin) if world is not None else
+                 scripted_rolling_targets(env.handle_poses(), t, env.pin_radius, goal.centre, script))
             env.step(s)
             steps.append(s[0])
         env.reset_pin()

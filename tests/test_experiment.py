@@ -36,7 +36,8 @@ def test_experiment_writes_table_and_curves_and_resumes(taichi_cpu, tmp_path):
     assert all(p.stat().st_mtime_ns == t for p, t in stamps.items())  # finished runs are not redone
     table = json.loads((out / "table.json").read_text())
     assert table == data["table"]
-    assert set(table) == {"dgform-il", "ppo-he", "dgform-il (untrained)", "ppo-he (untrained)", "scripted"}
+    assert set(table) == {"dgform-il", "ppo-he", "dgform-il (untrained)", "ppo-he (untrained)", "scripted",
+                          "expert"}
     for per_split in table.values():
         assert set(per_split) == {"initial", "all"}
         for metric in ("reward", "iou", "binary_iou", "sdf", "density"):

@@ -12,8 +12,9 @@ std over the scenes. ``reward`` is the episode's return (percent of the initial 
 ``World``); ``paper_reward``, ``sdf_paper`` and ``density_paper`` are PlasticineLab's reward
 (sum over steps of L_0 - L_t) and losses on its particle-mass scale, to sit beside Table 2.
 
-``SCRIPTED`` evaluates the scripted back-and-forth stroke (``dgform.task.baselines``) through the
-same loop: the bar a learned policy must clear.
+``HAND_WRITTEN`` controllers (``dgform.task.baselines``) run through the same loop: the scripted
+back-and-forth stroke and the graph-reading expert that records demonstrations, the bars a learned
+policy must clear.
 """
 
 from __future__ import annotations
@@ -32,7 +33,7 @@ from dgform.sim.config import SceneConfig
 from dgform.sim.env import DoughEnv
 from dgform.sim.goals import GoalShape
 from dgform.sim.initial_dough import scene_seeds
-from dgform.task.baselines import run_horizon, scripted
+from dgform.task.baselines import CONTROLLERS, run_horizon
 from dgform.task.goal_distribution import parse_goal
 from dgform.task.world import World, cameras_for
 
@@ -41,7 +42,7 @@ SPLITS: tuple[Split, ...] = ("initial", "camera", "goal", "all")
 TABLE_KEYS = ("reward", "iou", "binary_iou", "sdf", "density")
 REPORT_KEYS = TABLE_KEYS + ("binary_iou_gain", "paper_reward", "sdf_paper", "density_paper")
 REFERENCE_GOAL = GoalShape("disc", radii=(0.23, 0.23))
-SCRIPTED = "scripted"
+HAND_WRITTEN = ("scripted", "expert")
 
 
 def split_world(cfg, obs_kind: str, split: Split, scenes: int, seed: int, goal: str | None) -> World:
@@ -78,29 +79,32 @@ def mean_std(per_scene: dict[str, np.ndarray]) -> dict[str, dict[str, float]]:
 
 def evaluate_split(policy: Policy | str, split: Split = "all", scenes: int = 8, rollouts: int | None = None,
                    seed: int = 0, goal: str | None = None, cfg=None, progress: Progress | None = None) -> dict:
-    """Table 2 metrics (mean and std over ``scenes``) of ``policy`` (or ``SCRIPTED`` with a ``cfg``)
-    on one held-out split, ``rollouts`` short horizons per scene (default: the K it trained with)."""
+    """Table 2 metrics (mean and std over ``scenes``) of ``policy`` (or a ``HAND_WRITTEN`` controller's
+    name, with a ``cfg``) on one held-out split, ``rollouts`` short horizons per scene (default: the K
+    it trained with)."""
     if scenes < 1 or (rollouts is not None and rollouts < 1):
         raise InputError("evaluate", "scenes/rollouts", f"must be >= 1, got {scenes}/{rollouts}")
     progress = progress or silent()
-    is_scripted = isinstance(policy, str)
-    cfg = cfg if is_scripted else policy.cfg
+    hand_written = policy if isinstance(policy, str) else None
+    if hand_written is not None and hand_written not in HAND_WRITTEN:
+        raise InputError("evaluate", "policy", f"a hand-written controller is one of {HAND_WRITTEN}, got {policy!r}")
+    cfg = cfg if hand_written else policy.cfg
     torch.set_num_threads(cfg.threads)
     rollouts = rollouts or cfg.horizons
-    world = split_world(cfg, "hetero" if is_scripted else cfg.policy.obs, split, scenes, seed, goal)
+    world = split_world(cfg, "hetero" if hand_written else cfg.policy.obs, split, scenes, seed, goal)
     horizon = cfg.sim_horizon(world.env.cfg.horizon)
     start, end = world.metrics(), {}
     returns = np.zeros(scenes)
     for k in range(rollouts):
-        if is_scripted:
-            rewards, end = run_horizon(scripted, world, horizon, k * horizon, np.random.default_rng(seed))
+        if hand_written:
+            rewards, end = run_horizon(CONTROLLERS[hand_written], world, horizon, k * horizon, np.random.default_rng(seed))
         else:
             seg = collect(policy.agent, world, horizon, policy.model_based, deterministic=True, record_graphs=False,
                           on_step=lambda s, n: progress.update(k + s / n, rollouts, f"{split}: rollout {k + 1}"))
             rewards, end = seg.rewards, seg.metrics
         returns += rewards.sum(axis=0)
         world.reset_pin()
-    out = {"algo": SCRIPTED if is_scripted else cfg.algo, "split": split, "scenes": scenes, "rollouts": rollouts}
+    out = {"algo": hand_written or cfg.algo, "split": split, "scenes": scenes, "rollouts": rollouts}
     out.update(mean_std(_summarise(world, start, end, returns)))
     return out
 

@@ -6,7 +6,8 @@ one CPU each. Each task is a ``dgform train`` run directory ``OUT/runs/METHOD-sS
 evaluation ``OUT/runs/METHOD-sSEED/eval.json``; both are skipped when already complete, so an
 interrupted experiment continues where it stopped when the same command runs again.
 Beside the trained methods the table holds each method's untrained policy (seed 0, iteration 0)
-and the scripted back-and-forth stroke: the bars a learned policy must clear.
+and the hand-written controllers (the scripted stroke, the graph-reading expert): the bars a learned
+policy must clear.
 
 ``OUT/table.json``: method -> split -> metric -> {mean, std} over seeds (each seed's value is its
 mean over the evaluation scenes). ``OUT/table.md`` the same as Markdown; ``OUT/curves.png`` the
@@ -28,7 +29,7 @@ import numpy as np
 from dgform import atomic
 from dgform.errors import InputError, require
 from dgform.learn.config import TrainConfig
-from dgform.learn.evaluate import REPORT_KEYS, SCRIPTED, SPLITS, Split
+from dgform.learn.evaluate import HAND_WRITTEN, REPORT_KEYS, SPLITS, Split
 from dgform.learn.policies import POLICIES
 from dgform.progress import Progress, silent
 
@@ -75,9 +76,9 @@ def _preset_horizon(preset: str) -> int:
 
 @dataclass(frozen=True)
 class RunSpec:
-    """One unit of work: a trained run, an untrained policy, or the scripted stroke."""
+    """One unit of work: a trained run, an untrained policy, or a hand-written controller."""
 
-    kind: str  # "train" | UNTRAINED | SCRIPTED
+    kind: str  # "train" | UNTRAINED | one of HAND_WRITTEN
     method: str
     seed: int
     folder: str
@@ -92,7 +93,8 @@ def _specs(cfg: ExperimentConfig, out: Path) -> list[RunSpec]:
             specs.append(RunSpec("train", m, s, str(out / "runs" / f"{m}-s{s}"), rc))
             if s == 0:  # an untrained policy acts by its initial means (about zero): one seed says it
                 specs.append(RunSpec(UNTRAINED, m, s, str(out / UNTRAINED / f"{m}-s{s}"), rc))
-    specs.append(RunSpec(SCRIPTED, SCRIPTED, 0, str(out / SCRIPTED), cfg.run_config(cfg.methods[0], 0).to_dict()))
+    for name in HAND_WRITTEN:
+        specs.append(RunSpec(name, name, 0, str(out / name), cfg.run_config(cfg.methods[0], 0).to_dict()))
     return specs
 
 
@@ -126,7 +128,7 @@ def execute(spec: RunSpec, splits: tuple[str, ...], scenes: int, threads: int = 
         agent.eval()
         policy = Policy(agent, cfg, {"iteration": 0}, folder)
     else:
-        policy = SCRIPTED
+        policy = spec.kind
     results = evaluate_policy(policy, tuple(splits), scenes, seed=0, cfg=cfg)
     folder.mkdir(parents=True, exist_ok=True)
     atomic.write_json(done, {"config": spec.config, "splits": list(splits), "scenes": scenes, "results": results})
@@ -134,8 +136,7 @@ def execute(spec: RunSpec, splits: tuple[str, ...], scenes: int, threads: int = 
 
 
 def _label(spec: RunSpec) -> str:
-    return spec.method if spec.kind == "train" else (f"{spec.method} ({UNTRAINED})" if spec.kind == UNTRAINED
-                                                      else SCRIPTED)
+    return f"{spec.method} ({UNTRAINED})" if spec.kind == UNTRAINED else spec.method
 
 
 def table_from(results: list[tuple[RunSpec, dict]], splits: tuple[str, ...]) -> dict:

@@ -1,7 +1,8 @@
 """Hand-written controllers run through the task's own loop: the bars a learned policy must clear.
 
 ``scripted``: the back-and-forth stroke of ``dgform.sim.scripted`` centred on each env's goal, pressing
-down at the pin's per-step limit to the goal's thickness. ``random``: uniform commands within one
+down at the pin's per-step limit to the goal's thickness. ``expert``: ``dgform.task.expert``, which
+decides from the observed graphs alone (the demonstrator imitation can learn from). ``random``: uniform commands within one
 step's reach. ``still``: the pin held where it is. Each runs one short horizon and returns the rewards
 [H,B] and the metrics at its end, as ``dgform.learn.rollout.collect`` does for a policy.
 """
@@ -14,6 +15,7 @@ import numpy as np
 
 from dgform.sim.scripted import goal_script, scripted_rolling_targets
 from dgform.task.actions import ActionConfig
+from dgform.task.expert import expert_targets
 from dgform.task.world import World
 
 Controller = Callable[[World, int, np.random.Generator], np.ndarray]
@@ -26,6 +28,10 @@ def scripted(world: World, step: int, rng: np.random.Generator) -> np.ndarray:
                                     goal_script(world.env.cfg.pin, world.goals))
 
 
+def expert(world: World, step: int, rng: np.random.Generator) -> np.ndarray:
+    return expert_targets(world.observe()[0], world.env.cfg.pin)
+
+
 def random_commands(world: World, step: int, rng: np.random.Generator) -> np.ndarray:
     a = ActionConfig()
     scale = np.array([a.step_xy_m, a.step_xy_m, a.step_z_m])
@@ -36,7 +42,7 @@ def still(world: World, step: int, rng: np.random.Generator) -> np.ndarray:
     return world.env.handle_poses()[..., :3]
 
 
-CONTROLLERS: dict[str, Controller] = {"scripted": scripted, "random": random_commands, "still": still}
+CONTROLLERS: dict[str, Controller] = {"scripted": scripted, "expert": expert, "random": random_commands, "still": still}
 
 
 def run_horizon(controller: Controller, world: World, horizon: int, step0: int,
