@@ -82,6 +82,22 @@ def test_scripted_rolling_flattens_dough_and_records_episode(studio):
     assert np.isfinite(list(episode.metrics.values())).all()
 
 
+def test_the_expert_demonstrator_rolls_in_the_app_and_turns_back(studio):
+    panel = studio.sim_panel
+    panel.steps.value, panel.demonstrator.value = 20, "expert"
+    studio.sim_panel._reset_job(None)
+    try:
+        assert studio.jobs.start("Scripted rolling", panel._rolling_job)
+        studio.jobs.wait(300)
+    finally:
+        panel.demonstrator.value = "stroke"
+    assert studio.jobs.last_error is None, studio.jobs.last_error
+    episode = studio.state.episode
+    assert episode.handles.shape == (20, 2, 7) and episode.metrics["reward"] > 0
+    moves = np.diff(episode.handles[:, :, 1].mean(axis=1))
+    assert (moves > 1e-4).any() and (moves < -1e-4).any()  # a back-and-forth stroke, not a drift
+
+
 def test_robot_plans_and_tracks_the_last_episode(studio):
     assert studio.state.episode is not None  # from the scripted rolling test above
     panel = studio.robot_panel

@@ -1,4 +1,5 @@
-"""Simulator panel: preset and seed, reset, and the scripted rolling episode played live."""
+"""Simulator panel: preset and seed, reset, and a stand-in demonstrator's rolling episode played live
+(the scripted stroke, or the graph-reading expert that records demonstrations imitation can learn)."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from app.state import PRESETS, Episode
+from dgform.teleop import DEMONSTRATORS
 
 if TYPE_CHECKING:
     from app.studio import Studio
@@ -21,6 +23,7 @@ class SimPanel:
             self.preset = gui.add_dropdown("Preset", PRESETS, initial_value=studio.state.preset)
             self.seed = gui.add_number("Scene seed", initial_value=studio.state.seed, min=0, step=1)
             self.steps = gui.add_slider("Steps", min=10, max=200, step=10, initial_value=50)
+            self.demonstrator = gui.add_dropdown("Demonstrator", DEMONSTRATORS, initial_value=DEMONSTRATORS[0])
             self.reset_button = gui.add_button("Reset dough", icon=None)
             self.run_button = gui.add_button("Run scripted rolling", color="green")
             self.metrics = gui.add_markdown("No episode yet.")
@@ -35,6 +38,8 @@ class SimPanel:
     def _rolling_job(self, progress) -> str:
         from dgform.sim.metrics import evaluate
         from dgform.sim.scripted import goal_script, scripted_rolling_targets
+        from dgform.task.expert import expert_targets
+        from dgform.task.world import World
 
         studio, state = self.studio, self.studio.state
         if state.preset != self.preset.value:
@@ -44,14 +49,20 @@ class SimPanel:
             env.reset_pin()
             start = evaluate(env, goal)
             script = goal_script(env.cfg.pin, [goal])
+            world = World(env, state.goal_shape, "hetero") if self.demonstrator.value == "expert" else None
+
+        def targets(t: int) -> np.ndarray:
+            if world is not None:  # the expert reads the graphs the task's camera sees
+                return expert_targets(world.observe()[0], env.cfg.pin)
+            return scripted_rolling_targets(env.handle_poses(), t, env.pin_radius, centre, script)
+
         steps = int(self.steps.value)
         handles = []
         live = studio.live  # draws the dough between and at the end of steps, at a fixed frame rate
         t0, frames0 = time.monotonic(), live.frames
         for t in range(steps):
             with state.lock:
-                env.step(scripted_rolling_targets(env.handle_poses(), t, env.pin_radius, centre, script),
-                         on_substep=live.hook(env))
+                env.step(targets(t), on_substep=live.hook(env))
                 handles.append(env.handle_poses()[0])
             progress.update(t + 1, steps, f"step {t + 1}/{steps}")
         with state.lock:
