@@ -125,3 +125,23 @@ def test_the_scripted_stroke_records_as_a_demonstration_that_gains_on_its_goal(t
 def test_record_needs_one_source_of_steps(tmp_path, capsys, args):
     assert main(["demos", "record", "--out", str(tmp_path / "x"), *args]) == 2
     assert len(capsys.readouterr().err.strip().splitlines()) == 1
+
+
+def test_the_shipped_expert_demonstrations_are_what_the_recording_command_makes(tmp_path, capsys, taichi_cpu):
+    """demos/expert/README.md's first command, one horizon: the same handle poses as the shipped dataset's
+    first rollout (a change to the expert, the simulator or the recorder shows up here)."""
+    from pathlib import Path
+
+    from dgform.dataset import load_demo
+
+    root = Path(__file__).resolve().parents[1] / "demos" / "expert"
+    command = next(line.split()[1:] for line in (root / "README.md").read_text().splitlines()
+                   if line.strip().startswith("dgform demos record"))
+    out = tmp_path / "expert_0"
+    command[command.index("--out") + 1] = str(out)
+    assert main([*command, "--horizons", "1", "--json"]) == 0
+    capsys.readouterr()
+    made, shipped = load_demo(out), load_demo(root / "expert_0")
+    n = len(made.graph.manip)
+    assert made.info["script"].startswith("expert:") and n > 20
+    np.testing.assert_allclose(made.graph.manip, shipped.graph.manip[:n], atol=1e-9)
