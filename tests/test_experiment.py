@@ -4,6 +4,7 @@ learning-curve PNG are written, and an interrupted experiment continues where it
 from __future__ import annotations
 
 import json
+import shutil
 
 import cv2
 import numpy as np
@@ -50,6 +51,28 @@ def test_experiment_writes_table_and_curves_and_resumes(taichi_cpu, tmp_path):
     assert "| dgform-il |" in (out / "table.md").read_text()
     png = cv2.imread(data["plot"])
     assert png is not None and png.shape[0] > 300 and png.std() > 5  # a real figure, not a blank canvas
+
+
+def test_changed_settings_retrain_only_the_runs_they_shape(taichi_cpu, tmp_path):
+    """A new dual step for the Lagrange multiplier concerns DGform-il, not PPO-He: PPO-He's finished run is
+    reused, DGform-il's run folder is not continued under the new setting but refused, naming it."""
+    import dataclasses
+
+    out = tmp_path / "exp"
+    one = dataclasses.replace(_config(steps=6), seeds=1, splits=("all",))
+    run_experiment(one, out, use_ray=False)
+    ppo_eval = out / "runs" / "ppo-he-s0" / "eval.json"
+    stamp = ppo_eval.stat().st_mtime_ns
+    faster = dataclasses.replace(one, train=dataclasses.replace(
+        TINY, imitation=dataclasses.replace(TINY.imitation, alpha_lr=0.5)))
+    with pytest.raises(InputError, match=r"dgform-il-s0.*config\.json.*imitation"):
+        run_experiment(faster, out, use_ray=False)
+    assert ppo_eval.stat().st_mtime_ns == stamp
+    shutil.rmtree(out / "runs" / "dgform-il-s0")
+    data = run_experiment(faster, out, use_ray=False)
+    assert ppo_eval.stat().st_mtime_ns == stamp  # not retrained, not re-evaluated
+    cfg = json.loads((out / "runs" / "dgform-il-s0" / "config.json").read_text())
+    assert cfg["imitation"]["alpha_lr"] == 0.5 and set(data["table"]) >= {"dgform-il", "ppo-he"}
 
 
 def test_bad_experiments_are_refused(tmp_path):

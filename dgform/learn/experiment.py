@@ -98,6 +98,34 @@ def _specs(cfg: ExperimentConfig, out: Path) -> list[RunSpec]:
     return specs
 
 
+def _shaping(config: dict, iterations: bool = True) -> dict:
+    """The settings that shape a run's result (as JSON, which has no tuples): a method without
+    demonstration guidance reads neither the imitation settings nor the demonstrations, so changing
+    those does not make its finished run stale. Without ``iterations``: what a resumed run must share
+    with the run it continues (more steps continue it)."""
+    c = json.loads(json.dumps(config))
+    if POLICIES[c["algo"]].imitation == "off":
+        c.pop("imitation", None), c.pop("demos", None)
+    if not iterations:
+        c.pop("iterations", None)
+    return c
+
+
+def _refuse_changed_runs(specs: list[RunSpec]) -> None:
+    """A run folder trained with other settings is not continued under new ones (that would mix two
+    configurations in one run): the experiment stops before any work, naming the folder and the
+    settings that differ."""
+    for spec in specs:
+        cfg_file = Path(spec.folder) / "config.json"
+        if spec.kind != "train" or not cfg_file.exists():
+            continue
+        before, now = _shaping(json.loads(cfg_file.read_text()), False), _shaping(spec.config, False)
+        if before != now:
+            changed = sorted(k for k in before.keys() | now.keys() if before.get(k) != now.get(k))
+            raise InputError(cfg_file, ", ".join(changed), "this run was trained with other settings; use another "
+                             "--out, or remove the run folder to retrain it")
+
+
 def execute(spec: RunSpec, splits: tuple[str, ...], scenes: int, threads: int = 1) -> dict:
     """Train (resuming) and evaluate one spec; returns its evaluation (split -> metric -> {mean, std}).
 
@@ -115,7 +143,7 @@ def execute(spec: RunSpec, splits: tuple[str, ...], scenes: int, threads: int = 
     done = folder / EVAL_FILE
     if done.exists():
         cached = json.loads(done.read_text())
-        same_config = cached.get("config") == json.loads(json.dumps(spec.config))  # JSON has no tuples
+        same_config = "config" in cached and _shaping(cached["config"]) == _shaping(spec.config)
         if same_config and cached.get("splits") == list(splits) and cached.get("scenes") == scenes:
             return cached["results"]
     if spec.kind == "train":
@@ -218,6 +246,7 @@ def run_experiment(cfg: ExperimentConfig, out: str | Path, progress: Progress | 
                                                 "splits": list(cfg.splits), "scenes": cfg.scenes,
                                                 "train": cfg.train.to_dict()})
     specs = _specs(cfg, out)
+    _refuse_changed_runs(specs)
     results = _run_all(specs, cfg, progress) if use_ray else [
         (s, execute(s, cfg.splits, cfg.scenes)) for s in _progressing(specs, progress)]
     table = table_from(results, cfg.splits)
