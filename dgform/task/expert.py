@@ -2,9 +2,9 @@
 
 Imitation learns a map from what the policy observes (the dough's 9-node graph, the two handles, the
 goal's graph) to an action. The scripted stroke of ``dgform.sim.scripted`` decides where to roll from
-its step index, which no observation shows, so an imitator can only learn its average (README: "the
-scripted stroke makes DGform-il worse"). This one decides from the graph alone, as a person rolling
-dough does:
+its step index, which no observation shows, so an imitator can only learn its average (README:
+"Demonstrations of the scripted stroke make DGform-il worse"). This one decides from the graph alone,
+as a person rolling dough does:
 
 * **where to roll**: toward the boundary node (ahead of the pin or behind it) that needs it most: the
   dough there stands highest above the goal's thickness and falls shortest of the goal's outline.
@@ -33,7 +33,7 @@ from dgform.sim.pin import pin_axis, pin_from_handles, roll_direction
 @dataclass(frozen=True)
 class ExpertConfig:
     deficit_weight: float = 0.3
-    """How much a missing outline (m) counts against excess height (m) when choosing the side."""
+    """How much a missing outline (m) counts beside excess height (m) when choosing where to roll."""
     margin_m: float = 0.03
     """The pin's centre stays this far inside the dough's outline ahead."""
 
