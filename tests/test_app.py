@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import json
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -189,12 +191,17 @@ def test_training_from_the_app_draws_curves(studio):
     panel.algo.value = "ppo-he"
     panel.iterations.value = 2
     panel.envs.value = 2
+    folders = panel.demos.options
+    assert folders[0] == str(studio.demos_panel.root) and len(folders) == len(set(folders))
+    panel.demos.value = folders[-1]  # a folder of datasets inside the demos root, where there is one
     assert studio.jobs.start("Train", panel._train_job)
     studio.jobs.wait(600)
     assert studio.jobs.last_error is None, studio.jobs.last_error
     assert [r["iteration"] for r in panel.history] == [0, 1]
     assert len(panel.curves.data[0]) == 2
     assert panel.checkpoint.value.endswith("checkpoint.pt")
+    config = json.loads((Path(panel.checkpoint.value).parent / "config.json").read_text())
+    assert config["demos"] == folders[-1]
 
 
 def test_switching_preset_in_a_job_keeps_working(studio):

@@ -55,6 +55,13 @@ def stop_child(proc: subprocess.Popen, grace_s: float = 30.0) -> None:
         proc.wait()
 
 
+def demo_folders(root: Path) -> tuple[str, ...]:
+    """Where a training run can read demonstrations: the demos root and each folder in it that holds
+    datasets (the shipped expert demonstrations, ``demos/expert``, are one)."""
+    subs = sorted(p for p in root.iterdir() if p.is_dir() and any(p.glob("*.mcap"))) if root.is_dir() else []
+    return tuple(str(p) for p in (root, *subs))
+
+
 def experiment_tables(roots: tuple[Path, ...] = (Path("exp"), Path(__file__).resolve().parents[2] / "static" / "results")):
     """Table files of the experiments under ``roots`` (the user's exp/ and the shipped results)."""
     return sorted(t for root in roots if root.is_dir() for t in root.glob("*/table.md"))
@@ -80,6 +87,7 @@ class LearnPanel:
             self.algo = gui.add_dropdown("Algorithm", tuple(sorted(POLICIES)), initial_value="dgform-il")
             self.iterations = gui.add_number("Iterations", initial_value=10, min=1, max=10_000, step=1)
             self.envs = gui.add_number("Envs", initial_value=2, min=1, max=16, step=1)
+            self.demos = gui.add_dropdown("Demonstrations", demo_folders(studio.demos_panel.root))
             self.train_button = gui.add_button("Train", color="blue")
             self.curves = gui.add_uplot(self._curve_data(), self._series(), title="Training", aspect=1.6)
             self.train_info = gui.add_markdown("")
@@ -147,7 +155,7 @@ class LearnPanel:
         out = named_path(self.runs_root, f"{algo}-{time.strftime('%Y%m%d-%H%M%S')}", "run")
         # the same typed config the CLI parses, handed over as the run's own config.json
         cfg = TrainConfig(algo=algo, preset=state.preset, iterations=iterations, envs=int(self.envs.value),
-                          demos=str(self.studio.demos_panel.root), arch=state.arch)
+                          demos=self.demos.value, arch=state.arch)
         out.mkdir(parents=True, exist_ok=True)
         config_file = atomic.write_json(out / "config.json", cfg.to_dict())
         cmd = [sys.executable, "-m", "dgform.cli", "train", "--config-file", str(config_file), "--out", str(out),
