@@ -112,6 +112,8 @@ class DemosRecord(Command):
 
         if (self.script is None) == (self.scripted_goal is None):
             raise InputError("dgform demos record", "--script/--scripted-goal", "give exactly one of them")
+        if self.script is not None and self.demonstrator != "stroke":
+            raise InputError("dgform demos record", "--demonstrator", "applies to --scripted-goal, not to --script")
         if self.demonstrator not in DEMONSTRATORS:
             raise InputError("dgform demos record", "--demonstrator", f"must be one of {DEMONSTRATORS}, got {self.demonstrator!r}")
         if self.horizons < 1:

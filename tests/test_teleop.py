@@ -121,7 +121,8 @@ def test_the_scripted_stroke_records_as_a_demonstration_that_gains_on_its_goal(t
 
 @pytest.mark.parametrize("args", [[], ["--script", "s.json", "--scripted-goal", "disc:0.23"],
                                   ["--scripted-goal", "disc:0.23", "--horizons", "0"],
-                                  ["--scripted-goal", "disc:0.23", "--demonstrator", "human"]])
+                                  ["--scripted-goal", "disc:0.23", "--demonstrator", "human"],
+                                  ["--script", "s.json", "--demonstrator", "expert"]])
 def test_record_needs_one_source_of_steps(tmp_path, capsys, args):
     assert main(["demos", "record", "--out", str(tmp_path / "x"), *args]) == 2
     assert len(capsys.readouterr().err.strip().splitlines()) == 1
