@@ -108,14 +108,15 @@ class DemosRecord(Command):
         from dgform.sim.config import SimConfig
         from dgform.sim.env import DoughEnv
         from dgform.task.goal_distribution import parse_goal
-        from dgform.teleop import DEMONSTRATORS, TeleopConfig, load_script, record_script, scripted_demonstration
+        from dgform.task.baselines import DEMONSTRATORS
+        from dgform.teleop import TeleopConfig, load_script, record_script, scripted_demonstration
 
         if (self.script is None) == (self.scripted_goal is None):
             raise InputError("dgform demos record", "--script/--scripted-goal", "give exactly one of them")
         if self.script is not None and self.demonstrator != "stroke":
             raise InputError("dgform demos record", "--demonstrator", "applies to --scripted-goal, not to --script")
         if self.demonstrator not in DEMONSTRATORS:
-            raise InputError("dgform demos record", "--demonstrator", f"must be one of {DEMONSTRATORS}, got {self.demonstrator!r}")
+            raise InputError("dgform demos record", "--demonstrator", f"must be one of {tuple(DEMONSTRATORS)}, got {self.demonstrator!r}")
         if self.horizons < 1:
             raise InputError("dgform demos record", "--horizons", f"must be >= 1, got {self.horizons}")
         sim = SimConfig.preset(self.preset)

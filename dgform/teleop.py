@@ -29,9 +29,8 @@ from dgform.dataset import Curation, DemoRecord, demo_paths, write_demo
 from dgform.errors import InputError
 from dgform.sim.config import SimConfig
 from dgform.sim.env import DoughEnv
-from dgform.sim.goals import Goal, GoalShape
-from dgform.sim.scripted import goal_script, scripted_rolling_targets
-from dgform.task.expert import expert_targets
+from dgform.sim.goals import GoalShape
+from dgform.task.baselines import DEMONSTRATORS
 from dgform.task.world import World
 
 RESET = "reset"
@@ -156,32 +155,23 @@ def load_script(path: str | Path) -> list[np.ndarray | str]:
     return steps
 
 
-DEMONSTRATORS = ("stroke", "expert")
-"""``stroke``: the task's scripted back-and-forth stroke (``dgform.sim.scripted``, clocked by its step
-index); ``expert``: ``dgform.task.expert``, which decides from the observed graphs alone."""
-
-
 def scripted_demonstration(sim: SimConfig, seed: int, goal: GoalShape, horizons: int,
                            demonstrator: str = "stroke") -> list[np.ndarray | str]:
     """The script of a stand-in demonstrator toward ``goal`` from scene ``seed``: ``horizons`` short
     horizons of the preset's length with a pin reset after each, at the task's own pin limits. Stepped
-    on a twin env (the expert looks at it through the task's top-down camera): the simulator is
-    deterministic, so replaying the targets on a fresh env of the same seed passes through the same
-    states."""
+    on a twin env (``DEMONSTRATORS`` act on a ``World`` of it): the simulator is deterministic, so
+    replaying the targets on a fresh env of the same seed passes through the same states."""
     if demonstrator not in DEMONSTRATORS:
-        raise InputError("demonstrator", demonstrator, f"must be one of {DEMONSTRATORS}")
-    env = DoughEnv(sim, 1, seed=seed)
-    target = Goal.from_shape(goal, sim)
-    script = goal_script(sim.pin, [target])
-    world = World(env, goal, "hetero") if demonstrator == "expert" else None
+        raise InputError("demonstrator", demonstrator, f"must be one of {tuple(DEMONSTRATORS)}")
+    world = World(DoughEnv(sim, 1, seed=seed), goal, "hetero")  # the expert looks through the task's camera
+    controller, rng = DEMONSTRATORS[demonstrator], np.random.default_rng(seed)
     steps: list[np.ndarray | str] = []
     for _ in range(horizons):
         for t in range(sim.horizon):
-            s = (expert_targets(world.observe()[0], sim.pin) if world is not None else
-                 scripted_rolling_targets(env.handle_poses(), t, env.pin_radius, goal.centre, script))
-            env.step(s)
+            s = controller(world, t, rng)
+            world.env.step(s)
             steps.append(s[0])
-        env.reset_pin()
+        world.env.reset_pin()
         steps.append(RESET)
     return steps
 

@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from app.state import PRESETS, Episode
-from dgform.teleop import DEMONSTRATORS
+from dgform.task.baselines import DEMONSTRATORS
 
 if TYPE_CHECKING:
     from app.studio import Studio
@@ -23,7 +23,7 @@ class SimPanel:
             self.preset = gui.add_dropdown("Preset", PRESETS, initial_value=studio.state.preset)
             self.seed = gui.add_number("Scene seed", initial_value=studio.state.seed, min=0, step=1)
             self.steps = gui.add_slider("Steps", min=10, max=200, step=10, initial_value=50)
-            self.demonstrator = gui.add_dropdown("Demonstrator", DEMONSTRATORS, initial_value=DEMONSTRATORS[0])
+            self.demonstrator = gui.add_dropdown("Demonstrator", tuple(DEMONSTRATORS), initial_value="stroke")
             self.reset_button = gui.add_button("Reset dough", icon=None)
             self.run_button = gui.add_button("Run scripted rolling", color="green")
             self.metrics = gui.add_markdown("No episode yet.")
@@ -37,32 +37,24 @@ class SimPanel:
 
     def _rolling_job(self, progress) -> str:
         from dgform.sim.metrics import evaluate
-        from dgform.sim.scripted import goal_script, scripted_rolling_targets
-        from dgform.task.expert import expert_targets
         from dgform.task.world import World
 
         studio, state = self.studio, self.studio.state
         if state.preset != self.preset.value:
             self._reset_job(progress)
         with state.lock:
-            env, goal, centre = state.env, state.goal, state.goal_shape.centre
+            env, goal = state.env, state.goal
             env.reset_pin()
             start = evaluate(env, goal)
-            script = goal_script(env.cfg.pin, [goal])
-            world = World(env, state.goal_shape, "hetero") if self.demonstrator.value == "expert" else None
-
-        def targets(t: int) -> np.ndarray:
-            if world is not None:  # the expert reads the graphs the task's camera sees
-                return expert_targets(world.observe()[0], env.cfg.pin)
-            return scripted_rolling_targets(env.handle_poses(), t, env.pin_radius, centre, script)
-
+            world = World(env, state.goal_shape, "hetero")  # the expert reads what the task's camera sees
+            controller, rng = DEMONSTRATORS[self.demonstrator.value], np.random.default_rng(0)
         steps = int(self.steps.value)
         handles = []
         live = studio.live  # draws the dough between and at the end of steps, at a fixed frame rate
         t0, frames0 = time.monotonic(), live.frames
         for t in range(steps):
             with state.lock:
-                env.step(targets(t), on_substep=live.hook(env))
+                env.step(controller(world, t, rng), on_substep=live.hook(env))
                 handles.append(env.handle_poses()[0])
             progress.update(t + 1, steps, f"step {t + 1}/{steps}")
         with state.lock:

@@ -43,6 +43,9 @@ def still(world: World, step: int, rng: np.random.Generator) -> np.ndarray:
 
 
 CONTROLLERS: dict[str, Controller] = {"scripted": scripted, "expert": expert, "random": random_commands, "still": still}
+DEMONSTRATORS: dict[str, Controller] = {"stroke": scripted, "expert": expert}
+"""Stand-in demonstrators (``dgform demos record --demonstrator``, the app's Simulator panel): the
+scripted stroke, clocked by its step index, and the expert, which decides from the observed graphs."""
 
 
 def run_horizon(controller: Controller, world: World, horizon: int, step0: int,
