@@ -8,6 +8,7 @@ atomics, parallel with them, which is what a GPU runs).
 from __future__ import annotations
 
 import gc
+import weakref
 
 import numpy as np
 import pytest
@@ -61,20 +62,38 @@ def test_evaluate_equals_numpy(rolled, shape):
         np.testing.assert_allclose(again, got["loss"], rtol=1e-12)
 
 
-def test_goal_targets_go_to_the_device_once_per_goal(rolled):
+def test_goal_targets_are_made_on_the_device_once_per_set_of_goals(rolled):
     goal = Goal.from_shape(GoalShape(), RANDOM)
-    first = metric_kernels.goal_arrays(goal, rolled)
-    assert metric_kernels.goal_arrays(goal, rolled) is first
-    np.testing.assert_array_equal(first.sdf, goal.sdf)
-    np.testing.assert_allclose(first.mass, goal.grid_mass, rtol=1e-12, atol=1e-12 * goal.grid_mass.max())
+    first = metric_kernels.goal_stack(goal, rolled)
+    assert metric_kernels.goal_stack(goal, rolled) is first  # every step of an episode
+    np.testing.assert_array_equal(first.sdf.to_numpy()[0], goal.sdf)  # scipy's EDT, bit for bit
+    np.testing.assert_allclose(first.mass.to_numpy()[0], goal.grid_mass, rtol=1e-12, atol=1e-12 * goal.grid_mass.max())
+    assert first.total[0] == pytest.approx(goal.grid_mass.sum(), rel=1e-12)
     other = Goal.from_shape(GoalShape(radii=(0.2, 0.2)), RANDOM)
-    assert metric_kernels.goal_arrays(other, rolled) is not first
-    metric_kernels._STACK.clear()  # the last stack keeps its goals alive
-    key = (id(goal), bool(rolled.solver.serial))
-    assert key in metric_kernels._GOALS
+    assert metric_kernels.goal_stack(other, rolled) is not first
+    alive = weakref.ref(goal)
     del goal, first
     gc.collect()
-    assert key not in metric_kernels._GOALS
+    assert alive() is None  # only the last stack keeps its goals
+
+
+def test_distance_fields_equal_scipy_bit_for_bit(taichi_cpu):
+    """Scattered single nodes, a slab, corners and an empty line per grid: the exact EDT either way."""
+    import taichi as ti
+    from scipy.ndimage import distance_transform_edt
+
+    from dgform.sim import edt_kernels
+
+    n, rng = 16, np.random.default_rng(3)
+    mass = np.zeros((3, n, n, n))
+    mass[0][rng.random((n, n, n)) < 0.01] = 1.0
+    mass[1, 3:12, 4:9, 2:4] = 0.5
+    mass[2, 0, 0, 0] = mass[2, -1, -1, -1] = mass[2, 0, -1, 7] = 2.0
+    dev, sdf = ti.ndarray(ti.f64, shape=mass.shape), ti.ndarray(ti.f64, shape=mass.shape)
+    dev.from_numpy(mass)
+    edt_kernels.distance_fields(dev, sdf, 1.0 / n, edt_kernels.Scratch(n))
+    for g in range(len(mass)):
+        np.testing.assert_array_equal(sdf.to_numpy()[g], distance_transform_edt(mass[g] <= 0) / n)
 
 
 def test_each_env_against_its_own_goal_matches_numpy(rolled):

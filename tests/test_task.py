@@ -19,7 +19,7 @@ from dgform.sim.env import DoughEnv
 from dgform.sim.goals import Goal, GoalShape
 from dgform.sim.pin import executed_handle_poses
 from dgform.task.goal_distribution import GoalDistribution, goal_seeds, parse_goal
-from dgform.task.world import World
+from dgform.task.world import World, goal_graph, goal_graphs
 
 
 @pytest.fixture(scope="module")
@@ -71,6 +71,18 @@ def test_goal_sampler_is_seeded_split_and_fits_the_board():
         area = math.pi * shape.radii[0] * shape.radii[1]
         assert area * shape.height(goal.volume_m3) == pytest.approx(cfg.scene.volume_m3)
         assert goal.grid_mass.sum() == pytest.approx(cfg.material.density * cfg.scene.volume_m3, rel=1e-6)
+
+
+def test_an_episodes_goals_made_together_are_each_goals_own():
+    """World makes an episode's new goals as one batch: the same targets and graphs as one by one."""
+    cfg = SimConfig.preset("quick")
+    shapes = GoalDistribution().sample_split("train", 3)
+    for (goal, graph), shape in zip(goal_graphs(shapes, cfg), shapes):
+        alone, alone_graph = goal_graph(shape, cfg)
+        np.testing.assert_array_equal(graph, alone_graph)
+        np.testing.assert_array_equal(goal.particles, alone.particles)
+    with pytest.raises(InputError, match="goal: disc: the goal shape's graph could not be extracted"):
+        goal_graphs([shapes[0], GoalShape("disc", radii=(0.01, 0.01))], cfg)
 
 
 def test_goal_specs_parse_and_bad_ones_name_the_option():

@@ -1,12 +1,15 @@
 """Goal shapes (a flat disc or ellipse of the dough's volume) and their simulator targets.
 
-A ``Goal`` holds volume-conserving target particles (board frame), the target grid mass (the same
-B-spline as the simulator's P2G) and the exact Euclidean distance of every grid node to the nearest
-node the target's mass reaches (``scipy.ndimage.distance_transform_edt``, sim units).
+A ``Goal`` holds volume-conserving target particles (board frame); on the host, when asked for, the
+target grid mass (the same B-spline as the simulator's P2G) and the exact Euclidean distance of
+every grid node to the nearest node the target's mass reaches (``scipy.ndimage.distance_transform_edt``,
+sim units). The metric kernels make both on the simulator's arch from the particles instead
+(``metric_kernels``), so a new goal costs the host a sample of particles only.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import Literal
@@ -58,14 +61,23 @@ class GoalShape:
         return np.stack([self.centre[0] + c * lx - s * ly, self.centre[1] + s * lx + c * ly, z], axis=1)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Goal:
     shape: GoalShape
     volume_m3: float
     particles: np.ndarray  # [N, 3] float32, board frame, m
-    grid_mass: np.ndarray  # [n, n, n] float64, sim units
-    sdf: np.ndarray  # [n, n, n] float64, sim units: distance to the nearest node with target mass
     p_mass: float
+    cfg: SimConfig
+
+    @functools.cached_property
+    def grid_mass(self) -> np.ndarray:
+        """[n, n, n] float64 target mass on the grid, sim units."""
+        return grid_mass(to_sim(self.particles, self.cfg)[None], self.cfg.n_grid, self.p_mass)[0]
+
+    @functools.cached_property
+    def sdf(self) -> np.ndarray:
+        """[n, n, n] float64, sim units: distance to the nearest node with target mass."""
+        return distance_transform_edt(self.grid_mass <= 0.0) * self.cfg.dx
 
     @classmethod
     def from_shape(cls, shape: GoalShape, cfg: SimConfig, volume: float | None = None) -> "Goal":
@@ -79,10 +91,6 @@ class Goal:
             raise InputError("GoalShape", "radii", f"the goal reaches {reach:.3f} m from the board centre; "
                              f"the simulated board's half-width is {half:.3f} m")
         pts = shape.sample_particles(cfg.n_particles, vol, np.random.default_rng(GOAL_PARTICLE_SEED))
-        pts32 = pts.astype(np.float32)
-        x_sim = to_sim(pts32, cfg)
         p_mass = cfg.material.density * vol / cfg.m_per_unit ** 3 / cfg.n_particles
-        mass = grid_mass(x_sim[None], cfg.n_grid, p_mass)[0]
-        sdf = distance_transform_edt(mass <= 0.0) * cfg.dx
-        return cls(shape=shape, volume_m3=vol, particles=pts32, grid_mass=mass, sdf=sdf, p_mass=p_mass)
+        return cls(shape=shape, volume_m3=vol, particles=pts.astype(np.float32), p_mass=p_mass, cfg=cfg)
 

@@ -11,9 +11,10 @@ CPU backend, which runs loops under 1024 iterations on one thread, uses every co
 the solver's ``env_serial`` kernel one item owns each env's grid and scatters without atomics, in
 particle order, as NumPy's ``bincount`` does. All sums are f64, as in NumPy.
 
-The goal's grid mass and SDF go to the device once per goal object (cached by identity); its mass
-is scattered from its particles by the same kernel, so that a state equal to the goal scores a
-density of exactly zero, as ``evaluate_numpy`` does.
+The goals' targets are made on the device, once per set of goals (cached by identity while the same
+goals are asked for, every step of an episode): their mass is scattered from their particles by the
+same kernel, so that a state equal to a goal scores a density of exactly zero, as ``evaluate_numpy``
+does, and their distance fields come from it by ``edt_kernels``, the same as ``Goal.sdf``.
 """
 
 import math
@@ -24,7 +25,8 @@ from typing import NamedTuple
 import numpy as np
 import taichi as ti
 
-from dgform.sim.device import CPU_MIN_ITEMS, f64_2, f64_3, f64_4, i32_2, i32_3, positions, vec3_2, vec3d
+from dgform.sim import edt_kernels
+from dgform.sim.device import CPU_MIN_ITEMS, f64_1, f64_2, f64_3, f64_4, i32_2, i32_3, positions, vec3_2, vec3d
 
 _FAR = 1e30
 _GPU_CHUNK = 64
@@ -33,7 +35,7 @@ N_NODE_STATS = 8  # density, sdf, sum m m*, sum m, max m, occupied in both, occu
 N_PARTICLE_STATS = 2  # nearest pin gap (sim units), top height (m)
 
 @ti.kernel
-def _particles(x: vec3_2, p_mass: ti.f64, serial: ti.template(),
+def _particles(x: vec3_2, p_mass: f64_1, serial: ti.template(),
                spread: ti.i32, offset: vec3d, scale: ti.f64, centre: f64_2, axis: f64_2, radius: ti.f64,
                half_length: ti.f64, cell: ti.f64, mass: f64_4, cols: i32_3, stats: f64_2, box: i32_2):
     B, N, n = x.shape[0], x.shape[1], mass.shape[1]
@@ -61,7 +63,7 @@ def _particles(x: vec3_2, p_mass: ti.f64, serial: ti.template(),
                 lo_node = ti.min(lo_node, base)
                 hi_node = ti.max(hi_node, base + 2)
                 for i, j, k in ti.static(ti.ndrange(3, 3, 3)):
-                    m = w[i][0] * w[j][1] * w[k][2] * p_mass
+                    m = w[i][0] * w[j][1] * w[k][2] * p_mass[e]
                     I = (e, base[0] + i, base[1] + j, base[2] + k)
                     if ti.static(serial):
                         mass[I] = mass[I] + m
@@ -145,20 +147,9 @@ class _Grids:
 _GRIDS: "weakref.WeakKeyDictionary[object, _Grids]" = weakref.WeakKeyDictionary()
 _STACK: dict = {}
 """The last goal stack (its key holds goal ids, so it also keeps those goals alive while cached)."""
-_GOALS: dict[tuple[int, bool], "GoalArrays"] = {}
+_EDT_SCRATCH: dict[int, edt_kernels.Scratch] = {}
 _LOCK = threading.Lock()
-"""One metric pass at a time: the scratch grids and the goal cache are shared."""
-
-
-class GoalArrays(NamedTuple):
-    mass: np.ndarray
-    """[n, n, n] f64 target grid mass, scattered by the env's own kernel."""
-    sdf: np.ndarray
-    """[n, n, n] f64 distance to the target."""
-    total: float
-    peak: float
-    box: tuple[int, ...]
-    """Lowest and highest node (i, j, k, i, j, k) holding target mass."""
+"""One metric pass at a time: the scratch grids and the goal stack are shared."""
 
 
 class GoalStack(NamedTuple):
@@ -187,9 +178,9 @@ def _spread(solver, per_env: int) -> int:
     return max(1, math.ceil(per_env / _GPU_CHUNK))
 
 
-def _run_particles(x, p_mass: float, solver, centre: np.ndarray, yaw: np.ndarray, mass: ti.Ndarray,
+def _run_particles(x, p_mass: np.ndarray, solver, centre: np.ndarray, yaw: np.ndarray, mass: ti.Ndarray,
                    cols: ti.Ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Scatter positions ``x`` [B, N] (sim units) onto ``mass``; returns the per-particle stats
+    """Scatter positions ``x`` [B, N] (sim units) of particles of mass ``p_mass`` [B] onto ``mass``; returns the per-particle stats
     [B, 2] (nearest gap to the pins at ``centre``, ``yaw``, in sim units; top height) and the box of
     nodes each env's mass reached [B, 6]."""
     from dgform.sim.pin import pin_axis
@@ -201,7 +192,7 @@ def _run_particles(x, p_mass: float, solver, centre: np.ndarray, yaw: np.ndarray
     stats[:, 0], stats[:, 1] = _FAR, -_FAR
     box = np.empty((B, 6), np.int32)
     box[:, :3], box[:, 3:] = cfg.n_grid, -1
-    _particles(x, float(p_mass), solver.serial, _spread(solver, cfg.n_particles),
+    _particles(x, np.ascontiguousarray(p_mass, dtype=np.float64), solver.serial, _spread(solver, cfg.n_particles),
                ti.Vector(sim_offset(cfg).tolist(), ti.f64), float(cfg.m_per_unit),
                np.ascontiguousarray(centre, dtype=np.float64), np.ascontiguousarray(pin_axis(yaw)),
                float(cfg.pin.radius_m), float(cfg.pin.half_length_m), float(cfg.dx * cfg.m_per_unit),
@@ -210,58 +201,66 @@ def _run_particles(x, p_mass: float, solver, centre: np.ndarray, yaw: np.ndarray
     return stats, box
 
 
-def goal_arrays(goal, env) -> GoalArrays:
-    """The goal's grid mass and SDF, its mass sum, maximum and box (once per goal).
-
-    The target mass is scattered from the goal's particles by the same kernel as the env's, so a
-    state equal to the goal matches it bit for bit (NumPy's ``goal.grid_mass`` agrees to rounding).
-    """
-    from dgform.sim.units import to_sim
-
-    key = (id(goal), bool(env.solver.serial))
-    if key not in _GOALS:
-        n = env.cfg.n_grid
-        mass = ti.ndarray(ti.f64, shape=(1, n, n, n))
-        cols = ti.ndarray(ti.i32, shape=(1, n, n))
-        mass.fill(0.0)
-        x = np.ascontiguousarray(to_sim(goal.particles, env.cfg)[None])
-        _run_particles(x, goal.p_mass, env.solver, np.zeros((1, 3)), np.zeros(1), mass, cols)
-        m = mass.to_numpy()[0]
-        nz = np.argwhere(m > 0)
-        box = tuple(nz.min(axis=0).tolist() + nz.max(axis=0).tolist()) if len(nz) else (n,) * 3 + (-1,) * 3
-        _GOALS[key] = GoalArrays(m, np.ascontiguousarray(goal.sdf, dtype=np.float64), float(m.sum()),
-                                 float(m.max()), box)
-        weakref.finalize(goal, _GOALS.pop, key, None)
-    return _GOALS[key]
-
-
 def goal_stack(goals, env) -> GoalStack:
     """The goals of every env on the device (one goal for all, or one per env), cached while the
     same goals are asked for again (every step of an episode)."""
     goals = list(goals) if isinstance(goals, (list, tuple)) else [goals] * env.n_envs
-    distinct = list({id(g): g for g in goals}.values())
     key = (tuple(id(g) for g in goals), bool(env.solver.serial))
     if _STACK.get("key") != key:
-        arrays = [goal_arrays(g, env) for g in distinct]
+        distinct = list({id(g): g for g in goals}.values())
         where = {id(g): i for i, g in enumerate(distinct)}
         goal_of = np.array([where[id(g)] for g in goals], np.int32)
-        dev = {}
-        for name, host, dtype in (("mass", np.stack([a.mass for a in arrays]), ti.f64),
-                                  ("sdf", np.stack([a.sdf for a in arrays]), ti.f64),
-                                  ("box", np.array([a.box for a in arrays], np.int32), ti.i32),
-                                  ("goal_of", goal_of, ti.i32)):
-            dev[name] = ti.ndarray(dtype, shape=host.shape)
-            dev[name].from_numpy(host)
-        totals, peaks = np.array([a.total for a in arrays]), np.array([a.peak for a in arrays])
         _STACK.clear()
-        _STACK.update(key=key, goals=goals, stack=GoalStack(**dev, total=totals[goal_of], peak=peaks[goal_of]))
+        _STACK.update(key=key, goals=goals, stack=_make_stack(distinct, goal_of, env))
     return _STACK["stack"]
+
+
+def _make_stack(goals: list, goal_of: np.ndarray, env) -> GoalStack:
+    """The distinct goals' targets, made on the device: the grid mass scattered from their particles
+    by the env's own kernel (so a state equal to a goal matches it bit for bit; NumPy's
+    ``goal.grid_mass`` agrees to rounding) and the distance fields from it (``edt_kernels``, equal
+    to ``goal.sdf``). Only the mass sums, maxima and boxes come to the host."""
+    from dgform.sim.units import to_sim
+
+    cfg, G = env.cfg, len(goals)
+    n = cfg.n_grid
+    x = np.ascontiguousarray(np.stack([to_sim(g.particles, cfg) for g in goals]), dtype=np.float32)
+    mass, sdf = ti.ndarray(ti.f64, shape=(G, n, n, n)), ti.ndarray(ti.f64, shape=(G, n, n, n))
+    cols = ti.ndarray(ti.i32, shape=(G, n, n))
+    mass.fill(0.0)
+    cols.fill(0)
+    _run_particles(x, np.array([g.p_mass for g in goals]), env.solver, np.zeros((G, 3)), np.zeros(G), mass, cols)
+    edt_kernels.distance_fields(mass, sdf, cfg.dx, _edt_scratch(n))
+    host = mass.to_numpy()
+    box = ti.ndarray(ti.i32, shape=(G, 6))
+    box.from_numpy(np.array([_support_box(m) for m in host], np.int32))
+    dev_goal_of = ti.ndarray(ti.i32, shape=goal_of.shape)
+    dev_goal_of.from_numpy(goal_of)
+    totals, peaks = np.array([float(m.sum()) for m in host]), np.array([float(m.max()) for m in host])
+    return GoalStack(mass, sdf, box, dev_goal_of, total=totals[goal_of], peak=peaks[goal_of])
+
+
+def _support_box(m: np.ndarray) -> tuple[int, ...]:
+    """Lowest and highest node (i, j, k, i, j, k) holding mass in a grid [n, n, n] (an empty box
+    when none does)."""
+    occupied = m > 0
+    hits = [np.flatnonzero(occupied.any(axis=axes)) for axes in ((1, 2), (0, 2), (0, 1))]
+    if not hits[0].size:
+        return (m.shape[0],) * 3 + (-1,) * 3
+    return tuple(int(h[0]) for h in hits) + tuple(int(h[-1]) for h in hits)
+
+
+def _edt_scratch(n: int) -> edt_kernels.Scratch:
+    if n not in _EDT_SCRATCH:
+        _EDT_SCRATCH[n] = edt_kernels.Scratch(n)
+    return _EDT_SCRATCH[n]
 
 
 def _scatter(env, grids: _Grids) -> tuple[np.ndarray, np.ndarray]:
     centre, yaw = env.pin_pose()
     grids.dirty = True
-    return _run_particles(positions(env.solver), env.particle_mass, env.solver, centre, yaw, grids.mass, grids.cols)
+    return _run_particles(positions(env.solver), np.full(env.n_envs, env.particle_mass), env.solver, centre, yaw,
+                          grids.mass, grids.cols)
 
 
 def env_stats(env, goals, threshold: float) -> tuple[np.ndarray, np.ndarray, GoalStack]:

@@ -53,15 +53,21 @@ def cameras_for(n: int, jitter: bool, rng: np.random.Generator | None) -> list[C
 def goal_graph(shape: GoalShape, cfg: SimConfig) -> tuple[Goal, np.ndarray]:
     """The simulator target of a goal shape and its object graph [9,4] as the unjittered camera sees it
     (what every policy is conditioned on, also where no simulator runs: a robot on a recording)."""
-    goal = Goal.from_shape(shape, cfg)
-    cam = topdown_camera()
+    return goal_graphs([shape], cfg)[0]
+
+
+def goal_graphs(shapes: Sequence[GoalShape], cfg: SimConfig) -> list[tuple[Goal, np.ndarray]]:
+    """``goal_graph`` of several shapes, rendered and extracted as one batch (an episode's new goals)."""
+    goals = [Goal.from_shape(shape, cfg) for shape in shapes]
+    cams = [topdown_camera()] * len(goals)
     with section("render"):
-        r = render_rgbd(goal.particles[None], cam)
+        r = render_rgbd(np.stack([g.particles for g in goals]), cams)
     with section("graph"):
-        feats, ok, graphs = extract_object_graphs(r.rgb, r.depth, cam, TASK_GRAPH)
-    if not ok[0]:
-        raise InputError("goal", shape.kind, f"the goal shape's graph could not be extracted: {graphs[0].reason}")
-    return goal, feats[0]
+        feats, ok, graphs = extract_object_graphs(r.rgb, r.depth, cams, TASK_GRAPH)
+    for shape, good, graph in zip(shapes, ok, graphs):
+        if not good:
+            raise InputError("goal", shape.kind, f"the goal shape's graph could not be extracted: {graph.reason}")
+    return list(zip(goals, feats))
 
 
 def _rgbd_array(rgb: np.ndarray, depth: np.ndarray) -> np.ndarray:
@@ -93,20 +99,22 @@ class World:
         return cams
 
     # ------------------------------------------------------------------ goals
-    def _goal(self, shape: GoalShape) -> tuple[Goal, np.ndarray]:
-        """The simulator target and object graph [9,4] of a shape (seen by the unjittered camera)."""
-        if shape not in self._goal_cache:
-            if len(self._goal_cache) > 256:
-                self._goal_cache.clear()
-            self._goal_cache[shape] = goal_graph(shape, self.env.cfg)
-        return self._goal_cache[shape]
+    def _goals(self, shapes: list[GoalShape]) -> list[tuple[Goal, np.ndarray]]:
+        """The simulator targets and object graphs [9,4] of shapes (seen by the unjittered camera);
+        the shapes not seen before are made together."""
+        if len(self._goal_cache) + len(shapes) > 256:
+            self._goal_cache.clear()
+        new = [s for s in dict.fromkeys(shapes) if s not in self._goal_cache]
+        if new:
+            self._goal_cache.update(zip(new, goal_graphs(new, self.env.cfg)))
+        return [self._goal_cache[s] for s in shapes]
 
     def set_goals(self, goals: GoalShape | Sequence[GoalShape]) -> None:
         """One goal for every env, or one per env; the episode's reference loss L_0 is measured here."""
         shapes = [goals] * self.n_envs if isinstance(goals, GoalShape) else list(goals)
         if len(shapes) != self.n_envs:
             raise InputError("World", "goals", f"need one goal per env ({self.n_envs}), got {len(shapes)}")
-        made = [self._goal(s) for s in shapes]
+        made = self._goals(shapes)
         self.goal_shapes = shapes
         self.goals = [g for g, _ in made]
         self.goal_obj = torch.as_tensor(np.stack([f for _, f in made]))
