@@ -89,7 +89,7 @@ def test_bench_render_reports_each_ratio_with_the_load(rolled):
     from dgform.bench.render import BenchRender
 
     data = BenchRender(presets=("quick",), batch_sizes=(4,), repeats=1).run().data  # the pooled 4-env solver
-    for name in ("render", "render_both", "metrics"):
+    for name in ("render", "render_both", "metrics", "goals"):
         k = f"quick_b4_{name}"
         assert data[f"{k}_speedup"] == pytest.approx(data[f"{k}_numpy_ms"] / data[f"{k}_kernel_ms"])
     assert len(data["load_before"]) == 3 and len(data["load_after"]) == 3

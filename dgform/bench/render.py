@@ -6,7 +6,9 @@ alternate, so that both see the same load on a shared machine):
 
 * ``render``: the view with the pin, ``render_rgbd_numpy(env.particles(), ...)`` vs ``render_env``;
 * ``render_both``: the views with and without the pin, two NumPy renders vs one ``pin="both"``;
-* ``metrics``: ``evaluate_numpy`` vs ``evaluate``.
+* ``metrics``: ``evaluate_numpy`` vs ``evaluate``;
+* ``goals``: the targets of B new goals (an episode's), their host grid mass and scipy SDF
+  (``Goal.grid_mass``, ``Goal.sdf``) vs the goal stack made on the device (``metric_kernels``).
 
 Each ``*_speedup`` is NumPy time over kernel time measured in the same run, next to the load average.
 """
@@ -25,10 +27,12 @@ from dgform.errors import InputError
 from dgform.sim.config import SimConfig
 from dgform.sim.env import DoughEnv
 from dgform.sim.goals import Goal, GoalShape
+from dgform.sim.metric_kernels import goal_stack
 from dgform.sim.metrics import evaluate, evaluate_numpy
 from dgform.sim.render import render_env, topdown_camera
 from dgform.sim.render_numpy import render_rgbd_numpy
 from dgform.sim.scripted import RollingScript, scripted_rolling_targets
+from dgform.task.goal_distribution import GoalDistribution
 
 
 def paired_ms(numpy_fn, kernel_fn, repeats: int) -> tuple[float, float]:
@@ -59,10 +63,16 @@ def bench_render_case(preset: str, n_envs: int, repeats: int, arch: str = "cpu")
         ends = dict(pin_ends=env.handle_poses()[:, :, :3], pin_radius=env.pin_radius) if pin else {}
         return render_rgbd_numpy(env.particles(), cams, **ends)
 
+    shapes = GoalDistribution().sample_split("train", n_envs)
+
+    def new_goals() -> list[Goal]:
+        return [Goal.from_shape(s, cfg) for s in shapes]
+
     cases = {
         "render": (lambda: numpy_view(True), lambda: render_env(env, cams, pin=True)),
         "render_both": (lambda: (numpy_view(True), numpy_view(False)), lambda: render_env(env, cams, pin="both")),
         "metrics": (lambda: evaluate_numpy(env, goal), lambda: evaluate(env, goal)),
+        "goals": (lambda: [(g.grid_mass, g.sdf) for g in new_goals()], lambda: goal_stack(new_goals(), env)),
     }
     out = {}
     for name, (numpy_fn, kernel_fn) in cases.items():
@@ -87,7 +97,7 @@ def run_bench_render(presets: tuple[str, ...], batch_sizes: tuple[int, ...], rep
 class BenchRender(Command):
     """Render and metrics: NumPy oracle vs Taichi kernels, ms per batch and their ratio (same run).
 
-    Keys ``<preset>_b<B>_{render,render_both,metrics}_{numpy_ms,kernel_ms,speedup}`` and the load
+    Keys ``<preset>_b<B>_{render,render_both,metrics,goals}_{numpy_ms,kernel_ms,speedup}`` and the load
     average before and after (the module docstring says what each times).
     """
 

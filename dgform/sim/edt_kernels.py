@@ -18,52 +18,45 @@ FAR = 1e30
 _HALF_FAR = 0.5 * FAR
 
 
+_SCRATCH_ELEMENTS = 1 << 20
+"""Line elements one launch works on at most (the envelopes' scratch is about 20 bytes each)."""
+
+
 @ti.func
-def _at(a: ti.template(), g, axis: ti.template(), line, q, n):
-    """Element q of grid g's line ``line`` along ``axis`` (the line indexes the other two axes)."""
-    i, j = line // n, line % n
-    value = ti.cast(0.0, ti.f64)
+def _index(line, q, n, axis: ti.template()):
+    """Grid (local to the launch) and node of element q of a line along ``axis`` (the line indexes
+    the grid and the other two axes)."""
+    g, i, j = line // (n * n), (line // n) % n, line % n
+    node = ti.Vector([i, j, q])
     if ti.static(axis == 0):
-        value = a[g, q, i, j]
+        node = ti.Vector([q, i, j])
     elif ti.static(axis == 1):
-        value = a[g, i, q, j]
-    else:
-        value = a[g, i, j, q]
-    return value
+        node = ti.Vector([i, q, j])
+    return g, node
 
 
 @ti.func
-def _put(a: ti.template(), g, axis: ti.template(), line, q, n, value):
-    i, j = line // n, line % n
-    if ti.static(axis == 0):
-        a[g, q, i, j] = value
-    elif ti.static(axis == 1):
-        a[g, i, q, j] = value
-    else:
-        a[g, i, j, q] = value
-
-
-@ti.func
-def _value(src: ti.template(), g, axis: ti.template(), line, q, n, sources: ti.template()):
+def _value(src: ti.template(), g0, line, q, n, axis: ti.template(), sources: ti.template()):
     """The pass's input at q: 0 at a source node (mass > 0) on the first pass, else the squared
     distance the previous pass left (FAR: none yet)."""
-    f = _at(src, g, axis, line, q, n)
+    g, I = _index(line, q, n, axis)
+    f = src[g0 + g, I[0], I[1], I[2]]
     if ti.static(sources):
         f = ti.select(f > 0, 0.0, FAR)
     return f
 
 
 @ti.kernel
-def _pass(src: f64_4, gs: ti.i32, dst: f64_4, gd: ti.i32, axis: ti.template(), sources: ti.template(),
-          last: ti.template(), cell: ti.f64, roots: i32_2, values: f64_2, bounds: f64_2):
-    """One axis: dst[gd] = min over q of (src[gs](q) + (x - q)^2) along every line (in place when
-    src is dst: a line's values are all read before any is written); on the ``last`` pass the
-    square root times ``cell`` (the distance in sim units)."""
+def _pass(src: f64_4, gs: ti.i32, dst: f64_4, gd: ti.i32, count: ti.i32, axis: ti.template(),
+          sources: ti.template(), last: ti.template(), cell: ti.f64, roots: i32_2, values: f64_2, bounds: f64_2):
+    """One axis of ``count`` grids: dst[gd + g] = min over q of (src[gs + g](q) + (x - q)^2) along
+    every line (in place when src is dst: a line's values are all read before any is written); on
+    the ``last`` pass the square root times ``cell`` (the distance in sim units)."""
     n = src.shape[1]
-    for line in range(n * n):
+    for line in range(count * n * n):
         k = -1  # the envelope: parabola i rooted at roots[line, i] (value there values[line, i])
         for q in range(n):  # is the lowest for x in [bounds[line, i], bounds[line, i + 1]]
-            fq = _value(src, gs, axis, line, q, n, sources)
+            fq = _value(src, gs, line, q, n, axis, sources)
             if fq < _HALF_FAR:
                 s = ti.cast(-FAR, ti.f64)  # f64: the default float is f32
                 while k >= 0:
@@ -86,24 +79,30 @@ def _pass(src: f64_4, gs: ti.i32, dst: f64_4, gd: ti.i32, axis: ti.template(), s
                 d = ti.cast((x - p) * (x - p), ti.f64) + values[line, j]
                 if ti.static(last):
                     d = ti.sqrt(d) * cell
-            _put(dst, gd, axis, line, x, n, d)
+            g, I = _index(line, x, n, axis)
+            dst[gd + g, I[0], I[1], I[2]] = d
 
 
 class Scratch:
-    """The envelope of every line of one grid, and the squared distances between passes."""
+    """The envelopes of every line of ``grids`` grids at once, and their squared distances between passes."""
 
     def __init__(self, n: int):
         self.n = n
-        self.roots = ti.ndarray(ti.i32, shape=(n * n, n))
-        self.values = ti.ndarray(ti.f64, shape=(n * n, n))
-        self.bounds = ti.ndarray(ti.f64, shape=(n * n, n + 1))
-        self.between = ti.ndarray(ti.f64, shape=(1, n, n, n))
+        self.grids = max(1, _SCRATCH_ELEMENTS // n ** 3)
+        lines = self.grids * n * n
+        self.roots = ti.ndarray(ti.i32, shape=(lines, n))
+        self.values = ti.ndarray(ti.f64, shape=(lines, n))
+        self.bounds = ti.ndarray(ti.f64, shape=(lines, n + 1))
+        self.between = ti.ndarray(ti.f64, shape=(self.grids, n, n, n))
 
 
 def distance_fields(mass: ti.Ndarray, sdf: ti.Ndarray, cell: float, scratch: Scratch) -> None:
     """``sdf[g]`` = Euclidean distance (``cell`` per node) from every node of grid g to its nearest
-    node with ``mass[g] > 0``, for every grid of ``mass`` [G, n, n, n] (f64 ndarrays on the arch)."""
-    between = scratch.between
-    for g in range(mass.shape[0]):
-        for src, gs, dst, gd, axis in ((mass, g, between, 0, 2), (between, 0, between, 0, 1), (between, 0, sdf, g, 0)):
-            _pass(src, gs, dst, gd, axis, src is mass, dst is sdf, cell, scratch.roots, scratch.values, scratch.bounds)
+    node with ``mass[g] > 0``, for every grid of ``mass`` [G, n, n, n] (f64 ndarrays on the arch);
+    as many grids per launch as the scratch holds."""
+    between, G = scratch.between, mass.shape[0]
+    for g0 in range(0, G, scratch.grids):
+        count = min(scratch.grids, G - g0)
+        for src, gs, dst, gd, axis in ((mass, g0, between, 0, 2), (between, 0, between, 0, 1), (between, 0, sdf, g0, 0)):
+            _pass(src, gs, dst, gd, count, axis, src is mass, dst is sdf, cell, scratch.roots, scratch.values,
+                  scratch.bounds)
