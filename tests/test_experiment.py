@@ -75,6 +75,24 @@ def test_changed_settings_retrain_only_the_runs_they_shape(taichi_cpu, tmp_path)
     assert cfg["imitation"]["alpha_lr"] == 0.5 and set(data["table"]) >= {"dgform-il", "ppo-he"}
 
 
+def test_more_steps_train_each_finished_run_further(taichi_cpu, tmp_path):
+    """The same experiment with a larger --steps continues every run from its checkpoint (the
+    iterations it had are kept, not retrained) and evaluates it again."""
+    import dataclasses
+
+    out = tmp_path / "exp"
+    short = dataclasses.replace(_config(steps=6), methods=("ppo-he",), seeds=1, splits=("all",))
+    run_experiment(short, out, use_ray=False)
+    metrics = out / "runs" / "ppo-he-s0" / "metrics.jsonl"
+    before = metrics.read_text().splitlines()
+    data = run_experiment(dataclasses.replace(short, steps=12), out, use_ray=False)
+    after = metrics.read_text().splitlines()
+    assert len(before) == 1 and len(after) == 2 and after[0] == before[0]
+    assert json.loads(after[1])["env_steps"] == 12 and data["env_steps_per_run"] == 12
+    saved = json.loads((out / "runs" / "ppo-he-s0" / "eval.json").read_text())
+    assert saved["config"]["iterations"] == 2  # the evaluation is of the longer run
+
+
 def test_bad_experiments_are_refused(tmp_path):
     with pytest.raises(InputError, match="methods"):
         ExperimentConfig(methods=("ppo-x",))
