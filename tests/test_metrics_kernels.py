@@ -69,6 +69,10 @@ def test_goal_targets_are_made_on_the_device_once_per_set_of_goals(rolled):
     np.testing.assert_array_equal(first.sdf.to_numpy()[0], goal.sdf)  # scipy's EDT, bit for bit
     np.testing.assert_allclose(first.mass.to_numpy()[0], goal.grid_mass, rtol=1e-12, atol=1e-12 * goal.grid_mass.max())
     assert first.total[0] == pytest.approx(goal.grid_mass.sum(), rel=1e-12)
+    assert first.peak[0] == goal.grid_mass.max() or first.peak[0] == pytest.approx(goal.grid_mass.max(), rel=1e-12)
+    nz = np.argwhere(goal.grid_mass > 0)  # the box the sums run over holds all of the goal's mass
+    lo, hi = first.box.to_numpy()[0, :3], first.box.to_numpy()[0, 3:]
+    assert np.all(lo <= nz.min(axis=0)) and np.all(hi >= nz.max(axis=0)) and np.all(hi - lo <= np.ptp(nz, axis=0) + 2)
     other = Goal.from_shape(GoalShape(radii=(0.2, 0.2)), RANDOM)
     assert metric_kernels.goal_stack(other, rolled) is not first
     alive = weakref.ref(goal)

@@ -100,7 +100,7 @@ def _train_rate(python: str, root: Path, steps_per_iteration: int, env_steps: in
     p = subprocess.run(cmd, cwd=root, env=env, capture_output=True, text=True)
     if p.returncode != 0:
         raise InputError(root, "dgform train", f"failed: {p.stderr.strip().splitlines()[-1:]}")
-    r = json.loads(p.stdout)
+    r = json.loads(p.stdout.strip().splitlines()[-1])  # older commits print Taichi's banner on stdout first
     return r["env_steps"] / r["wall_s"]
 
 

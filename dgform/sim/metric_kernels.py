@@ -147,6 +147,8 @@ class _Grids:
 _GRIDS: "weakref.WeakKeyDictionary[object, _Grids]" = weakref.WeakKeyDictionary()
 _STACK: dict = {}
 """The last goal stack (its key holds goal ids, so it also keeps those goals alive while cached)."""
+_STACK_BUFFERS: dict[tuple[int, int], tuple] = {}
+"""The last stack's device arrays (mass, sdf, columns, box), for the next stack of the same size."""
 _EDT_SCRATCH: dict[int, edt_kernels.Scratch] = {}
 _LOCK = threading.Lock()
 """One metric pass at a time: the scratch grids and the goal stack are shared."""
@@ -219,35 +221,48 @@ def _make_stack(goals: list, goal_of: np.ndarray, env) -> GoalStack:
     """The distinct goals' targets, made on the device: the grid mass scattered from their particles
     by the env's own kernel (so a state equal to a goal matches it bit for bit; NumPy's
     ``goal.grid_mass`` agrees to rounding) and the distance fields from it (``edt_kernels``, equal
-    to ``goal.sdf``). Only the mass sums, maxima and boxes come to the host."""
+    to ``goal.sdf``). Only per-goal sums, maxima and boxes come to the host."""
     from dgform.sim.units import to_sim
 
     cfg, G = env.cfg, len(goals)
     n = cfg.n_grid
     x = np.ascontiguousarray(np.stack([to_sim(g.particles, cfg) for g in goals]), dtype=np.float32)
-    mass, sdf = ti.ndarray(ti.f64, shape=(G, n, n, n)), ti.ndarray(ti.f64, shape=(G, n, n, n))
-    cols = ti.ndarray(ti.i32, shape=(G, n, n))
+    if (G, n) not in _STACK_BUFFERS:  # reused by the next stack of as many goals (the next episode's)
+        _STACK_BUFFERS.clear()
+        _STACK_BUFFERS[G, n] = (ti.ndarray(ti.f64, shape=(G, n, n, n)), ti.ndarray(ti.f64, shape=(G, n, n, n)),
+                                ti.ndarray(ti.i32, shape=(G, n, n)), ti.ndarray(ti.i32, shape=(G, 6)))
+    mass, sdf, cols, box = _STACK_BUFFERS[G, n]
     mass.fill(0.0)
     cols.fill(0)
-    _run_particles(x, np.array([g.p_mass for g in goals]), env.solver, np.zeros((G, 3)), np.zeros(G), mass, cols)
+    _, reached = _run_particles(x, np.array([g.p_mass for g in goals]), env.solver, np.zeros((G, 3)), np.zeros(G),
+                                mass, cols)
     edt_kernels.distance_fields(mass, sdf, cfg.dx, _edt_scratch(n))
-    host = mass.to_numpy()
-    box = ti.ndarray(ti.i32, shape=(G, 6))
-    box.from_numpy(np.array([_support_box(m) for m in host], np.int32))
+    spread = max(1, math.ceil(CPU_MIN_ITEMS / G)) if cfg.arch == "cpu" else max(1, math.ceil(n ** 3 / _GPU_CHUNK))
+    partial = np.zeros((G, spread, 2))
+    _grid_sums(mass, spread, partial)
+    box.from_numpy(reached)
     dev_goal_of = ti.ndarray(ti.i32, shape=goal_of.shape)
     dev_goal_of.from_numpy(goal_of)
-    totals, peaks = np.array([float(m.sum()) for m in host]), np.array([float(m.max()) for m in host])
+    totals, peaks = partial[:, :, 0].sum(axis=1), partial[:, :, 1].max(axis=1)
     return GoalStack(mass, sdf, box, dev_goal_of, total=totals[goal_of], peak=peaks[goal_of])
 
 
-def _support_box(m: np.ndarray) -> tuple[int, ...]:
-    """Lowest and highest node (i, j, k, i, j, k) holding mass in a grid [n, n, n] (an empty box
-    when none does)."""
-    occupied = m > 0
-    hits = [np.flatnonzero(occupied.any(axis=axes)) for axes in ((1, 2), (0, 2), (0, 1))]
-    if not hits[0].size:
-        return (m.shape[0],) * 3 + (-1,) * 3
-    return tuple(int(h[0]) for h in hits) + tuple(int(h[-1]) for h in hits)
+@ti.kernel
+def _grid_sums(mass: f64_4, spread: ti.i32, partial: f64_3):
+    """Per grid g and chunk c of its nodes: partial[g, c] = (sum, maximum) of the mass (the host
+    adds the chunks in a fixed order)."""
+    n = mass.shape[1]
+    nodes = n * n * n
+    chunk = (nodes + spread - 1) // spread
+    for t in range(mass.shape[0] * spread):
+        g, c = t // spread, t % spread
+        total, peak = ti.cast(0.0, ti.f64), ti.cast(0.0, ti.f64)
+        for f in range(c * chunk, ti.min(nodes, (c + 1) * chunk)):
+            m = mass[g, f // (n * n), (f // n) % n, f % n]
+            total += m
+            peak = ti.max(peak, m)
+        partial[g, c, 0] = total
+        partial[g, c, 1] = peak
 
 
 def _edt_scratch(n: int) -> edt_kernels.Scratch:
