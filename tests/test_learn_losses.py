@@ -63,6 +63,17 @@ def test_dual_ascent_rises_above_tau_and_decays_to_zero_below():
     assert trace[-1] == 0.0  # projected onto alpha >= 0
 
 
+def test_alpha_decay_lets_alpha_fall_quickly_once_the_policy_imitates_well_enough():
+    """Just below tau the plain step barely moves alpha; the decay halves it per update there, and
+    above tau the step is the plain one."""
+    plain = decayed = 2.0
+    for _ in range(5):
+        plain = losses.dual_ascent(plain, 2.9, tau=3.0, lr=0.05)
+        decayed = losses.dual_ascent(decayed, 2.9, tau=3.0, lr=0.05, decay=0.5)
+    assert plain == pytest.approx(2.0 - 5 * 0.005) and decayed < 0.07
+    assert losses.dual_ascent(1.0, 5.0, tau=3.0, lr=0.1, decay=0.5) == pytest.approx(1.2)
+
+
 def test_total_loss_combines_the_paper_terms():
     t = losses.total_loss(torch.tensor(1.0), torch.tensor(2.0), torch.tensor(3.0), torch.tensor(4.0),
                           torch.tensor(5.0), c1=0.5, c2=2.0, c3=0.1, imi_weight=0.2)

@@ -98,12 +98,15 @@ class ImitationConfig:
     tau_fraction: float = 0.5
     alpha_init: float = 1.0
     alpha_lr: float = 0.05
+    alpha_decay: float = 1.0
+    """Factor on alpha per update while L_imi <= tau, after the dual step (1: plain dual ascent)."""
     batch_size: int = 64
 
     def __post_init__(self) -> None:
         o = "ImitationConfig"
         require(self.weight >= 0 and self.alpha_init >= 0 and self.alpha_lr >= 0, o, "weight/alpha",
                "must be >= 0")
+        require(0 < self.alpha_decay <= 1, o, "alpha_decay", "must lie in (0, 1]")
         require(self.tau is None or math.isfinite(self.tau), o, "tau", "must be finite")
         require(0 < self.tau_fraction < 1, o, "tau_fraction", "must lie in (0, 1)")
         require(self.batch_size >= 1, o, "batch_size", "must be >= 1")
