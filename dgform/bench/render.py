@@ -27,7 +27,6 @@ from dgform.errors import InputError
 from dgform.sim.config import SimConfig
 from dgform.sim.env import DoughEnv
 from dgform.sim.goals import Goal, GoalShape
-from dgform.sim.metric_kernels import goal_stack
 from dgform.sim.metrics import evaluate, evaluate_numpy
 from dgform.sim.render import render_env, topdown_camera
 from dgform.sim.render_numpy import render_rgbd_numpy
@@ -49,6 +48,8 @@ def paired_ms(numpy_fn, kernel_fn, repeats: int) -> tuple[float, float]:
 
 
 def bench_render_case(preset: str, n_envs: int, repeats: int, arch: str = "cpu") -> dict[str, float]:
+    from dgform.sim.metric_kernels import goal_stack  # imports Taichi: not at the CLI's start (its banner)
+
     cfg = SimConfig.preset(preset).replace(arch=arch)
     env = DoughEnv(cfg, n_envs=n_envs, seed=0)
     shape = GoalShape(radii=(0.25, 0.25))
