@@ -74,6 +74,15 @@ def test_alpha_decay_lets_alpha_fall_quickly_once_the_policy_imitates_well_enoug
     assert losses.dual_ascent(1.0, 5.0, tau=3.0, lr=0.1, decay=0.5) == pytest.approx(1.2)
 
 
+def test_alpha_decay_outside_0_1_is_refused_naming_it():
+    from dgform.errors import InputError
+    from dgform.learn.config import ImitationConfig
+
+    for bad in (0.0, 1.5, -0.2):
+        with pytest.raises(InputError, match="alpha_decay"):
+            ImitationConfig(alpha_decay=bad)
+
+
 def test_total_loss_combines_the_paper_terms():
     t = losses.total_loss(torch.tensor(1.0), torch.tensor(2.0), torch.tensor(3.0), torch.tensor(4.0),
                           torch.tensor(5.0), c1=0.5, c2=2.0, c3=0.1, imi_weight=0.2)

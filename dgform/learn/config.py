@@ -83,7 +83,8 @@ class ImitationConfig:
     The policy config says which form a run uses (``PolicyConfig.imitation``).
     ``fixed``: DGform-i adds ``weight * L_imi``. ``lagrange``: DGform-il solves
     ``min_theta max_{alpha >= 0} alpha (L_imi - tau) + ...`` by dual ascent on alpha once per
-    iteration: alpha grows while L_imi > tau and decays to 0 once the policy imitates well enough.
+    iteration: alpha grows while L_imi > tau and decays to 0 once the policy imitates well enough
+    (by the dual step and, faster, by ``alpha_decay`` per update).
     L_imi is the mean negative log-likelihood of the demonstrated actions (a mean, not the paper's
     sum, so tau does not depend on the batch size).
     """
@@ -98,8 +99,10 @@ class ImitationConfig:
     tau_fraction: float = 0.5
     alpha_init: float = 1.0
     alpha_lr: float = 0.05
-    alpha_decay: float = 1.0
-    """Factor on alpha per update while L_imi <= tau, after the dual step (1: plain dual ascent)."""
+    alpha_decay: float = 0.8
+    """Factor on alpha per update while L_imi <= tau, after the dual step (1: plain dual ascent, whose
+    step of alpha_lr (tau - L_imi) left alpha near its peak long after the constraint held: with the
+    expert's demonstrations DGform-il then fell behind PPO-He; README, "Twice the budget")."""
     batch_size: int = 64
 
     def __post_init__(self) -> None:
