@@ -87,7 +87,6 @@ class Scratch:
     """The envelopes of every line of ``grids`` grids at once, and their squared distances between passes."""
 
     def __init__(self, n: int):
-        self.n = n
         self.grids = max(1, _SCRATCH_ELEMENTS // n ** 3)
         lines = self.grids * n * n
         self.roots = ti.ndarray(ti.i32, shape=(lines, n))

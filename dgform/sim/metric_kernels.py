@@ -174,17 +174,18 @@ def _grids(solver) -> _Grids:
     return g
 
 
-def _spread(solver, per_env: int) -> int:
-    if solver.cfg.arch == "cpu":
-        return max(1, math.ceil(CPU_MIN_ITEMS / solver.B))
-    return max(1, math.ceil(per_env / _GPU_CHUNK))
+def _spread(arch: str, rows: int, per_row: int) -> int:
+    """Work items per row (env or goal) of a pass over ``per_row`` particles or nodes."""
+    if arch == "cpu":
+        return max(1, math.ceil(CPU_MIN_ITEMS / rows))
+    return max(1, math.ceil(per_row / _GPU_CHUNK))
 
 
 def _run_particles(x, p_mass: np.ndarray, solver, centre: np.ndarray, yaw: np.ndarray, mass: ti.Ndarray,
                    cols: ti.Ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Scatter positions ``x`` [B, N] (sim units) of particles of mass ``p_mass`` [B] onto ``mass``; returns the per-particle stats
-    [B, 2] (nearest gap to the pins at ``centre``, ``yaw``, in sim units; top height) and the box of
-    nodes each env's mass reached [B, 6]."""
+    """Scatter positions ``x`` [B, N] (sim units) of particles of mass ``p_mass`` [B] onto ``mass``;
+    returns the per-particle stats [B, 2] (nearest gap to the pins at ``centre``, ``yaw``, in sim
+    units; top height) and the box of nodes each row's mass reached [B, 6]."""
     from dgform.sim.pin import pin_axis
     from dgform.sim.units import sim_offset
 
@@ -194,7 +195,7 @@ def _run_particles(x, p_mass: np.ndarray, solver, centre: np.ndarray, yaw: np.nd
     stats[:, 0], stats[:, 1] = _FAR, -_FAR
     box = np.empty((B, 6), np.int32)
     box[:, :3], box[:, 3:] = cfg.n_grid, -1
-    _particles(x, np.ascontiguousarray(p_mass, dtype=np.float64), solver.serial, _spread(solver, cfg.n_particles),
+    _particles(x, np.ascontiguousarray(p_mass, dtype=np.float64), solver.serial, _spread(cfg.arch, B, x.shape[1]),
                ti.Vector(sim_offset(cfg).tolist(), ti.f64), float(cfg.m_per_unit),
                np.ascontiguousarray(centre, dtype=np.float64), np.ascontiguousarray(pin_axis(yaw)),
                float(cfg.pin.radius_m), float(cfg.pin.half_length_m), float(cfg.dx * cfg.m_per_unit),
@@ -237,7 +238,7 @@ def _make_stack(goals: list, goal_of: np.ndarray, env) -> GoalStack:
     _, reached = _run_particles(x, np.array([g.p_mass for g in goals]), env.solver, np.zeros((G, 3)), np.zeros(G),
                                 mass, cols)
     edt_kernels.distance_fields(mass, sdf, cfg.dx, _edt_scratch(n))
-    spread = max(1, math.ceil(CPU_MIN_ITEMS / G)) if cfg.arch == "cpu" else max(1, math.ceil(n ** 3 / _GPU_CHUNK))
+    spread = _spread(cfg.arch, G, n ** 3)
     partial = np.zeros((G, spread, 2))
     _grid_sums(mass, spread, partial)
     box.from_numpy(reached)
@@ -284,7 +285,7 @@ def env_stats(env, goals, threshold: float) -> tuple[np.ndarray, np.ndarray, Goa
         g = goal_stack(goals, env)
         grids = _grids(env.solver)
         pstats, box = _scatter(env, grids)
-        spread = _spread(env.solver, env.cfg.n_grid ** 3)
+        spread = _spread(env.cfg.arch, env.n_envs, env.cfg.n_grid ** 3)
         partial = np.zeros((env.n_envs, spread, N_NODE_STATS))
         _nodes(grids.mass, g.mass, g.sdf, g.goal_of, grids.cols, float(threshold), spread, box, g.box, partial)
         grids.dirty = False
