@@ -40,6 +40,18 @@ def test_bad_input_is_one_line_and_exit_code_2(tmp_path):
     assert len(lines) == 1 and str(missing) in lines[0]
 
 
+@pytest.mark.parametrize("flag, value, names", [("--alpha-decay", "0", "alpha_decay"), ("--clip", "-1", "clip"),
+                                                ("--envs", "0", "envs")])
+def test_a_bad_training_setting_is_one_line_naming_it(tmp_path, flag, value, names):
+    """Nested settings (imitation, PPO) are refused like top-level ones: one line, exit 2, nothing run."""
+    proc = subprocess.run([sys.executable, "-m", "dgform.cli", "train", flag, value, "--out", str(tmp_path / "run"),
+                           "--json"], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2 and proc.stdout == ""
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and names in lines[0], proc.stderr
+    assert not (tmp_path / "run").exists()
+
+
 def test_json_output_is_exactly_one_object(tmp_path):
     import numpy as np
 

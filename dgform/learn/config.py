@@ -12,7 +12,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 import tyro
 
@@ -115,6 +115,11 @@ class ImitationConfig:
         require(self.batch_size >= 1, o, "batch_size", "must be >= 1")
 
 
+_FLAT = tyro.conf.arg(name="")
+"""Nested settings as options of their own (``--alpha-lr``): also lets a bad value's InputError reach
+the CLI, which prints it as one line (tyro boxes errors of prefixed nested configs)."""
+
+
 @dataclass(frozen=True)
 class TrainConfig:
     """One training run. ``policy`` is the algorithm's own config (see ``policies.POLICIES``)."""
@@ -132,7 +137,7 @@ class TrainConfig:
     goal: str | None = None
     """A fixed goal for every episode (``disc:R[:X:Y]`` or ``ellipse:A:B:YAW_DEG[:X:Y]``); None =
     a goal per env and episode from ``goals`` (train seeds)."""
-    goals: GoalDistribution = field(default_factory=GoalDistribution)
+    goals: Annotated[GoalDistribution, _FLAT] = field(default_factory=GoalDistribution)
     random_scenes: bool = True
     """Random initial shapes from the train seed set (test seeds are disjoint)."""
     camera_jitter: bool = True
@@ -148,10 +153,10 @@ class TrainConfig:
     device: str = "cpu"
     """torch device of the learner: the networks, the rollout buffers and the PPO update (cpu, cuda,
     cuda:N). Observations move to it once per step; the simulator's arch is ``arch``."""
-    ppo: PPOConfig = field(default_factory=PPOConfig)
-    imitation: ImitationConfig = field(default_factory=ImitationConfig)
-    action: ActionConfig = field(default_factory=ActionConfig)
-    norm: FeatureNorm = field(default_factory=FeatureNorm)
+    ppo: Annotated[PPOConfig, _FLAT] = field(default_factory=PPOConfig)
+    imitation: Annotated[ImitationConfig, _FLAT] = field(default_factory=ImitationConfig)
+    action: Annotated[ActionConfig, _FLAT] = field(default_factory=ActionConfig)
+    norm: Annotated[FeatureNorm, _FLAT] = field(default_factory=FeatureNorm)
     policy: tyro.conf.Suppress[Any] = None
     """The policy config (a registered dataclass); None = the registered default for ``algo``."""
 
