@@ -10,6 +10,8 @@ per axis, every line of a grid in parallel. All values are whole numbers of cell
 ``fast_math`` lets the compiler assume no inf, so "no source on this line" is the finite ``FAR``.
 """
 
+from functools import lru_cache
+
 import taichi as ti
 
 from dgform.sim.device import f64_2, f64_4, i32_2
@@ -95,10 +97,17 @@ class Scratch:
         self.between = ti.ndarray(ti.f64, shape=(self.grids, n, n, n))
 
 
-def distance_fields(mass: ti.Ndarray, sdf: ti.Ndarray, cell: float, scratch: Scratch) -> None:
+@lru_cache(maxsize=4)
+def _scratch(n: int) -> Scratch:
+    return Scratch(n)
+
+
+def distance_fields(mass: ti.Ndarray, sdf: ti.Ndarray, cell: float, scratch: Scratch | None = None) -> None:
     """``sdf[g]`` = Euclidean distance (``cell`` per node) from every node of grid g to its nearest
     node with ``mass[g] > 0``, for every grid of ``mass`` [G, n, n, n] (f64 ndarrays on the arch);
     as many grids per launch as the scratch holds."""
+    if scratch is None:  # kept: the same grid size comes every episode
+        scratch = _scratch(mass.shape[1])
     between, G = scratch.between, mass.shape[0]
     for g0 in range(0, G, scratch.grids):
         count = min(scratch.grids, G - g0)

@@ -149,7 +149,6 @@ _STACK: dict = {}
 """The last goal stack (its key holds goal ids, so it also keeps those goals alive while cached)."""
 _STACK_BUFFERS: dict[tuple[int, int], tuple] = {}
 """The last stack's device arrays (mass, sdf, columns, box), for the next stack of the same size."""
-_EDT_SCRATCH: dict[int, edt_kernels.Scratch] = {}
 _LOCK = threading.Lock()
 """One metric pass at a time: the scratch grids and the goal stack are shared."""
 
@@ -237,7 +236,7 @@ def _make_stack(goals: list, goal_of: np.ndarray, env) -> GoalStack:
     cols.fill(0)
     _, reached = _run_particles(x, np.array([g.p_mass for g in goals]), env.solver, np.zeros((G, 3)), np.zeros(G),
                                 mass, cols)
-    edt_kernels.distance_fields(mass, sdf, cfg.dx, _edt_scratch(n))
+    edt_kernels.distance_fields(mass, sdf, cfg.dx)
     spread = _spread(cfg.arch, G, n ** 3)
     partial = np.zeros((G, spread, 2))
     _grid_sums(mass, spread, partial)
@@ -264,12 +263,6 @@ def _grid_sums(mass: f64_4, spread: ti.i32, partial: f64_3):
             peak = ti.max(peak, m)
         partial[g, c, 0] = total
         partial[g, c, 1] = peak
-
-
-def _edt_scratch(n: int) -> edt_kernels.Scratch:
-    if n not in _EDT_SCRATCH:
-        _EDT_SCRATCH[n] = edt_kernels.Scratch(n)
-    return _EDT_SCRATCH[n]
 
 
 def _scatter(env, grids: _Grids) -> tuple[np.ndarray, np.ndarray]:
