@@ -11,6 +11,7 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from dgform import atomic
@@ -153,3 +154,37 @@ def capsule_windows(K: np.ndarray, ends_cam: np.ndarray, r: float, H: int, W: in
                     np.clip(hi[:, 0], 0, W)], axis=-1)
     win[behind] = (0, H, 0, W)
     return win.astype(np.int32)
+
+
+def capsule_mask(camera: Camera, ends_board: np.ndarray, r: float, margin_px: int = 2) -> np.ndarray:
+    """bool [H,W]: the pixels whose ray passes within ``r`` of the segment ``ends_board`` [2,3] (a
+    rolling pin whose pose is known: the manipulator nodes), grown by ``margin_px`` for the pin's
+    anti-aliased and shaded rim. Only the capsule's image window is computed."""
+    H, W = camera.height, camera.width
+    Tcb = camera.T_camera_board
+    ends = np.asarray(ends_board, float) @ Tcb[:3, :3].T + Tcb[:3, 3]
+    r0, r1, c0, c1 = capsule_windows(camera.K[None], ends[None], r + 0.0, H, W)[0]
+    mask = np.zeros((H, W), bool)
+    if r0 >= r1 or c0 >= c1:
+        return mask
+    K = camera.K
+    u = ((np.arange(c0, c1) - K[0, 2]) / K[0, 0])[None, :]  # a pixel's ray per unit z: (u, v, 1)
+    v = ((np.arange(r0, r1) - K[1, 2]) / K[1, 1])[:, None]
+    a, e = ends[0], ends[1] - ends[0]
+    # closest points of each ray s d (s >= 0) and the segment a + t e (t in [0, 1]): min over s of
+    # the squared distance is convex in t, so the segment's optimum is the line's clamped. The dot
+    # products with d are sums of a row and a column term: no [h,w,3] arrays
+    dd = u * u + (v * v + 1.0)
+    de, da = e[0] * u + (e[1] * v + e[2]), a[0] * u + (a[1] * v + a[2])
+    ee, ea, aa = float(e @ e), float(e @ a), float(a @ a)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.clip((de * da - dd * ea) / (dd * ee - de * de), 0.0, 1.0)
+    t = np.where(np.isfinite(t), t, 0.0)
+    along = da + t * de
+    s = np.maximum(along / dd, 0.0)
+    gap2 = s * (s * dd - 2.0 * along) + aa + t * (2.0 * ea + t * ee)  # |s d - a - t e|^2
+    mask[r0:r1, c0:c1] = gap2 <= r * r
+    if margin_px > 0 and mask.any():
+        k = np.ones((2 * margin_px + 1, 2 * margin_px + 1), np.uint8)
+        mask = cv2.dilate(mask.view(np.uint8), k).view(bool)
+    return mask

@@ -6,6 +6,7 @@ That agreement is what lets a policy trained on top-down sim frames act on the r
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pytest
 
@@ -195,3 +196,64 @@ def test_a_batch_gives_each_frames_own_graph():
             np.testing.assert_array_equal(g.pixels, alone.pixels)
             np.testing.assert_array_equal(g.mask, alone.mask)
             np.testing.assert_array_equal(feats[b], alone.features.astype(np.float32))
+
+
+def _half_rolled(cfg: SimConfig) -> tuple[np.ndarray, np.ndarray]:
+    """A disc rolled on one side only: its other side (x > 6 cm) still stands 16 cm high, 9 cm above
+    the rolled top; and a pin lying across the rolled side (its ends, [2,3])."""
+    disc = Goal.from_shape(GoalShape(kind="disc", centre=(0.0, 0.0), radii=(0.2, 0.2)), cfg).particles
+    rng = np.random.default_rng(0)
+    block = rng.uniform([0.06, -0.15, 0.0], [0.17, 0.15, 0.16], (6000, 3))
+    block = block[np.hypot(block[:, 0], block[:, 1]) < 0.19]
+    top = disc[:, 2].max()
+    return np.concatenate([disc[disc[:, 0] < 0.06], block]), np.array([[-0.02, -0.24, top + 0.03], [0.0, 0.24, top + 0.03]])
+
+
+@pytest.mark.parametrize("camera", ["topdown-jittered", "head"])
+def test_the_pins_known_pose_covers_exactly_its_pixels(camera):
+    """``capsule_mask`` (the pin projected from its pose) holds every pixel the rendered pin covers,
+    and little else: a 2 px rim."""
+    from dgform.camera import capsule_mask
+
+    particles, ends = _half_rolled(SimConfig.preset("paper"))
+    cam = CAMERAS[camera]
+    with_pin = render_rgbd(particles, cam, pin_ends=ends, pin_radius=0.03)
+    without = render_rgbd(particles, cam)
+    drawn = np.nan_to_num(with_pin.depth) != np.nan_to_num(without.depth)
+    mask = capsule_mask(cam, ends, 0.03)
+    assert drawn.sum() > 300 and not (drawn & ~mask).any()
+    rim = cv2.dilate(drawn.view(np.uint8), np.ones((7, 7), np.uint8)).view(bool)
+    assert not (mask & ~rim).any()
+
+
+def test_dough_standing_high_away_from_the_pin_is_dough():
+    """Height segmentation takes what stands far above the dough's top for the pin or a hand. Where
+    the pin's pose is known that holds only where the pin is: the unrolled half of the dough is dough,
+    with its own height at its nodes (as the pin-free view, where nothing is an occluder)."""
+    from dgform.camera import capsule_mask
+    from dgform.task.world import TASK_GRAPH, UNOCCLUDED_GRAPH
+
+    particles, ends = _half_rolled(SimConfig.preset("paper"))
+    cam = CAMERAS["topdown-jittered"]
+    with_pin = render_rgbd(particles, cam, pin_ends=ends, pin_radius=0.03)
+    without = render_rgbd(particles, cam)
+    truth = extract_object_graph(without.rgb, without.depth, cam, UNOCCLUDED_GRAPH)
+    assert truth.ok, truth.reason
+    assert truth.nodes[1, 2] > 0.15 and truth.nodes[5, 2] < 0.08  # node 1 on the high side (+x), node 5 rolled
+    blind = extract_object_graph(with_pin.rgb, with_pin.depth, cam, TASK_GRAPH)
+    assert not blind.ok and "occluded" in blind.reason  # the high half counted as the pin
+    assert not extract_object_graph(without.rgb, without.depth, cam, TASK_GRAPH).ok
+    g = extract_object_graph(with_pin.rgb, with_pin.depth, cam, TASK_GRAPH,
+                             occluders=capsule_mask(cam, ends, 0.03))
+    assert g.ok, g.reason
+    np.testing.assert_allclose(g.nodes[1:, 2], truth.nodes[1:, 2], atol=0.01)
+    assert np.abs(g.nodes[1:, :2] - truth.nodes[1:, :2]).max() < 0.01
+
+
+def test_an_occluder_mask_of_the_wrong_shape_is_named():
+    from dgform.errors import InputError
+
+    cam = CAMERAS["topdown-jittered"]
+    f = render_rgbd(_half_rolled(SimConfig.preset("quick"))[0], cam)
+    with pytest.raises(InputError, match="frame.*occluders.*bool mask"):
+        extract_object_graph(f.rgb, f.depth, cam, occluders=np.zeros((4, 4), bool))

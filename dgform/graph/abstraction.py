@@ -235,16 +235,16 @@ def _with_cameras(frames: list[tuple], cfg: GraphConfig) -> list:
     return out
 
 
-def _segment(rgb, depth, camera, cfg: GraphConfig, exclude_mask) -> tuple[Segmentation, str]:
+def _segment(rgb, depth, camera, cfg: GraphConfig, exclude_mask, occluders=None) -> tuple[Segmentation, str]:
     """Segmentation in the configured mode, and the mode; ``best``: by height with a camera and
-    depth, else by colours learned from the frame."""
+    depth, else by colours learned from the frame (``occluders``: height mode only)."""
     mode = cfg.mode
     if mode == "best":
         mode = "height" if camera is not None and _has_depth(depth, cfg) else "auto"
     if mode == "height":
         if camera is None:
             raise InputError("GraphConfig", "mode", "'height' needs a calibrated camera (K, T_board_camera)")
-        return segment_by_height(rgb, depth, camera, cfg, exclude_mask), mode
+        return segment_by_height(rgb, depth, camera, cfg, exclude_mask, occluders), mode
     return segment(rgb, replace(cfg, mode=mode), exclude_mask), mode
 
 
@@ -272,13 +272,13 @@ def _checked(rgb, depth, camera: Camera | None, source: str) -> tuple[np.ndarray
 
 
 def _graphs(frames: list[tuple], cfg: GraphConfig, exclude_mask: np.ndarray | None) -> list[ObjectGraph]:
-    """Object graphs of (rgb, depth, camera, source) frames: each checked and segmented in turn, then
-    the camera frames' later stages together (``_with_cameras``)."""
+    """Object graphs of (rgb, depth, camera, source, occluders) frames: each checked and segmented in
+    turn, then the camera frames' later stages together (``_with_cameras``)."""
     checked, segs, out = [], [], []
-    for rgb, depth, camera, source in frames:
+    for rgb, depth, camera, source, occluders in frames:
         rgb, depth = _checked(rgb, depth, camera, source)
         checked.append((rgb, depth, camera))
-        segs.append(_segment(rgb, depth, camera, cfg, exclude_mask))
+        segs.append(_segment(rgb, depth, camera, cfg, exclude_mask, _checked_occluders(occluders, rgb, source)))
         seg = segs[-1][0]
         if seg.reason is not None:
             out.append(seg.reason)
@@ -290,6 +290,16 @@ def _graphs(frames: list[tuple], cfg: GraphConfig, exclude_mask: np.ndarray | No
     for k, o in zip(todo, _with_cameras([(*checked[k][:2], segs[k][0], checked[k][2]) for k in todo], cfg)):
         out[k] = o
     return [_graph(o, seg, mode) for o, (seg, mode) in zip(out, segs)]
+
+
+def _checked_occluders(occluders, rgb: np.ndarray, source: str) -> np.ndarray | None:
+    if occluders is None:
+        return None
+    occluders = np.asarray(occluders)
+    if occluders.dtype != bool or occluders.shape != rgb.shape[:2]:
+        raise InputError(source, "occluders", f"expected a bool mask {list(rgb.shape[:2])}, got "
+                         f"{occluders.dtype} {list(occluders.shape)}")
+    return occluders
 
 
 def _graph(out, seg: Segmentation, mode: str) -> ObjectGraph:
@@ -307,25 +317,30 @@ def _graph(out, seg: Segmentation, mode: str) -> ObjectGraph:
 
 def extract_object_graph(rgb: np.ndarray, depth: np.ndarray, camera: Camera | None = None,
                          cfg: GraphConfig = GraphConfig(), exclude_mask: np.ndarray | None = None,
-                         source: str = "frame") -> ObjectGraph:
+                         source: str = "frame", occluders: np.ndarray | None = None) -> ObjectGraph:
     """The 9-node object graph of one RGB-D frame (rgb uint8 [H,W,3], depth float metres [H,W]).
 
-    A malformed frame raises ``InputError`` naming ``source`` (the file or frame it came from)."""
-    return _graphs([(rgb, depth, camera, source)], cfg, exclude_mask)[0]
+    ``occluders`` (bool [H,W]) is where the pin and hands can be when their pose is known
+    (``camera.capsule_mask``); None: anywhere (``segment_by_height``). A malformed frame raises
+    ``InputError`` naming ``source`` (the file or frame it came from)."""
+    return _graphs([(rgb, depth, camera, source, occluders)], cfg, exclude_mask)[0]
 
 
 def extract_object_graphs(rgb: np.ndarray, depth: np.ndarray, cameras: Camera | Sequence[Camera] | None = None,
-                          cfg: GraphConfig = GraphConfig(), source: str = "frame"
-                          ) -> tuple[np.ndarray, np.ndarray, list[ObjectGraph]]:
-    """A batch of frames (rgb [B,H,W,3], depth [B,H,W]) -> features [B,9,4], ok [B], the graphs
-    (a malformed frame b raises ``InputError`` naming ``f"{source} {b}"``). The frames go through
-    the pipeline together: the same graphs as ``extract_object_graph`` of each, at less cost."""
+                          cfg: GraphConfig = GraphConfig(), source: str = "frame",
+                          occluders: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, list[ObjectGraph]]:
+    """A batch of frames (rgb [B,H,W,3], depth [B,H,W]; ``occluders`` [B,H,W] or None) -> features
+    [B,9,4], ok [B], the graphs (a malformed frame b raises ``InputError`` naming ``f"{source} {b}"``).
+    The frames go through the pipeline together: the same graphs as ``extract_object_graph`` of
+    each, at less cost."""
     B = len(rgb)
     cams = list(cameras) if isinstance(cameras, (list, tuple)) else [cameras] * B
-    if len(cams) != B or len(depth) != B:
-        raise InputError(source, "batch", f"{B} colour images, {len(depth)} depth images and {len(cams)} cameras; "
-                         "expected one of each per frame")
-    graphs = _graphs([(rgb[b], depth[b], cams[b], f"{source} {b}") for b in range(B)], cfg, None)
+    if len(cams) != B or len(depth) != B or (occluders is not None and len(occluders) != B):
+        raise InputError(source, "batch", f"{B} colour images, {len(depth)} depth images, {len(cams)} cameras"
+                         + ("" if occluders is None else f" and {len(occluders)} occluder masks")
+                         + "; expected one of each per frame")
+    occ = [None] * B if occluders is None else occluders
+    graphs = _graphs([(rgb[b], depth[b], cams[b], f"{source} {b}", occ[b]) for b in range(B)], cfg, None)
     features = np.stack([g.features for g in graphs]).astype(np.float32)
     ok = np.array([g.ok for g in graphs], bool)
     return features, ok, graphs

@@ -111,10 +111,14 @@ def dough_top(z: np.ndarray, cfg: GraphConfig) -> float | None:
     return float((np.argmax(bins) + 0.5) * cfg.height_bin_m)
 
 
-def _masks(z: np.ndarray, far: np.ndarray | None, top: float, cfg: GraphConfig) -> tuple[np.ndarray, np.ndarray]:
+def _masks(z: np.ndarray, far: np.ndarray | None, top: float, cfg: GraphConfig,
+           occluders: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """(dough candidates, raised) of a height window (``far``: pixels out of the board's reach, None
-    for none); unknown depth next to dough counts as dough."""
+    for none; ``occluders``: where the pin or a hand can be, None for anywhere: what stands high
+    elsewhere is dough); unknown depth next to dough counts as dough."""
     raised = z > top + cfg.above_top_m  # NaN (unknown) compares False
+    if occluders is not None:
+        raised &= occluders
     dough = (z > cfg.height_min_m) & ~raised
     if far is not None:
         raised &= ~far
@@ -157,9 +161,14 @@ def colour_edge(rgb: np.ndarray, region: np.ndarray, excluded: np.ndarray, cfg: 
 
 
 def segment_by_height(rgb: np.ndarray, depth: np.ndarray, camera: Camera, cfg: GraphConfig,
-                      exclude_mask: np.ndarray | None = None) -> Segmentation:
+                      exclude_mask: np.ndarray | None = None, occluders: np.ndarray | None = None) -> Segmentation:
     """The dough region from the height map (coarse pass on every k-th pixel, then full resolution
-    in a box around the dough), or the reason there is none."""
+    in a box around the dough), or the reason there is none.
+
+    ``occluders`` (bool [H,W], None for anywhere) is where the pin and hands can be in the image,
+    where their pose is known (the manipulator nodes): only there does what stands more than
+    ``cfg.above_top_m`` above the dough's top count as them. Elsewhere it is dough: a part the pin
+    has not rolled yet stands 10 cm above the part it has."""
     shape = depth.shape
     H, W = shape
     full = (slice(0, H), slice(0, W))
@@ -175,7 +184,7 @@ def segment_by_height(rgb: np.ndarray, depth: np.ndarray, camera: Camera, cfg: G
     if s == 1:
         z, far = zc, far_c
     else:
-        dough_c, raised_c = _masks(zc, far_c, top, cfg)
+        dough_c, raised_c = _masks(zc, far_c, top, cfg, None if occluders is None else occluders[::s, ::s])
         region_c = largest_filled(bridged(dough_c, raised_c, 1))
         if region_c.any():
             rows, cols = np.flatnonzero(region_c.any(axis=1)), np.flatnonzero(region_c.any(axis=0))
@@ -183,9 +192,10 @@ def segment_by_height(rgb: np.ndarray, depth: np.ndarray, camera: Camera, cfg: G
             window = (slice(max(rows[0] * s - m, 0), min((rows[-1] + 1) * s + m, H)),
                       slice(max(cols[0] * s - m, 0), min((cols[-1] + 1) * s + m, W)))
     seg = _segment_window(rgb, depth, camera, cfg, exclude_mask, window, shape, top, z,
-                          far if s == 1 else _far_in(far_c, s, window))
+                          far if s == 1 else _far_in(far_c, s, window), occluders)
     if window != full and touches(seg.dough, window, shape)[1]:
-        seg = _segment_window(rgb, depth, camera, cfg, exclude_mask, full, shape, top, None, _far_in(far_c, s, full))
+        seg = _segment_window(rgb, depth, camera, cfg, exclude_mask, full, shape, top, None, _far_in(far_c, s, full),
+                              occluders)
     return seg
 
 
@@ -199,12 +209,13 @@ def _far_in(far_c: np.ndarray, s: int, window: tuple[slice, slice]) -> np.ndarra
     return far_c[np.minimum(rows, far_c.shape[0] - 1)][:, np.minimum(cols, far_c.shape[1] - 1)]
 
 
-def _segment_window(rgb, depth, camera, cfg, exclude_mask, window, shape, top, z=None, far=None) -> Segmentation:
+def _segment_window(rgb, depth, camera, cfg, exclude_mask, window, shape, top, z=None, far=None,
+                    occluders=None) -> Segmentation:
     """Full-resolution segmentation in ``window`` (``z``: the window's heights when the coarse pass
     has them at full resolution; ``far``: pixels out of the board's reach, None for none)."""
     if z is None:
         z = heights(depth[window], camera, (window[1].start, window[0].start))
-    dough, excluded = _masks(z, far, top, cfg)
+    dough, excluded = _masks(z, far, top, cfg, None if occluders is None else occluders[window])
     region, dough, excluded = dough_region(dough, excluded, exclude_mask, window, cfg)
     area = int(np.count_nonzero(region & dough))
     if area < cfg.min_area_px:

@@ -20,12 +20,14 @@ reported, on the paper's particle-mass scale, as ``paper_reward``.
 
 from __future__ import annotations
 
+import dataclasses
+import math
 from typing import Sequence
 
 import numpy as np
 import torch
 
-from dgform.camera import Camera
+from dgform.camera import Camera, capsule_mask
 from dgform.errors import InputError
 from dgform.graph.abstraction import N_FEATURES, N_OBJECT_NODES, extract_object_graphs
 from dgform.graph.batch import Obs
@@ -40,6 +42,11 @@ from dgform.timing import section
 TASK_GRAPH = GraphConfig(mode="height")
 """The task's camera is calibrated and gives metric depth, so the dough is what stands above the board:
 the segmentation real head-camera frames use, without the colour fallback's cost."""
+
+UNOCCLUDED_GRAPH = dataclasses.replace(TASK_GRAPH, above_top_m=math.inf)
+"""The simulator's pin-free view: nothing there can hide the dough, so no part of it is taken for the
+pin or a hand however far it stands above the dough's top (a ridge the pin pushed up stands 10 cm
+above the rolled part; with ``TASK_GRAPH`` it counted as an occluder and the target failed)."""
 
 PLB_PARTICLE_MASS = (1.0 / 64 / 2) ** 2
 """PlasticineLab's particle mass in sim units ((dx/2)^2 on its 64^3 grid), the scale of Table 2's numbers."""
@@ -63,7 +70,7 @@ def goal_graphs(shapes: Sequence[GoalShape], cfg: SimConfig) -> list[tuple[Goal,
     with section("render"):
         r = render_rgbd(np.stack([g.particles for g in goals]), cams)
     with section("graph"):
-        feats, ok, graphs = extract_object_graphs(r.rgb, r.depth, cams, TASK_GRAPH)
+        feats, ok, graphs = extract_object_graphs(r.rgb, r.depth, cams, UNOCCLUDED_GRAPH)
     for shape, good, graph in zip(shapes, ok, graphs):
         if not good:
             raise InputError("goal", shape.kind, f"the goal shape's graph could not be extracted: {graph.reason}")
@@ -178,21 +185,25 @@ class World:
         with section("render"):
             return render_env(self.env, self.cameras, pin=pin)
 
-    def _extract(self, r: RGBD, ids: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """Object graphs [b,9,4] and ok [b] of the frames ``ids`` (all by default)."""
+    def _extract(self, r: RGBD, pin: bool, ids: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Object graphs [b,9,4] and ok [b] of the frames ``ids`` (all by default) of a view with the
+        pin in it or not."""
+        ids = np.arange(self.n_envs) if ids is None else ids
+        cams = [self.cameras[i] for i in ids]
         with section("graph"):
-            if ids is None:
-                feats, ok, _ = extract_object_graphs(r.rgb, r.depth, self.cameras, TASK_GRAPH)
+            if pin:  # the pin's pose is known: only where it is can something standing high be it
+                ends = self.env.handle_poses()[ids, :, :3]
+                occluders = np.stack([capsule_mask(c, e, self.env.pin_radius) for c, e in zip(cams, ends)])
+                feats, ok, _ = extract_object_graphs(r.rgb[ids], r.depth[ids], cams, TASK_GRAPH, occluders=occluders)
             else:
-                feats, ok, _ = extract_object_graphs(r.rgb[ids], r.depth[ids], [self.cameras[i] for i in ids],
-                                                     TASK_GRAPH)
+                feats, ok, _ = extract_object_graphs(r.rgb[ids], r.depth[ids], cams, UNOCCLUDED_GRAPH)
         return feats, ok
 
     def _graphs(self, views: dict[bool, RGBD]) -> dict[bool, tuple[np.ndarray, np.ndarray]]:
         """Per view (with the pin True / without False): object graphs [B,9,4] and ok [B], the last
         good graph held where extraction fails. An env whose pin view has no earlier graph to hold
         (just after a reset) is looked at once more without the pin in the way."""
-        out = {view: self._extract(r) for view, r in views.items()}
+        out = {view: self._extract(r, view) for view, r in views.items()}
         if True in out:
             feats, ok = out[True]
             retry = np.flatnonzero(~ok & ~self.have_obj[True])
@@ -200,7 +211,7 @@ class World:
                 if False in out:
                     feats[retry], ok[retry] = out[False][0][retry], out[False][1][retry]
                 else:
-                    feats[retry], ok[retry] = self._extract(self._render(False), retry)
+                    feats[retry], ok[retry] = self._extract(self._render(False), False, retry)
         held = {}
         for view, (feats, ok) in out.items():
             last, have = self.last_obj[view], self.have_obj[view]
