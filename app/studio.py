@@ -132,10 +132,12 @@ class Studio:
         self.graph_layer.update(self.observe_graph(particles) if self.state.show_graph else None)
 
     def observe_graph(self, particles: np.ndarray) -> np.ndarray | None:
-        """The object graph the policy would see: top-down RGB-D render (pin hidden) -> 9 nodes."""
+        """The object graph the policy would see: top-down RGB-D render (pin hidden, so nothing in it
+        is taken for the pin) -> 9 nodes."""
         from dgform.graph.abstraction import extract_object_graph
         from dgform.sim.render import render_rgbd, topdown_camera
+        from dgform.task.world import UNOCCLUDED_GRAPH
 
         frame = render_rgbd(particles, topdown_camera())
-        graph = extract_object_graph(frame.rgb, frame.depth, frame.camera)
+        graph = extract_object_graph(frame.rgb, frame.depth, frame.camera, UNOCCLUDED_GRAPH)
         return graph.nodes if graph.ok else None

@@ -118,3 +118,35 @@ def test_each_env_is_scored_against_its_own_goal(env):
         total += r
     # per-step improvements telescope to the share of the initial loss removed, in percent
     assert total == pytest.approx(100 * (start - m["loss"]) / start, rel=1e-9, abs=1e-9)
+
+
+def test_half_rolled_dough_is_seen_with_the_pin_on_it_and_without(env):
+    """The pin view takes only what stands high where the pin is for the pin (its pose is known);
+    the pin-free view, the dynamics target, takes nothing for it. Both see a dough whose unrolled
+    half stands 9 cm above its rolled half, with its own height at the nodes on that side."""
+    from dgform.graph.abstraction import extract_object_graphs
+    from dgform.sim.render import render_env
+    from dgform.task.world import TASK_GRAPH
+
+    cfg = env.cfg
+    rng = np.random.default_rng(0)
+    disc = Goal.from_shape(GoalShape("disc", radii=(0.2, 0.2)), cfg).particles
+    block = rng.uniform([0.1, -0.15, 0.0], [0.17, 0.15, 0.16], (4 * cfg.n_particles, 3))
+    block = block[np.hypot(block[:, 0], block[:, 1]) < 0.19]
+    dough = np.concatenate([disc[disc[:, 0] < 0.1], block])
+    dough = dough[rng.choice(len(dough), cfg.n_particles, replace=False)]
+    env.set_state(np.repeat(dough[None], 3, axis=0))
+    # the pin lies along y across the rolled half, a centimetre into it
+    env.pin.set(np.arange(3), np.array([[-0.08, 0.0, disc[:, 2].max() + env.pin_radius - 0.01]] * 3),
+                np.full(3, math.pi / 2))
+    world = World(env, GoalShape("disc", radii=(0.22, 0.22)), "hetero")
+    _, _, target, target_ok = world.observe_with_target()
+    assert target_ok.all()
+    obs, ok = world.observe()  # a pin view of its own: each env has a graph to hold now
+    assert ok.all()
+    obj = obs.obj.numpy()
+    assert obj[:, 1, 2].min() > 0.12 and obj[:, 5, 2].max() < 0.1  # node 1 (+x) unrolled, node 5 rolled
+    np.testing.assert_allclose(obj[:, 1:, 2], target[:, 1:, 2], atol=0.015)
+    # without the pin's pose the unrolled half is taken for the pin, and the graphs fail
+    both = render_env(env, world.cameras, pin="both")
+    assert not extract_object_graphs(both.with_pin.rgb, both.with_pin.depth, world.cameras, TASK_GRAPH)[1].any()
