@@ -9,7 +9,8 @@ each env adds (its share of the solver's fields), ``rss_mb`` the process's resid
 ``--baseline-commit C`` also trains ``dgform-il`` at B = 8 on ``quick`` with the code of commit C (a
 temporary git worktree, the same Python) and with this checkout, each through ``dgform train`` in a
 child process for the same number of env steps, alternating so both see the same load; the ratio of
-their env steps per second is ``speedup_vs_baseline``.
+their env steps per second after their first iteration (which pays the kernels' compilation or cache
+loading, as a row's warm-up does) is ``speedup_vs_baseline``.
 """
 
 from __future__ import annotations
@@ -93,15 +94,16 @@ def measure(method: str, preset: str, envs: int, iterations: int, warmup: int, e
 
 def _train_rate(python: str, root: Path, steps_per_iteration: int, env_steps: int, out: Path) -> float:
     """Env steps/s of ``dgform train --algo dgform-il --envs 8 --preset quick`` with the code in ``root``."""
-    iterations = max(1, round(env_steps / steps_per_iteration))
+    iterations = max(2, round(env_steps / steps_per_iteration))
     cmd = [python, "-m", "dgform.cli", "train", "--algo", "dgform-il", "--envs", "8", "--preset", "quick",
            "--iterations", str(iterations), "--out", str(out), "--json"]
     env = {**os.environ, "PYTHONPATH": str(root)}
     p = subprocess.run(cmd, cwd=root, env=env, capture_output=True, text=True)
     if p.returncode != 0:
         raise InputError(root, "dgform train", f"failed: {p.stderr.strip().splitlines()[-1:]}")
-    r = json.loads(p.stdout.strip().splitlines()[-1])  # older commits print Taichi's banner on stdout first
-    return r["env_steps"] / r["wall_s"]
+    rows = [json.loads(line) for line in (out / "metrics.jsonl").read_text().splitlines() if line.strip()]
+    first, last = rows[0], rows[-1]  # the first iteration pays kernel loading and first-touch memory, as a row's warm-up
+    return (last["env_steps"] - first["env_steps"]) / (last["wall_s"] - first["wall_s"])
 
 
 def baseline_speedup(commit: str, env_steps: int, repeats: int) -> dict:
