@@ -163,7 +163,7 @@ def capsule_mask(camera: Camera, ends_board: np.ndarray, r: float, margin_px: in
     H, W = camera.height, camera.width
     Tcb = camera.T_camera_board
     ends = np.asarray(ends_board, float) @ Tcb[:3, :3].T + Tcb[:3, 3]
-    r0, r1, c0, c1 = capsule_windows(camera.K[None], ends[None], r + 0.0, H, W)[0]
+    r0, r1, c0, c1 = capsule_windows(camera.K[None], ends[None], r, H, W)[0]
     mask = np.zeros((H, W), bool)
     if r0 >= r1 or c0 >= c1:
         return mask

@@ -45,8 +45,8 @@ the segmentation real head-camera frames use, without the colour fallback's cost
 
 UNOCCLUDED_GRAPH = dataclasses.replace(TASK_GRAPH, above_top_m=math.inf)
 """The simulator's pin-free view: nothing there can hide the dough, so no part of it is taken for the
-pin or a hand however far it stands above the dough's top (a ridge the pin pushed up stands 10 cm
-above the rolled part; with ``TASK_GRAPH`` it counted as an occluder and the target failed)."""
+pin or a hand however far it stands above the dough's top (the part the pin has not rolled yet stands
+up to 10 cm above the part it has; with ``TASK_GRAPH`` it counted as an occluder and the target failed)."""
 
 PLB_PARTICLE_MASS = (1.0 / 64 / 2) ** 2
 """PlasticineLab's particle mass in sim units ((dx/2)^2 on its 64^3 grid), the scale of Table 2's numbers."""
@@ -188,15 +188,16 @@ class World:
     def _extract(self, r: RGBD, pin: bool, ids: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Object graphs [b,9,4] and ok [b] of the frames ``ids`` (all by default) of a view with the
         pin in it or not."""
+        rgb, depth = (r.rgb, r.depth) if ids is None else (r.rgb[ids], r.depth[ids])
         ids = np.arange(self.n_envs) if ids is None else ids
         cams = [self.cameras[i] for i in ids]
         with section("graph"):
             if pin:  # the pin's pose is known: only where it is can something standing high be it
                 ends = self.env.handle_poses()[ids, :, :3]
                 occluders = np.stack([capsule_mask(c, e, self.env.pin_radius) for c, e in zip(cams, ends)])
-                feats, ok, _ = extract_object_graphs(r.rgb[ids], r.depth[ids], cams, TASK_GRAPH, occluders=occluders)
+                feats, ok, _ = extract_object_graphs(rgb, depth, cams, TASK_GRAPH, occluders=occluders)
             else:
-                feats, ok, _ = extract_object_graphs(r.rgb[ids], r.depth[ids], cams, UNOCCLUDED_GRAPH)
+                feats, ok, _ = extract_object_graphs(rgb, depth, cams, UNOCCLUDED_GRAPH)
         return feats, ok
 
     def _graphs(self, views: dict[bool, RGBD]) -> dict[bool, tuple[np.ndarray, np.ndarray]]:
