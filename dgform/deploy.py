@@ -111,9 +111,9 @@ class SimFrames:
 
         self.world.reset_pin()
         cam = self.proc.camera
-        r = render_rgbd(self.env.particles()[0], cam, pin_ends=self.env.handle_poses()[0, :, :3],
-                        pin_radius=self.env.pin_radius)
-        graph = self.proc.analyse(RGBDFrame(k, 0.0, r.rgb, r.depth)).graph
+        pin = (self.env.handle_poses()[0, :, :3], self.env.pin_radius)
+        r = render_rgbd(self.env.particles()[0], cam, pin_ends=pin[0], pin_radius=pin[1])
+        graph = self.proc.analyse(RGBDFrame(k, 0.0, r.rgb, r.depth), pin).graph
         return Frame("sim head camera", k, r.rgb, r.depth, cam, graph)
 
     def start_handles(self, frame: Frame) -> np.ndarray:

@@ -72,7 +72,8 @@ class TeleopRecorder:
         handles = self.env.handle_poses()[0]
         cam = self.proc.camera
         r = render_rgbd(self.env.particles()[0], cam, pin_ends=handles[:, :3], pin_radius=self.env.pin_radius)
-        self.proc.collect(self.proc.analyse(RGBDFrame(self.frames, t, r.rgb, r.depth)))
+        pin = (handles[:, :3], self.env.pin_radius)
+        self.proc.collect(self.proc.analyse(RGBDFrame(self.frames, t, r.rgb, r.depth), pin))
         self.times.append(t)
         self.handles.append(handles)
 

@@ -146,3 +146,47 @@ def test_the_shipped_expert_demonstrations_are_what_the_recording_command_makes(
     n = len(made.graph.manip)
     assert made.info["script"].startswith("expert:") and n > 20
     np.testing.assert_allclose(made.graph.manip, shipped.graph.manip[:n], atol=1e-9)
+
+
+def test_the_recorder_sees_a_half_rolled_dough_under_its_pin(taichi_cpu):
+    """The recorder knows its simulated pin's pose, so only what stands high where the pin projects
+    is the pin: a dough whose unrolled half stands 9 cm above its rolled half keeps that half, with
+    its height at the nodes there. The importer's pass for real captures, which knows no pose, leaves
+    out everything that high."""
+    import dataclasses
+    import math
+
+    from dgform.capture.zed import RGBDFrame
+    from dgform.graph.abstraction import extract_object_graph
+    from dgform.robot.curi import CuriScene
+    from dgform.sim.config import SimConfig
+    from dgform.sim.env import DoughEnv
+    from dgform.sim.goals import Goal, GoalShape
+    from dgform.sim.render import render_rgbd
+    from dgform.teleop import TeleopConfig, TeleopRecorder
+
+    cfg = SimConfig.preset("quick")
+    rng = np.random.default_rng(0)
+    disc = Goal.from_shape(GoalShape("disc", radii=(0.2, 0.2)), cfg).particles
+    block = rng.uniform([0.1, -0.15, 0.0], [0.17, 0.15, 0.16], (4 * cfg.n_particles, 3))
+    block = block[np.hypot(block[:, 0], block[:, 1]) < 0.19]
+    dough = np.concatenate([disc[disc[:, 0] < 0.1], block])
+    env = DoughEnv(cfg, 1, seed=0)
+    env.set_state(dough[rng.choice(len(dough), cfg.n_particles, replace=False)][None])
+    env.pin.set(np.arange(1), np.array([[-0.08, 0.0, disc[:, 2].max() + env.pin_radius - 0.01]]),
+                np.full(1, math.pi / 2))
+    t = TeleopConfig()
+    rec = TeleopRecorder(env, CuriScene().head_camera(t.camera_width, t.camera_height), t)
+    assert rec.proc.ok[-1], rec.proc.reasons[-1]
+    nodes = rec.proc.nodes[-1]
+    assert nodes[1, 2] > 0.12 and nodes[5, 2] < 0.1  # node 1 (+x) on the unrolled half, node 5 rolled
+    free = render_rgbd(env.particles()[0], rec.proc.camera)  # the pin-free view agrees
+    pin_free = extract_object_graph(free.rgb, free.depth, rec.proc.camera,
+                                    dataclasses.replace(rec.proc.graph_cfg, above_top_m=math.inf))
+    assert pin_free.ok, pin_free.reason
+    np.testing.assert_allclose(nodes[1:, 2], pin_free.nodes[1:, 2], atol=0.015)
+    h = env.handle_poses()[0, :, :3]
+    seen = render_rgbd(env.particles()[0], rec.proc.camera, pin_ends=h, pin_radius=env.pin_radius)
+    blind = rec.proc.analyse(RGBDFrame(2, 0.0, seen.rgb, seen.depth)).graph
+    high = [1, 2, 8]  # the nodes on the unrolled half: too low, or no graph at all
+    assert not blind.ok or np.abs(blind.nodes[high, 2] - pin_free.nodes[high, 2]).max() > 0.03

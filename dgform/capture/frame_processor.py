@@ -1,8 +1,9 @@
 """One pass over the RGB-D frames: object graph, thumbnail and pin-passage signal per frame.
 
 Frames are downscaled by an integer stride to at most ``RGBDConfig.graph_width`` (the graph needs
-only the dough's outline). Pixels well above the dough (the pin, hands) are excluded from the graph;
-the highest of them give the camera side of the sync signal: their centroid along the rolling axis.
+only the dough's outline). Pixels well above the dough (the pin, hands) are excluded from the graph,
+unless the pin's pose is known (simulated frames: then only its projection is); the highest of them
+give the camera side of the sync signal: their centroid along the rolling axis.
 """
 
 from __future__ import annotations
@@ -119,14 +120,25 @@ class FrameProcessor:
         top = np.argpartition(np.where(pin, z, -np.inf).ravel(), -k)[-k:]
         return float(xy.reshape(-1, 2)[top].mean(axis=0) @ self.axis)
 
-    def analyse(self, f: RGBDFrame) -> FrameResult:
-        """Everything one frame gives; pure, so it can run on a worker thread."""
+    def analyse(self, f: RGBDFrame, pin: tuple[np.ndarray, float] | None = None) -> FrameResult:
+        """Everything one frame gives; pure, so it can run on a worker thread.
+
+        ``pin``: the pin's ends [2,3] (board frame) and radius where its pose is known and nothing else
+        stands in view (the simulator's pin, no hands). Then only what stands high where the pin
+        projects is the pin, and a part of the dough the pin has not rolled yet, standing centimetres
+        above the rolled part, stays dough. Without it (real captures: the pose is synced only after
+        this pass, and the hands are not tracked) whatever stands well above the dough's top is left out."""
+        from dgform.camera import capsule_mask
         from dgform.graph.abstraction import extract_object_graph
 
-        raised, pin, z, xy = self.raised_mask(f.depth)
-        n = int(pin.sum())
-        signal = self._passage(pin, z, xy) if n else 0.0
-        graph = extract_object_graph(f.rgb, f.depth, self.camera, self.graph_cfg, exclude_mask=raised)
+        raised, over_dough, z, xy = self.raised_mask(f.depth)
+        n = int(over_dough.sum())
+        signal = self._passage(over_dough, z, xy) if n else 0.0
+        if pin is None:
+            graph = extract_object_graph(f.rgb, f.depth, self.camera, self.graph_cfg, exclude_mask=raised)
+        else:
+            graph = extract_object_graph(f.rgb, f.depth, self.camera, self.graph_cfg,
+                                         occluders=capsule_mask(self.camera, pin[0], pin[1]))
         thumb = self._thumbnail(f.rgb) if f.index % self.cfg.rgbd.thumbnail_every == 0 else None
         return FrameResult(f.index, f.t, signal, n >= self.cfg.rgbd.min_pin_pixels, graph, thumb)
 
