@@ -59,6 +59,7 @@ COMMANDS: list[tuple[str, Any]] = [
         ("robot", ("dgform.bench.robot", "BenchRobot")),
         ("task", ("dgform.bench.task", "BenchTask")),
         ("learn", ("dgform.bench.learn", "BenchLearn")),
+        ("imitation", ("dgform.bench.imitation", "BenchImitation")),
     ]),
 ]
 
