@@ -110,3 +110,31 @@ def test_configs_validate_and_round_trip():
     assert TrainConfig(algo="dgform-il").policy.imitation == "lagrange"
     assert TrainConfig(algo="dgform-i").policy.imitation == "fixed"
     assert TrainConfig(algo="ppo-he").policy.model_based is False
+
+
+def test_a_max_pooled_manipulator_node_follows_the_strongest_object_message_only():
+    """``manip_pool="max"``: each hidden unit of a manipulator node's object message is the largest
+    over the nine nodes, so changing a node that holds no maximum leaves the handles unchanged, which
+    the mean (the paper's GCN) never does."""
+    torch.manual_seed(0)
+    mean, top = HeteroGCNLayer(4, 7, 8), HeteroGCNLayer(4, 7, 8, manip_pool="max")
+    top.load_state_dict(mean.state_dict())
+    h_obj, h_manip = torch.randn(1, 9, 4), torch.randn(1, 2, 7)
+    msg = top.om(h_obj)[0]  # [9, 8]
+    quiet = next(k for k in range(9) if not (msg[k] == msg.max(dim=0).values).any())
+    bumped = h_obj.clone()
+    bumped[0, quiet] = h_obj[0, quiet] * 0.9  # scaled: its message moves but stays below every maximum
+    assert (top.om(bumped)[0, quiet] < msg.max(dim=0).values).all()
+    assert torch.equal(top(bumped, h_manip)[1], top(h_obj, h_manip)[1])
+    assert not torch.allclose(mean(bumped, h_manip)[1], mean(h_obj, h_manip)[1])
+    assert torch.equal(top(h_obj, h_manip)[0], mean(h_obj, h_manip)[0])  # object nodes as before
+
+
+def test_policy_config_values_are_checked_naming_the_file():
+    cfg = TrainConfig(policy=policy_config("dgform-il", manip_pool="max"))
+    assert TrainConfig.from_dict(cfg.to_dict()).policy.manip_pool == "max"
+    assert TrainConfig.from_dict({"algo": "dgform-il"}).policy.manip_pool == "mean"  # older runs: the paper's
+    for pol, field in (({"name": "ppo-he", "manip_pool": "sum"}, "manip_pool"),
+                       ({"name": "dgform", "value_head": "next"}, "value_head")):
+        with pytest.raises(InputError, match=f"run/config.json: {pol['name']}.{field}"):
+            TrainConfig.from_dict({"algo": pol["name"], "policy": pol}, "run/config.json")

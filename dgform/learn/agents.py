@@ -83,12 +83,12 @@ class HeteroAgent(Agent):
     def __init__(self, cfg, norm: FeatureNorm, action: ActionConfig, with_dynamics: bool):
         super().__init__(cfg, norm, action)
         h = cfg.hidden
-        self.encoder = HeteroGCN(2 * OBJ_F, MANIP_F, h, cfg.gcn_layers)
+        self.encoder = HeteroGCN(2 * OBJ_F, MANIP_F, h, cfg.gcn_layers, cfg.manip_pool)
         self.policy_head = mlp(h, h, 3, cfg.mlp_layers, out_gain=0.01)
         self.value_head = mlp(h, h, 1, cfg.mlp_layers)
         self.has_dynamics = with_dynamics
         if with_dynamics:
-            self.tr_encoder = HeteroGCN(OBJ_F, MANIP_F + 3, h, cfg.gcn_layers)
+            self.tr_encoder = HeteroGCN(OBJ_F, MANIP_F + 3, h, cfg.gcn_layers, cfg.manip_pool)
             self.tr_head = mlp(h, h, OBJ_F, cfg.mlp_layers, out_gain=0.1)
 
     def hidden(self, obs: Obs) -> tuple[torch.Tensor, torch.Tensor]:

@@ -202,6 +202,8 @@ class TrainConfig:
             return cls(policy=policy, **kw)
         except (KeyError, TypeError, AttributeError) as e:
             raise InputError(source, "config", f"not a DGform training config ({type(e).__name__}: {e})") from None
+        except InputError as e:  # a field's value: named in the file it came from
+            raise InputError(source, f"{e.source}.{e.where}", e.problem) from None
 
 
 def _tuples(d: dict) -> dict:

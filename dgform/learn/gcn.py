@@ -6,11 +6,15 @@ adjacency matrices are fixed buffers and a layer is a few batched matmuls.
 - ``HeteroGCNLayer``: one weight per relation (an R-GCN over the paper's edge types):
   object <- object through the Kipf-normalised ring/centre adjacency with self loops
   (D^-1/2 (A + I) D^-1/2), object <- manipulator and manipulator <- object as a mean over the
-  (fully connected) neighbours, manipulator <- itself through its own weight.
+  (fully connected) neighbours, manipulator <- itself through its own weight. ``manip_pool="max"``
+  takes the manipulator <- object messages' elementwise max instead: a handle can then single out one
+  node (where to roll next), which a mean over all nine blurs.
 - ``GCNLayer``: the homogeneous object-only version (PPO-Ho).
 """
 
 from __future__ import annotations
+
+from typing import Literal
 
 import torch
 from torch import nn
@@ -41,9 +45,13 @@ class GCNLayer(nn.Module):
         return self.a_oo @ self.lin(h)
 
 
+ManipPool = Literal["mean", "max"]
+
+
 class HeteroGCNLayer(nn.Module):
-    def __init__(self, d_obj: int, d_manip: int, d_out: int):
+    def __init__(self, d_obj: int, d_manip: int, d_out: int, manip_pool: ManipPool = "mean"):
         super().__init__()
+        self.manip_pool = manip_pool
         self.oo = nn.Linear(d_obj, d_out)
         self.mo = nn.Linear(d_manip, d_out, bias=False)
         self.om = nn.Linear(d_obj, d_out)
@@ -55,17 +63,21 @@ class HeteroGCNLayer(nn.Module):
 
     def forward(self, h_obj: torch.Tensor, h_manip: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         obj = self.a_oo @ self.oo(h_obj) + self.a_mo @ self.mo(h_manip)
-        manip = self.mm(h_manip) + self.a_om @ self.om(h_obj)
-        return obj, manip
+        msg = self.om(h_obj)
+        if self.manip_pool == "max":  # every manipulator node neighbours every object node
+            pooled = msg.max(dim=-2, keepdim=True).values
+        else:
+            pooled = self.a_om @ msg
+        return obj, self.mm(h_manip) + pooled
 
 
 class HeteroGCN(nn.Module):
     """Stacked ``HeteroGCNLayer`` with tanh between layers: node features -> node hidden features."""
 
-    def __init__(self, d_obj: int, d_manip: int, hidden: int, layers: int):
+    def __init__(self, d_obj: int, d_manip: int, hidden: int, layers: int, manip_pool: ManipPool = "mean"):
         super().__init__()
         dims = [(d_obj, d_manip)] + [(hidden, hidden)] * (layers - 1)
-        self.layers = nn.ModuleList(HeteroGCNLayer(do, dm, hidden) for do, dm in dims)
+        self.layers = nn.ModuleList(HeteroGCNLayer(do, dm, hidden, manip_pool) for do, dm in dims)
 
     def forward(self, h_obj: torch.Tensor, h_manip: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         for layer in self.layers:

@@ -12,7 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import ClassVar, Literal
 
-from dgform.errors import InputError
+from dgform.errors import InputError, require
 
 ObsKind = Literal["hetero", "homo", "particles", "rgbd"]
 POLICIES: dict[str, type["PolicyConfig"]] = {}
@@ -46,10 +46,29 @@ class GraphPolicyConfig(PolicyConfig):
     Tr predict. ``pooled``: the mean of the current state's hidden features (the ablation; models
     without a transition head always use it)."""
 
+    def __post_init__(self) -> None:
+        require(self.value_head in ("paper", "pooled"), self.name, "value_head",
+                f"must be paper or pooled, got {self.value_head!r}")
+
+
+@dataclass(frozen=True)
+class HeteroPolicyConfig(GraphPolicyConfig):
+    """The heterogeneous graph's networks (DGform's and PPO-He's)."""
+
+    manip_pool: Literal["mean", "max"] = "mean"
+    """How a manipulator node gathers the object nodes: the paper's GCN mean, or the elementwise max,
+    with which a handle can single out one node (behaviour cloning of the expert on held-out scenes:
+    0.299-0.313 vs 0.284-0.294 binary IoU; README, "Why DGform-il stays below its demonstrator")."""
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        require(self.manip_pool in ("mean", "max"), self.name, "manip_pool",
+                f"must be mean or max, got {self.manip_pool!r}")
+
 
 @register
 @dataclass(frozen=True)
-class DGformConfig(GraphPolicyConfig):
+class DGformConfig(HeteroPolicyConfig):
     name: ClassVar[str] = "dgform"
     obs: ClassVar[ObsKind] = "hetero"
     model_based: ClassVar[bool] = True
@@ -71,7 +90,7 @@ class DGformILConfig(DGformConfig):
 
 @register
 @dataclass(frozen=True)
-class PPOHeConfig(GraphPolicyConfig):
+class PPOHeConfig(HeteroPolicyConfig):
     name: ClassVar[str] = "ppo-he"
     obs: ClassVar[ObsKind] = "hetero"
 
