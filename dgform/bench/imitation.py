@@ -44,6 +44,8 @@ class BenchImitation(Command):
     """Gradient steps of each DAgger round's refit."""
     hidden: int = 64
     gcn_layers: int = 2
+    manip_pool: Literal["mean", "max"] = "mean"
+    """How the manipulator nodes gather the object nodes (``HeteroPolicyConfig.manip_pool``)."""
     batch: int = 128
     learning_rate: float = 1e-3
     split: Literal["initial", "camera", "goal", "all"] = "all"
@@ -75,7 +77,8 @@ def _train_config(b: BenchImitation):
     from dgform.learn.policies import policy_config
 
     return TrainConfig(algo="ppo-he", preset=b.preset, seed=b.seed,
-                       policy=policy_config("ppo-he", hidden=b.hidden, gcn_layers=b.gcn_layers))
+                       policy=policy_config("ppo-he", hidden=b.hidden, gcn_layers=b.gcn_layers,
+                                            manip_pool=b.manip_pool))
 
 
 def expert_pairs(cfg, scenes: int, start: int, agent=None):
