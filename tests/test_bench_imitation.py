@@ -26,7 +26,8 @@ def test_cloning_fits_the_experts_actions_and_dagger_adds_the_states_the_policy_
 
 @pytest.mark.parametrize("change, option", [({"steps": (100, 50)}, "--steps"), ({"steps": ()}, "--steps"),
                                             ({"scenes": 0}, "--scenes"), ({"dagger_rounds": -1}, "--dagger-rounds"),
-                                            ({"learning_rate": 0.0}, "--learning-rate")])
+                                            ({"learning_rate": 0.0}, "--learning-rate"),
+                                            ({"manip_pool": "sum"}, "manip_pool")])
 def test_bad_settings_are_refused_naming_the_option(change, option):
     with pytest.raises(InputError, match=option):
         BenchImitation(**change).run()
