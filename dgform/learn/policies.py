@@ -58,7 +58,8 @@ class HeteroPolicyConfig(GraphPolicyConfig):
     manip_pool: Literal["mean", "max"] = "mean"
     """How a manipulator node gathers the object nodes: the paper's GCN mean, or the elementwise max,
     with which a handle can single out one node (behaviour cloning of the expert on held-out scenes:
-    0.299-0.313 vs 0.284-0.294 binary IoU; README, "Why DGform-il stays below its demonstrator")."""
+    0.300-0.310 vs 0.284-0.294 binary IoU, but DGform-il trained with it 0.287 vs 0.312; README, "Why
+    DGform-il stays below its demonstrator")."""
 
     def __post_init__(self) -> None:
         super().__post_init__()
