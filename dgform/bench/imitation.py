@@ -28,6 +28,7 @@ from typing import Literal
 
 from dgform.command import Command, CommandResult, summary_lines
 from dgform.errors import InputError
+from dgform.learn.policies import ManipPool
 
 
 @dataclass
@@ -44,7 +45,7 @@ class BenchImitation(Command):
     """Gradient steps of each DAgger round's refit."""
     hidden: int = 64
     gcn_layers: int = 2
-    manip_pool: Literal["mean", "max"] = "mean"
+    manip_pool: ManipPool = "mean"
     """How the manipulator nodes gather the object nodes (``HeteroPolicyConfig.manip_pool``)."""
     batch: int = 128
     learning_rate: float = 1e-3
@@ -117,6 +118,15 @@ def expert_pairs(cfg, scenes: int, start: int, agent=None):
     return Obs.stack(states), torch.cat(actions)
 
 
+def _squared_error(agent, obs, actions):
+    """Mean squared distance of the policy's mean actions from ``actions``."""
+    return ((agent.mean_value(obs)[0] - actions) ** 2).sum(-1).mean()
+
+
+def _means(result: dict) -> dict[str, float]:
+    return {k: result[k]["mean"] for k in ("binary_iou", "reward")}
+
+
 def _fit(agent, opt, obs, actions, steps: int, batch: int, seed: int) -> float:
     """``steps`` gradient steps of behaviour cloning; the unexplained variance after them."""
     import torch
@@ -127,14 +137,13 @@ def _fit(agent, opt, obs, actions, steps: int, batch: int, seed: int) -> float:
     agent.train()
     for _ in range(steps):
         o, a = sampler.sample()
-        loss = ((agent.mean_value(o)[0] - a) ** 2).sum(-1).mean()
+        loss = _squared_error(agent, o, a)
         opt.zero_grad()
         loss.backward()
         opt.step()
     agent.eval()
     with torch.no_grad():
-        err = ((agent.mean_value(obs)[0] - actions) ** 2).sum(-1).mean()
-    return float(err / actions.var(0).sum())
+        return float(_squared_error(agent, obs, actions) / actions.var(0).sum())
 
 
 def _closed_loop(agent, cfg, b: BenchImitation) -> dict[str, float]:
@@ -143,8 +152,8 @@ def _closed_loop(agent, cfg, b: BenchImitation) -> dict[str, float]:
     from dgform.learn.checkpoint import Policy
     from dgform.learn.evaluate import evaluate_split
 
-    r = evaluate_split(Policy(agent, cfg, {}, Path("behaviour-cloned")), b.split, b.eval_scenes, seed=b.seed)
-    return {k: r[k]["mean"] for k in ("binary_iou", "reward")}
+    return _means(evaluate_split(Policy(agent, cfg, {}, Path("behaviour-cloned")), b.split, b.eval_scenes,
+                                 seed=b.seed))
 
 
 def imitation_ceiling(b: BenchImitation) -> dict:
@@ -172,8 +181,7 @@ def imitation_ceiling(b: BenchImitation) -> dict:
         obs, actions = Obs.stack([obs, o]), torch.cat([actions, a])
         var = _fit(agent, opt, obs, actions, b.dagger_steps, b.batch, b.seed + 7919 * r)
         dagger.append({"round": r, "pairs": len(actions), "unexplained_var": var, **_closed_loop(agent, cfg, b)})
-    e = evaluate_split("expert", b.split, b.eval_scenes, seed=b.seed, cfg=cfg)
-    expert = {k: e[k]["mean"] for k in ("binary_iou", "reward")}
+    expert = _means(evaluate_split("expert", b.split, b.eval_scenes, seed=b.seed, cfg=cfg))
     best = max(f["binary_iou"] for f in fits + dagger)
     return {"fits": fits, "dagger": dagger, "expert": expert, "best_binary_iou": best,
             "best_over_expert": best / expert["binary_iou"]}

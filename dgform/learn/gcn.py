@@ -14,12 +14,11 @@ adjacency matrices are fixed buffers and a layer is a few batched matmuls.
 
 from __future__ import annotations
 
-from typing import Literal
-
 import torch
 from torch import nn
 
 from dgform.graph.batch import manipulator_adjacency, object_adjacency
+from dgform.learn.policies import ManipPool
 
 
 def kipf_normalised(a: torch.Tensor) -> torch.Tensor:
@@ -43,9 +42,6 @@ class GCNLayer(nn.Module):
 
     def forward(self, h: torch.Tensor) -> torch.Tensor:
         return self.a_oo @ self.lin(h)
-
-
-ManipPool = Literal["mean", "max"]
 
 
 class HeteroGCNLayer(nn.Module):

@@ -10,11 +10,13 @@ object dynamics (``model_based``) with optional demonstration guidance (``imitat
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import ClassVar, Literal
+from typing import ClassVar, Literal, get_args
 
 from dgform.errors import InputError, require
 
 ObsKind = Literal["hetero", "homo", "particles", "rgbd"]
+ManipPool = Literal["mean", "max"]
+"""How a manipulator node gathers its object neighbours (``HeteroPolicyConfig.manip_pool``)."""
 POLICIES: dict[str, type["PolicyConfig"]] = {}
 
 
@@ -55,7 +57,7 @@ class GraphPolicyConfig(PolicyConfig):
 class HeteroPolicyConfig(GraphPolicyConfig):
     """The heterogeneous graph's networks (DGform's and PPO-He's)."""
 
-    manip_pool: Literal["mean", "max"] = "mean"
+    manip_pool: ManipPool = "mean"
     """How a manipulator node gathers the object nodes: the paper's GCN mean, or the elementwise max,
     with which a handle can single out one node (behaviour cloning of the expert on held-out scenes:
     0.300-0.310 vs 0.284-0.294 binary IoU, but DGform-il trained with it 0.287 vs 0.312; README, "Why
@@ -63,8 +65,8 @@ class HeteroPolicyConfig(GraphPolicyConfig):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        require(self.manip_pool in ("mean", "max"), self.name, "manip_pool",
-                f"must be mean or max, got {self.manip_pool!r}")
+        require(self.manip_pool in get_args(ManipPool), self.name, "manip_pool",
+                f"must be one of {get_args(ManipPool)}, got {self.manip_pool!r}")
 
 
 @register
