@@ -8,6 +8,10 @@ to the measured wall time and "other" is what no section claimed.
 On asynchronous devices (Taichi or torch on CUDA) a section's work may still be running when its
 block ends; ``Stopwatch.sync`` (e.g. ``ti.sync`` and ``torch.cuda.synchronize``) is called at each
 exit so the time lands in the section that launched the work.
+
+Each section also records the process's CPU time (all its threads), so ``cores`` tells how many
+cores a stage kept busy: about 1 for single-threaded Python and NumPy, up to the machine's cores for
+the solver's kernels. On a machine whose cores are all busy, only less work makes a run faster.
 """
 
 from __future__ import annotations
@@ -23,8 +27,14 @@ from typing import Callable, Iterator
 class Stopwatch:
     sync: Callable[[], None] | None = None
     seconds: dict[str, float] = field(default_factory=lambda: defaultdict(float))
+    cpu_seconds: dict[str, float] = field(default_factory=lambda: defaultdict(float))
+    """Process CPU seconds (every thread) per section, exclusive as ``seconds``."""
     _stack: list[list[float]] = field(default_factory=list)
-    """Per open section: [start time, seconds spent in its nested sections]."""
+    """Per open section: [start time, start CPU time, seconds and CPU seconds of its nested sections]."""
+
+    def clear(self) -> None:
+        self.seconds.clear()
+        self.cpu_seconds.clear()
 
     def shares(self, wall_s: float, names: tuple[str, ...]) -> dict[str, float]:
         """Fraction of ``wall_s`` per name, plus ``other`` (the unclaimed rest); they add to 1."""
@@ -32,6 +42,15 @@ class Stopwatch:
         out["other"] = max(0.0, 1.0 - sum(out.values()))
         total = sum(out.values())
         return {k: v / total for k, v in out.items()}
+
+    def cores(self, wall_s: float, cpu_s: float, names: tuple[str, ...]) -> dict[str, float]:
+        """Cores busy on average in each named section (CPU seconds / wall seconds; 0 for one that
+        never ran), and in ``other``, the rest of ``wall_s`` and ``cpu_s``."""
+        out = {n: self.cpu_seconds.get(n, 0.0) / self.seconds[n] if self.seconds.get(n) else 0.0 for n in names}
+        rest_wall = wall_s - sum(self.seconds.get(n, 0.0) for n in names)
+        rest_cpu = cpu_s - sum(self.cpu_seconds.get(n, 0.0) for n in names)
+        out["other"] = max(rest_cpu, 0.0) / rest_wall if rest_wall > 1e-9 else 0.0
+        return out
 
 
 _active: Stopwatch | None = None
@@ -54,7 +73,7 @@ def section(name: str) -> Iterator[None]:
     if sw is None:
         yield
         return
-    frame = [time.perf_counter(), 0.0]
+    frame = [time.perf_counter(), time.process_time(), 0.0, 0.0]
     sw._stack.append(frame)
     try:
         yield
@@ -62,7 +81,9 @@ def section(name: str) -> Iterator[None]:
         if sw.sync is not None:
             sw.sync()
         sw._stack.pop()
-        elapsed = time.perf_counter() - frame[0]
-        sw.seconds[name] += elapsed - frame[1]
+        elapsed, cpu = time.perf_counter() - frame[0], time.process_time() - frame[1]
+        sw.seconds[name] += elapsed - frame[2]
+        sw.cpu_seconds[name] += cpu - frame[3]
         if sw._stack:
-            sw._stack[-1][1] += elapsed
+            sw._stack[-1][2] += elapsed
+            sw._stack[-1][3] += cpu

@@ -27,6 +27,10 @@ def test_bench_learn_reports_rate_split_and_memory(taichi_cpu, capsys):
         # quick: 2,000 particles x (x, v, C, F) = 24 floats, a 32^3 grid x 4 floats, and the pin
         assert r["mb_per_env"] * 2**20 == pytest.approx(4 * (2000 * 24 + 32 ** 3 * 4), rel=0.01)
         assert r["rss_mb"] > 100
+        # the CPU it used: no more cores than the machine has, and a rate bound at least the rate
+        assert 0 < r["cpu_cores"] <= data["usable_cores"] + 0.1
+        assert set(r["cores"]) == set(r["split"]) and r["cores"]["sim"] > 0
+        assert r["cpu_bound_env_steps_per_s"] >= 0.95 * r["env_steps_per_s"]
     il, f = data["rows"]
     # (without warm-up a kernel compiled on this machine for the first time can take most of the row)
     assert il["split"]["graph"] > 0.002 and il["split"]["render"] > 0.002

@@ -6,6 +6,11 @@ Wall time is split into ``sim, render, metrics, graph, learner, other`` by the t
 own timing sections (``dgform.timing``); the shares add to 1. ``mb_per_env`` is the simulator state
 each env adds (its share of the solver's fields), ``rss_mb`` the process's resident memory after the row.
 
+``cpu_cores`` is the process's CPU time over the wall time (every thread: the solver's kernels run
+on all cores, Python and NumPy on one), ``cores`` the same per section, and
+``cpu_bound_env_steps_per_s`` the rate if the same CPU work kept all ``usable_cores`` busy all the
+time: no scheduling of this work, overlapped or parallel, runs faster on this machine, only less work.
+
 ``--baseline-commit C`` also trains ``dgform-il`` at B = 8 on ``quick`` with the code of commit C (a
 temporary git worktree, the same Python) and with this checkout, each through ``dgform train`` in a
 child process for the same number of env steps, alternating so both see the same load; the ratio of
@@ -38,6 +43,11 @@ def rss_mb() -> float:
     """This process's resident memory."""
     with open("/proc/self/statm") as f:
         return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+
+
+def usable_cores() -> int:
+    """The cores this process may run on."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
 
 
 def solver_mb_per_env(env) -> float:
@@ -79,17 +89,20 @@ def measure(method: str, preset: str, envs: int, iterations: int, warmup: int, e
 
     def on_metrics(row: dict) -> None:
         if row["iteration"] == warmup - 1:  # the measured iterations start now
-            sw.seconds.clear()
-            marks.update(t0=time.perf_counter(), steps0=row["env_steps"])
+            sw.clear()
+            marks.update(t0=time.perf_counter(), cpu0=time.process_time(), steps0=row["env_steps"])
 
     with measuring(sw):
         if warmup == 0:
-            marks.update(t0=time.perf_counter(), steps0=0)
+            marks.update(t0=time.perf_counter(), cpu0=time.process_time(), steps0=0)
         result = train(cfg, on_metrics=on_metrics)
-    wall = time.perf_counter() - marks["t0"]
+    wall, cpu = time.perf_counter() - marks["t0"], time.process_time() - marks["cpu0"]
     steps = result.env_steps - marks["steps0"]
+    cores = usable_cores()
     return {"method": method, "preset": preset, "envs": envs, "env_steps": steps, "wall_s": wall,
-            "env_steps_per_s": steps / wall, "split": sw.shares(wall, SPLIT), "rss_mb": rss_mb()}
+            "env_steps_per_s": steps / wall, "split": sw.shares(wall, SPLIT), "rss_mb": rss_mb(),
+            "cpu_cores": cpu / wall, "cores": sw.cores(wall, cpu, SPLIT),
+            "cpu_bound_env_steps_per_s": steps * cores / cpu}
 
 
 def _train_rate(python: str, root: Path, steps_per_iteration: int, env_steps: int, out: Path) -> float:
@@ -197,6 +210,7 @@ class BenchLearn(Command):
                     row = measure(m, preset, b, self.iterations, self.warmup, self.episodes, self.arch, self.device)
                     rows.append({**row, "mb_per_env": per_env})
         data = {"rows": rows, "arch": self.arch, "device": self.device, "load_avg": os.getloadavg()[0],
+                "usable_cores": usable_cores(),
                 "baseline": (baseline_speedup(self.baseline_commit, self.baseline_steps, self.repeats)
                              if self.baseline_commit else None)}
         lines = ["dgform bench learn (env steps/s; shares of wall time)"]
@@ -204,6 +218,9 @@ class BenchLearn(Command):
             split = " ".join(f"{k} {v:.2f}" for k, v in r["split"].items())
             lines.append(f"  {r['method']:<10} {r['preset']:<5} B={r['envs']:<3} {r['env_steps_per_s']:7.1f}/s  "
                          f"{split}  ({r['mb_per_env']:.1f} MB/env)")
+            cores = " ".join(f"{k} {v:.1f}" for k, v in r["cores"].items())
+            lines.append(f"  {'':<10} {r['cpu_cores']:.2f} of {data['usable_cores']} cores busy (per section: {cores});"
+                         f" all cores busy: at most {r['cpu_bound_env_steps_per_s']:.1f}/s")
         if data["baseline"]:
             bl = data["baseline"]
             lines.append(f"  vs {bl['commit']}: {bl['current_env_steps_per_s']:.1f} vs {bl['baseline_env_steps_per_s']:.1f}"
