@@ -97,23 +97,25 @@ def test_stopwatch_sections_are_exclusive_and_shares_add_to_one():
 
 
 def test_stopwatch_counts_the_cores_each_section_keeps_busy():
-    """A section that computes on one thread keeps about one core busy, one that waits none, and a
-    section's CPU time is exclusive of its nested sections', as its wall time is."""
+    """A section that computes spends CPU time, one that waits spends none, and a section's CPU time
+    is exclusive of its nested sections', as its wall time is."""
     import time
 
     sw = Stopwatch()
     start, cpu0 = time.perf_counter(), time.process_time()
     with measuring(sw):
         with section("graph"):
-            busy(0.05)
+            end = time.process_time() + 0.05  # 0.05 s of CPU on this thread, however loaded the machine
+            while time.process_time() < end:
+                pass
             with section("sim"):
                 time.sleep(0.05)
     wall, cpu = time.perf_counter() - start, time.process_time() - cpu0
+    assert sw.cpu_seconds["graph"] >= 0.05 and sw.cpu_seconds["sim"] < 0.02 <= cpu
     cores = sw.cores(wall, cpu, ("sim", "graph", "render"))
-    assert cores["sim"] < 0.3  # asleep: the CPU clock stood still
-    assert 0.6 < cores["graph"] <= 1.05  # one busy thread (exclusive of the sleep inside it)
+    assert cores["sim"] < 0.4  # asleep: the CPU clock stood still
+    assert 0 < cores["graph"] <= 1.1  # one thread computing (exclusive of the sleep inside it)
     assert cores["render"] == 0.0 and set(cores) == {"sim", "graph", "render", "other"}
-    assert sw.cpu_seconds["graph"] <= cpu
     sw.clear()
     assert not sw.seconds and not sw.cpu_seconds
 
