@@ -98,11 +98,11 @@ def measure(method: str, preset: str, envs: int, iterations: int, warmup: int, e
         result = train(cfg, on_metrics=on_metrics)
     wall, cpu = time.perf_counter() - marks["t0"], time.process_time() - marks["cpu0"]
     steps = result.env_steps - marks["steps0"]
-    cores = usable_cores()
+    n_cores = usable_cores()
     return {"method": method, "preset": preset, "envs": envs, "env_steps": steps, "wall_s": wall,
             "env_steps_per_s": steps / wall, "split": sw.shares(wall, SPLIT), "rss_mb": rss_mb(),
             "cpu_cores": cpu / wall, "cores": sw.cores(wall, cpu, SPLIT),
-            "cpu_bound_env_steps_per_s": steps * cores / cpu}
+            "cpu_bound_env_steps_per_s": steps * n_cores / cpu}
 
 
 def _train_rate(python: str, root: Path, steps_per_iteration: int, env_steps: int, out: Path) -> float:
