@@ -15,6 +15,8 @@ from typing import ClassVar, Literal, get_args
 from dgform.errors import InputError, require
 
 ObsKind = Literal["hetero", "homo", "particles", "rgbd"]
+ValueHead = Literal["paper", "pooled"]
+"""What the value head reads (``GraphPolicyConfig.value_head``)."""
 ManipPool = Literal["mean", "max"]
 """How a manipulator node gathers its object neighbours (``HeteroPolicyConfig.manip_pool``)."""
 POLICIES: dict[str, type["PolicyConfig"]] = {}
@@ -43,14 +45,14 @@ class GraphPolicyConfig(PolicyConfig):
     """The paper's two-layer heterogeneous GCN."""
     mlp_layers: int = 2
     """The paper's two-layer MLP heads."""
-    value_head: Literal["paper", "pooled"] = "paper"
+    value_head: ValueHead = "paper"
     """DGform's value (paper Eq. 1c): the mean of the hidden features of the next state that pi and
     Tr predict. ``pooled``: the mean of the current state's hidden features (the ablation; models
     without a transition head always use it)."""
 
     def __post_init__(self) -> None:
-        require(self.value_head in ("paper", "pooled"), self.name, "value_head",
-                f"must be paper or pooled, got {self.value_head!r}")
+        require(self.value_head in get_args(ValueHead), self.name, "value_head",
+                f"must be one of {get_args(ValueHead)}, got {self.value_head!r}")
 
 
 @dataclass(frozen=True)
