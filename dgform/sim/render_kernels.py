@@ -1,10 +1,12 @@
 """Taichi kernels of the RGB-D renderer, on the solver's arch: the same image as the NumPy oracle.
 
 Five launches per batch, each parallel over particles or pixels of all frames at once:
-splat (spheres into a z-buffer by ``atomic_min``), dilate and fill (the morphological closing of
-small holes), rim (the dough's depth carried one pixel out, so edge normals stay finite), and
-compose (board plane, shading from central-difference normals, the pin capsule ray-cast inside its
-image window). Compose writes up to two layers per frame from one pass: the dough alone and the
+splat (spheres into a z-buffer: by ``atomic_min`` over chunks of a frame's particles, or without
+atomics one frame per thread where the frames fill the CPU's threads), dilate and fill (the
+morphological closing of small holes), rim (the dough's depth carried one pixel out, so edge normals
+stay finite), and compose (board plane, shading from central-difference normals, the pin capsule
+ray-cast inside its image window). The splat also records the box of pixels each frame's spheres
+reached; the closing and the rim work only near it (elsewhere there is nothing to close or carry). Compose writes up to two layers per frame from one pass: the dough alone and the
 dough with the pin in front of it, since the pin only ever covers what is behind it. Pixel passes
 loop over row pieces with a serial run along each row, which the CPU backend runs with far less
 loop overhead than a loop over single pixels.
@@ -34,33 +36,65 @@ _HALF_FAR = 0.5 * FAR
 
 
 @ti.kernel
-def _splat(x: vec3_2, offset: vec3d, scale: ti.f64,
-           Tcb: f32_3, K: f32_2, radius: ti.f32, max_px: ti.f32, zbuf: f32_3):
-    """Nearest sphere surface per pixel; positions become board metres as ``units.to_board``."""
-    H, W = zbuf.shape[1], zbuf.shape[2]
-    for i in range(x.shape[0] * x.shape[1]):
-        b, p = i // x.shape[1], i % x.shape[1]
-        q = ti.cast((ti.cast(x[b, p], ti.f64) - offset) * scale, ti.f32)
-        pc = ti.Vector([Tcb[b, r, 0] * q[0] + Tcb[b, r, 1] * q[1] + Tcb[b, r, 2] * q[2] + Tcb[b, r, 3]
-                        for r in ti.static(range(3))])
-        z = pc[2]
-        if z > 1e-3:
-            u = K[b, 0] * pc[0] / z + K[b, 2]
-            v = K[b, 1] * pc[1] / z + K[b, 3]
-            r_px = ti.min(radius * K[b, 0] / z, max_px)
-            r2 = ti.max(r_px * r_px, 1e-12)
-            u_lo = ti.max(ti.cast(ti.floor(u - r_px), ti.i32), 0)
-            u_hi = ti.min(ti.cast(ti.ceil(u + r_px), ti.i32), W - 1)
-            v_lo = ti.max(ti.cast(ti.floor(v - r_px), ti.i32), 0)
-            v_hi = ti.min(ti.cast(ti.ceil(v + r_px), ti.i32), H - 1)
-            for vi in range(v_lo, v_hi + 1):
-                for ui in range(u_lo, u_hi + 1):
-                    du, dv = ti.cast(ui, ti.f32) - u, ti.cast(vi, ti.f32) - v
-                    d2 = du * du + dv * dv
-                    if d2 <= r2:
-                        front = z - ti.sqrt(ti.math.clamp(1.0 - d2 / r2, 0.0, 1.0)) * radius
-                        if front < zbuf[b, vi, ui]:  # a plain read spares most atomics: few particles are in front
-                            ti.atomic_min(zbuf[b, vi, ui], front)
+def _splat(x: vec3_2, offset: vec3d, scale: ti.f64, Tcb: f32_3, K: f32_2, radius: ti.f32, max_px: ti.f32,
+           serial: ti.template(), spread: ti.i32, zbuf: f32_3, box: i32_2):
+    """Nearest sphere surface per pixel; positions become board metres as ``units.to_board``.
+
+    Work item t is a serial run over one chunk of frame b's particles (``serial``: one item owns a
+    whole frame and writes its z-buffer without atomics). ``box`` [B, 4] gets the rows and columns
+    (v_lo, v_hi, u_lo, u_hi) each frame's spheres may have reached: the passes after skip the rest."""
+    H, W, N = zbuf.shape[1], zbuf.shape[2], x.shape[1]
+    chunk = (N + spread - 1) // spread
+    for t in range(x.shape[0] * spread):
+        b, c = t // spread, t % spread
+        lo, hi = c * chunk, ti.min(N, (c + 1) * chunk)
+        if ti.static(serial):
+            lo, hi = 0, 0
+            if c == 0:
+                hi = N
+        span = ti.Vector([H, -1, W, -1])
+        for p in range(lo, hi):
+            q = ti.cast((ti.cast(x[b, p], ti.f64) - offset) * scale, ti.f32)
+            pc = ti.Vector([Tcb[b, r, 0] * q[0] + Tcb[b, r, 1] * q[1] + Tcb[b, r, 2] * q[2] + Tcb[b, r, 3]
+                            for r in ti.static(range(3))])
+            z = pc[2]
+            if z > 1e-3:
+                u = K[b, 0] * pc[0] / z + K[b, 2]
+                v = K[b, 1] * pc[1] / z + K[b, 3]
+                r_px = ti.min(radius * K[b, 0] / z, max_px)
+                r2 = ti.max(r_px * r_px, 1e-12)
+                u_lo = ti.max(ti.cast(ti.floor(u - r_px), ti.i32), 0)
+                u_hi = ti.min(ti.cast(ti.ceil(u + r_px), ti.i32), W - 1)
+                v_lo = ti.max(ti.cast(ti.floor(v - r_px), ti.i32), 0)
+                v_hi = ti.min(ti.cast(ti.ceil(v + r_px), ti.i32), H - 1)
+                if u_lo <= u_hi and v_lo <= v_hi:
+                    span = ti.Vector([ti.min(span[0], v_lo), ti.max(span[1], v_hi),
+                                      ti.min(span[2], u_lo), ti.max(span[3], u_hi)])
+                for vi in range(v_lo, v_hi + 1):
+                    for ui in range(u_lo, u_hi + 1):
+                        du, dv = ti.cast(ui, ti.f32) - u, ti.cast(vi, ti.f32) - v
+                        d2 = du * du + dv * dv
+                        if d2 <= r2:
+                            front = z - ti.sqrt(ti.math.clamp(1.0 - d2 / r2, 0.0, 1.0)) * radius
+                            if ti.static(serial):
+                                zbuf[b, vi, ui] = ti.min(zbuf[b, vi, ui], front)
+                            elif front < zbuf[b, vi, ui]:  # a plain read spares most atomics
+                                ti.atomic_min(zbuf[b, vi, ui], front)
+        if span[1] >= 0:
+            ti.atomic_min(box[b, 0], span[0])
+            ti.atomic_max(box[b, 1], span[1])
+            ti.atomic_min(box[b, 2], span[2])
+            ti.atomic_max(box[b, 3], span[3])
+
+
+@ti.func
+def _near(box: ti.template(), b, v, margin):
+    """The columns [lo, hi) of row v within ``margin`` of frame b's splat box (empty when the row is
+    not): outside them a pass has nothing to close or carry, since no sphere reached there."""
+    lo, hi = 0, 0
+    if box[b, 0] - margin <= v <= box[b, 1] + margin:
+        lo, hi = box[b, 2] - margin, box[b, 3] + margin + 1
+    return lo, hi
 
 
 @ti.func
@@ -73,31 +107,35 @@ def _row_span(t, H, W, segs):
 
 
 @ti.kernel
-def _dilate(zbuf: f32_3, se: ti.template(), dil: i32_3, segs: ti.i32):
-    """Pixels the closing's structuring element reaches from any splatted pixel."""
+def _dilate(zbuf: f32_3, se: ti.template(), reach: ti.template(), box: i32_2, dil: i32_3, segs: ti.i32):
+    """Pixels the closing's structuring element (of radius ``reach``) reaches from any splatted pixel."""
     H, W = zbuf.shape[1], zbuf.shape[2]
     for t in range(zbuf.shape[0] * H * segs):
         b, v, u0, u1 = _row_span(t, H, W, segs)
+        lo, hi = _near(box, b, v, reach)
         for u in range(u0, u1):
             hit = 0
-            for dv, du in ti.static(se):
-                vv, uu = v + dv, u + du
-                if 0 <= vv < H and 0 <= uu < W and zbuf[b, vv, uu] < _HALF_FAR:
-                    hit = 1
+            if lo <= u < hi:
+                for dv, du in ti.static(se):
+                    vv, uu = v + dv, u + du
+                    if 0 <= vv < H and 0 <= uu < W and zbuf[b, vv, uu] < _HALF_FAR:
+                        hit = 1
             dil[b, v, u] = hit
 
 
 @ti.kernel
-def _fill(zbuf: f32_3, se: ti.template(), dil: i32_3, rx: f64_2, ry: f64_2, T: f64_3, zd: f32_3,
-          base: f32_3, segs: ti.i32):
+def _fill(zbuf: f32_3, se: ti.template(), reach: ti.template(), box: i32_2, dil: i32_3, rx: f64_2, ry: f64_2,
+          T: f64_3, zd: f32_3, base: f32_3, segs: ti.i32):
     """Close holes (erosion of the dilated mask; a new pixel takes its neighbours' nearest depth),
     keep dough above the board plane: ``zd`` is dough depth or FAR, ``base`` dough or plane depth."""
     H, W = zbuf.shape[1], zbuf.shape[2]
     for t in range(zbuf.shape[0] * H * segs):
         b, v, u0, u1 = _row_span(t, H, W, segs)
+        lo, hi = _near(box, b, v, reach)
+        pose = _pose(T, b)
         for u in range(u0, u1):
             z = zbuf[b, v, u]
-            if ti.static(len(se) > 0) and z >= _HALF_FAR:
+            if ti.static(len(se) > 0) and z >= _HALF_FAR and lo <= u < hi:
                 closed = 1
                 zmin = ti.cast(FAR, ti.f32)
                 for dv, du in ti.static(se):
@@ -108,7 +146,7 @@ def _fill(zbuf: f32_3, se: ti.template(), dil: i32_3, rx: f64_2, ry: f64_2, T: f
                         zmin = ti.min(zmin, zbuf[b, vv, uu])
                 if closed != 0:
                     z = zmin
-            plane = ti.cast(_plane_depth(_ray(rx, ry, b, u, v), T, b), ti.f32)
+            plane = ti.cast(_plane_depth(_ray(rx, ry, b, u, v), pose), ti.f32)
             if z < _HALF_FAR and z <= plane:
                 zd[b, v, u] = z
                 base[b, v, u] = z
@@ -118,14 +156,16 @@ def _fill(zbuf: f32_3, se: ti.template(), dil: i32_3, rx: f64_2, ry: f64_2, T: f
 
 
 @ti.kernel
-def _rim(zd: f32_3, base: f32_3, dz: f32_3, segs: ti.i32):
-    """Depth for the normals: dough depth, else the nearest dough depth in the 3x3 around, else base."""
+def _rim(zd: f32_3, reach: ti.template(), box: i32_2, base: f32_3, dz: f32_3, segs: ti.i32):
+    """Depth for the normals: dough depth, else the nearest dough depth in the 3x3 around, else base
+    (dough lies within the closing's ``reach`` of the splat box)."""
     H, W = zd.shape[1], zd.shape[2]
     for t in range(zd.shape[0] * H * segs):
         b, v, u0, u1 = _row_span(t, H, W, segs)
+        lo, hi = _near(box, b, v, reach + 1)
         for u in range(u0, u1):
             z = zd[b, v, u]
-            if z >= _HALF_FAR:
+            if z >= _HALF_FAR and lo <= u < hi:
                 for dv, du in ti.static(ti.ndrange((-1, 2), (-1, 2))):
                     vv, uu = v + dv, u + du
                     if 0 <= vv < H and 0 <= uu < W:
@@ -142,9 +182,16 @@ def _ray(rx: ti.template(), ry: ti.template(), b, u, v):
 
 
 @ti.func
-def _plane_depth(ray, T: ti.template(), b):
-    dz = ray[0] * T[b, 2, 0] + ray[1] * T[b, 2, 1] + ray[2] * T[b, 2, 2]
-    oz = T[b, 2, 3]
+def _pose(T: ti.template(), b):
+    """Frame b's camera-to-board pose [3, 4], read once per work item (the compiler cannot keep
+    ndarray reads out of the pixel loop: the outputs might alias them)."""
+    return ti.Matrix([[T[b, r, c] for c in ti.static(range(4))] for r in ti.static(range(3))], ti.f64)
+
+
+@ti.func
+def _plane_depth(ray, pose):
+    dz = ray[0] * pose[2, 0] + ray[1] * pose[2, 1] + ray[2] * pose[2, 2]
+    oz = pose[2, 3]
     t = ti.cast(FAR, ti.f64)
     if (dz < 0 and oz > 0) or (dz > 0 and oz < 0):
         t = -oz / dz
@@ -247,9 +294,10 @@ def _compose(zd: f32_3, base: f32_3, dz: f32_3, rx: f64_2, ry: f64_2, T: f64_3, 
     H, W = zd.shape[1], zd.shape[2]
     for t in range(zd.shape[0] * H * segs):
         b, v, u0, u1 = _row_span(t, H, W, segs)
+        pose = _pose(T, b)
+        lt = ti.Vector([light[b, 0], light[b, 1], light[b, 2]])
         for u in range(u0, u1):
             ray = _ray(rx, ry, b, u, v)
-            lt = ti.Vector([light[b, 0], light[b, 1], light[b, 2]])
             col = ti.Vector.zero(ti.f64, 3)
             if zd[b, v, u] < _HALF_FAR:
                 gx, gy = _gradient(dz, rx, ry, b, u, v)
@@ -258,16 +306,16 @@ def _compose(zd: f32_3, base: f32_3, dz: f32_3, rx: f64_2, ry: f64_2, T: f64_3, 
                 if n.dot(ray) > 0:
                     n = -n
                 p = ray * ti.cast(dz[b, v, u], ti.f64)
-                height = p[0] * T[b, 2, 0] + p[1] * T[b, 2, 1] + p[2] * T[b, 2, 2] + T[b, 2, 3]
+                height = p[0] * pose[2, 0] + p[1] * pose[2, 1] + p[2] * pose[2, 2] + pose[2, 3]
                 lam = ti.math.clamp(n.dot(lt), 0.0, 1.0)
                 shade = (ambient + (1 - ambient) * lam) * (1 + height_gain * ti.math.clamp(height, 0.0, 0.1))
                 col = ti.math.clamp(dough_rgb * shade, 0.0, 255.0)
             else:
-                tp = _plane_depth(ray, T, b)
+                tp = _plane_depth(ray, pose)
                 if tp < _HALF_FAR:
                     hit = ray * tp
-                    hx = hit[0] * T[b, 0, 0] + hit[1] * T[b, 0, 1] + hit[2] * T[b, 0, 2] + T[b, 0, 3]
-                    hy = hit[0] * T[b, 1, 0] + hit[1] * T[b, 1, 1] + hit[2] * T[b, 1, 2] + T[b, 1, 3]
+                    hx = hit[0] * pose[0, 0] + hit[1] * pose[0, 1] + hit[2] * pose[0, 2] + pose[0, 3]
+                    hy = hit[0] * pose[1, 0] + hit[1] * pose[1, 1] + hit[2] * pose[1, 2] + pose[1, 3]
                     col = table_rgb
                     if ti.abs(hx) <= board_half[0] and ti.abs(hy) <= board_half[1]:
                         col = board_rgb
@@ -322,6 +370,14 @@ def _scratch(B: int, H: int, W: int) -> _Scratch:
     return _SCRATCH[key]
 
 
+def _serial_splat(B: int) -> bool:
+    """Splat each frame on one thread, without atomics: on the CPU, when the frames keep every thread
+    busy (measured: a quarter faster at B = 8 on two cores; a lone frame is faster spread out)."""
+    from taichi.lang import impl
+
+    return impl.current_cfg().arch == ti.cpu and B >= impl.current_cfg().cpu_max_num_threads
+
+
 def camera_arrays(cams: list[Camera], cfg: "RenderConfig") -> dict[str, np.ndarray]:
     """Per-frame camera parameters as the kernels take them (f32 for the splat, f64 for shading)."""
     Tcb = np.stack([c.T_camera_board for c in cams])
@@ -362,12 +418,16 @@ def render_layers(x, offset: np.ndarray, scale: float, n_particles: int, cams: l
     with _LOCK:  # the scratch buffers are shared: one render at a time
         sc = _scratch(B, H, W)
         sc.zbuf.fill(FAR)
+        box = np.tile(np.array([H, -1, W, -1], np.int32), (B, 1))
+        serial = _serial_splat(B)
         _splat(x, ti.Vector(np.asarray(offset, dtype=np.float64).tolist(), ti.f64), float(scale), ca["Tcb32"],
-               ca["K32"], float(cfg.splat_radius(n_particles)), float(cfg.max_splat_px), sc.zbuf)
+               ca["K32"], float(cfg.splat_radius(n_particles)), float(cfg.max_splat_px), serial,
+               max(1, -(-CPU_MIN_ITEMS // B)), sc.zbuf, box)
+        reach = max((max(abs(dv), abs(du)) for dv, du in se), default=0)
         if se:
-            _dilate(sc.zbuf, se, sc.dil, segs)
-        _fill(sc.zbuf, se, sc.dil, ca["rx"], ca["ry"], ca["T"], sc.zd, sc.base, segs)
-        _rim(sc.zd, sc.base, sc.dz, segs)
+            _dilate(sc.zbuf, se, reach, box, sc.dil, segs)
+        _fill(sc.zbuf, se, reach, box, sc.dil, ca["rx"], ca["ry"], ca["T"], sc.zd, sc.base, segs)
+        _rim(sc.zd, reach, box, sc.base, sc.dz, segs)
         _compose(sc.zd, sc.base, sc.dz, ca["rx"], ca["ry"], ca["T"], ca["light"], np.ascontiguousarray(pin_cam),
                  windows, float(pin_radius), int(plain), int(pinned), colour(cfg.dough_rgb), colour(cfg.pin_rgb),
                  colour(cfg.board_rgb), colour(cfg.table_rgb),
