@@ -51,6 +51,25 @@ def test_particles_render_as_the_numpy_oracle(taichi_cpu, camera, pin):
     assert got.camera is cam
 
 
+def test_frames_cut_by_the_image_border_or_empty_render_as_the_numpy_oracle(taichi_cpu):
+    """The closing and the rim work only near each frame's splat box: a box at the image's corner,
+    one reaching past its edge, and no particle in view (an empty box) must still match the oracle,
+    both one frame at a time (atomic splat over chunks) and as a batch (one frame per thread)."""
+    cam = topdown_camera()
+    corner = box(2000, seed=1) * 0.5 + np.array([0.42, 0.42, 0.0])  # straddles the image's top-right corner
+    edge = box(2000, seed=2) * np.array([0.5, 2.0, 1.0]) + np.array([-0.42, 0.0, 0.0])  # past the left edge
+    gone = box(2000, seed=3) + np.array([3.0, 0.0, 0.0])  # nowhere in view
+    frames = np.stack([corner, edge, gone])
+    batch = render_rgbd(frames, [cam] * 3)
+    for b, parts in enumerate(frames):
+        ref = render_rgbd_numpy(parts, cam)
+        assert_same_image(render_rgbd(parts, cam), ref)
+        assert_same_image(RGBD(batch.rgb[b], batch.depth[b], cam), ref)
+    shown = (batch.rgb[:2] != batch.rgb[2]).any(axis=-1)  # where they differ from the empty view
+    assert shown.mean(axis=(1, 2)).min() > 0.005  # both partial doughs are in view
+    assert shown[0, 0, -1] and shown[1, 64, 0]  # cut by the image's corner and by its left edge
+
+
 @pytest.fixture(scope="module")
 def rolled(taichi_cpu):
     """Four random quick-preset doughs after a few rolling steps, with jittered cameras."""

@@ -1,19 +1,20 @@
 """Taichi kernels of the RGB-D renderer, on the solver's arch: the same image as the NumPy oracle.
 
-Five launches per batch, each parallel over particles or pixels of all frames at once:
-splat (spheres into a z-buffer: by ``atomic_min`` over chunks of a frame's particles, or without
-atomics one frame per thread where the frames fill the CPU's threads), dilate and fill (the
-morphological closing of small holes), rim (the dough's depth carried one pixel out, so edge normals
-stay finite), and compose (board plane, shading from central-difference normals, the pin capsule
-ray-cast inside its image window). The splat also records the box of pixels each frame's spheres
-reached; the closing and the rim work only near it (elsewhere there is nothing to close or carry). Compose writes up to two layers per frame from one pass: the dough alone and the
-dough with the pin in front of it, since the pin only ever covers what is behind it. Pixel passes
-loop over row pieces with a serial run along each row, which the CPU backend runs with far less
-loop overhead than a loop over single pixels.
+Five launches per batch, each parallel over particles or pixels of all frames at once: splat
+(spheres into a z-buffer: by ``atomic_min`` over chunks of a frame's particles, or without atomics
+one frame per thread where the frames fill the CPU's threads), dilate and fill (the morphological
+closing of small holes), rim (the dough's depth carried one pixel out, so edge normals stay finite),
+and compose (board plane, shading from central-difference normals, the pin capsule ray-cast inside
+its image window). The splat also records the box of pixels each frame's spheres reached; the
+closing and the rim work only near it (elsewhere there is nothing to close or carry). Compose writes
+up to two layers per frame from one pass: the dough alone and the dough with the pin in front of it,
+since the pin only ever covers what is behind it. Pixel passes loop over row pieces with a serial
+run along each row, which the CPU backend runs with far less loop overhead than a loop over single
+pixels.
 
 Arithmetic follows ``dgform.sim.render_numpy`` step by step (f32 where it splats in f32, f64 where
-it shades in f64, round half to even), so images agree with it to one grey level. ``fast_math``
-(on for the whole process) lets the compiler assume no inf or NaN, so "nothing here" is the finite
+it shades in f64, round half to even), so images agree with it to one grey level. ``fast_math`` (on
+for the whole process) lets the compiler assume no inf or NaN, so "nothing here" is the finite
 sentinel ``FAR`` inside the kernels and becomes NaN on the host.
 """
 
