@@ -1,5 +1,6 @@
 """What the kernels outside the solver (render, metrics) share: the solver's particle positions as a
-Taichi ndarray on the solver's arch, their argument types and the CPU's parallel-loop size.
+Taichi ndarray on the solver's arch, their argument types, the CPU's parallel-loop size and how a pass
+splits its rows into work items (``chunk_of``).
 
 The render and metric kernels take ndarrays, so they compile once for every batch size and solver
 (a kernel over a field compiles once per field). ``positions`` copies ``solver.x`` into a cached
@@ -24,6 +25,21 @@ f64_3 = ti.types.ndarray(dtype=ti.f64, ndim=3)
 f64_4 = ti.types.ndarray(dtype=ti.f64, ndim=4)
 i32_2 = ti.types.ndarray(dtype=ti.i32, ndim=2)
 i32_3 = ti.types.ndarray(dtype=ti.i32, ndim=3)
+
+@ti.func
+def chunk_of(t, spread, n, serial: ti.template()):
+    """Work item t of a pass over ``spread`` chunks of each row's (env's or frame's) n items: its row
+    and item range [lo, hi). ``serial``: the row's first item takes all n (one thread owns the row,
+    so it may write the row's outputs without atomics), the others none."""
+    row, c = t // spread, t % spread
+    chunk = (n + spread - 1) // spread
+    lo, hi = c * chunk, ti.min(n, (c + 1) * chunk)
+    if ti.static(serial):
+        lo, hi = 0, 0
+        if c == 0:
+            hi = n
+    return row, lo, hi
+
 
 _BUFFERS: "weakref.WeakKeyDictionary[object, ti.Ndarray]" = weakref.WeakKeyDictionary()
 

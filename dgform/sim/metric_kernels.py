@@ -26,7 +26,8 @@ import numpy as np
 import taichi as ti
 
 from dgform.sim import edt_kernels
-from dgform.sim.device import CPU_MIN_ITEMS, f64_1, f64_2, f64_3, f64_4, i32_2, i32_3, positions, vec3_2, vec3d
+from dgform.sim.device import (CPU_MIN_ITEMS, chunk_of, f64_1, f64_2, f64_3, f64_4, i32_2, i32_3, positions, vec3_2,
+                               vec3d)
 
 _FAR = 1e30
 _GPU_CHUNK = 64
@@ -38,15 +39,9 @@ N_PARTICLE_STATS = 2  # nearest pin gap (sim units), top height (m)
 def _particles(x: vec3_2, p_mass: f64_1, serial: ti.template(),
                spread: ti.i32, offset: vec3d, scale: ti.f64, centre: f64_2, axis: f64_2, radius: ti.f64,
                half_length: ti.f64, cell: ti.f64, mass: f64_4, cols: i32_3, stats: f64_2, box: i32_2):
-    B, N, n = x.shape[0], x.shape[1], mass.shape[1]
-    chunk = (N + spread - 1) // spread
-    for t in range(B * spread):
-        e, c = t // spread, t % spread
-        lo, hi = c * chunk, ti.min(N, (c + 1) * chunk)
-        if ti.static(serial):
-            lo, hi = 0, 0
-            if c == 0:
-                hi = N
+    n = mass.shape[1]
+    for t in range(x.shape[0] * spread):
+        e, lo, hi = chunk_of(t, spread, x.shape[1], serial)
         gap = ti.cast(_FAR, ti.f64)
         top = -ti.cast(_FAR, ti.f64)
         ce = ti.Vector([centre[e, 0], centre[e, 1], centre[e, 2]])

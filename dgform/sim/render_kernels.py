@@ -26,7 +26,7 @@ import numpy as np
 import taichi as ti
 
 from dgform.camera import Camera, capsule_windows
-from dgform.sim.device import CPU_MIN_ITEMS, f32_2, f32_3, f64_2, f64_3, i32_2, i32_3, vec3_2, vec3d
+from dgform.sim.device import CPU_MIN_ITEMS, chunk_of, f32_2, f32_3, f64_2, f64_3, i32_2, i32_3, vec3_2, vec3d
 
 if TYPE_CHECKING:  # the settings are passed in; render.py imports this module, not the reverse
     from dgform.sim.render import RenderConfig
@@ -44,15 +44,9 @@ def _splat(x: vec3_2, offset: vec3d, scale: ti.f64, Tcb: f32_3, K: f32_2, radius
     Work item t is a serial run over one chunk of frame b's particles (``serial``: one item owns a
     whole frame and writes its z-buffer without atomics). ``box`` [B, 4] gets the rows and columns
     (v_lo, v_hi, u_lo, u_hi) each frame's spheres may have reached: the passes after skip the rest."""
-    H, W, N = zbuf.shape[1], zbuf.shape[2], x.shape[1]
-    chunk = (N + spread - 1) // spread
+    H, W = zbuf.shape[1], zbuf.shape[2]
     for t in range(x.shape[0] * spread):
-        b, c = t // spread, t % spread
-        lo, hi = c * chunk, ti.min(N, (c + 1) * chunk)
-        if ti.static(serial):
-            lo, hi = 0, 0
-            if c == 0:
-                hi = N
+        b, lo, hi = chunk_of(t, spread, x.shape[1], serial)
         span = ti.Vector([H, -1, W, -1])
         for p in range(lo, hi):
             q = ti.cast((ti.cast(x[b, p], ti.f64) - offset) * scale, ti.f32)
