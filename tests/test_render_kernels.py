@@ -52,14 +52,17 @@ def test_particles_render_as_the_numpy_oracle(taichi_cpu, camera, pin):
 
 
 def test_frames_cut_by_the_image_border_or_empty_render_as_the_numpy_oracle(taichi_cpu):
-    """The closing and the rim work only near each frame's splat box: a box at the image's corner,
-    one reaching past its edge, and no particle in view (an empty box) must still match the oracle,
-    both one frame at a time (atomic splat over chunks) and as a batch (one frame per thread)."""
+    """The closing and the rim work only near each frame's splat box, over buffers that keep what
+    earlier renders left elsewhere: a box at the image's corner, one reaching past its edge, and no
+    particle in view (an empty box) must still match the oracle, both one frame at a time (atomic
+    splat over chunks) and as a batch (one frame per thread)."""
     cam = topdown_camera()
     corner = box(2000, seed=1) * 0.5 + np.array([0.42, 0.42, 0.0])  # straddles the image's top-right corner
     edge = box(2000, seed=2) * np.array([0.5, 2.0, 1.0]) + np.array([-0.42, 0.0, 0.0])  # past the left edge
     gone = box(2000, seed=3) + np.array([3.0, 0.0, 0.0])  # nowhere in view
     frames = np.stack([corner, edge, gone])
+    render_rgbd(box(), cam)  # a larger dough first: the passes must not read what it left outside the box
+    render_rgbd(np.stack([box(seed=s) for s in range(3)]), [cam] * 3)
     batch = render_rgbd(frames, [cam] * 3)
     for b, parts in enumerate(frames):
         ref = render_rgbd_numpy(parts, cam)

@@ -4,13 +4,15 @@ Five launches per batch, each parallel over particles or pixels of all frames at
 (spheres into a z-buffer: by ``atomic_min`` over chunks of a frame's particles, or without atomics
 one frame per thread where the frames fill the CPU's threads), dilate and fill (the morphological
 closing of small holes), rim (the dough's depth carried one pixel out, so edge normals stay finite),
-and compose (board plane, shading from central-difference normals, the pin capsule ray-cast inside
-its image window). The splat also records the box of pixels each frame's spheres reached; the
-closing and the rim work only near it (elsewhere there is nothing to close or carry). Compose writes
-up to two layers per frame from one pass: the dough alone and the dough with the pin in front of it,
-since the pin only ever covers what is behind it. Pixel passes loop over row pieces with a serial
-run along each row, which the CPU backend runs with far less loop overhead than a loop over single
-pixels.
+and compose (the dough shaded from central-difference normals over the scenery, the pin capsule ray-
+cast inside its image window). The splat also records the box of pixels each frame's spheres
+reached; the closing and the rim work only near it (elsewhere there is nothing to close or carry).
+The scenery (the board plane's depth and the board's and table's colours) depends on the cameras
+alone: it is made by a sixth launch when they change and kept, since a camera stays put for an
+episode. Compose writes up to two layers per frame from one pass: the dough alone and the dough with
+the pin in front of it, since the pin only ever covers what is behind it. Pixel passes loop over row
+pieces with a serial run along each row, which the CPU backend runs with far less loop overhead than
+a loop over single pixels.
 
 Arithmetic follows ``dgform.sim.render_numpy`` step by step (f32 where it splats in f32, f64 where
 it shades in f64, round half to even), so images agree with it to one grey level. ``fast_math`` (on
@@ -20,7 +22,7 @@ sentinel ``FAR`` inside the kernels and becomes NaN on the host.
 
 import threading
 from functools import lru_cache
-from typing import TYPE_CHECKING, NamedTuple
+from typing import TYPE_CHECKING
 
 import numpy as np
 import taichi as ti
@@ -34,6 +36,7 @@ if TYPE_CHECKING:  # the settings are passed in; render.py imports this module, 
 FAR = 1e30
 """Depth of "no surface" inside the kernels (returned to callers as NaN)."""
 _HALF_FAR = 0.5 * FAR
+u8_4 = ti.types.ndarray(dtype=ti.u8, ndim=4)
 
 
 @ti.kernel
@@ -103,31 +106,30 @@ def _row_span(t, H, W, segs):
 
 @ti.kernel
 def _dilate(zbuf: f32_3, se: ti.template(), reach: ti.template(), box: i32_2, dil: i32_3, segs: ti.i32):
-    """Pixels the closing's structuring element (of radius ``reach``) reaches from any splatted pixel."""
+    """Pixels the closing's structuring element (of radius ``reach``) reaches from any splatted pixel,
+    written within 2 ``reach`` of the splat box only: the fill reads no other."""
     H, W = zbuf.shape[1], zbuf.shape[2]
     for t in range(zbuf.shape[0] * H * segs):
         b, v, u0, u1 = _row_span(t, H, W, segs)
-        lo, hi = _near(box, b, v, reach)
-        for u in range(u0, u1):
+        lo, hi = _near(box, b, v, 2 * reach)
+        for u in range(ti.max(u0, lo), ti.min(u1, hi)):
             hit = 0
-            if lo <= u < hi:
-                for dv, du in ti.static(se):
-                    vv, uu = v + dv, u + du
-                    if 0 <= vv < H and 0 <= uu < W and zbuf[b, vv, uu] < _HALF_FAR:
-                        hit = 1
+            for dv, du in ti.static(se):
+                vv, uu = v + dv, u + du
+                if 0 <= vv < H and 0 <= uu < W and zbuf[b, vv, uu] < _HALF_FAR:
+                    hit = 1
             dil[b, v, u] = hit
 
 
 @ti.kernel
-def _fill(zbuf: f32_3, se: ti.template(), reach: ti.template(), box: i32_2, dil: i32_3, rx: f64_2, ry: f64_2,
-          T: f64_3, zd: f32_3, base: f32_3, segs: ti.i32):
+def _fill(zbuf: f32_3, se: ti.template(), reach: ti.template(), box: i32_2, dil: i32_3, plane: f32_3,
+          zd: f32_3, base: f32_3, segs: ti.i32):
     """Close holes (erosion of the dilated mask; a new pixel takes its neighbours' nearest depth),
     keep dough above the board plane: ``zd`` is dough depth or FAR, ``base`` dough or plane depth."""
     H, W = zbuf.shape[1], zbuf.shape[2]
     for t in range(zbuf.shape[0] * H * segs):
         b, v, u0, u1 = _row_span(t, H, W, segs)
         lo, hi = _near(box, b, v, reach)
-        pose = _pose(T, b)
         for u in range(u0, u1):
             z = zbuf[b, v, u]
             if ti.static(len(se) > 0) and z >= _HALF_FAR and lo <= u < hi:
@@ -141,26 +143,27 @@ def _fill(zbuf: f32_3, se: ti.template(), reach: ti.template(), box: i32_2, dil:
                         zmin = ti.min(zmin, zbuf[b, vv, uu])
                 if closed != 0:
                     z = zmin
-            plane = ti.cast(_plane_depth(_ray(rx, ry, b, u, v), pose), ti.f32)
-            if z < _HALF_FAR and z <= plane:
+            board = plane[b, v, u]
+            if z < _HALF_FAR and z <= board:
                 zd[b, v, u] = z
                 base[b, v, u] = z
             else:
                 zd[b, v, u] = ti.cast(FAR, ti.f32)
-                base[b, v, u] = plane
+                base[b, v, u] = board
 
 
 @ti.kernel
 def _rim(zd: f32_3, reach: ti.template(), box: i32_2, base: f32_3, dz: f32_3, segs: ti.i32):
-    """Depth for the normals: dough depth, else the nearest dough depth in the 3x3 around, else base
-    (dough lies within the closing's ``reach`` of the splat box)."""
+    """Depth for the normals: dough depth, else the nearest dough depth in the 3x3 around, else base.
+    Dough lies within the closing's ``reach`` of the splat box and its normals read one pixel
+    around it, so only there is the depth written (compose reads no other)."""
     H, W = zd.shape[1], zd.shape[2]
     for t in range(zd.shape[0] * H * segs):
         b, v, u0, u1 = _row_span(t, H, W, segs)
         lo, hi = _near(box, b, v, reach + 1)
-        for u in range(u0, u1):
+        for u in range(ti.max(u0, lo), ti.min(u1, hi)):
             z = zd[b, v, u]
-            if z >= _HALF_FAR and lo <= u < hi:
+            if z >= _HALF_FAR:
                 for dv, du in ti.static(ti.ndrange((-1, 2), (-1, 2))):
                     vv, uu = v + dv, u + du
                     if 0 <= vv < H and 0 <= uu < W:
@@ -281,11 +284,11 @@ def _write(rgb: ti.template(), depth: ti.template(), layer, b, v, u, px, z):
 @ti.kernel
 def _compose(zd: f32_3, base: f32_3, dz: f32_3, rx: f64_2, ry: f64_2, T: f64_3, light: f64_2, pins: f64_3,
              pin_window: i32_2, pin_radius: ti.f64, plain: ti.i32, pinned: ti.i32,
-             dough_rgb: vec3d, pin_rgb: vec3d, board_rgb: vec3d, table_rgb: vec3d,
-             board_half: ti.types.vector(2, ti.f64), ambient: ti.f64, height_gain: ti.f64,
+             dough_rgb: vec3d, pin_rgb: vec3d, scenery: u8_4, ambient: ti.f64, height_gain: ti.f64,
              rgb: ti.types.ndarray(dtype=ti.u8, ndim=5), depth: ti.types.ndarray(dtype=ti.f32, ndim=4),
              segs: ti.i32):
-    """Board/table, shaded dough, then (layer ``plain``) the pin in front where it is nearer."""
+    """Shaded dough over the ``scenery`` (board and table), then (layer ``plain``) the pin in front
+    where it is nearer."""
     H, W = zd.shape[1], zd.shape[2]
     for t in range(zd.shape[0] * H * segs):
         b, v, u0, u1 = _row_span(t, H, W, segs)
@@ -293,7 +296,7 @@ def _compose(zd: f32_3, base: f32_3, dz: f32_3, rx: f64_2, ry: f64_2, T: f64_3, 
         lt = ti.Vector([light[b, 0], light[b, 1], light[b, 2]])
         for u in range(u0, u1):
             ray = _ray(rx, ry, b, u, v)
-            col = ti.Vector.zero(ti.f64, 3)
+            px = ti.Vector([scenery[b, v, u, i] for i in ti.static(range(3))], ti.u8)
             if zd[b, v, u] < _HALF_FAR:
                 gx, gy = _gradient(dz, rx, ry, b, u, v)
                 n = gx.cross(gy)
@@ -304,17 +307,7 @@ def _compose(zd: f32_3, base: f32_3, dz: f32_3, rx: f64_2, ry: f64_2, T: f64_3, 
                 height = p[0] * pose[2, 0] + p[1] * pose[2, 1] + p[2] * pose[2, 2] + pose[2, 3]
                 lam = ti.math.clamp(n.dot(lt), 0.0, 1.0)
                 shade = (ambient + (1 - ambient) * lam) * (1 + height_gain * ti.math.clamp(height, 0.0, 0.1))
-                col = ti.math.clamp(dough_rgb * shade, 0.0, 255.0)
-            else:
-                tp = _plane_depth(ray, pose)
-                if tp < _HALF_FAR:
-                    hit = ray * tp
-                    hx = hit[0] * pose[0, 0] + hit[1] * pose[0, 1] + hit[2] * pose[0, 2] + pose[0, 3]
-                    hy = hit[0] * pose[1, 0] + hit[1] * pose[1, 1] + hit[2] * pose[1, 2] + pose[1, 3]
-                    col = table_rgb
-                    if ti.abs(hx) <= board_half[0] and ti.abs(hy) <= board_half[1]:
-                        col = board_rgb
-            px = _rint(ti.cast(col, ti.f32))
+                px = _rint(ti.cast(ti.math.clamp(dough_rgb * shade, 0.0, 255.0), ti.f32))
             z = base[b, v, u]
             if plain != 0:
                 _write(rgb, depth, 0, b, v, u, px, z)
@@ -330,6 +323,32 @@ def _compose(zd: f32_3, base: f32_3, dz: f32_3, rx: f64_2, ry: f64_2, T: f64_3, 
                 _write(rgb, depth, plain, b, v, u, px, z)
 
 
+@ti.kernel
+def _scenery(rx: f64_2, ry: f64_2, T: f64_3, board_rgb: vec3d, table_rgb: vec3d,
+             board_half: ti.types.vector(2, ti.f64), plane: f32_3, colour: u8_4, segs: ti.i32):
+    """What each camera sees without any dough: the board plane's depth (FAR where a ray misses it)
+    and the board's or the table's colour (black where nothing is hit)."""
+    H, W = plane.shape[1], plane.shape[2]
+    for t in range(plane.shape[0] * H * segs):
+        b, v, u0, u1 = _row_span(t, H, W, segs)
+        pose = _pose(T, b)
+        for u in range(u0, u1):
+            ray = _ray(rx, ry, b, u, v)
+            tp = _plane_depth(ray, pose)
+            col = ti.Vector.zero(ti.f64, 3)
+            if tp < _HALF_FAR:
+                hit = ray * tp
+                hx = hit[0] * pose[0, 0] + hit[1] * pose[0, 1] + hit[2] * pose[0, 2] + pose[0, 3]
+                hy = hit[0] * pose[1, 0] + hit[1] * pose[1, 1] + hit[2] * pose[1, 2] + pose[1, 3]
+                col = table_rgb
+                if ti.abs(hx) <= board_half[0] and ti.abs(hy) <= board_half[1]:
+                    col = board_rgb
+            px = _rint(ti.cast(col, ti.f32))
+            for i in ti.static(range(3)):
+                colour[b, v, u, i] = px[i]
+            plane[b, v, u] = ti.cast(tp, ti.f32)
+
+
 @lru_cache(maxsize=8)
 def _structuring_element(radius: int) -> tuple[tuple[int, int], ...]:
     """(dv, du) offsets of OpenCV's elliptic element of this radius, the closing's shape (none for
@@ -342,14 +361,26 @@ def _structuring_element(radius: int) -> tuple[tuple[int, int], ...]:
     return tuple((int(dv), int(du)) for dv, du in np.argwhere(k > 0) - radius)
 
 
-class _Scratch(NamedTuple):
-    """Device buffers of one batch and image size (kept: the same sizes repeat every step)."""
+class _Scratch:
+    """Device buffers of one batch and image size (kept: the same sizes repeat every step), and the
+    scenery of the cameras last seen at that size (a camera stays put for an episode's renders)."""
 
-    zbuf: ti.Ndarray
-    dil: ti.Ndarray
-    zd: ti.Ndarray
-    base: ti.Ndarray
-    dz: ti.Ndarray
+    def __init__(self, B: int, H: int, W: int):
+        self.zbuf, self.dil, self.zd, self.base, self.dz, self.plane = (
+            ti.ndarray(dtype, (B, H, W)) for dtype in (ti.f32, ti.i32, ti.f32, ti.f32, ti.f32, ti.f32))
+        self.colour = ti.ndarray(ti.u8, (B, H, W, 3))
+        self.scenery_of: tuple | None = None
+
+    def scenery(self, ca: dict[str, np.ndarray], cfg: "RenderConfig", segs: int) -> None:
+        """``plane`` and ``colour`` for these cameras and scene colours, made when they change (the
+        key holds the exact camera arrays, so a changed camera is never served an old scenery)."""
+        key = (ca["rx"].tobytes(), ca["ry"].tobytes(), ca["T"].tobytes(), cfg.board_rgb, cfg.table_rgb,
+               cfg.board_size_m)
+        if key != self.scenery_of:
+            _scenery(ca["rx"], ca["ry"], ca["T"], _colour(cfg.board_rgb), _colour(cfg.table_rgb),
+                     ti.Vector([cfg.board_size_m[0] / 2, cfg.board_size_m[1] / 2], ti.f64), self.plane,
+                     self.colour, segs)
+            self.scenery_of = key
 
 
 _SCRATCH: dict[tuple[int, int, int], _Scratch] = {}
@@ -361,8 +392,12 @@ def _scratch(B: int, H: int, W: int) -> _Scratch:
     if key not in _SCRATCH:
         if len(_SCRATCH) >= 4:
             _SCRATCH.pop(next(iter(_SCRATCH)))
-        _SCRATCH[key] = _Scratch(*(ti.ndarray(dtype, key) for dtype in (ti.f32, ti.i32, ti.f32, ti.f32, ti.f32)))
+        _SCRATCH[key] = _Scratch(B, H, W)
     return _SCRATCH[key]
+
+
+def _colour(rgb: tuple[int, int, int]):
+    return ti.Vector([float(c) for c in rgb], ti.f64)
 
 
 def _serial_splat(B: int) -> bool:
@@ -409,9 +444,9 @@ def render_layers(x, offset: np.ndarray, scale: float, n_particles: int, cams: l
         windows = capsule_windows(ca["Kmat"], pin_cam, pin_radius, H, W)
     rgb = np.empty((int(plain) + int(pinned), B, H, W, 3), np.uint8)
     depth = np.empty(rgb.shape[:-1], np.float32)
-    colour = lambda t: ti.Vector([float(a) for a in t], ti.f64)  # noqa: E731
     with _LOCK:  # the scratch buffers are shared: one render at a time
         sc = _scratch(B, H, W)
+        sc.scenery(ca, cfg, segs)
         sc.zbuf.fill(FAR)
         box = np.tile(np.array([H, -1, W, -1], np.int32), (B, 1))
         serial = _serial_splat(B)
@@ -421,12 +456,10 @@ def render_layers(x, offset: np.ndarray, scale: float, n_particles: int, cams: l
         reach = max((max(abs(dv), abs(du)) for dv, du in se), default=0)
         if se:
             _dilate(sc.zbuf, se, reach, box, sc.dil, segs)
-        _fill(sc.zbuf, se, reach, box, sc.dil, ca["rx"], ca["ry"], ca["T"], sc.zd, sc.base, segs)
+        _fill(sc.zbuf, se, reach, box, sc.dil, sc.plane, sc.zd, sc.base, segs)
         _rim(sc.zd, reach, box, sc.base, sc.dz, segs)
         _compose(sc.zd, sc.base, sc.dz, ca["rx"], ca["ry"], ca["T"], ca["light"], np.ascontiguousarray(pin_cam),
-                 windows, float(pin_radius), int(plain), int(pinned), colour(cfg.dough_rgb), colour(cfg.pin_rgb),
-                 colour(cfg.board_rgb), colour(cfg.table_rgb),
-                 ti.Vector([cfg.board_size_m[0] / 2, cfg.board_size_m[1] / 2], ti.f64), float(cfg.ambient),
-                 float(cfg.height_gain), rgb, depth, segs)
+                 windows, float(pin_radius), int(plain), int(pinned), _colour(cfg.dough_rgb), _colour(cfg.pin_rgb),
+                 sc.colour, float(cfg.ambient), float(cfg.height_gain), rgb, depth, segs)
     depth[depth >= _HALF_FAR] = np.nan
     return rgb, depth
