@@ -1,14 +1,14 @@
 """Taichi kernels of the RGB-D renderer, on the solver's arch: the same image as the NumPy oracle.
 
-Five launches per batch, each parallel over particles or pixels of all frames at once: splat
-(spheres into a z-buffer: by ``atomic_min`` over chunks of a frame's particles, or without atomics
-one frame per thread where the frames fill the CPU's threads), dilate and fill (the morphological
-closing of small holes), rim (the dough's depth carried one pixel out, so edge normals stay finite),
-and compose (the dough shaded from central-difference normals over the scenery, the pin capsule ray-
-cast inside its image window). The splat also records the box of pixels each frame's spheres
-reached; the closing and the rim work only near it (elsewhere there is nothing to close or carry).
-The scenery (the board plane's depth and the board's and table's colours) depends on the cameras
-alone: it is made by a sixth launch when they change and kept, since a camera stays put for an
+Five launches per batch (a sixth when the cameras change), each parallel over particles or pixels of
+all frames at once: splat (spheres into a z-buffer: by ``atomic_min`` over chunks of a frame's
+particles, or without atomics one frame per thread where the frames fill the CPU's threads), dilate
+and fill (the morphological closing of small holes), rim (the dough's depth carried one pixel out,
+so edge normals stay finite), and compose (the dough shaded from central-difference normals over the
+scenery, the pin capsule ray-cast inside its image window). The splat also records the box of pixels
+each frame's spheres reached; the closing and the rim work only near it (elsewhere there is nothing
+to close or carry). The scenery (the board plane's depth and the board's and table's colours)
+depends on the cameras alone: it is made when they change and kept, since a camera stays put for an
 episode. Compose writes up to two layers per frame from one pass: the dough alone and the dough with
 the pin in front of it, since the pin only ever covers what is behind it. Pixel passes loop over row
 pieces with a serial run along each row, which the CPU backend runs with far less loop overhead than
@@ -181,8 +181,7 @@ def _ray(rx: ti.template(), ry: ti.template(), b, u, v):
 
 @ti.func
 def _pose(T: ti.template(), b):
-    """Frame b's camera-to-board pose [3, 4], read once per work item (the compiler cannot keep
-    ndarray reads out of the pixel loop: the outputs might alias them)."""
+    """Frame b's camera-to-board pose [3, 4], read once per work item rather than at every pixel."""
     return ti.Matrix([[T[b, r, c] for c in ti.static(range(4))] for r in ti.static(range(3))], ti.f64)
 
 
