@@ -452,7 +452,7 @@ def render_layers(x, offset: np.ndarray, scale: float, n_particles: int, cams: l
         _splat(x, ti.Vector(np.asarray(offset, dtype=np.float64).tolist(), ti.f64), float(scale), ca["Tcb32"],
                ca["K32"], float(cfg.splat_radius(n_particles)), float(cfg.max_splat_px), serial,
                max(1, -(-CPU_MIN_ITEMS // B)), sc.zbuf, box)
-        reach = max((max(abs(dv), abs(du)) for dv, du in se), default=0)
+        reach = max(cfg.close_px, 0)  # the closing's element spans its radius
         if se:
             _dilate(sc.zbuf, se, reach, box, sc.dil, segs)
         _fill(sc.zbuf, se, reach, box, sc.dil, sc.plane, sc.zd, sc.base, segs)
