@@ -5,7 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from dgform.capture.config import RolloutConfig, SyncConfig
+from dgform.camera import intrinsics
+from dgform.capture.config import ImportConfig, RolloutConfig, SyncConfig
+from dgform.capture.frame_processor import FrameProcessor
 from dgform.capture.rollouts import split_rollouts
 from dgform.capture.sync import estimate_offset, sample_handles
 
@@ -27,6 +29,43 @@ def test_offset_recovered_from_pin_passage(true_offset):
     assert r.automatic
     assert r.offset_s == pytest.approx(true_offset, abs=0.006)
     assert r.residual_s is not None and r.residual_s < 0.02
+
+
+def _top_down_scene(pin_y: float, W: int = 320, H: int = 240):
+    """A camera 1 m above the board looking straight down, a 3 cm slab, and a flat-topped pin 8 cm
+    up lying across it at board y = ``pin_y``: every pin pixel stands at exactly the same height."""
+    K = intrinsics(W, H, 40.0)
+    T = np.array([[1.0, 0, 0, 0], [0, -1.0, 0, 0], [0, 0, -1.0, 1.0], [0, 0, 0, 1.0]])  # board <- camera
+    v, u = np.mgrid[0:H, 0:W].astype(float)
+    x, y = (u - K[0, 2]) / K[0, 0], -(v - K[1, 2]) / K[1, 1]  # board x, y per metre of depth
+    height = np.zeros((H, W))
+    for _ in range(3):  # where each ray meets the scene: the board point's x, y move with the height
+        d = 1.0 - height
+        bx, by = x * d, y * d
+        slab = (np.abs(bx) < 0.15) & (np.abs(by) < 0.12)
+        pin = (np.abs(by - pin_y) < 0.02) & (np.abs(bx) < 0.2)
+        height = np.where(pin, 0.08, np.where(slab, 0.03, 0.0))
+    proc = FrameProcessor(K, W, H, T, np.array([0.0, 1.0]), ImportConfig())
+    depth = (1.0 - height).astype(np.float32)
+    return proc, depth, pin, y * depth  # the board y each pixel's depth puts it at
+
+
+@pytest.mark.parametrize("pin_y", [-0.06, 0.0, 0.047])
+def test_the_cameras_pin_signal_is_the_centroid_of_a_flat_topped_pin(pin_y):
+    """The sync's camera side: where the pin is along the rolling axis. A flat top (hundreds of
+    pixels at one height) must give its centroid, not whichever of them a partial sort keeps; and
+    unknown depth (0, NaN) is never the pin."""
+    proc, depth, pin, board_y = _top_down_scene(pin_y)
+    raised, n, signal = proc.pin_signal(depth)
+    np.testing.assert_array_equal(raised, pin)
+    assert n == int(pin.sum()) and n > proc.cfg.rgbd.pin_top_pixels
+    assert signal == pytest.approx(board_y[pin].mean(), abs=1e-5)
+    holes = depth.copy()
+    holes[::7, ::5], holes[3::11, 1::3], holes[5::13, ::2] = np.nan, 0.0, np.inf
+    raised, n, signal = proc.pin_signal(holes)
+    np.testing.assert_array_equal(raised, pin & np.isfinite(holes) & (holes > 0))
+    assert n == int(raised.sum())
+    assert signal == pytest.approx(board_y[raised].mean(), abs=1e-5)
 
 
 def test_manual_offset_kept_when_the_pin_is_rarely_seen():

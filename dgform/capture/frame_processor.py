@@ -97,28 +97,38 @@ class FrameProcessor:
         for name in ("obj", "nodes", "ok", "area"):
             setattr(self, name, np.asarray(getattr(self, name)))
 
-    def raised_mask(self, depth: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Pixels well above the dough's top (pin, hands), those of them over the dough region, and
-        every pixel's board-frame height [H,W] and x, y [H,W,2]. The top is the most common height
-        over the region (the dough's upper face outnumbers its sides, the pin and the hands)."""
+    def pin_signal(self, depth: np.ndarray) -> tuple[np.ndarray, int, float]:
+        """Pixels well above the dough's top (the pin, hands) [H,W], how many of them stand over the
+        dough region, and where the pin is along the rolling axis (the sync's camera signal; 0 with
+        none over the region). The top is the most common height over the region (the dough's upper
+        face outnumbers its sides, the pin and the hands). Board x, y are computed only for the pixels
+        standing above the board: the rest of the frame (most of it) never needs them."""
         r = self.cfg.rgbd
         with np.errstate(invalid="ignore"):
             z = self._A[..., 2] * depth + self._t[2]
-            xy = self._A[..., :2] * depth[..., None] + self._t[:2]
-            region = (np.abs(xy[..., 0]) < r.region_half_m) & (np.abs(xy[..., 1]) < r.region_half_m)
-            above = z[region & (z > DOUGH_MIN_HEIGHT_M) & (z < MAX_HEIGHT_M)]
-            top = (np.argmax(np.bincount((above / HEIGHT_BIN_M).astype(np.int64))) + 0.5) * HEIGHT_BIN_M \
-                if above.size else 0.0
+            z = np.where((depth > 0) & (depth < np.inf), z, np.float32(np.nan))  # unknown depth: 0, NaN, inf
+            up = np.flatnonzero(z > DOUGH_MIN_HEIGHT_M)  # NaN compares False
+        z_up = z.reshape(-1)[up]
+        xy = self._A.reshape(-1, 3)[up, :2] * depth.reshape(-1)[up, None] + self._t[:2]
+        region = (np.abs(xy[:, 0]) < r.region_half_m) & (np.abs(xy[:, 1]) < r.region_half_m)
+        above = z_up[region & (z_up < MAX_HEIGHT_M)]
+        top = (np.argmax(np.bincount((above / HEIGHT_BIN_M).astype(np.int64))) + 0.5) * HEIGHT_BIN_M \
+            if above.size else 0.0
+        with np.errstate(invalid="ignore"):
             raised = z > top + r.pin_margin_m
-        return raised, region & raised, z, xy
+        over = region & (z_up > top + r.pin_margin_m)
+        n = int(np.count_nonzero(over))
+        return raised, n, self._passage(z_up[over], xy[over]) if n else 0.0
 
-    def _passage(self, pin: np.ndarray, z: np.ndarray, xy: np.ndarray) -> float:
-        """Where the pin is along the rolling axis: the centroid of the highest raised pixels over the
-        dough (the pin's top, or the hands on it). Lower raised pixels (dough pushed up, uneven dough)
-        would shift it toward the motion and bias the clock offset by a good part of a frame."""
-        k = min(int(pin.sum()), self.cfg.rgbd.pin_top_pixels)
-        top = np.argpartition(np.where(pin, z, -np.inf).ravel(), -k)[-k:]
-        return float(xy.reshape(-1, 2)[top].mean(axis=0) @ self.axis)
+    def _passage(self, z: np.ndarray, xy: np.ndarray) -> float:
+        """Where the pin is along the rolling axis, from the raised pixels over the dough (heights
+        [n], board x, y [n,2]): the centroid of the highest of them (the pin's top, or the hands on
+        it). Lower raised pixels (dough pushed up, uneven dough) would shift it toward the motion and
+        bias the clock offset by a good part of a frame. Every pixel as high as the k-th highest
+        counts, so a flat top (many pixels at one height) gives its centroid, not an arbitrary k of them."""
+        k = min(len(z), self.cfg.rgbd.pin_top_pixels)
+        top = z >= np.partition(z, -k)[-k]
+        return float(xy[top].mean(axis=0) @ self.axis)
 
     def analyse(self, f: RGBDFrame, pin: tuple[np.ndarray, float] | None = None) -> FrameResult:
         """Everything one frame gives; pure, so it can run on a worker thread.
@@ -131,9 +141,7 @@ class FrameProcessor:
         from dgform.camera import capsule_mask
         from dgform.graph.abstraction import extract_object_graph
 
-        raised, over_dough, z, xy = self.raised_mask(f.depth)
-        n = int(over_dough.sum())
-        signal = self._passage(over_dough, z, xy) if n else 0.0
+        raised, n, signal = self.pin_signal(f.depth)
         if pin is None:
             graph = extract_object_graph(f.rgb, f.depth, self.camera, self.graph_cfg, exclude_mask=raised)
         else:
