@@ -65,7 +65,8 @@ def import_capture(optitrack: str | Path, zed: str | Path, out: str | Path, came
                    cfg: ImportConfig | None = None, overwrite: bool = False,
                    progress: Progress | None = None) -> ImportResult:
     """Import one capture; re-importing the same capture returns the stored result (``unchanged``),
-    and a dataset from another capture is only replaced with ``overwrite``."""
+    and a dataset from another capture (or from this one with another configuration or version of the
+    importer) is only replaced with ``overwrite``."""
     cfg = cfg or ImportConfig()
     progress = progress or silent()
     optitrack, zed = Path(optitrack), Path(zed)
@@ -137,8 +138,9 @@ def _existing(mcap_path: Path, digest: str) -> ImportResult:
         info = {}
     if info.get("digest") != digest:
         state = "curated " if load_curation(mcap_path).curated else ""
-        raise InputError(mcap_path, "", f"a {state}dataset from another capture exists here; "
-                         "pass --overwrite to replace it (its curation is reset)")
+        raise InputError(mcap_path, "", f"a {state}dataset from another capture, or from this one imported with "
+                         "another configuration or version, exists here; pass --overwrite to replace it "
+                         "(its curation is reset)")
     sync = info.get("sync", {})
     return ImportResult(str(mcap_path), int(info["frames"]), len(info.get("rollouts", [])),
                         float(info.get("duration_s", 0.0)), float(sync.get("offset_ms", 0.0)),
