@@ -13,6 +13,7 @@ import pytest
 
 from dgform.camera import Camera, intrinsics, look_at
 from dgform.bench.demos import BenchConfig, pin_trajectory
+from dgform.capture.config import ImportConfig, RGBDConfig, WristConfig
 from dgform.capture.importer import import_capture
 from dgform.capture.optitrack import write_motive_csv
 from dgform.capture.rosbag import COLOR_TOPIC, DEPTH_TOPIC, INFO_TOPIC, Rosbag2Writer, camera_info_msg, image_msg
@@ -62,14 +63,58 @@ def pin(ends: np.ndarray):
     return paint
 
 
+def unrolled_part(slab: Slab, y0: float, rise: float):
+    """Ray-cast callback painting the part of the dough beyond board y = ``y0``, which the pin has not
+    rolled yet, ``rise`` higher than the rest: its top, its share of the outline's wall and the step
+    down to the rolled part. The footprint stays the slab's ellipse (centred, not turned)."""
+    a, b = slab.radii
+    top_z = slab.height + rise
+    dough = np.array(LOOKS["wooden-board"].dough)
+
+    def inside(x, y):
+        return (x / a) ** 2 + (y / b) ** 2 <= 1.0
+
+    def paint(o, d, t, col):
+        t_top = (top_z - o[2]) / d[..., 2]
+        x, y = o[0] + t_top * d[..., 0], o[1] + t_top * d[..., 1]
+        A = (d[..., 0] / a) ** 2 + (d[..., 1] / b) ** 2
+        B = 2 * (o[0] * d[..., 0] / a ** 2 + o[1] * d[..., 1] / b ** 2)
+        disc = B * B - 4 * A * ((o[0] / a) ** 2 + (o[1] / b) ** 2 - 1)
+        t_wall = (-B - np.sqrt(np.maximum(disc, 0.0))) / (2 * A)
+        z_wall, y_wall = o[2] + t_wall * d[..., 2], o[1] + t_wall * d[..., 1]
+        t_step = (y0 - o[1]) / d[..., 1]
+        x_step, z_step = o[0] + t_step * d[..., 0], o[2] + t_step * d[..., 2]
+        best, shade = np.full(t.shape, np.inf), np.ones(t.shape)
+        for tc, ok, sh in ((t_top, inside(x, y) & (y > y0), 1.0),
+                           (t_wall, (disc >= 0) & (y_wall > y0) & (z_wall >= 0) & (z_wall <= top_z), 0.88),
+                           (t_step, inside(x_step, y0) & (z_step >= 0) & (z_step <= top_z), 0.88)):
+            ok = ok & (tc > 0) & (tc < best)
+            best, shade = np.where(ok, tc, best), np.where(ok, sh, shade)
+        hit = best < t
+        return np.where(hit, best, t), np.where(hit[..., None], shade[..., None] * dough, col), hit
+    return paint
+
+
+def painted(*painters):
+    """Ray-cast callbacks applied in turn, each over what the ones before it left."""
+    def paint(o, d, t, col):
+        hit_any = np.zeros(t.shape, bool)
+        for p in painters:
+            t, col, hit = p(o, d, t, col)
+            hit_any |= hit
+        return t, col, hit_any
+    return paint
+
+
 def head_camera() -> Camera:
     K = intrinsics(TIMING.width, TIMING.height, 44.0)
     return Camera(K, look_at(np.array([0.05, -0.72, 0.62]), np.array([0.0, 0.05, 0.0])), TIMING.width, TIMING.height)
 
 
-def write_capture(directory, look: Look):
+def write_capture(directory, look: Look, unrolled_from_y: float | None = None):
     """Motive CSV + rosbag2 + calibration; returns their paths, the frames' true nodes and whether
-    the pin leaves each frame's outline in view."""
+    the pin leaves each frame's outline in view. ``unrolled_from_y``: the dough beyond this board y
+    stands 3.5 cm higher (the pin has not rolled it yet)."""
     cam = head_camera()
     t_frames = np.arange(0.0, TIMING.seconds, 1.0 / TIMING.camera_hz)
     handles = pin_trajectory(t_frames, TIMING)
@@ -87,7 +132,10 @@ def write_capture(directory, look: Look):
             if k % 10 == 0:
                 bag.write(INFO_TOPIC, "sensor_msgs/msg/CameraInfo", camera_info_msg(stamp, cam.K, cam.width, cam.height), stamp)
             slab = slab_at(t)
-            f = render(slab, cam, look, ss=2, seed=k, extra=pin(handles[k]))
+            extra = pin(handles[k])
+            if unrolled_from_y is not None:
+                extra = painted(unrolled_part(slab, unrolled_from_y, 0.035), extra)
+            f = render(slab, cam, look, ss=2, seed=k, extra=extra)
             clean = render(slab, cam, look, ss=1, seed=k)
             outline = clean.dough ^ _eroded(clean.dough)
             _, _, hit = pin(handles[k])(*_centre_rays(cam), np.full(clean.depth.shape, np.inf), np.zeros(clean.depth.shape + (3,)))
@@ -136,6 +184,39 @@ def test_independent_capture_imports_with_good_graphs(look, tmp_path):
     ok = demo.graph.ok.astype(bool)
     assert visible.sum() >= 15
     assert ok[visible].all(), np.flatnonzero(visible & ~ok)
+    err = np.linalg.norm(demo.graph.obj[:, :, :2] - truth[:, :, :2], axis=-1)[visible]
+    assert err.max() < 0.005, err.max(axis=1)
+
+
+@pytest.mark.slow
+def test_a_half_rolled_dough_keeps_its_unrolled_part_as_the_synced_pin_pose_says_where_the_pin_is(tmp_path):
+    """The far quarter of the dough stands 3.5 cm above the rolled rest, higher than a pin lying on
+    the dough reaches above it. Only where the synced mocap pose puts the pin (and the hands) does
+    standing high mean the pin, so that part stays dough and the footprint is the whole slab's."""
+    csv, bag, calib, truth, visible = write_capture(tmp_path, LOOKS["wooden-board"], unrolled_from_y=0.13)
+    no_hands = ImportConfig(rgbd=RGBDConfig(hand_radius_m=0.0))  # nobody holds this scene's pin
+    r = import_capture(csv, bag, tmp_path / "demo", calib, no_hands)
+    assert abs(r.sync_offset_ms - OFFSET_S * 1e3) < 15.0, r.sync_offset_ms
+    assert not r.warnings, r.warnings
+    demo = load_demo(tmp_path / "demo")
+    ok = demo.graph.ok.astype(bool)
+    assert visible.sum() >= 15
+    assert ok[visible].all(), [demo.graph.reasons[k] for k in np.flatnonzero(visible & ~ok)]
+    err = np.linalg.norm(demo.graph.obj[:, :, :2] - truth[:, :, :2], axis=-1)[visible]
+    assert err.max() < 0.005, err.max(axis=1)
+
+
+@pytest.mark.slow
+def test_a_pin_pose_the_frames_contradict_is_not_trusted_and_the_import_says_so(tmp_path):
+    """Wrist-to-handle offsets 14 cm off put the synced pin where the camera sees no pin. Those frames
+    fall back to taking whatever stands high for the pin or hands, and the import warns."""
+    csv, bag, calib, truth, visible = write_capture(tmp_path, LOOKS["blue-board"])
+    off = (0.0, 0.0, 0.10, 1.0, 0.0, 0.0, 0.0)
+    wrong = ImportConfig(wrists=WristConfig(left_to_handle=off, right_to_handle=off))
+    r = import_capture(csv, bag, tmp_path / "demo", calib, wrong)
+    assert any("synced pin pose" in w for w in r.warnings), r.warnings
+    demo = load_demo(tmp_path / "demo")
+    assert demo.graph.ok.astype(bool)[visible].all()
     err = np.linalg.norm(demo.graph.obj[:, :, :2] - truth[:, :, :2], axis=-1)[visible]
     assert err.max() < 0.005, err.max(axis=1)
 

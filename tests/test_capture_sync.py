@@ -56,13 +56,14 @@ def test_the_cameras_pin_signal_is_the_centroid_of_a_flat_topped_pin(pin_y):
     pixels at one height) must give its centroid, not whichever of them a partial sort keeps; and
     unknown depth (0, NaN) is never the pin."""
     proc, depth, pin, board_y = _top_down_scene(pin_y)
-    raised, n, signal = proc.pin_signal(depth)
+    raised, top, n, signal = proc.raised(depth)
+    assert top == pytest.approx(0.03, abs=0.002)  # the slab's face, to a 2 mm height bin
     np.testing.assert_array_equal(raised, pin)
     assert n == int(pin.sum()) and n > proc.cfg.rgbd.pin_top_pixels
     assert signal == pytest.approx(board_y[pin].mean(), abs=1e-5)
     holes = depth.copy()
     holes[::7, ::5], holes[3::11, 1::3], holes[5::13, ::2] = np.nan, 0.0, np.inf
-    raised, n, signal = proc.pin_signal(holes)
+    raised, _, n, signal = proc.raised(holes)
     np.testing.assert_array_equal(raised, pin & np.isfinite(holes) & (holes > 0))
     assert n == int(raised.sum())
     assert signal == pytest.approx(board_y[raised].mean(), abs=1e-5)
@@ -108,3 +109,24 @@ def test_rollouts_split_where_the_pin_is_lifted_even_as_the_dough_thins():
     # the pin leaves the dough at 3.0 s and 7.0 s and is back at 4.0 s and 8.2 s (hysteresis finds it)
     assert 2.95 < ends[0] < 3.1 and 3.9 < starts[1] < 4.05
     assert 6.95 < ends[1] < 7.1 and 8.1 < starts[2] < 8.25
+
+
+def test_imported_frames_take_the_pin_and_the_hands_holding_it_where_the_synced_pose_puts_them():
+    """Occluders of an imported frame: the pin between its handles, and a hand with its forearm
+    rising above each handle; the rest of the frame (the dough ahead of the pin) is not."""
+    proc, *_ = _top_down_scene(0.0)
+    ends = np.array([[-0.15, 0.0, 0.06], [0.15, 0.0, 0.06]])
+    cam = proc.camera
+
+    def pixel(p):
+        (u, v), = np.rint(cam.project(np.asarray([p], float))[0]).astype(int)
+        return v, u
+
+    pin_only = proc.occluders(ends, 0.03, hands=False)
+    with_hands = proc.occluders(ends, 0.03, hands=True)
+    assert pin_only[pixel([0.0, 0.0, 0.09])] and with_hands[pixel([0.0, 0.0, 0.09])]  # on the pin
+    beside_handle = [0.15 + 0.05, 0.05, 0.12]  # a knuckle beside the handle, above it
+    assert with_hands[pixel(beside_handle)] and not pin_only[pixel(beside_handle)]
+    ahead = [0.0, 0.12, 0.05]  # the dough ahead of the pin, between the hands
+    assert not with_hands[pixel(ahead)]
+    assert with_hands.sum() > pin_only.sum() and (with_hands | pin_only).sum() == with_hands.sum()

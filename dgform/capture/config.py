@@ -99,6 +99,14 @@ class RGBDConfig:
     """The sync signal is the centroid of this many highest raised pixels (the pin's top)."""
     min_pin_pixels: int = 20
     """Raised pixels (at graph resolution) needed before a frame counts as seeing the pin."""
+    hand_radius_m: float = 0.07
+    """Imported captures: a hand and its forearm lie within this distance of a vertical segment
+    ``hand_reach_m`` long rising from each handle (the wrists are tracked, the arms are not)."""
+    hand_reach_m: float = 0.3
+    min_pin_seen: float = 0.3
+    """Imported captures: a frame trusts its synced pin pose when at least this share of the pixels the
+    pin projects to stand ``pin_margin_m`` above the dough's top. Otherwise (wrist offsets or camera
+    pose off) the frame takes everything standing that high for the pin or hands, as without a pose."""
     pair_tolerance_s: float = 0.02
     """Colour and depth frames pair when their stamps differ by less than this."""
     camera_body: str = ""

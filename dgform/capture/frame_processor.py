@@ -1,9 +1,13 @@
-"""One pass over the RGB-D frames: object graph, thumbnail and pin-passage signal per frame.
+"""Per-frame analysis of RGB-D frames: object graph, thumbnail and pin-passage signal.
 
 Frames are downscaled by an integer stride to at most ``RGBDConfig.graph_width`` (the graph needs
-only the dough's outline). Pixels well above the dough (the pin, hands) are excluded from the graph,
-unless the pin's pose is known (simulated frames: then only its projection is); the highest of them
+only the dough's outline). What stands well above the dough's top is the pin or a hand only where
+the pin's pose says they can be (``occluders``); without a pose, anywhere. The highest raised pixels
 give the camera side of the sync signal: their centroid along the rolling axis.
+
+A recording is read twice (``scan``, then ``run``): the sync needs every frame's signal before the
+handle poses are known at the frames' times, and the graphs need those poses. Live sources (the
+simulator's head camera) know the pose already and call ``analyse`` and ``collect`` frame by frame.
 """
 
 from __future__ import annotations
@@ -13,11 +17,11 @@ import math
 from collections import deque
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
-from dgform.camera import Camera
+from dgform.camera import Camera, capsule_mask
 from dgform.capture.config import ImportConfig
 from dgform.capture.zed import RGBDFrame, RGBDSource
 from dgform.progress import Progress
@@ -32,17 +36,27 @@ MAX_IN_FLIGHT = 4
 @dataclass
 class FrameResult:
     index: int
-    t: float
-    signal: float
-    signal_ok: bool
     graph: Any  # dgform.graph.abstraction.ObjectGraph
     thumbnail: bytes | None
+    pose_trusted: bool | None = None
+    """Whether the frame saw its pin where the synced mocap pose put it (None: no pose to check)."""
+
+
+class RaisedView(NamedTuple):
+    """What stands well above the dough's top in a frame (``FrameProcessor.raised``)."""
+
+    mask: np.ndarray
+    """bool [H,W]: pixels ``pin_margin_m`` above the dough's top (the pin, hands)."""
+    top: float
+    """Board height of the dough's top face (0 with no dough)."""
+    over_dough: int
+    """How many of those pixels lie over the dough's region of the board."""
+    signal: float
+    """Where the pin is along the rolling axis (the sync's camera signal; 0 when ``over_dough`` is 0)."""
 
 
 class FrameProcessor:
-    """Per-frame analysis of one camera's frames; ``run`` streams a recording through it, and a live
-    source (the simulator's head camera in deployment and teleoperation) calls ``analyse`` and
-    ``collect`` frame by frame, at graph resolution (``camera``)."""
+    """Per-frame analysis of one camera's frames at graph resolution (``camera``)."""
 
     def __init__(self, K: np.ndarray, width: int, height: int, T_board_camera: np.ndarray, axis: np.ndarray,
                  cfg: ImportConfig):
@@ -65,44 +79,49 @@ class FrameProcessor:
         rays = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones_like(u)], axis=-1)
         self._A = (rays @ T_board_camera[:3, :3].T).astype(np.float32)  # p_board = A * depth + t
         self._t = T_board_camera[:3, 3].astype(np.float32)
-        self.times: list[float] | np.ndarray = []
-        self.signal: list[float] | np.ndarray = []
-        self.signal_ok: list[bool] | np.ndarray = []
         self.obj, self.nodes, self.ok, self.area, self.reasons = [], [], [], [], []
         self.thumbnails: dict[int, bytes] = {}
+        self.pose_trusted: list[bool | None] = []
 
-    @property
-    def count(self) -> int:
-        return len(self.times)
+    def scan(self, source: RGBDSource, progress: Progress) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """A recording's first pass: every frame's time, its sync signal and whether it saw the pin."""
+        total = max(source.expected_frames, 1)
+        times, signal, seen = [], [], []
+        for frame in source.frames(self.stride):
+            view = self.raised(frame.depth)
+            times.append(frame.t), signal.append(view.signal)
+            seen.append(view.over_dough >= self.cfg.rgbd.min_pin_pixels)
+            progress.update(frame.index + 1, 2 * total, f"scanning frame {frame.index + 1}/{total}")
+        return np.asarray(times, float), np.asarray(signal, float), np.asarray(seen, bool)
 
-    def run(self, source: RGBDSource, progress: Progress) -> None:
-        """Decode frames on this thread while a worker analyses the previous ones (2 cores)."""
+    def run(self, source: RGBDSource, progress: Progress, handles: dict[int, np.ndarray]) -> None:
+        """A recording's second pass: the frames in ``handles`` (frame index -> the synced handle
+        positions [2,3]), each seeing its pin there and the hands holding it. Frames are decoded on
+        this thread while a worker analyses the previous ones (2 cores)."""
         total = max(source.expected_frames, 1)
         pending: deque[Future] = deque()
         with ThreadPoolExecutor(max_workers=1) as pool:
             for frame in source.frames(self.stride):
-                pending.append(pool.submit(self.analyse, frame))
+                if frame.index in handles:
+                    pin = (handles[frame.index], self.cfg.pin_radius_m)
+                    pending.append(pool.submit(self.analyse, frame, pin, True))
                 while len(pending) > MAX_IN_FLIGHT or (pending and pending[0].done()):
                     self.collect(pending.popleft().result())
-                progress.update(frame.index + 1, total, f"frame {frame.index + 1}/{total}")
+                progress.update(total + frame.index + 1, 2 * total, f"frame {frame.index + 1}/{total}")
             while pending:
                 self.collect(pending.popleft().result())
         self.finish()
 
     def finish(self) -> None:
         """Turn the collected per-frame lists into arrays (after the last ``collect``)."""
-        self.times = np.asarray(self.times, float)
-        self.signal = np.asarray(self.signal, float)
-        self.signal_ok = np.asarray(self.signal_ok, bool)
         for name in ("obj", "nodes", "ok", "area"):
             setattr(self, name, np.asarray(getattr(self, name)))
 
-    def pin_signal(self, depth: np.ndarray) -> tuple[np.ndarray, int, float]:
-        """Pixels well above the dough's top (the pin, hands) [H,W], how many of them stand over the
-        dough region, and where the pin is along the rolling axis (the sync's camera signal; 0 with
-        none over the region). The top is the most common height over the region (the dough's upper
-        face outnumbers its sides, the pin and the hands). Board x, y are computed only for the pixels
-        standing above the board: the rest of the frame (most of it) never needs them."""
+    def raised(self, depth: np.ndarray) -> RaisedView:
+        """What stands well above the dough's top, and the sync signal it gives. The top is the most
+        common height over the region (the dough's upper face outnumbers its sides, the pin and the
+        hands). Board x, y are computed only for the pixels standing above the board: the rest of the
+        frame (most of it) never needs them."""
         r = self.cfg.rgbd
         with np.errstate(invalid="ignore"):
             z = self._A[..., 2] * depth + self._t[2]
@@ -118,7 +137,7 @@ class FrameProcessor:
             raised = z > top + r.pin_margin_m
         over = region & (z_up > top + r.pin_margin_m)
         n = int(np.count_nonzero(over))
-        return raised, n, self._passage(z_up[over], xy[over]) if n else 0.0
+        return RaisedView(raised, float(top), n, self._passage(z_up[over], xy[over]) if n else 0.0)
 
     def _passage(self, z: np.ndarray, xy: np.ndarray) -> float:
         """Where the pin is along the rolling axis, from the raised pixels over the dough (heights
@@ -130,31 +149,54 @@ class FrameProcessor:
         top = z >= np.partition(z, -k)[-k]
         return float(xy[top].mean(axis=0) @ self.axis)
 
-    def analyse(self, f: RGBDFrame, pin: tuple[np.ndarray, float] | None = None) -> FrameResult:
+    def occluders(self, ends: np.ndarray, radius: float, hands: bool) -> np.ndarray:
+        """bool [H,W]: where the pin (``ends`` [2,3], board frame) can be in a frame, and with ``hands``
+        the hands holding its handles and their forearms (``RGBDConfig.hand_radius_m``)."""
+        mask = capsule_mask(self.camera, ends, radius)
+        if hands:
+            r = self.cfg.rgbd
+            for end in np.asarray(ends, float):
+                arm = np.stack([end, end + (0.0, 0.0, r.hand_reach_m)])
+                mask |= capsule_mask(self.camera, arm, r.hand_radius_m)
+        return mask
+
+    def _pin_seen(self, view: RaisedView, ends: np.ndarray, radius: float) -> bool | None:
+        """Whether the frame shows something standing high where the pin projects; None where it
+        need not: the pin's axis is not ``pin_margin_m`` above the dough's top (pressed into a thick
+        dough, its top stands lower than that), or it projects nowhere in the frame."""
+        if float(np.min(np.asarray(ends)[:, 2])) <= view.top + self.cfg.rgbd.pin_margin_m:
+            return None
+        pin = capsule_mask(self.camera, ends, radius, margin_px=0)
+        n = np.count_nonzero(pin)
+        if n == 0:
+            return None
+        return bool(np.count_nonzero(view.mask & pin) >= self.cfg.rgbd.min_pin_seen * n)
+
+    def analyse(self, f: RGBDFrame, pin: tuple[np.ndarray, float] | None = None, mocap: bool = False) -> FrameResult:
         """Everything one frame gives; pure, so it can run on a worker thread.
 
-        ``pin``: the pin's ends [2,3] (board frame) and radius where its pose is known and nothing else
-        stands in view (the simulator's pin, no hands). Then only what stands high where the pin
-        projects is the pin, and a part of the dough the pin has not rolled yet, standing centimetres
-        above the rolled part, stays dough. Without it (real captures: the pose is synced only after
-        this pass, and the hands are not tracked) whatever stands well above the dough's top is left out."""
-        from dgform.camera import capsule_mask
+        ``pin``: the pin's ends [2,3] (board frame) and radius where its pose is known. Then only what
+        stands high where the pin projects is the pin, and a part of the dough the pin has not rolled
+        yet, standing centimetres above the rolled part, stays dough. ``mocap``: the pose is a synced
+        mocap one (an imported capture): hands hold the pin (``occluders``), what stands
+        ``pin_margin_m`` high there is excluded as without a pose, and a frame that does not show the
+        pin where the pose puts it is read as without one (``FrameResult.pose_trusted``). Without a
+        pin pose, whatever stands well above the dough's top is left out."""
         from dgform.graph.abstraction import extract_object_graph
 
-        raised, n, signal = self.pin_signal(f.depth)
-        if pin is None:
-            graph = extract_object_graph(f.rgb, f.depth, self.camera, self.graph_cfg, exclude_mask=raised)
+        view = self.raised(f.depth) if pin is None or mocap else None
+        trusted = self._pin_seen(view, *pin) if pin is not None and mocap else None
+        if pin is None or trusted is False:
+            graph = extract_object_graph(f.rgb, f.depth, self.camera, self.graph_cfg, exclude_mask=view.mask)
         else:
-            graph = extract_object_graph(f.rgb, f.depth, self.camera, self.graph_cfg,
-                                         occluders=capsule_mask(self.camera, pin[0], pin[1]))
+            occluders = self.occluders(pin[0], pin[1], hands=mocap)
+            graph = extract_object_graph(f.rgb, f.depth, self.camera, self.graph_cfg, occluders=occluders,
+                                         exclude_mask=view.mask & occluders if mocap else None)
         thumb = self._thumbnail(f.rgb) if f.index % self.cfg.rgbd.thumbnail_every == 0 else None
-        return FrameResult(f.index, f.t, signal, n >= self.cfg.rgbd.min_pin_pixels, graph, thumb)
+        return FrameResult(f.index, graph, thumb, trusted)
 
     def collect(self, r: FrameResult) -> None:
         g = r.graph
-        self.times.append(r.t)
-        self.signal.append(r.signal)
-        self.signal_ok.append(r.signal_ok)
         self.obj.append(np.asarray(g.features, float))
         self.nodes.append(np.asarray(g.nodes, float))
         self.ok.append(bool(g.ok))
@@ -162,6 +204,7 @@ class FrameProcessor:
         self.area.append(float(g.area_m2) if g.ok else 0.0)
         if r.thumbnail is not None:
             self.thumbnails[r.index] = r.thumbnail
+        self.pose_trusted.append(r.pose_trusted)
 
     def _thumbnail(self, rgb: np.ndarray) -> bytes:
         import cv2

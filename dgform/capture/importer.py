@@ -1,9 +1,10 @@
 """Capture -> demonstration: mocap + RGB-D, synchronised and abstracted into a graph sequence on disk.
 
 Steps: read the Motive CSV, find the board frame, turn the wrists into handle poses; stream the RGB-D
-frames once (downscaled), extracting the object graph (pin pixels excluded), a thumbnail and the
-pin-passage signal per frame; estimate the clock offset; sample the handles at the frame times; split
-rollouts; write ``NAME.mcap`` + ``NAME.curation.json``. Nothing is written when any step fails.
+frames (downscaled) for the pin-passage signal; estimate the clock offset; sample the handles at the
+frame times; stream the frames again for the object graphs, each seeing the pin and the hands where
+the synced pose puts them, and thumbnails; split rollouts; write ``NAME.mcap`` +
+``NAME.curation.json``. Nothing is written when any step fails.
 """
 
 from __future__ import annotations
@@ -88,19 +89,20 @@ def import_capture(optitrack: str | Path, zed: str | Path, out: str | Path, came
 
     axis = rolling_axis(handles, hvalid)
     proc = FrameProcessor(source.K, source.width, source.height, T_board_camera, axis, cfg)
-    proc.run(source, progress)
-    if proc.count == 0:
+    frame_t, signal, signal_ok = proc.scan(source, progress)
+    if len(frame_t) == 0:
         raise InputError(zed, "frames", "no RGB-D frames")
 
     mo_t, mo_s = mocap_signal(take.times, handles, hvalid, axis)
-    sync = estimate_offset(proc.times, proc.signal, proc.signal_ok, mo_t, mo_s, cfg.sync)
-    frame_handles, have = sample_handles(take.times, handles, hvalid, proc.times + sync.offset_s)
+    sync = estimate_offset(frame_t, signal, signal_ok, mo_t, mo_s, cfg.sync)
+    frame_handles, have = sample_handles(take.times, handles, hvalid, frame_t + sync.offset_s)
     if not have.any():
-        raise InputError(zed, "timestamps", f"camera frames span {proc.times[0]:.2f}-{proc.times[-1]:.2f} s "
+        raise InputError(zed, "timestamps", f"camera frames span {frame_t[0]:.2f}-{frame_t[-1]:.2f} s "
                          f"and mocap {take.times[0]:.2f}-{take.times[-1]:.2f} s; with offset "
                          f"{sync.offset_s:+.3f} s they do not overlap (expected a common time range)")
     keep = np.flatnonzero(have)
-    times = proc.times[keep] - proc.times[keep[0]]
+    proc.run(source, progress, {int(k): frame_handles[k, :, :3] for k in keep})
+    times = frame_t[keep] - frame_t[keep[0]]
     kept_handles = frame_handles[keep]
     rollouts = split_rollouts(times, kept_handles, cfg.rollouts)
     warnings = list(take.warnings)
@@ -108,11 +110,15 @@ def import_capture(optitrack: str | Path, zed: str | Path, out: str | Path, came
         warnings.append(f"{len(rollouts)} rollouts found; the protocol allows {cfg.rollouts.max_rollouts}")
     if not sync.automatic and cfg.sync.auto:
         warnings.append(f"pin seen in only {sync.matched_frames} frames; kept the manual offset")
-    remap = -np.ones(proc.count, int)
+    if (doubt := proc.pose_trusted.count(False)) > 0.1 * len(keep):
+        warnings.append(f"in {doubt} of {len(keep)} frames nothing stands high where the synced pin pose puts the "
+                        "pin (check the wrist-to-handle offsets and the camera pose); those frames take "
+                        "whatever stands high for the pin or hands")
+    remap = -np.ones(len(frame_t), int)
     remap[keep] = np.arange(len(keep))
-    thumbs = {int(remap[k]): v for k, v in proc.thumbnails.items() if remap[k] >= 0}
+    thumbs = {int(remap[k]): v for k, v in proc.thumbnails.items()}
     camera = Camera(proc.K_full, T_board_camera, source.width, source.height)
-    dropped = int(source.unpaired + proc.count - len(keep))
+    dropped = int(source.unpaired + len(frame_t) - len(keep))
     result = ImportResult(str(mcap_path), len(keep), len(rollouts), float(times[-1]) if len(times) else 0.0,
                           sync.offset_s * 1e3, None if sync.residual_s is None else sync.residual_s * 1e3,
                           dropped, False, warnings)
@@ -122,8 +128,8 @@ def import_capture(optitrack: str | Path, zed: str | Path, out: str | Path, came
                      "automatic": sync.automatic},
             "dropped_frames": dropped, "camera": camera.to_json(), "board_markers": board.markers,
             "board_size_m": list(board.size_m), "mocap_rate_hz": take.rate_hz, "warnings": warnings}
-    rec = DemoRecord(times, proc.obj[keep], proc.nodes[keep], proc.ok[keep], [proc.reasons[k] for k in keep],
-                     proc.area[keep], kept_handles, rollouts, thumbs, info)
+    rec = DemoRecord(times, proc.obj, proc.nodes, proc.ok, proc.reasons, proc.area, kept_handles, rollouts, thumbs,
+                     info)
     progress.update(1, 1, "writing dataset")
     write_demo(mcap_path, rec)
     atomic.write_json(cur_path, Curation().to_json())
