@@ -64,6 +64,16 @@ def test_rosbag2_topics_by_suffix_and_encodings(tmp_path, ns, color, info, enc, 
     assert np.isnan(frames[2].depth[0, 0])
     strided = next(src.frames(stride=2))
     np.testing.assert_array_equal(strided.rgb, rgb[0][::2, ::2])
+    _same_depth_without_colour(src, frames)
+
+
+def _same_depth_without_colour(src, frames):
+    """A depth-only pass (the sync's) gives the frames' times and depths, and no colours."""
+    depth_only = list(src.frames(colour=False))
+    assert [(f.index, f.t) for f in depth_only] == [(f.index, f.t) for f in frames]
+    assert all(f.rgb is None for f in depth_only)
+    for a, b in zip(depth_only, frames):
+        np.testing.assert_array_equal(a.depth, b.depth)
 
 
 def test_bare_mcap_file(tmp_path):
@@ -113,6 +123,7 @@ def test_frame_folder(tmp_path, depth_kind):
     np.testing.assert_allclose([f.t for f in frames], [0.0, 0.05, 0.1])
     np.testing.assert_array_equal(frames[1].rgb, rgb[1])
     np.testing.assert_allclose(frames[1].depth[1:], depth[1][1:], atol=1e-3)
+    _same_depth_without_colour(src, frames)
     np.save(d / "depth_000001.npy", np.zeros((4, 4), np.float32)) if depth_kind == "npy" else \
         cv2.imwrite(str(d / "depth_000001.png"), np.zeros((4, 4), np.uint16))
     with pytest.raises(InputError, match="frame 1"):

@@ -87,7 +87,7 @@ class FrameProcessor:
         """A recording's first pass: every frame's time, its sync signal and whether it saw the pin."""
         total = max(source.expected_frames, 1)
         times, signal, seen = [], [], []
-        for frame in source.frames(self.stride):
+        for frame in source.frames(self.stride, colour=False):
             view = self.raised(frame.depth)
             times.append(frame.t), signal.append(view.signal)
             seen.append(view.over_dough >= self.cfg.rgbd.min_pin_pixels)

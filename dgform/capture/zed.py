@@ -36,7 +36,8 @@ class RGBDFrame:
     index: int
     t: float
     """Seconds since the source's first frame."""
-    rgb: np.ndarray
+    rgb: np.ndarray | None
+    """None when the frames were read for their depth only (``frames(colour=False)``)."""
     depth: np.ndarray
 
 
@@ -54,8 +55,9 @@ class RGBDSource(abc.ABC):
     topics: dict[str, str] = field(default_factory=dict)
 
     @abc.abstractmethod
-    def frames(self, stride: int = 1) -> Iterator[RGBDFrame]:
-        """Paired frames in time order, every ``stride``-th pixel (K scales by 1/stride)."""
+    def frames(self, stride: int = 1, colour: bool = True) -> Iterator[RGBDFrame]:
+        """Paired frames in time order, every ``stride``-th pixel (K scales by 1/stride); without
+        ``colour`` only the depth images are decoded (a pass that needs no colours, as the sync's)."""
 
 
 def open_rgbd(path: str | Path, pair_tolerance_s: float = 0.02) -> RGBDSource:
@@ -159,7 +161,7 @@ class McapSource(RGBDSource):
                     k += 1
                     yield item[1].topic, msg
 
-    def frames(self, stride: int = 1) -> Iterator[RGBDFrame]:
+    def frames(self, stride: int = 1, colour: bool = True) -> Iterator[RGBDFrame]:
         tol = int(self.pair_tolerance_s * 1e9)
         pending = {"color": deque(), "depth": deque()}
         role = {v: k for k, v in self.topics.items()}
@@ -182,9 +184,9 @@ class McapSource(RGBDSource):
                     raise InputError(self.path, f"frame {index}", f"header stamp {t} ns is not after the previous "
                                      f"frame's {last} ns; expected increasing stamps")
                 last = t
-                rgb = self._color(color, index, stride)
+                rgb = self._color(color, index, stride) if colour else None
                 d = self._depth(depth, index, stride)
-                if d.shape != rgb.shape[:2]:
+                if rgb is not None and d.shape != rgb.shape[:2]:
                     raise InputError(self.path, f"frame {index}", f"depth is {d.shape[1]}x{d.shape[0]} but colour "
                                      f"is {rgb.shape[1]}x{rgb.shape[0]}; expected registered images of one size")
                 yield RGBDFrame(index, (t - t0) * 1e-9, rgb, d)
@@ -282,12 +284,12 @@ class FolderSource(RGBDSource):
                   pairs=[(colors[i], depths[i]) for i in common], times=times)
         return src
 
-    def frames(self, stride: int = 1) -> Iterator[RGBDFrame]:
+    def frames(self, stride: int = 1, colour: bool = True) -> Iterator[RGBDFrame]:
         import cv2
 
         for k, (cpath, dpath) in enumerate(self.pairs):
-            bgr = cv2.imread(str(cpath), cv2.IMREAD_COLOR)
-            if bgr is None:
+            bgr = cv2.imread(str(cpath), cv2.IMREAD_COLOR) if colour else None
+            if colour and bgr is None:
                 raise InputError(cpath, f"frame {k}", "unreadable image; expected PNG or JPEG colour")
             if dpath.suffix == ".npy":
                 try:
@@ -299,12 +301,14 @@ class FolderSource(RGBDSource):
                 if raw is None or raw.dtype != np.uint16 or raw.ndim != 2:
                     raise InputError(dpath, f"frame {k}", "expected a single-channel 16-bit PNG (millimetres)")
                 depth = np.where(raw > 0, raw.astype(np.float32) * 1e-3, np.nan).astype(np.float32)
-            if depth.shape != bgr.shape[:2] or depth.shape != (self.height, self.width):
-                raise InputError(dpath, f"frame {k}", f"depth {depth.shape[::-1]} and colour {bgr.shape[1::-1]} "
+            shape = (self.height, self.width) if bgr is None else bgr.shape[:2]
+            if depth.shape != shape or depth.shape != (self.height, self.width):
+                raise InputError(dpath, f"frame {k}", f"depth {depth.shape[::-1]} and colour {shape[::-1]} "
                                  f"differ or are not {self.width}x{self.height}; expected one size")
             depth = np.ascontiguousarray(depth[::stride, ::stride])
             depth[~np.isfinite(depth) | (depth <= 0)] = np.nan
-            yield RGBDFrame(k, float(self.times[k]), cv2.cvtColor(bgr[::stride, ::stride], cv2.COLOR_BGR2RGB), depth)
+            rgb = None if bgr is None else cv2.cvtColor(bgr[::stride, ::stride], cv2.COLOR_BGR2RGB)
+            yield RGBDFrame(k, float(self.times[k]), rgb, depth)
 
 
 def _indexed(path: Path, prefixes: tuple[str, ...], exts: tuple[str, ...]) -> dict[int, Path]:
