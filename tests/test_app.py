@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -274,6 +275,18 @@ def test_importing_a_capture_from_the_app(studio, tmp_path, monkeypatch):
     studio.jobs.wait(300)
     assert studio.jobs.last_error is None, studio.jobs.last_error
     assert (tmp_path / "mine.mcap").exists() and panel.demo is not None and panel.demo.name == "mine"
+    assert studio.jobs.last_result.startswith("imported mine: 73 frames, 3 rollouts"), studio.jobs.last_result
+    # what the import warns of reaches the user (a pose the frames contradict, a short take, ...)
+    from dgform.capture import importer
+
+    real = importer.import_capture
+    monkeypatch.setattr(importer, "import_capture",
+                        lambda *a, **k: replace(real(*a, **k), warnings=["the synced pin pose looks off"]))
+    panel.import_name.value = "again"
+    assert studio.jobs.start("Import capture", panel._import_job)
+    studio.jobs.wait(300)
+    assert "warning: the synced pin pose looks off" in studio.jobs.last_result, studio.jobs.last_result
+    monkeypatch.setattr(importer, "import_capture", real)
     panel.mocap_path.value = str(tmp_path / "missing.csv")  # bad input: an error naming the file, nothing written
     panel.import_name.value = "other"
     assert studio.jobs.start("Import capture", panel._import_job)

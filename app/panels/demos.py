@@ -165,8 +165,9 @@ class DemosPanel:
         self.choice.value = name
         if result.unchanged:
             return f"{name}: the same capture was imported before; nothing rewritten"
-        return (f"imported {name}: {result.frames} frames, {result.rollouts} rollouts, "
+        done = (f"imported {name}: {result.frames} frames, {result.rollouts} rollouts, "
                 f"sync offset {result.sync_offset_ms:.1f} ms")
+        return done + "".join(f"\n\nwarning: {w}" for w in result.warnings)
 
     def curate(self, **change) -> None:
         from dgform.dataset import save_curation
