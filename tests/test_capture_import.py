@@ -168,3 +168,28 @@ def test_cli_prints_one_json_object_and_one_error_line(tmp_path):
                          capture_output=True, text=True, timeout=120)
     assert out.returncode == 2 and out.stdout == ""
     assert out.stderr.count("\n") == 1 and str(bad) in out.stderr and "line 1" in out.stderr
+
+
+def test_a_recording_that_changes_between_the_two_passes_is_named_and_nothing_is_written(capture, tmp_path,
+                                                                                         monkeypatch):
+    """The importer reads the frames twice (the sync, then the graphs). If the recording is cut short
+    in between (still being copied, say), the import stops with an error naming it and writes nothing."""
+    from dgform.capture.frame_processor import FrameProcessor
+
+    csv, bag, calib = capture
+    copy = tmp_path / "bag"
+    shutil.copytree(bag, copy)
+    scan = FrameProcessor.scan
+
+    def scan_then_cut(self, source, progress):
+        out = scan(self, source, progress)
+        mcap = next(copy.glob("*.mcap"))
+        mcap.write_bytes(mcap.read_bytes()[: mcap.stat().st_size // 2])
+        return out
+
+    monkeypatch.setattr(FrameProcessor, "scan", scan_then_cut)
+    out = tmp_path / "take"
+    with pytest.raises(InputError) as e:
+        import_capture(csv, copy, out, calib)
+    assert str(copy) in str(e.value), str(e.value)
+    assert not any(tmp_path.glob("take*"))

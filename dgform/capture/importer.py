@@ -102,6 +102,9 @@ def import_capture(optitrack: str | Path, zed: str | Path, out: str | Path, came
                          f"{sync.offset_s:+.3f} s they do not overlap (expected a common time range)")
     keep = np.flatnonzero(have)
     proc.run(source, progress, {int(k): frame_handles[k, :, :3] for k in keep})
+    if len(proc.ok) != len(keep):  # the same frames are read twice: only a file changing in between differs
+        raise InputError(zed, "frames", f"{len(keep)} frames with handle poses in the first pass, {len(proc.ok)} "
+                         "in the second; the recording changed while it was imported")
     times = frame_t[keep] - frame_t[keep[0]]
     kept_handles = frame_handles[keep]
     rollouts = split_rollouts(times, kept_handles, cfg.rollouts)
