@@ -63,13 +63,13 @@ def pin(ends: np.ndarray):
     return paint
 
 
-def unrolled_part(slab: Slab, y0: float, rise: float):
+def unrolled_part(slab: Slab, look: Look, y0: float, rise: float):
     """Ray-cast callback painting the part of the dough beyond board y = ``y0``, which the pin has not
     rolled yet, ``rise`` higher than the rest: its top, its share of the outline's wall and the step
     down to the rolled part. The footprint stays the slab's ellipse (centred, not turned)."""
     a, b = slab.radii
     top_z = slab.height + rise
-    dough = np.array(LOOKS["wooden-board"].dough)
+    dough = np.array(look.dough)
 
     def inside(x, y):
         return (x / a) ** 2 + (y / b) ** 2 <= 1.0
@@ -86,8 +86,8 @@ def unrolled_part(slab: Slab, y0: float, rise: float):
         x_step, z_step = o[0] + t_step * d[..., 0], o[2] + t_step * d[..., 2]
         best, shade = np.full(t.shape, np.inf), np.ones(t.shape)
         for tc, ok, sh in ((t_top, inside(x, y) & (y > y0), 1.0),
-                           (t_wall, (disc >= 0) & (y_wall > y0) & (z_wall >= 0) & (z_wall <= top_z), 0.88),
-                           (t_step, inside(x_step, y0) & (z_step >= 0) & (z_step <= top_z), 0.88)):
+                           (t_wall, (disc >= 0) & (y_wall > y0) & (z_wall >= 0) & (z_wall <= top_z), look.wall_shade),
+                           (t_step, inside(x_step, y0) & (z_step >= 0) & (z_step <= top_z), look.wall_shade)):
             ok = ok & (tc > 0) & (tc < best)
             best, shade = np.where(ok, tc, best), np.where(ok, sh, shade)
         hit = best < t
@@ -134,7 +134,7 @@ def write_capture(directory, look: Look, unrolled_from_y: float | None = None):
             slab = slab_at(t)
             extra = pin(handles[k])
             if unrolled_from_y is not None:
-                extra = painted(unrolled_part(slab, unrolled_from_y, 0.035), extra)
+                extra = painted(unrolled_part(slab, look, unrolled_from_y, 0.035), extra)
             f = render(slab, cam, look, ss=2, seed=k, extra=extra)
             clean = render(slab, cam, look, ss=1, seed=k)
             outline = clean.dough ^ _eroded(clean.dough)

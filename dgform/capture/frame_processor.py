@@ -89,7 +89,8 @@ class FrameProcessor:
         times, signal, seen = [], [], []
         for frame in source.frames(self.stride, colour=False):
             view = self.raised(frame.depth)
-            times.append(frame.t), signal.append(view.signal)
+            times.append(frame.t)
+            signal.append(view.signal)
             seen.append(view.over_dough >= self.cfg.rgbd.min_pin_pixels)
             progress.update(frame.index + 1, 2 * total, f"scanning frame {frame.index + 1}/{total}")
         return np.asarray(times, float), np.asarray(signal, float), np.asarray(seen, bool)
