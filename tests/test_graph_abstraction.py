@@ -205,6 +205,43 @@ def test_auto_mode_learns_the_board_colour():
         assert np.linalg.norm(g.pixels - truth(inside, centre), axis=1).max() < 0.5
 
 
+def test_auto_mode_candidates_are_the_pixels_far_from_every_background_colour():
+    """The candidates come from per-channel tables and the board-inside-a-table colour from
+    histograms; both must be exactly what the definition says: Lab distance to each learned colour
+    above ``auto_min_distance``, and the median colour of the candidate region."""
+    import cv2
+
+    from dgform.graph.segment import _channel_medians, dough_candidates, largest_filled, learn_background
+
+    cfg = GraphConfig(mode="auto")
+    rng = np.random.default_rng(3)
+    inside, _ = ellipse(40.0, 30.0, 14, 9, 0.3)
+    rgb, cov = render(inside, 80, 60, noise=9.0)
+    table = np.array([90.0, 60.0, 40.0])  # a dark table around the board: the board's colour is learned in round 2
+    border = np.zeros((60, 80), bool)
+    border[:6], border[-6:], border[:, :6], border[:, -6:] = True, True, True, True
+    rgb[border] = np.clip(table + rng.normal(0, 9.0, (border.sum(), 3)), 0, 255).astype(np.uint8)
+    background = learn_background(rgb, cfg)
+    lab = cv2.cvtColor(rgb, cv2.COLOR_RGB2LAB).astype(np.float32)
+
+    def far(colours):
+        d2 = ((lab[:, :, None, :] - colours[None, None]) ** 2).sum(-1).min(-1)
+        return d2 > cfg.auto_min_distance ** 2
+
+    first = far(background.colours[:-1])
+    board = np.median(lab[largest_filled(first) & first], axis=0)
+    np.testing.assert_array_equal(background.colours[-1], board)  # round 2 took the board's median colour
+    np.testing.assert_array_equal(background.far, far(background.colours))
+    dough, pin = dough_candidates(rgb, cfg)
+    np.testing.assert_array_equal(dough, far(background.colours) & ~pin)
+    assert np.mean(dough[cov > 0.99]) > 0.99 and np.mean(dough[(cov == 0) & ~border]) < 0.01
+    for n in (1, 2, 7, 50, 51):  # odd and even counts, middle values apart
+        image = rng.integers(0, 256, (20, 20, 3), dtype=np.uint8)
+        mask = np.zeros((20, 20), bool)
+        mask.flat[rng.choice(400, n, replace=False)] = True
+        np.testing.assert_array_equal(_channel_medians(image, mask), np.median(image[mask], axis=0))
+
+
 def test_failures_are_explicit():
     depth = np.ones((128, 128), np.float32)
     empty = np.full((128, 128, 3), BOARD.astype(np.uint8))

@@ -69,35 +69,74 @@ def background_colours(lab: np.ndarray, cfg: GraphConfig) -> np.ndarray:
     return centres[support >= cfg.auto_min_support]
 
 
-def learn_background(rgb: np.ndarray, cfg: GraphConfig) -> np.ndarray:
-    """Auto mode: Lab background colours [k,3] from the image border, then, while the candidate
-    "dough" still fills much of the frame (the board seen inside a table border), its colour too."""
-    lab = cv2.cvtColor(rgb, cv2.COLOR_RGB2LAB).astype(np.float32)
+@dataclass(frozen=True)
+class Background:
+    """Auto mode's background, learned from one frame: its Lab colours [k,3], and which of that
+    frame's pixels are far from all of them (the frame's dough candidates, kept so that segmenting
+    the same frame does not compute them again)."""
+    colours: np.ndarray
+    far: np.ndarray
+
+
+def learn_background(rgb: np.ndarray, cfg: GraphConfig) -> Background:
+    """Auto mode: Lab background colours from the image border, then, while the candidate "dough"
+    still fills much of the frame (the board seen inside a table border), its colour too."""
+    lab = cv2.cvtColor(rgb, cv2.COLOR_RGB2LAB)
     bg = background_colours(lab, cfg)
+    far = _far_from(lab, bg, cfg)
     for _ in range(cfg.auto_rounds):
-        region = largest_filled(_far_from(lab, bg, cfg))
+        region = largest_filled(far)
         if region.mean() <= cfg.auto_max_fraction:
             break
-        bg = np.vstack([bg, np.median(lab[region & _far_from(lab, bg, cfg)], axis=0)])
-    return bg
+        colour = _channel_medians(lab, region & far)[None]
+        bg = np.vstack([bg, colour])
+        far = _far_from(lab, colour, cfg, far)
+    return Background(bg, far)
 
 
-def _far_from(lab: np.ndarray, bg: np.ndarray, cfg: GraphConfig) -> np.ndarray:
-    d2 = ((lab[:, :, None, :] - bg[None, None]) ** 2).sum(-1).min(-1)
-    return d2 > cfg.auto_min_distance ** 2
+def _channel_medians(image: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """``np.median(image[mask], axis=0)`` of a uint8 image as float32, from each channel's histogram
+    (sorting the masked pixels costs three times more)."""
+    n = int(np.count_nonzero(mask))
+    out = np.empty(image.shape[2], np.float32)
+    for c in range(image.shape[2]):
+        cum = np.cumsum(cv2.calcHist([image], [c], mask.view(np.uint8), [256], [0, 256]).ravel())
+        lo, hi = np.searchsorted(cum, [(n - 1) // 2, n // 2], side="right")
+        out[c] = (lo + hi) / 2.0
+    return out
 
 
-def dough_candidates(rgb: np.ndarray, cfg: GraphConfig, background: np.ndarray | None = None
-                     ) -> tuple[np.ndarray, np.ndarray]:
-    """Raw per-pixel dough and pin masks from colour alone (auto mode: ``background`` colours from
-    ``learn_background`` of the whole frame)."""
+def _far_from(lab: np.ndarray, colours: np.ndarray, cfg: GraphConfig, far: np.ndarray | None = None) -> np.ndarray:
+    """Pixels of a uint8 Lab image farther than ``auto_min_distance`` from every colour [k,3] (and,
+    given ``far``, also far in it). A channel holds 256 levels, so each colour's squared differences
+    are a 256-entry table per channel (``cv2.LUT``): the float32 values of subtracting per pixel,
+    without the per-pixel arithmetic."""
+    far = np.ones(lab.shape[:2], bool) if far is None else far.copy()
+    levels = np.arange(256, dtype=np.float32)[:, None]
+    for colour in np.asarray(colours, np.float32):
+        squares = cv2.LUT(lab, ((levels - colour) ** 2).reshape(256, 1, 3))
+        d2 = squares[..., 0] + squares[..., 1]
+        d2 += squares[..., 2]
+        far &= d2 > cfg.auto_min_distance ** 2
+    return far
+
+
+def dough_candidates(rgb: np.ndarray, cfg: GraphConfig, background: Background | None = None,
+                     far: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Raw per-pixel dough and pin masks from colour alone. Auto mode: ``background`` from
+    ``learn_background`` of the whole frame (learned from ``rgb`` itself when None); ``far``: its
+    candidates where ``rgb`` is (part of) the frame it was learned from."""
     hsv = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)
     pin = _hsv_box(hsv, cfg.pin_hsv_lo, cfg.pin_hsv_hi)
     if cfg.mode == "hsv":
         dough = _hsv_box(hsv, cfg.dough_hsv_lo, cfg.dough_hsv_hi)
     elif cfg.mode == "auto":
-        lab = cv2.cvtColor(rgb, cv2.COLOR_RGB2LAB).astype(np.float32)
-        dough = _far_from(lab, learn_background(rgb, cfg) if background is None else background, cfg)
+        if far is not None:
+            dough = far
+        elif background is None:
+            dough = learn_background(rgb, cfg).far
+        else:
+            dough = _far_from(cv2.cvtColor(rgb, cv2.COLOR_RGB2LAB), background.colours, cfg)
     else:
         raise InputError("GraphConfig", "mode", f"colour segmentation needs auto or hsv, got {cfg.mode!r}")
     return dough & ~pin, pin
@@ -146,12 +185,12 @@ def _downscale(rgb: np.ndarray, cfg: GraphConfig) -> tuple[np.ndarray, int]:
 
 
 def _coarse_window(small: np.ndarray, scale: int, shape: tuple[int, int], cfg: GraphConfig,
-                   exclude_mask: np.ndarray | None, background: np.ndarray | None) -> tuple[slice, slice] | None:
+                   exclude_mask: np.ndarray | None, background: Background | None) -> tuple[slice, slice] | None:
     """Box around the dough found on the downscaled copy (large frames only), or None for the whole image."""
     H, W = shape
     if scale < 2:
         return None
-    dough, pin = dough_candidates(small, cfg, background)
+    dough, pin = dough_candidates(small, cfg, background, None if background is None else background.far)
     if exclude_mask is not None:
         ex = cv2.resize(np.asarray(exclude_mask, np.uint8), (W // scale, H // scale), interpolation=cv2.INTER_NEAREST)
         pin |= ex > 0
@@ -233,15 +272,17 @@ def segment(rgb: np.ndarray, cfg: GraphConfig = GraphConfig(), exclude_mask: np.
     small, scale = _downscale(rgb, cfg)
     # auto mode learns the background from the whole frame, never from a box around the dough
     background = learn_background(small, cfg) if cfg.mode == "auto" else None
+    far = background.far if background is not None and scale == 1 else None  # the frame's own candidates
     window = _coarse_window(small, scale, shape, cfg, exclude_mask, background) or full
-    seg = _segment_window(rgb, cfg, exclude_mask, window, shape, background)
+    seg = _segment_window(rgb, cfg, exclude_mask, window, shape, background, far)
     if window != full and touches(seg.dough, window, shape)[1]:
-        seg = _segment_window(rgb, cfg, exclude_mask, full, shape, background)  # the box cut the dough
+        seg = _segment_window(rgb, cfg, exclude_mask, full, shape, background, far)  # the box cut the dough
     return seg
 
 
-def _segment_window(rgb, cfg, exclude_mask, window, shape, background) -> Segmentation:
-    dough, excluded = dough_candidates(np.ascontiguousarray(rgb[window]), cfg, background)
+def _segment_window(rgb, cfg, exclude_mask, window, shape, background, far) -> Segmentation:
+    dough, excluded = dough_candidates(np.ascontiguousarray(rgb[window]), cfg, background,
+                                       None if far is None else far[window])
     region, dough, excluded = dough_region(dough, excluded, exclude_mask, window, cfg)
 
     def result(reason: str | None) -> Segmentation:
