@@ -124,7 +124,12 @@ def test_shipped_sample_captures_import_to_the_shipped_datasets(csv, tmp_path):
     assert r.frames == shipped.frames and r.rollouts == shipped.rollouts >= 2
     true_offset_ms = {s.name: s.clock_offset_s for s in SAMPLES}[cap.name] * 1e3
     assert abs(r.sync_offset_ms - true_offset_ms) < 3.0 and r.sync_residual_ms < 3.0
-    assert load_demo(tmp_path / "out" / cap.name).graph.ok.mean() > 0.8
+    imported, stored = load_demo(tmp_path / "out" / cap.name).graph, load_demo(REPO / "demos" / cap.name).graph
+    assert imported.ok.mean() > 0.8
+    # the shipped dataset is what today's importer makes of its capture (0.1 mm: other CPUs' rounding)
+    np.testing.assert_array_equal(imported.ok, stored.ok)
+    np.testing.assert_allclose(imported.obj[imported.ok], stored.obj[stored.ok], atol=1e-4)
+    np.testing.assert_allclose(imported.manip, stored.manip, atol=1e-4)
 
 
 def test_frame_folder_imports_like_the_rosbag(capture, tmp_path):
