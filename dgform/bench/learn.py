@@ -10,6 +10,7 @@ each env adds (its share of the solver's fields), ``rss_mb`` the process's resid
 on all cores, Python and NumPy on one), ``cores`` the same per section, and
 ``cpu_bound_env_steps_per_s`` the rate if the same CPU work kept all ``usable_cores`` busy all the
 time: no scheduling of this work, overlapped or parallel, runs faster on this machine, only less work.
+``pinned_workers`` is how many of Taichi's CPU worker threads ``init_taichi`` gave a core of their own.
 
 ``--baseline-commit C`` also trains ``dgform-il`` at B = 8 on ``quick`` with the code of commit C (a
 temporary git worktree, the same Python) and with this checkout, each through ``dgform train`` in a
@@ -198,6 +199,7 @@ class BenchLearn(Command):
             _check_commit(self.baseline_commit)
         from dgform.learn.checkpoint import sim_config
         from dgform.learn.config import TrainConfig
+        from dgform.runtime import pinned_workers
         from dgform.sim.env import DoughEnv
 
         rows = []
@@ -210,7 +212,7 @@ class BenchLearn(Command):
                     row = measure(m, preset, b, self.iterations, self.warmup, self.episodes, self.arch, self.device)
                     rows.append({**row, "mb_per_env": per_env})
         data = {"rows": rows, "arch": self.arch, "device": self.device, "load_avg": os.getloadavg()[0],
-                "usable_cores": usable_cores(),
+                "usable_cores": usable_cores(), "pinned_workers": len(pinned_workers()),
                 "baseline": (baseline_speedup(self.baseline_commit, self.baseline_steps, self.repeats)
                              if self.baseline_commit else None)}
         lines = ["dgform bench learn (env steps/s; shares of wall time)"]
@@ -225,5 +227,6 @@ class BenchLearn(Command):
             bl = data["baseline"]
             lines.append(f"  vs {bl['commit']}: {bl['current_env_steps_per_s']:.1f} vs {bl['baseline_env_steps_per_s']:.1f}"
                          f" env steps/s = {bl['speedup_vs_baseline']:.2f}x")
-        lines.append(f"  load average {data['load_avg']:.2f}")
+        lines.append(f"  load average {data['load_avg']:.2f}; Taichi CPU workers pinned to a core each: "
+                     f"{data['pinned_workers']}")
         return CommandResult(data, "\n".join(lines))
