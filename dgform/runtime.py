@@ -16,14 +16,13 @@ _taichi_arch: str | None = None
 _pinned_workers: dict[int, int] = {}
 
 
-def init_taichi(arch: Arch = "cpu", *, debug: bool = False, threads: int | None = None,
-                pin_workers: bool = True) -> str:
+def init_taichi(arch: Arch = "cpu", *, debug: bool = False, threads: int | None = None) -> str:
     """Initialise Taichi once for this process and return the arch in use.
 
     Later calls with the same arch are free; asking for another arch after init is an error,
     because Taichi fields and kernels compiled for one arch cannot be moved to another.
-    ``threads`` caps Taichi's CPU threads (parallel experiment runs get one core each).
-    ``pin_workers``: on the CPU, give each of Taichi's worker threads a core of its own
+    ``threads`` caps Taichi's CPU threads (parallel experiment runs get one core each). On the CPU,
+    Taichi's worker threads then get a core each where they are one per allowed core
     (``pin_cpu_workers``).
     """
     global _taichi_arch
@@ -42,7 +41,7 @@ def init_taichi(arch: Arch = "cpu", *, debug: bool = False, threads: int | None 
             ti.init(arch=ti_arch, debug=debug, default_fp=ti.f32, fast_math=True,
                     offline_cache=True, log_level=ti.WARN, **extra)
         _taichi_arch = arch
-        if arch == "cpu" and pin_workers:
+        if arch == "cpu":
             _pinned_workers.update(pin_cpu_workers(_thread_ids() - before))
         return arch
 
@@ -86,13 +85,15 @@ def pin_cpu_workers(new_threads: set[int]) -> dict[int, int]:
     a step ends when the slower worker does, and Linux often wakes both workers on one core and
     moves one away only milliseconds later. On this project's 2-core machine, 26 of 40 quick B = 8
     solver steps took 15-23 ms instead of 12 ms that way (median 16.2 ms); pinned, none did (median
-    11.7 ms). Skipped (nothing pinned) with one worker, with fewer allowed cores than workers, or
-    without Linux's per-thread CPU times."""
+    11.7 ms). Skipped (nothing pinned) unless there are two or more workers, one per allowed core:
+    with fewer workers, the process shares the machine by design (parallel runs would all be pinned
+    to the same first cores), with more they cannot have a core each. Skipped too without Linux's
+    per-thread CPU times."""
     import taichi as ti
 
     allowed = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
     n = ti.lang.impl.current_cfg().cpu_max_num_threads
-    if not 2 <= n <= len(allowed):
+    if n < 2 or n != len(allowed):
         return {}
     probe = _probe(n)
     probe()  # compiles it: whatever threads compiling starts have run by now

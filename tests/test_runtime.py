@@ -27,7 +27,7 @@ def test_each_taichi_cpu_worker_runs_on_its_own_core_and_does_the_solvers_work(t
     allowed = sorted(os.sched_getaffinity(0))
     workers = ti.lang.impl.current_cfg().cpu_max_num_threads
     pinned = pinned_workers()
-    if workers > len(allowed):  # more workers than cores: nothing to give each its own
+    if workers != len(allowed):  # not one worker per core: the process shares the machine, or cannot
         assert pinned == {}
         return
     assert len(pinned) == workers and sorted(pinned.values()) == allowed[:workers]
