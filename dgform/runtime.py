@@ -96,13 +96,13 @@ def pin_cpu_workers(new_threads: set[int]) -> dict[int, int]:
     if n < 2 or n != len(allowed):
         return {}
     probe = _probe(n)
-    probe()  # compiles it: whatever threads compiling starts have run by now
+    probe(1)  # compiles it: whatever threads compiling starts have run by now
     start = {t: _cpu_ns(t) for t in new_threads}
     if not start or None in start.values():
         return {}
     ran: list[int] = []
-    for _ in range(5):  # a worker that wakes late may find the probe's work already taken
-        probe()
+    for k in (1, 2, 4, 8, 16):  # a worker that wakes late may find the probe's work already taken
+        probe(k)
         ran = sorted(t for t, ns in start.items() if (_cpu_ns(t) or 0) > ns)
         if len(ran) >= n:
             break
@@ -119,17 +119,23 @@ def pin_cpu_workers(new_threads: set[int]) -> dict[int, int]:
 
 
 def _probe(workers: int):
-    """A parallel loop long enough (a few milliseconds) that every CPU worker can take a share."""
+    """A parallel loop that every CPU worker can take a share of: ``probe(k)`` runs for about k
+    milliseconds on this project's machine."""
     import taichi as ti
 
     out = ti.field(ti.f32, shape=1024 * workers)
+    rounds = ti.field(ti.i32, shape=())
 
     @ti.kernel
     def spin():
         for t in out:
             acc = 0.0
-            for i in range(256):
+            for i in range(256 * rounds[None]):
                 acc += ti.sin(ti.cast(i + t, ti.f32))
             out[t] = acc
 
-    return spin
+    def probe(k: int) -> None:
+        rounds[None] = k
+        spin()
+
+    return probe
