@@ -18,6 +18,7 @@ def test_bench_learn_reports_rate_split_and_memory(taichi_cpu, capsys):
     # the JSON object is the last line (an earlier test's viser server may print as it stops)
     data = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert data["device"] == "cpu" and data["baseline"] is None and data["load_avg"] >= 0
+    assert data["pinned_workers"] in (0, data["usable_cores"])  # the workers pinned, one per core, or none
     assert [(r["method"], r["envs"]) for r in data["rows"]] == [("dgform-il", 2), ("ppo-f", 2)]
     for r in data["rows"]:
         assert r["env_steps"] == 2 * 25 * 2 and r["env_steps_per_s"] > 0
