@@ -136,6 +136,10 @@ def test_corrupt_files_are_input_errors(tmp_path):
     assert listed["d"].status == "error" and "d.mcap" in listed["d"].error
     assert listed["e"].status == "error" and "curation" in listed["e"].error
     assert listed["f"].status == "pending" and listed["f"].error is None
+    from dgform.capture.commands import DemosList
+    text = {line.split(":")[0].strip(): line for line in DemosList(root=tmp_path).run().summary.splitlines()[1:]}
+    assert listed["d"].error in text["d"] and listed["e"].error in text["e"]  # the listing says why
+    assert text["f"].endswith("pending")
     with pytest.raises(InputError, match="curation"):
         save_curation(tmp_path / "e", status="accepted")
     with pytest.raises(InputError, match="not found"):

@@ -86,7 +86,8 @@ class DemosList(Command):
         demos = [asdict(d) for d in list_demos(self.root)]
         lines = [f"{len(demos)} demonstrations in {self.root}"]
         lines += [f"  {d['name']}: {d['frames']} frames, {d['rollouts']} rollouts, {d['duration_s']:.1f} s, "
-                  f"{d['source']}, {d['status']}" + (f", trim {d['trim']}" if d["trim"] else "") for d in demos]
+                  f"{d['source']}, {d['status']}" + (f", trim {d['trim']}" if d["trim"] else "")
+                  + (f": {d['error']}" if d["error"] else "") for d in demos]
         return CommandResult({"demos": demos}, "\n".join(lines))
 
 
