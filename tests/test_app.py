@@ -104,10 +104,13 @@ def test_the_expert_demonstrator_rolls_in_the_app_and_turns_back(studio):
 def test_robot_plans_and_tracks_the_last_episode(studio):
     assert studio.state.episode is not None  # from the scripted rolling test above
     panel = studio.robot_panel
+    before = panel.head_image.image.copy()
+    assert before.std() > 10  # the head camera shows the board and the dough from the start
     panel.points.value = 2000
     assert studio.jobs.start("Plan + execute", panel._plan_job)
     studio.jobs.wait(300)
     assert studio.jobs.last_error is None, studio.jobs.last_error
+    assert np.abs(panel.head_image.image.astype(int) - before).max() > 50  # the rolled dough, not the first view
     stats = panel.tracking.stats
     assert stats["steps"] == 2000 and stats["tracking_rms_mm"] < 5.0 and stats["joint_limit_violations"] == 0
     panel.seek(0.0)

@@ -47,6 +47,20 @@ class RobotPanel:
         self._gizmos: list = []
         with studio.state.lock:
             self.hold(studio.state.env.handle_poses()[0])
+        self.show_head_view()
+
+    def show_head_view(self) -> None:
+        """What CURI's head camera sees of the simulated dough now: the deploy loop's input (each of
+        its rollouts then shows its own frame)."""
+        from dgform.deploy_config import DeployConfig
+        from dgform.sim.render import render_rgbd
+
+        cfg = DeployConfig()
+        camera = self.curi.head_camera(cfg.camera_width, cfg.camera_height)
+        with self.studio.state.lock:
+            env = self.studio.state.env
+            particles, pin_ends = env.particles()[0], env.handle_poses()[0, :, :3]
+        self.head_image.image = render_rgbd(particles, camera, pin_ends=pin_ends, pin_radius=env.pin_radius).rgb
 
     def _plan_job(self, progress) -> str:
         from dgform.planning.bimanual import PlanConfig, plan_bimanual
@@ -56,6 +70,7 @@ class RobotPanel:
             episode = self.studio.state.episode
         if episode is None:
             return "no episode yet: run the scripted rolling or inference first"
+        self.show_head_view()
         model = self.relative_model() if self.birp.value else None
         progress.update(0, 2, "planning (Bi-RP + LQT)")
         plan = plan_bimanual(episode.last_rollout, PlanConfig(points=int(self.points.value)), relative_model=model)
