@@ -49,3 +49,18 @@ def test_bench_learn_refuses_bad_arguments(args, says, capsys):
     assert main(["bench", "learn", "--methods", "ppo-he", "--envs", "1", *args]) == 2
     err = capsys.readouterr().err
     assert says in err and len(err.strip().splitlines()) == 1
+
+
+def test_baseline_commit_trains_both_checkouts_alike_and_leaves_no_worktree():
+    import subprocess
+
+    from dgform.bench.learn import _check_commit, baseline_speedup
+
+    out = baseline_speedup("HEAD", env_steps=2400, repeats=1)
+    assert out["commit"] == "HEAD" and out["repeats"] == 1
+    assert out["baseline_env_steps_per_s"] > 0 and out["current_env_steps_per_s"] > 0
+    assert out["speedup_vs_baseline"] == pytest.approx(out["current_env_steps_per_s"] / out["baseline_env_steps_per_s"])
+    assert 0.5 < out["speedup_vs_baseline"] < 2.0  # the same code on both sides
+    worktrees = subprocess.run(["git", "-C", str(_check_commit("HEAD")), "worktree", "list"], capture_output=True,
+                               text=True, check=True).stdout
+    assert "dgform-baseline-" not in worktrees
