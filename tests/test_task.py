@@ -150,3 +150,25 @@ def test_half_rolled_dough_is_seen_with_the_pin_on_it_and_without(env):
     # without the pin's pose the unrolled half is taken for the pin, and the graphs fail
     both = render_env(env, world.cameras, pin="both")
     assert not extract_object_graphs(both.with_pin.rgb, both.with_pin.depth, world.cameras, TASK_GRAPH)[1].any()
+
+
+def test_the_pin_lying_on_a_domed_dough_is_the_pin_not_dough(taichi_cpu):
+    """At a horizon's start the pin lies across the dough. On a domed dough its flat top outnumbers
+    the dough's own heights, so the dough's top is no guide to what stands high: the pin is what
+    stands over the dough it lies on. The observation (pin in view, its pose known) then gives nearly
+    the dough's own graph (pin-free), not one stretched along the pin to its ends and raised to its top."""
+    from dgform.sim.config import SceneConfig
+    from dgform.sim.initial_dough import scene_seeds
+    from dgform.task.world import cameras_for
+
+    B = 8
+    sim = SimConfig.preset("quick").replace(scene=SceneConfig.random())
+    goals = GoalDistribution().sample_split("test", B)
+    world = World(DoughEnv(sim, B, seed=0), goals, "hetero", occlusion=True)
+    world.reset(scene_seeds("test", B), cameras_for(B, True, np.random.default_rng(0)), goals)
+    obs, ok, dough, dough_ok = world.observe_with_target()
+    assert ok.all() and dough_ok.all()
+    seen = obs.obj.numpy()
+    xy = np.linalg.norm(seen[..., :2] - dough[..., :2], axis=-1)
+    assert xy.max() < 0.02  # before: 4-5 cm at the two nodes along the pin in half the scenes
+    assert np.abs(seen[..., 2] - dough[..., 2]).mean() < 0.008  # before: 17 mm (the pin's top read as the dough's)

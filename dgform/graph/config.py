@@ -33,6 +33,10 @@ class GraphConfig:
     above_top_m: float = 0.03
     """Height mode: pixels this far above the dough's top are the pin or hands (excluded); rolled
     dough is uneven by a good part of this (one pin radius)."""
+    support_ring_px: int = 3
+    """Height mode, where the pin's pose is known: the dough just outside where it can be (a ring
+    this wide) tells the height of the dough it lies on, and what stands ``above_top_m`` over that
+    is the pin."""
     board_reach_m: float = 1.0
     """Height mode: points farther than this from the board origin in x or y are not dough."""
     min_depth_fraction: float = 0.3
@@ -68,6 +72,10 @@ class GraphConfig:
     coarse_margin_px: int = 16
     max_occluded_fraction: float = 0.25
     """Fail when more than this share of the outline borders excluded pixels (outline unknown)."""
+    max_occluded_fraction_posed: float = 0.4
+    """The same where the pin's pose is known (``occluders``): only its own footprint is excluded,
+    and a pin lying across a small dough near its edge borders a third of the outline while the rest
+    still gives the graph (on the task's frames, about as accurately as where it borders less)."""
     line_step_px: float = 0.25
     """Sampling step along the four lines, in pixels (or plane-grid cells)."""
     colour_band_px: float = 3.0

@@ -111,14 +111,28 @@ def dough_top(z: np.ndarray, cfg: GraphConfig) -> float | None:
     return float((np.argmax(bins) + 0.5) * cfg.height_bin_m)
 
 
+def support_height(z: np.ndarray, occluders: np.ndarray, cfg: GraphConfig) -> float | None:
+    """Height of the dough the pin (or a hand) lies on: the lower quartile of the dough heights in a
+    ring just outside where it can be (a pin lies on the part it has rolled, beside the part it has
+    not); None when no dough borders it. The dough's top does not tell it: the part the pin has not
+    rolled can stand 10 cm higher, and a pin lying on a domed dough has a flatter top than the dough."""
+    ring = (cv2.dilate(occluders.view(np.uint8), disc(cfg.support_ring_px)) > 0) & ~occluders
+    h = z[ring]
+    h = h[(h > cfg.height_min_m) & (h < cfg.height_max_m)]  # NaN (unknown) compares False
+    return float(np.percentile(h, 25)) if h.size >= cfg.min_area_px else None
+
+
 def _masks(z: np.ndarray, far: np.ndarray | None, top: float, cfg: GraphConfig,
            occluders: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """(dough candidates, raised) of a height window (``far``: pixels out of the board's reach, None
     for none; ``occluders``: where the pin or a hand can be, None for anywhere: what stands high
-    elsewhere is dough); unknown depth next to dough counts as dough."""
-    raised = z > top + cfg.above_top_m  # NaN (unknown) compares False
-    if occluders is not None:
-        raised &= occluders
+    elsewhere is dough); unknown depth next to dough counts as dough. Raised is what stands
+    ``above_top_m`` over the dough's top, or, within ``occluders``, over the dough they lie on."""
+    if occluders is None:
+        raised = z > top + cfg.above_top_m  # NaN (unknown) compares False
+    else:
+        base = support_height(z, occluders, cfg)
+        raised = occluders & (z > (top if base is None else base) + cfg.above_top_m)
     dough = (z > cfg.height_min_m) & ~raised
     if far is not None:
         raised &= ~far
@@ -222,5 +236,6 @@ def _segment_window(rgb, depth, camera, cfg, exclude_mask, window, shape, top, z
         return Segmentation(region, excluded, f"no dough above the board plane (largest region standing "
                             f"above it {area} px < {cfg.min_area_px} px)", window, shape)
     region = colour_edge(np.ascontiguousarray(rgb[window]), region, excluded if far is None else excluded | far, cfg)
-    reason = outline_check(region, excluded, window, shape, cfg, "the region above the board plane")
+    reason = outline_check(region, excluded, window, shape, cfg, "the region above the board plane",
+                           None if occluders is None else cfg.max_occluded_fraction_posed)
     return Segmentation(region, excluded, reason, window, shape, z)

@@ -295,9 +295,10 @@ def _segment_window(rgb, cfg, exclude_mask, window, shape, background, far) -> S
 
 
 def outline_check(region: np.ndarray, excluded: np.ndarray, window: tuple[slice, slice],
-                  shape: tuple[int, int], cfg: GraphConfig, what: str) -> str | None:
+                  shape: tuple[int, int], cfg: GraphConfig, what: str, limit: float | None = None) -> str | None:
     """Why ``region``'s outline cannot give the graph (it touches the image border, or the pin hides
-    too much of it), saying what was seen; None when it can."""
+    more than ``limit`` of it, by default ``cfg.max_occluded_fraction``), saying what was seen; None
+    when it can."""
     if touches(region, window, shape)[0]:
         share = np.count_nonzero(region) / float(shape[0] * shape[1])
         return (f"dough touches the image border (outline not fully visible): {what} covers "
@@ -309,7 +310,8 @@ def outline_check(region: np.ndarray, excluded: np.ndarray, window: tuple[slice,
     inner = region[box]
     ring = (cv2.dilate(inner.astype(np.uint8), disc(1)) > 0) & ~inner
     occluded = float(np.count_nonzero(ring & excluded[box])) / max(np.count_nonzero(ring), 1)
-    if occluded > cfg.max_occluded_fraction:
+    limit = cfg.max_occluded_fraction if limit is None else limit
+    if occluded > limit:
         return (f"dough outline occluded: {occluded:.0%} of it borders the pin or excluded pixels "
-                f"(limit {cfg.max_occluded_fraction:.0%})")
+                f"(limit {limit:.0%})")
     return None
