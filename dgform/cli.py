@@ -58,6 +58,7 @@ COMMANDS: list[tuple[str, Any]] = [
         ("lqt", ("dgform.bench.lqt", "BenchLqt")),
         ("robot", ("dgform.bench.robot", "BenchRobot")),
         ("task", ("dgform.bench.task", "BenchTask")),
+        ("observation", ("dgform.bench.observation", "BenchObservation")),
         ("learn", ("dgform.bench.learn", "BenchLearn")),
         ("imitation", ("dgform.bench.imitation", "BenchImitation")),
     ]),

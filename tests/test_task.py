@@ -172,3 +172,44 @@ def test_the_pin_lying_on_a_domed_dough_is_the_pin_not_dough(taichi_cpu):
     xy = np.linalg.norm(seen[..., :2] - dough[..., :2], axis=-1)
     assert xy.max() < 0.02  # before: 4-5 cm at the two nodes along the pin in half the scenes
     assert np.abs(seen[..., 2] - dough[..., 2]).mean() < 0.008  # before: 17 mm (the pin's top read as the dough's)
+
+
+def test_bench_observation_measures_the_pin_view_against_the_pin_free_graph(taichi_cpu, capsys):
+    """``dgform bench observation``: while the scripted stroke rolls, how often the pin view fails and
+    how far its nodes lie from the pin-free graph's. Before the pin was told from the dough it lies on,
+    these 8 scenes gave 95th percentiles of 38 mm (x-y) and 64 mm (height)."""
+    import json
+
+    from dgform.cli import main
+
+    assert main(["bench", "observation", "--scenes", "8", "--horizons", "1", "--json"]) == 0
+    data = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert data["frames"] == 8 * 25 and 0 <= data["failed_fraction"] < 0.1
+    assert 0 < data["node_xy_mean_mm"] <= data["node_xy_p95_mm"] < 25
+    assert 0 < data["node_height_mean_mm"] <= data["node_height_p95_mm"] < 30
+    assert main(["bench", "observation", "--scenes", "0"]) == 2
+    assert "--scenes" in capsys.readouterr().err
+
+
+def test_with_its_pose_known_the_pin_may_border_more_of_the_outline(env):
+    """A pin lying across a small dough near its far edge borders 31% of the outline. Without its
+    pose that is more than a quarter and the graph fails (the pin could hide anything); with it only
+    the pin's footprint is excluded, and the graph holds, within 2 cm of the pin-free one."""
+    from dgform.camera import capsule_mask
+    from dgform.graph.abstraction import extract_object_graphs
+    from dgform.sim.render import render_env
+    from dgform.task.world import TASK_GRAPH, UNOCCLUDED_GRAPH
+
+    dough = Goal.from_shape(GoalShape("disc", radii=(0.16, 0.16)), env.cfg).particles
+    env.set_state(np.repeat(dough[None], 3, axis=0))
+    env.pin.set(np.arange(3), np.array([[0.0, 0.11, dough[:, 2].max() + env.pin_radius - 0.005]] * 3), np.zeros(3))
+    world = World(env, GoalShape("disc", radii=(0.22, 0.22)), "hetero")
+    both = render_env(env, world.cameras, pin="both")
+    rgb, depth = both.with_pin.rgb, both.with_pin.depth
+    occluders = np.stack([capsule_mask(c, e, env.pin_radius) for c, e in zip(world.cameras, env.handle_poses()[:, :, :3])])
+    _, ok, graphs = extract_object_graphs(rgb, depth, world.cameras, TASK_GRAPH)
+    assert not ok.any() and all("occluded: 3" in g.reason for g in graphs)
+    seen, ok, _ = extract_object_graphs(rgb, depth, world.cameras, TASK_GRAPH, occluders=occluders)
+    dough_graph, dough_ok, _ = extract_object_graphs(both.no_pin.rgb, both.no_pin.depth, world.cameras, UNOCCLUDED_GRAPH)
+    assert ok.all() and dough_ok.all()
+    assert np.abs(seen[..., :2] - dough_graph[..., :2]).max() < 0.02
