@@ -17,7 +17,8 @@ def test_cloning_fits_the_experts_actions_and_dagger_adds_the_states_the_policy_
     assert 0.9 * 16 * steps_per_scene <= first["pairs"] == last["pairs"] <= 16 * steps_per_scene
     assert last["unexplained_var"] < first["unexplained_var"]  # more steps fit the expert's actions better
     (round1,) = data["dagger"]
-    assert first["pairs"] < round1["pairs"] <= 2 * first["pairs"]  # the new states are added to the old
+    # the states the policy visits are added to the old, at most one per scene and step
+    assert first["pairs"] < round1["pairs"] <= first["pairs"] + 16 * steps_per_scene
     # five gradient steps leave the policy about untrained: far below the expert on the same scenes
     assert first["binary_iou"] < data["expert"]["binary_iou"]
     assert data["best_binary_iou"] == max(f["binary_iou"] for f in data["fits"] + data["dagger"])
