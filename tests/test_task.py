@@ -177,7 +177,7 @@ def test_the_pin_lying_on_a_domed_dough_is_the_pin_not_dough(taichi_cpu):
 def test_bench_observation_measures_the_pin_view_against_the_pin_free_graph(taichi_cpu, capsys):
     """``dgform bench observation``: while the scripted stroke rolls, how often the pin view fails and
     how far its nodes lie from the pin-free graph's. Before the pin was told from the dough it lies on,
-    these 8 scenes gave 95th percentiles of 38 mm (x-y) and 64 mm (height)."""
+    these 8 scenes gave 95th percentiles of 40 mm (x-y) and 66 mm (height)."""
     import json
 
     from dgform.cli import main

@@ -20,27 +20,45 @@ from dgform.command import Command, CommandResult, summary_lines
 from dgform.errors import InputError
 
 
-def task_gains(preset: str, scenes: int, horizons: int, seed: int, pin_changes: dict) -> dict[str, float]:
-    """Mean binary-IoU gain per controller over one episode of held-out scenes/goals."""
+def held_out_world(preset: str, scenes: int, seed: int, pin_changes: dict | None = None):
+    """The benchmarks' task: ``scenes`` envs on a preset (``pin_changes``: other pin limits) and
+    the held-out goals of ``seed``; ``start_held_out`` puts its held-out scenes in. Returns (world, goals)."""
     from dgform.sim.config import SceneConfig, SimConfig
     from dgform.sim.env import DoughEnv
-    from dgform.sim.initial_dough import scene_seeds
-    from dgform.task.baselines import CONTROLLERS, run_horizon
     from dgform.task.goal_distribution import GoalDistribution
-    from dgform.task.world import World, cameras_for
+    from dgform.task.world import World
 
     sim = SimConfig.preset(preset).replace(scene=SceneConfig.random())
-    sim = sim.replace(pin=dataclasses.replace(sim.pin, **pin_changes))
+    sim = sim.replace(pin=dataclasses.replace(sim.pin, **(pin_changes or {})))
     goals = GoalDistribution().sample_split("test", scenes, start=seed * scenes)
-    world = World(DoughEnv(sim, scenes), goals, "hetero")
+    return World(DoughEnv(sim, scenes), goals, "hetero"), goals
+
+
+def start_held_out(world, goals, seed: int) -> np.random.Generator:
+    """Reset ``world`` to the held-out scenes of ``seed`` with its jittered cameras; returns the
+    episode's random generator (the same scenes, cameras and draws on every call)."""
+    from dgform.sim.initial_dough import scene_seeds
+    from dgform.task.world import cameras_for
+
+    n = world.n_envs
+    rng = np.random.default_rng([seed, 0xBE7C])
+    world.reset(scene_seeds("test", n, start=seed * n), cameras_for(n, True, rng), goals)
+    return rng
+
+
+def task_gains(preset: str, scenes: int, horizons: int, seed: int, pin_changes: dict) -> dict[str, float]:
+    """Mean binary-IoU gain per controller over one episode of held-out scenes/goals."""
+    from dgform.task.baselines import CONTROLLERS, run_horizon
+
+    world, goals = held_out_world(preset, scenes, seed, pin_changes)
+    horizon = world.env.cfg.horizon
     out = {}
     for name, controller in CONTROLLERS.items():
-        rng = np.random.default_rng([seed, 0xBE7C])
-        world.reset(scene_seeds("test", scenes, start=seed * scenes), cameras_for(scenes, True, rng), goals)
+        rng = start_held_out(world, goals, seed)
         start = world.metrics()["binary_iou"]
         end = start
         for k in range(horizons):
-            _, m = run_horizon(controller, world, sim.horizon, k * sim.horizon, rng)
+            _, m = run_horizon(controller, world, horizon, k * horizon, rng)
             end = m["binary_iou"]
             world.reset_pin()
         out[name] = float(np.mean(end - start))
@@ -48,24 +66,38 @@ def task_gains(preset: str, scenes: int, horizons: int, seed: int, pin_changes: 
 
 
 @dataclass
-class BenchTask(Command):
-    """Binary-IoU gain in one training episode: scripted vs random vs still, task vs PlasticineLab pin limits."""
+class HeldOutEpisodes(Command):
+    """The options of the benchmarks run on ``held_out_world``: preset, scenes, horizons and seed."""
 
     preset: Literal["quick", "paper"] = "quick"
     scenes: int = 8
     horizons: int = 2
     seed: int = 0
 
-    def run(self) -> CommandResult:
+    def timed(self, name: str, what: str, measure) -> CommandResult:
+        """``dgform bench NAME``'s result: ``measure()``'s keys (refused for no scenes or horizons)
+        with the options, wall time and load average, summarised as ``what``."""
         if self.scenes < 1 or self.horizons < 1:
-            raise InputError("dgform bench task", "--scenes/--horizons", "must be >= 1")
+            raise InputError(f"dgform bench {name}", "--scenes/--horizons", "must be >= 1")
         t0 = time.perf_counter()
+        data = measure()
+        data.update(preset=self.preset, scenes=self.scenes, horizons=self.horizons,
+                    wall_s=time.perf_counter() - t0, load_avg=os.getloadavg()[0])
+        return CommandResult(data, summary_lines(f"dgform bench {name} ({what})", data))
+
+
+@dataclass
+class BenchTask(HeldOutEpisodes):
+    """Binary-IoU gain in one training episode: scripted vs random vs still, task vs PlasticineLab pin limits."""
+
+    def run(self) -> CommandResult:
+        return self.timed("task", "binary IoU gain in one episode", self._gains)
+
+    def _gains(self) -> dict:
         task = task_gains(self.preset, self.scenes, self.horizons, self.seed, {})
         plb = task_gains(self.preset, self.scenes, self.horizons, self.seed,
                          {"max_dz_m": 0.001, "reset_over_dough": False})
         data = {f"{k}_gain": v for k, v in task.items()}
         data.update({f"{k}_gain_plb_limits": v for k, v in plb.items()})
         data["scripted_over_random"] = task["scripted"] - task["random"]
-        data.update(preset=self.preset, scenes=self.scenes, horizons=self.horizons,
-                    wall_s=time.perf_counter() - t0, load_avg=os.getloadavg()[0])
-        return CommandResult(data, summary_lines("dgform bench task (binary IoU gain in one episode)", data))
+        return data
