@@ -10,18 +10,29 @@ projects it onto the rigid pin. Reward: ``World``'s per-step share of the initia
 An episode is ``horizons`` short horizons of ``horizon`` steps (the pin reset over the dough between
 them) and then truncates; envs reset on the next step (gymnasium's next-step autoreset), with a
 fresh train-seed scene, camera and goal each.
+
+Rendering: ``gymnasium.make(ENV_ID, render_mode="rgb_array")`` makes ``render()`` return the colour
+image uint8 [H, W, 3] of the current state, pin drawn, so ``gymnasium.wrappers.RecordVideo`` (and
+Stable-Baselines3's video recorder) can film episodes. ``render_camera="topdown"`` (default) is the
+observing camera's 128 x 128 view (jittered per episode as the agent sees it); ``"head"`` is CURI's
+head camera, 640 x 360, from behind the near board edge. The vector env's ``render()`` returns one
+frame per env, as gymnasium's own vector envs do. Rendering is on demand: an env that is never
+rendered renders nothing extra.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Literal
 
 import gymnasium as gym
 import numpy as np
 
+from dgform.errors import InputError
 from dgform.sim.config import SceneConfig, SimConfig
 from dgform.sim.env import DoughEnv
 from dgform.sim.initial_dough import scene_seeds
+from dgform.sim.render import head_camera, render_env
 from dgform.task.actions import ActionConfig
 from dgform.task.goal_distribution import GoalDistribution
 from dgform.task.world import World, cameras_for
@@ -30,6 +41,19 @@ ENV_ID = "DGform/DoughRolling-v0"
 OBS_DIM = 9 * 4 + 2 * 7 + 9 * 4
 OBS_BOUND = 5.0
 """Every feature is a board coordinate or height (|x| < 0.5 m), a camera depth (< 2 m) or a quaternion entry."""
+RENDER_MODES = ["rgb_array"]
+RENDER_CAMERAS = ("topdown", "head")
+RENDER_FPS = 10
+"""Playback rate of recorded videos: one frame per action step."""
+RenderCamera = Literal["topdown", "head"]
+
+
+def _render_args(render_mode: str | None, render_camera: str) -> None:
+    """Refuse a render mode or camera this env cannot give, at construction (not at the first frame)."""
+    if render_mode is not None and render_mode not in RENDER_MODES:
+        raise InputError(ENV_ID, "render_mode", f"{render_mode!r} is not supported; expected one of {RENDER_MODES} or None")
+    if render_camera not in RENDER_CAMERAS:
+        raise InputError(ENV_ID, "render_camera", f"{render_camera!r}; expected one of {list(RENDER_CAMERAS)}")
 
 
 @dataclass(frozen=True)
@@ -60,9 +84,13 @@ def episode_draw(rng: np.random.Generator, n: int, cfg: GymTaskConfig):
 
 
 class DoughRollingVectorEnv(gym.vector.VectorEnv):
-    metadata = {"autoreset_mode": gym.vector.AutoresetMode.NEXT_STEP}
+    metadata = {"autoreset_mode": gym.vector.AutoresetMode.NEXT_STEP, "render_modes": RENDER_MODES,
+                "render_fps": RENDER_FPS}
 
-    def __init__(self, num_envs: int = 4, config: GymTaskConfig = GymTaskConfig(), arch: str = "cpu"):
+    def __init__(self, num_envs: int = 4, config: GymTaskConfig = GymTaskConfig(), arch: str = "cpu",
+                 render_mode: str | None = None, render_camera: RenderCamera = "topdown"):
+        _render_args(render_mode, render_camera)
+        self.render_mode, self.render_camera = render_mode, render_camera
         sim = SimConfig.preset(config.preset).replace(arch=arch)
         if config.random_scenes:
             sim = sim.replace(scene=SceneConfig.random())
@@ -100,14 +128,23 @@ class DoughRollingVectorEnv(gym.vector.VectorEnv):
         info = {"binary_iou": metrics["binary_iou"], "iou": metrics["iou"]}
         return flat_observation(self.world), reward, np.zeros(self.num_envs, bool), truncated, info
 
+    def render(self) -> tuple[np.ndarray, ...] | None:
+        """One colour frame uint8 [H, W, 3] per env of the current state (None without a render mode)."""
+        if self.render_mode is None:
+            return None
+        cams = self.world.cameras if self.render_camera == "topdown" else head_camera()
+        return tuple(render_env(self.world.env, cams, pin=True).rgb)
+
 
 class DoughRollingEnv(gym.Env):
     """One env of the vector env (for ``gymnasium.utils.env_checker.check_env`` and single-env users)."""
 
-    metadata = {"render_modes": []}
+    metadata = {"render_modes": RENDER_MODES, "render_fps": RENDER_FPS}
 
-    def __init__(self, config: GymTaskConfig = GymTaskConfig(), arch: str = "cpu"):
-        self.vec = DoughRollingVectorEnv(1, config, arch)
+    def __init__(self, config: GymTaskConfig = GymTaskConfig(), arch: str = "cpu", render_mode: str | None = None,
+                 render_camera: RenderCamera = "topdown"):
+        self.vec = DoughRollingVectorEnv(1, config, arch, render_mode, render_camera)
+        self.render_mode = render_mode
         self.observation_space = self.vec.single_observation_space
         self.action_space = self.vec.single_action_space
 
@@ -119,6 +156,11 @@ class DoughRollingEnv(gym.Env):
     def step(self, action):
         obs, r, term, trunc, info = self.vec.step(np.asarray(action)[None])
         return obs[0], float(r[0]), bool(term[0]), bool(trunc[0]), {k: v[0] for k, v in info.items()}
+
+    def render(self) -> np.ndarray | None:
+        """The colour frame uint8 [H, W, 3] of the current state (see the module docstring)."""
+        frames = self.vec.render()
+        return None if frames is None else frames[0]
 
 
 def register() -> None:
