@@ -37,6 +37,159 @@ _MIN_PARALLEL_ITERS = 1024
 PIN_FIELDS = 9  # per env: centre (3), yaw, per-substep d_centre (3), d_yaw, d_roll
 
 
+
+# ---------------------------------------------------------------- shared physics
+# Module-level so that this solver and the differentiable one (``mpm_diff``) run the same code. ``phys``
+# is the solver (a compile-time template): its ``real`` is the float type, its ``ad`` says whether the
+# kernels are differentiated (then square roots of zero are kept off, as their adjoint would be 0 * inf
+# = NaN even where their value is unused; the forward values are the same), and its scalar members
+# (mu, lam, dt, pin_r, ...) are the constants.
+@ti.func
+def _sqrt(x, phys: ti.template()):
+    y = x
+    if ti.static(phys.ad):
+        y = ti.max(x, 1e-30)
+    return ti.sqrt(y)
+
+
+@ti.func
+def _norm(v, phys: ti.template()):
+    if ti.static(phys.ad):
+        return ti.sqrt(ti.max(v.norm_sqr(), 1e-30))
+    else:
+        return v.norm()
+
+
+@ti.func
+def polar_newton(F):
+    """Rotation of F's polar decomposition by Newton's iteration X <- (X + X^-T) / 2."""
+    X = F
+    for _ in ti.static(range(3)):
+        X = 0.5 * (X + X.inverse().transpose())
+    return X
+
+
+@ti.func
+def material_series(F, phys: ti.template()):
+    """The small-strain path of the return mapping: (taken, elastic F, rotation R). Taken when F has
+    det > 0.5 and its stretch S = R^T F has |S - I| < _SERIES_LIMIT; log/exp are power series."""
+    I = ti.Matrix.identity(phys.real, 3)
+    Fe = F
+    R = I
+    fast = False
+    if F.determinant() > 0.5:
+        R = polar_newton(F)
+        S = R.transpose() @ F
+        S = 0.5 * (S + S.transpose())
+        X = S - I
+        if X.norm_sqr() < _SERIES_LIMIT * _SERIES_LIMIT:
+            fast = True
+            X2 = X @ X
+            L = X - 0.5 * X2 + (X2 @ X) / 3.0 - 0.25 * (X2 @ X2)
+            tr = L.trace() / 3.0
+            D = L - tr * I
+            dn = _sqrt(D.norm_sqr(), phys)
+            if dn > phys.yield_strain:
+                Lp = tr * I + D * (phys.yield_strain / dn)
+                Lp2 = Lp @ Lp
+                Sp = I + Lp + 0.5 * Lp2 + (Lp2 @ Lp) / 6.0 + (Lp2 @ Lp2) / 24.0
+                Fe = R @ Sp
+    return fast, Fe, R
+
+
+@ti.func
+def material_svd(F, phys: ti.template()):
+    """The large-stretch path: return mapping on the singular values of ``ti.svd``; (elastic F, R)."""
+    U, sig, V = ti.svd(F, phys.real)
+    eps = ti.Vector([ti.log(ti.max(sig[i, i], phys.sig_min)) for i in ti.static(range(3))])
+    eps_hat = eps - eps.sum() / 3.0
+    en = eps_hat.norm() + 1e-12
+    dgamma = en - phys.yield_strain
+    if dgamma > 0:
+        eps -= dgamma / en * eps_hat
+    sig_new = ti.Matrix.zero(phys.real, 3, 3)
+    for i in ti.static(range(3)):
+        sig_new[i, i] = ti.exp(eps[i])
+    return U @ sig_new @ V.transpose(), U @ V.transpose()
+
+
+@ti.func
+def kirchhoff(Fe, R, phys: ti.template()):
+    """Fixed-corotated Kirchhoff stress P F^T of the elastic F with rotation R."""
+    J = Fe.determinant()
+    return 2.0 * phys.mu * (Fe - R) @ Fe.transpose() + phys.lam * J * (J - 1.0) * ti.Matrix.identity(phys.real, 3)
+
+
+@ti.func
+def material(F, phys: ti.template()):
+    """Return mapping of a trial F; gives the elastic F and the Kirchhoff stress P F^T."""
+    fast, Fe, R = material_series(F, phys)
+    if not fast:
+        Fe, R = material_svd(F, phys)
+    return Fe, kirchhoff(Fe, R, phys)
+
+
+@ti.func
+def stencil(x, phys: ti.template()):
+    """Base node, offset within it (in cells) and quadratic B-spline weights of position x."""
+    base = ti.cast(x * phys.inv_dx - 0.5, ti.i32)
+    fx = x * phys.inv_dx - ti.cast(base, phys.real)
+    w = [0.5 * (1.5 - fx) ** 2, 0.75 - (fx - 1.0) ** 2, 0.5 * (fx - 0.5) ** 2]
+    return base, fx, w
+
+
+@ti.func
+def in_grid(x, phys: ti.template()):
+    base = ti.cast(x * phys.inv_dx - 0.5, ti.i32)
+    ok = (x == x).all()  # false for NaN
+    return ok and (base >= 0).all() and (base <= phys.n - 3).all()
+
+
+@ti.func
+def node_velocity(pin, I, s, mom, m, phys: ti.template()):
+    """Grid velocity after gravity, the pin (``pin``: PIN_FIELDS values, pose at substep s of this step)
+    and the walls."""
+    v = mom / m
+    v[2] -= phys.dt * phys.gravity
+    c = ti.Vector([pin[0], pin[1], pin[2]]) + ti.cast(s, phys.real) * ti.Vector([pin[4], pin[5], pin[6]])
+    yaw = pin[3] + ti.cast(s, phys.real) * pin[7]
+    axis = ti.Vector([ti.cos(yaw), ti.sin(yaw), 0.0])
+    xg = ti.cast(I, phys.real) * phys.dx
+    rel = xg - c
+    t = ti.min(ti.max(rel.dot(axis), -phys.pin_hl), phys.pin_hl)
+    diff = rel - t * axis
+    dist = _norm(diff, phys)
+    d = dist - phys.pin_r
+    influence = ti.min(ti.exp(-d * phys.softness), 1.0)
+    if (phys.softness > 0 and influence > 0.1) or d <= 0:
+        normal = diff / ti.max(dist, 1e-12)
+        omega = (-pin[8] / phys.dt) * axis + ti.Vector([0.0, 0.0, pin[7] / phys.dt])
+        v_col = ti.Vector([pin[4], pin[5], pin[6]]) / phys.dt + omega.cross(rel)
+        rv = v - v_col
+        vn = rv.dot(normal)
+        if vn < 0:
+            tangent = rv - vn * normal
+            tn = _norm(tangent, phys)
+            out = ti.Vector.zero(phys.real, 3)
+            if tn + phys.pin_mu * vn > 0:
+                out = tangent * (1.0 + phys.pin_mu * vn / tn)
+            v = v * (1.0 - influence) + (out + v_col) * influence
+    for a in ti.static(range(3)):
+        if I[a] < phys.bound and v[a] < 0:
+            if ti.static(a == 2):
+                vt = ti.Vector([v[0], v[1]])
+                tn = _norm(vt, phys)
+                scale = 0.0
+                if tn + phys.floor_mu * v[2] > 0:
+                    scale = 1.0 + phys.floor_mu * v[2] / tn
+                v = ti.Vector([v[0] * scale, v[1] * scale, 0.0])
+            else:
+                v[a] = 0.0
+        if I[a] > phys.n - phys.bound and v[a] > 0:
+            v[a] = 0.0
+    return v
+
+
 @ti.data_oriented
 class MPMSolver:
     """Fields of B envs (env axis first) and the kernels that advance them.
@@ -59,6 +212,7 @@ class MPMSolver:
         self.pin_hl = pin.half_length_m / cfg.m_per_unit
         self.pin_mu, self.softness = pin.friction, pin.softness
         self.serial = cfg.kernel_resolved == "env_serial"
+        self.real, self.ad = ti.f32, False  # read by the shared physics functions
         self.spread = max(1, math.ceil(_MIN_PARALLEL_ITERS / n_envs))
 
         B, N, n = self.B, self.N, self.n
@@ -85,74 +239,19 @@ class MPMSolver:
                 self._grid_update_parallel(s)
                 self._g2p_parallel()
 
-    # ---------------------------------------------------------------- material
-    @ti.func
-    def _polar_newton(self, F):
-        """Rotation of F's polar decomposition by Newton's iteration X <- (X + X^-T) / 2."""
-        X = F
-        for _ in ti.static(range(3)):
-            X = 0.5 * (X + X.inverse().transpose())
-        return X
-
+    # ---------------------------------------------------------------- per-particle / per-node physics
     @ti.func
     def _material(self, F):
-        """Return mapping of a trial F; gives the elastic F and the Kirchhoff stress P F^T."""
-        I = ti.Matrix.identity(ti.f32, 3)
-        Fe = F
-        R = I
-        fast = False
-        if F.determinant() > 0.5:
-            R = self._polar_newton(F)
-            S = R.transpose() @ F
-            S = 0.5 * (S + S.transpose())
-            X = S - I
-            if X.norm_sqr() < _SERIES_LIMIT * _SERIES_LIMIT:
-                fast = True
-                X2 = X @ X
-                L = X - 0.5 * X2 + (X2 @ X) / 3.0 - 0.25 * (X2 @ X2)
-                tr = L.trace() / 3.0
-                D = L - tr * I
-                dn = ti.sqrt(D.norm_sqr())
-                if dn > self.yield_strain:
-                    Lp = tr * I + D * (self.yield_strain / dn)
-                    Lp2 = Lp @ Lp
-                    Sp = I + Lp + 0.5 * Lp2 + (Lp2 @ Lp) / 6.0 + (Lp2 @ Lp2) / 24.0
-                    Fe = R @ Sp
-        if not fast:
-            U, sig, V = ti.svd(F)
-            eps = ti.Vector([ti.log(ti.max(sig[i, i], self.sig_min)) for i in ti.static(range(3))])
-            eps_hat = eps - eps.sum() / 3.0
-            en = eps_hat.norm() + 1e-12
-            dgamma = en - self.yield_strain
-            if dgamma > 0:
-                eps -= dgamma / en * eps_hat
-            sig_new = ti.Matrix.zero(ti.f32, 3, 3)
-            for i in ti.static(range(3)):
-                sig_new[i, i] = ti.exp(eps[i])
-            Fe = U @ sig_new @ V.transpose()
-            R = U @ V.transpose()
-        J = Fe.determinant()
-        stress = 2.0 * self.mu * (Fe - R) @ Fe.transpose() + self.lam * J * (J - 1.0) * I
-        return Fe, stress
-
-    # ---------------------------------------------------------------- particle <-> grid
-    @ti.func
-    def _stencil(self, x):
-        base = ti.cast(x * self.inv_dx - 0.5, ti.i32)
-        fx = x * self.inv_dx - ti.cast(base, ti.f32)
-        w = [0.5 * (1.5 - fx) ** 2, 0.75 - (fx - 1.0) ** 2, 0.5 * (fx - 0.5) ** 2]
-        return base, fx, w
+        return material(F, self)
 
     @ti.func
     def _in_grid(self, x):
-        base = ti.cast(x * self.inv_dx - 0.5, ti.i32)
-        ok = (x == x).all()  # false for NaN
-        return ok and (base >= 0).all() and (base <= self.n - 3).all()
+        return in_grid(x, self)
 
     @ti.func
     def _p2g(self, e, p, atomic: ti.template()):
         x = self.x[e, p]
-        base, fx, w = self._stencil(x)
+        base, fx, w = stencil(x, self)
         Fe, stress = self._material((ti.Matrix.identity(ti.f32, 3) + self.dt * self.C[e, p]) @ self.F[e, p])
         self.F[e, p] = Fe
         m = self.p_mass[e]
@@ -174,7 +273,7 @@ class MPMSolver:
     @ti.func
     def _g2p(self, e, p):
         x = self.x[e, p]
-        base, fx, w = self._stencil(x)
+        base, fx, w = stencil(x, self)
         new_v = ti.Vector.zero(ti.f32, 3)
         new_C = ti.Matrix.zero(ti.f32, 3, 3)
         for i, j, k in ti.static(ti.ndrange(3, 3, 3)):
@@ -196,47 +295,7 @@ class MPMSolver:
 
     @ti.func
     def _node_velocity(self, e, I, s, mom, m):
-        """Grid velocity after gravity, the pin (pose at substep s of this step) and the walls."""
-        v = mom / m
-        v[2] -= self.dt * self.gravity
-        pin = self.pin[e]
-        c = ti.Vector([pin[0], pin[1], pin[2]]) + ti.cast(s, ti.f32) * ti.Vector([pin[4], pin[5], pin[6]])
-        yaw = pin[3] + ti.cast(s, ti.f32) * pin[7]
-        axis = ti.Vector([ti.cos(yaw), ti.sin(yaw), 0.0])
-        xg = ti.cast(I, ti.f32) * self.dx
-        rel = xg - c
-        t = ti.min(ti.max(rel.dot(axis), -self.pin_hl), self.pin_hl)
-        diff = rel - t * axis
-        dist = diff.norm()
-        d = dist - self.pin_r
-        influence = ti.min(ti.exp(-d * self.softness), 1.0)
-        if (self.softness > 0 and influence > 0.1) or d <= 0:
-            normal = diff / ti.max(dist, 1e-12)
-            omega = (-pin[8] / self.dt) * axis + ti.Vector([0.0, 0.0, pin[7] / self.dt])
-            v_col = ti.Vector([pin[4], pin[5], pin[6]]) / self.dt + omega.cross(rel)
-            rv = v - v_col
-            vn = rv.dot(normal)
-            if vn < 0:
-                tangent = rv - vn * normal
-                tn = tangent.norm()
-                out = ti.Vector.zero(ti.f32, 3)
-                if tn + self.pin_mu * vn > 0:
-                    out = tangent * (1.0 + self.pin_mu * vn / tn)
-                v = v * (1.0 - influence) + (out + v_col) * influence
-        for a in ti.static(range(3)):
-            if I[a] < self.bound and v[a] < 0:
-                if ti.static(a == 2):
-                    vt = ti.Vector([v[0], v[1]])
-                    tn = vt.norm()
-                    scale = 0.0
-                    if tn + self.floor_mu * v[2] > 0:
-                        scale = 1.0 + self.floor_mu * v[2] / tn
-                    v = ti.Vector([v[0] * scale, v[1] * scale, 0.0])
-                else:
-                    v[a] = 0.0
-            if I[a] > self.n - self.bound and v[a] > 0:
-                v[a] = 0.0
-        return v
+        return node_velocity(self.pin[e], I, s, mom, m, self)
 
     # ---------------------------------------------------------------- env_serial driver
     @ti.kernel
