@@ -17,7 +17,8 @@ from dgform.learn.agents import make_agent
 from dgform.learn.checkpoint import load_policy, read_checkpoint, sim_config
 from dgform.learn.commands import Eval, Infer, Train
 from dgform.learn.config import PPOConfig, TrainConfig
-from dgform.learn.evaluate import REFERENCE_GOAL, REPORT_KEYS, run_inference
+from dgform.learn.evaluate import REPORT_KEYS, run_inference
+from dgform.task.splits import REFERENCE_GOAL
 from dgform.learn.features import norm_obj
 from dgform.learn.train import train
 from dgform.progress import Progress
@@ -104,7 +105,7 @@ def test_short_train_run_writes_resumes_and_evaluates(taichi_cpu, tmp_path):
     assert first["iterations"] == 2 and first["env_steps"] == 2 * 2 * 4 * 2
     assert first["alpha"] is not None and first["alpha"] >= 0
     assert np.isfinite(first["final_reward"]) and 0 <= first["final_binary_iou"] <= 1
-    assert sorted(p.name for p in out.iterdir()) == ["checkpoint.pt", "config.json", "metrics.jsonl"]
+    assert sorted(p.name for p in out.iterdir()) == ["checkpoint.pt", "config.json", "metrics.jsonl", "tensorboard"]
     with pytest.raises(InputError, match="--resume"):
         run(3)
     resumed = run(3, resume=True)

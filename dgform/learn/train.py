@@ -28,7 +28,7 @@ import torch
 from dgform import atomic
 from dgform.errors import InputError
 from dgform.graph.batch import Obs
-from dgform.learn import losses
+from dgform.learn import losses, tensorboard_log
 from dgform.learn.checkpoint import build_agent, read_checkpoint, save_checkpoint, sim_config
 from dgform.learn.config import TrainConfig
 from dgform.learn.imitation import DemoSampler, demo_log_prob, load_demos
@@ -274,6 +274,7 @@ def train(cfg: TrainConfig, progress: Progress | None = None, on_metrics: Callab
     p = cfg.ppo
     E = p.episodes_per_update
     t_start = time.perf_counter() - state["wall_s"]
+    board = tensorboard_log.open_board(out, state["env_steps"])  # OUT/tensorboard/, beside metrics.jsonl
 
     for it in range(state["iteration"], cfg.iterations):
         # ---- 1. collect E episodes of K short horizons in every env
@@ -307,15 +308,19 @@ def train(cfg: TrainConfig, progress: Progress | None = None, on_metrics: Callab
                "iou": float(ep["iou"].mean()), "sdf": float(ep["sdf"].mean()), "density": float(ep["density"].mean()),
                "alpha": state["alpha"] if imitation == "lagrange" else (weight if imitation == "fixed" else None),
                "tau": tau if imitation == "lagrange" else None, "action_std": float(agent.log_std.detach().exp().mean()),
-               **{f"loss_{k}": v for k, v in sums.items() if k != "kl"}, "approx_kl": sums["kl"]}
+               **{f"loss_{k}": v for k, v in sums.items() if k != "kl"}, "approx_kl": sums["kl"],
+               **tensorboard_log.ppo_diagnostics(agent, b, p.clip)}
         history.append(row)
         if out is not None:  # a metrics row past the checkpoint is dropped when resuming
             atomic.append_jsonl(out / METRICS, row)
+            board.add_row(row)
             save_checkpoint(out / CHECKPOINT, cfg, agent, opt, state)
         if on_metrics is not None:
             on_metrics(row)
         progress.update(it + 1, cfg.iterations, f"iteration {it + 1}: reward {row['reward']:.3g}, "
                                                 f"binary IoU {row['binary_iou']:.3f}")
+    if board is not None:
+        board.close()
 
     last = history[-1] if history else {}
     return TrainResult(cfg.algo, state["iteration"], state["env_steps"], state["wall_s"],
