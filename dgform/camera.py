@@ -1,4 +1,4 @@
-"""Pinhole camera in DESIGN.md's conventions, shared by the sim renderer, graph abstraction and capture.
+"""Pinhole camera in docs/design.md's conventions, shared by the sim renderer, graph abstraction and capture.
 
 K is 3x3; ``T_board_camera`` maps camera coordinates to the board frame (p_board = T @ p_camera);
 camera axes are OpenCV's (x right, y down, z forward); depth is z-depth in metres; pixel centres are

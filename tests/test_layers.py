@@ -1,4 +1,4 @@
-"""The one-way dependencies of DESIGN.md, enforced by import-linter's contracts in pyproject.toml."""
+"""The one-way dependencies of docs/design.md, enforced by import-linter's contracts in pyproject.toml."""
 
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """CLI: ``dgform bench imitation``: how close the policy network gets to the expert by imitation alone.
 
-DGform-il stays below its demonstrator (README, "Does it learn?"). This measures the ceiling that
+DGform-il stays below its demonstrator (docs/journal.md; docs/results/imitation.md). This measures the ceiling that
 imitation itself has, apart from the demonstrations' camera, goal labels and number, and from RL:
 
 * the graph-reading expert (``dgform.task.expert``) rolls ``--scenes`` train scenes toward train goals

@@ -1,6 +1,6 @@
 """Board frame from the four board markers, and wrist/camera poses in it.
 
-The board frame (DESIGN.md) has its origin at the board centre, x along the long edge, z up out of
+The board frame (docs/design.md) has its origin at the board centre, x along the long edge, z up out of
 the board. Motive's world is y-up; this module is where positions leave it. Wrists are rigid bodies
 or clusters of >= 3 markers (``Wrist:Marker1`` ...); a cluster's frame is fixed by its own markers
 (origin at their centroid, x from the first to the second, z normal to the first three).

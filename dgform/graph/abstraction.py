@@ -5,7 +5,7 @@ the outline onto the visible edge; or by colour: ``segment``), its footprint on 
 the centre, four lines through it at 0/45/90/135 deg IN THE BOARD PLANE and their eight outermost
 crossings with the outline, then heights and raw depths from the depth image.
 
-Node order (DESIGN.md): node 0 the centre, nodes 1..8 the crossings counter-clockwise from board +x
+Node order (docs/design.md): node 0 the centre, nodes 1..8 the crossings counter-clockwise from board +x
 (0, 45, ..., 315 deg). Features per node: x, y (board frame, m), height above the board (m), and
 the raw sensor depth (m). Boundary nodes read height and depth ``cfg.edge_inset_m`` inside the
 outline (at the outline itself depth jumps between dough and board). Depth holes (0, NaN, inf) are

@@ -102,7 +102,7 @@ class ImitationConfig:
     alpha_decay: float = 0.8
     """Factor on alpha per update while L_imi <= tau, after the dual step (1: plain dual ascent, whose
     step of alpha_lr (tau - L_imi) left alpha near its peak long after the constraint held: with the
-    expert's demonstrations DGform-il then fell behind PPO-He; README, "Twice the budget")."""
+    expert's demonstrations DGform-il then fell behind PPO-He; docs/results/expert96.md, "Twice the budget")."""
     batch_size: int = 64
 
     def __post_init__(self) -> None:

@@ -62,7 +62,7 @@ class HeteroPolicyConfig(GraphPolicyConfig):
     manip_pool: ManipPool = "mean"
     """How a manipulator node gathers the object nodes: the paper's GCN mean, or the elementwise max,
     with which a handle can single out one node (behaviour cloning of the expert on held-out scenes:
-    0.300-0.310 vs 0.284-0.294 binary IoU, but DGform-il trained with it 0.287 vs 0.312; README, "Why
+    0.300-0.310 vs 0.284-0.294 binary IoU, but DGform-il trained with it 0.287 vs 0.312; docs/results/imitation.md, "Why
     DGform-il stays below its demonstrator")."""
 
     def __post_init__(self) -> None:

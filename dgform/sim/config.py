@@ -79,7 +79,7 @@ class PinConfig(FromRig):
     """Vertical motion per step (m). PlasticineLab's scale is 1 mm; at that rate a pin that starts on a
     10 cm dough needs ~30 of a 25-step horizon's steps just to reach a 7 cm goal's thickness, so no
     policy can gain much in one episode (measured: +0.02 binary IoU for the scripted stroke on random
-    scenes, vs +0.19 at 5 mm; see README "The task")."""
+    scenes, vs +0.19 at 5 mm; see docs/task.md, "Leverage")."""
     reset_over_dough: bool = True
     """``DoughEnv.reset_pin`` places the pin over the dough as it is now (True) or as it was when the
     scene was reset (PlasticineLab's fixed initial pose, which a flattened dough soon lies below)."""

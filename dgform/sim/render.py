@@ -1,6 +1,6 @@
 """RGB-D renderer for the dough scene: particles as a solid surface over the board, plus the pin.
 
-Images follow DESIGN.md: rgb uint8 HxWx3, depth float32 z-depth in metres (NaN where a ray hits
+Images follow docs/design.md: rgb uint8 HxWx3, depth float32 z-depth in metres (NaN where a ray hits
 nothing), cameras as ``dgform.camera.Camera``. Particles are splatted as small spheres into a
 z-buffer, small holes are closed, and the board (z = 0 plane) and the pin (an analytically ray-cast
 capsule) are composited.

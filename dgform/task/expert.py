@@ -2,7 +2,7 @@
 
 Imitation learns a map from what the policy observes (the dough's 9-node graph, the two handles, the
 goal's graph) to an action. The scripted stroke of ``dgform.sim.scripted`` decides where to roll from
-its step index, which no observation shows, so an imitator can only learn its average (README:
+its step index, which no observation shows, so an imitator can only learn its average (docs/results/il_scripted.md:
 "Demonstrations of the scripted stroke make DGform-il worse"). This one decides from the graph alone,
 as a person rolling dough does:
 

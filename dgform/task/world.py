@@ -14,7 +14,7 @@ Rewards: ``r_t = 100 (L_{t-1} - L_t) / L_0``, the share of the initial loss (Pla
 ``10 density + 10 sdf + contact``) that step t removed, in percent. Summed over an episode it is
 ``100 (L_0 - L_T) / L_0``: what the policy achieved, on the same scale for every scene and goal.
 PlasticineLab's own ``L_0 - L_t`` summed over the steps (the reward of the paper's Table 2) mostly
-measures how far a scene starts from its goal (README "The task" has the measurement); it is still
+measures how far a scene starts from its goal (docs/task.md, "Reward", has the measurement); it is still
 reported, on the paper's particle-mass scale, as ``paper_reward``.
 """
 
