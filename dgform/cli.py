@@ -47,6 +47,7 @@ COMMANDS: list[tuple[str, Any]] = [
         ("synth", ("dgform.capture.commands", "DemosSynth")),
         ("record", ("dgform.deploy_command", "DemosRecord")),
     ]),
+    ("solve", ("dgform.task.planners.commands", "Solve")),
     ("plan", ("dgform.plan_command", "Plan")),
     ("robot", ("dgform.robot.commands", "Robot")),
     ("deploy", ("dgform.deploy_command", "Deploy")),

@@ -30,7 +30,8 @@ from dgform.errors import InputError
 from dgform.sim.config import SimConfig
 from dgform.sim.env import DoughEnv
 from dgform.sim.goals import GoalShape
-from dgform.task.baselines import DEMONSTRATORS
+from dgform.task.baselines import DEMONSTRATORS, controller_policy
+from dgform.task.episode import run_episode
 from dgform.task.world import World
 
 RESET = "reset"
@@ -162,18 +163,12 @@ def scripted_demonstration(sim: SimConfig, seed: int, goal: GoalShape, horizons:
     horizons of the preset's length with a pin reset after each, at the task's own pin limits. Stepped
     on a twin env (``DEMONSTRATORS`` act on a ``World`` of it): the simulator is deterministic, so
     replaying the targets on a fresh env of the same seed passes through the same states."""
-    if demonstrator not in DEMONSTRATORS:
-        raise InputError("demonstrator", demonstrator, f"must be one of {tuple(DEMONSTRATORS)}")
+    policy = controller_policy(demonstrator, seed, DEMONSTRATORS, horizon_clock=sim.horizon)
     world = World(DoughEnv(sim, 1, seed=seed), goal, "hetero")  # the expert looks through the task's camera
-    controller, rng = DEMONSTRATORS[demonstrator], np.random.default_rng(seed)
+    result = run_episode(world, policy, horizons, sim.horizon)
     steps: list[np.ndarray | str] = []
-    for _ in range(horizons):
-        for t in range(sim.horizon):
-            s = controller(world, t, rng)
-            world.env.step(s)
-            steps.append(s[0])
-        world.env.reset_pin()
-        steps.append(RESET)
+    for h in result.horizons:
+        steps += [c[0] for c in h.commands] + [RESET]
     return steps
 
 

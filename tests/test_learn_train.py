@@ -17,7 +17,8 @@ from dgform.learn.agents import make_agent
 from dgform.learn.checkpoint import load_policy, read_checkpoint, sim_config
 from dgform.learn.commands import Eval, Infer, Train
 from dgform.learn.config import PPOConfig, TrainConfig
-from dgform.learn.evaluate import REFERENCE_GOAL, REPORT_KEYS, run_inference
+from dgform.learn.evaluate import REPORT_KEYS, run_inference
+from dgform.task.splits import REFERENCE_GOAL
 from dgform.learn.features import norm_obj
 from dgform.learn.train import train
 from dgform.progress import Progress

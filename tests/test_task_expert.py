@@ -11,7 +11,7 @@ from dgform.sim.config import SceneConfig, SimConfig
 from dgform.sim.env import DoughEnv
 from dgform.sim.initial_dough import scene_seeds
 from dgform.sim.pin import handle_poses_of, pin_from_handles
-from dgform.task.baselines import CONTROLLERS, run_horizon
+from dgform.task.baselines import controller_policy
 from dgform.task.expert import expert_targets
 from dgform.task.goal_distribution import GoalDistribution
 from dgform.task.world import World, cameras_for
@@ -66,7 +66,7 @@ def test_expert_turns_back_by_itself_and_gains_more_than_a_still_pin(taichi_cpu)
         ys = []
         for t in range(sim.horizon):
             ys.append(pin_from_handles(world.env.handle_poses())[0][:, 1])
-            _, m = run_horizon(CONTROLLERS[name], world, 1, t, np.random.default_rng(0))
+            _, m = world.step(controller_policy(name).act(world, t))
         gains[name] = float(np.mean(m["binary_iou"] - start))
         if name == "expert":
             moves = np.sign(np.diff(np.stack(ys), axis=0))

@@ -22,11 +22,11 @@ def observation_errors(preset: str, scenes: int, horizons: int, seed: int) -> di
     """Failed pin views and node errors (mm) against the pin-free graphs, every step of ``horizons``
     short horizons of the scripted stroke on ``scenes`` held-out scenes with jittered cameras (those of
     ``dgform bench task``)."""
-    from dgform.bench.task import held_out_world, start_held_out
+    from dgform.bench.task import held_out_world
     from dgform.task.baselines import scripted
 
-    world, goals = held_out_world(preset, scenes, seed)
-    rng = start_held_out(world, goals, seed)
+    world, _ = held_out_world(preset, scenes, seed)
+    rng = np.random.default_rng(seed)
     horizon = world.env.cfg.horizon
     xy, dz, failed = [], [], 0
     for k in range(horizons):

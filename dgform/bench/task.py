@@ -21,47 +21,29 @@ from dgform.errors import InputError
 
 
 def held_out_world(preset: str, scenes: int, seed: int, pin_changes: dict | None = None):
-    """The benchmarks' task: ``scenes`` envs on a preset (``pin_changes``: other pin limits) and
-    the held-out goals of ``seed``; ``start_held_out`` puts its held-out scenes in. Returns (world, goals)."""
-    from dgform.sim.config import SceneConfig, SimConfig
-    from dgform.sim.env import DoughEnv
-    from dgform.task.goal_distribution import GoalDistribution
-    from dgform.task.world import World
+    """The benchmarks' task: the held-out split ``all`` of ``dgform eval`` (``draw_split``: the same
+    scenes, cameras and goals) on a preset, ``pin_changes`` other pin limits. Returns (world, draw);
+    ``draw.reset(world)`` starts the episode over."""
+    from dgform.sim.config import SimConfig
+    from dgform.task.splits import draw_split
 
-    sim = SimConfig.preset(preset).replace(scene=SceneConfig.random())
+    sim = SimConfig.preset(preset)
     sim = sim.replace(pin=dataclasses.replace(sim.pin, **(pin_changes or {})))
-    goals = GoalDistribution().sample_split("test", scenes, start=seed * scenes)
-    return World(DoughEnv(sim, scenes), goals, "hetero"), goals
-
-
-def start_held_out(world, goals, seed: int) -> np.random.Generator:
-    """Reset ``world`` to the held-out scenes of ``seed`` with its jittered cameras; returns the
-    episode's random generator (the same scenes, cameras and draws on every call)."""
-    from dgform.sim.initial_dough import scene_seeds
-    from dgform.task.world import cameras_for
-
-    n = world.n_envs
-    rng = np.random.default_rng([seed, 0xBE7C])
-    world.reset(scene_seeds("test", n, start=seed * n), cameras_for(n, True, rng), goals)
-    return rng
+    draw = draw_split("all", scenes, seed)
+    return draw.world(sim), draw
 
 
 def task_gains(preset: str, scenes: int, horizons: int, seed: int, pin_changes: dict) -> dict[str, float]:
     """Mean binary-IoU gain per controller over one episode of held-out scenes/goals."""
-    from dgform.task.baselines import CONTROLLERS, run_horizon
+    from dgform.task.baselines import CONTROLLERS, controller_policy
+    from dgform.task.episode import run_episode
 
-    world, goals = held_out_world(preset, scenes, seed, pin_changes)
-    horizon = world.env.cfg.horizon
+    world, draw = held_out_world(preset, scenes, seed, pin_changes)
     out = {}
-    for name, controller in CONTROLLERS.items():
-        rng = start_held_out(world, goals, seed)
-        start = world.metrics()["binary_iou"]
-        end = start
-        for k in range(horizons):
-            _, m = run_horizon(controller, world, horizon, k * horizon, rng)
-            end = m["binary_iou"]
-            world.reset_pin()
-        out[name] = float(np.mean(end - start))
+    for name in CONTROLLERS:
+        draw.reset(world)
+        result = run_episode(world, controller_policy(name, seed), horizons, world.env.cfg.horizon)
+        out[name] = float(np.mean(result.end["binary_iou"] - result.start["binary_iou"]))
     return out
 
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated, Literal
@@ -13,17 +12,13 @@ import tyro
 from dgform.command import Command, CommandResult, summary_lines
 from dgform.errors import InputError
 from dgform.learn.config import TrainConfig
-from dgform.learn.evaluate import Split
+from dgform.task.splits import Split
+from dgform.npio import read_json
 from dgform.progress import stderr_progress
 
 
 def read_train_config(path: Path) -> TrainConfig:
-    try:
-        data = json.loads(Path(path).read_text())
-    except FileNotFoundError:
-        raise InputError(path, "", "config file not found") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise InputError(path, "", f"not a JSON training config ({e})") from None
+    data = read_json(path, "a JSON training config")
     if not isinstance(data, dict):
         raise InputError(path, "", "expected a JSON object")
     return TrainConfig.from_dict(data, str(path))
@@ -45,11 +40,15 @@ class Train(Command):
     """Continue the run in --out from its checkpoint."""
 
     def run(self) -> CommandResult:
-        from dgform.learn.train import train
+        from dgform.learn.checkpoint import check_resume, read_checkpoint
+        from dgform.learn.train import CHECKPOINT, train
 
         cfg = self.config if self.config_file is None else read_train_config(self.config_file)
         if cfg.policy.imitation != "off" and cfg.demos is None:
             cfg = dataclasses.replace(cfg, demos="demos")
+        ckpt = self.out / CHECKPOINT
+        if self.resume and ckpt.is_file():  # all of it checked before train rewrites config.json
+            check_resume(read_checkpoint(ckpt), ckpt, cfg)
         r = train(cfg, stderr_progress(), out=self.out, resume=self.resume)
         data = {"algo": r.algo, "iterations": r.iterations, "env_steps": r.env_steps, "wall_s": r.wall_s,
                 "final_reward": r.final_reward, "final_iou": r.final_iou, "final_binary_iou": r.final_binary_iou,
@@ -72,6 +71,9 @@ class Eval(Command):
     seed: int = 0
     goal: str | None = None
     """One goal for every scene: ``disc:R[:X:Y]`` or ``ellipse:A:B:YAW_DEG[:X:Y]`` (m, degrees)."""
+    report_at: tuple[int, ...] = ()
+    """Also report the metrics after these numbers of rollouts (``at_k``), from the same episodes,
+    e.g. ``--rollouts 10 --report-at 2 10``: the training episode's length beside the deployment's."""
 
     def run(self) -> CommandResult:
         from dgform.learn.checkpoint import load_policy
@@ -79,9 +81,13 @@ class Eval(Command):
 
         policy = load_policy(self.checkpoint)
         data = evaluate_split(policy, self.split, self.scenes, self.rollouts, self.seed, self.goal,
-                              progress=stderr_progress())
+                              progress=stderr_progress(), report_at=self.report_at)
         lines = [f"dgform eval ({policy.algo}, split {self.split}, {self.scenes} scenes x {data['rollouts']} rollouts)"]
-        lines += [f"  {k}: {v['mean']:.4g} +- {v['std']:.3g}" for k, v in data.items() if isinstance(v, dict)]
+        lines += [f"  {k}: {v['mean']:.4g} +- {v['std']:.3g}" for k, v in data.items() if isinstance(v, dict)
+                  and "mean" in v]
+        for k, at in data.get("at_k", {}).items():
+            lines.append(f"  after {k} rollouts: shape IoU {at['shape_iou']['mean']:.3f}, normalised "
+                         f"{at['normalized_iou']['mean']:.3f}, footprint {at['footprint_iou']['mean']:.3f}")
         return CommandResult(data, "\n".join(lines))
 
 
@@ -163,12 +169,12 @@ class Experiment(Command):
     out: Path = Path("exp/quick")
 
     def run(self) -> CommandResult:
-        from dgform.learn.experiment import ExperimentConfig, run_experiment
+        from dgform.learn.experiment import ExperimentConfig, experiment_progress, run_experiment
 
         train = TrainConfig(preset=self.preset, envs=self.envs, demos=str(self.demos))
         cfg = ExperimentConfig(methods=self.methods, seeds=self.seeds, steps=self.steps, train=train,
                                splits=self.splits, scenes=self.scenes, address=self.address)
-        data = run_experiment(cfg, self.out, stderr_progress())
+        data = run_experiment(cfg, self.out, experiment_progress())
         lines = [f"dgform experiment -> {self.out} ({data['wall_s']:.0f} s, {data['env_steps_per_run']} env steps per run)"]
         for method, per_split in data["table"].items():
             row = per_split[self.splits[-1]]

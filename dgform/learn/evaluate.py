@@ -20,56 +20,36 @@ policy must clear.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Sequence
 
 import numpy as np
 import torch
 
 from dgform.errors import InputError
 from dgform.learn.checkpoint import Policy, sim_config
-from dgform.learn.rollout import collect
+from dgform.learn.rollout import AgentPolicy
 from dgform.progress import Progress, silent
-from dgform.sim.config import SceneConfig
 from dgform.sim.env import DoughEnv
 from dgform.sim.goals import GoalShape
-from dgform.sim.initial_dough import scene_seeds
-from dgform.task.baselines import CONTROLLERS, run_horizon
-from dgform.task.goal_distribution import parse_goal
-from dgform.task.world import World, cameras_for
+from dgform.task.baselines import controller_policy
+from dgform.task.episode import SCORE_KEYS, EpisodeResult, run_episode
+from dgform.task.splits import SPLITS, Split, draw_split
+from dgform.task.world import World
 
-Split = Literal["initial", "camera", "goal", "all"]
-SPLITS: tuple[Split, ...] = ("initial", "camera", "goal", "all")
 TABLE_KEYS = ("reward", "iou", "binary_iou", "sdf", "density")
-REPORT_KEYS = TABLE_KEYS + ("binary_iou_gain", "paper_reward", "sdf_paper", "density_paper")
-REFERENCE_GOAL = GoalShape("disc", radii=(0.23, 0.23))
+REPORT_KEYS = TABLE_KEYS + SCORE_KEYS + ("binary_iou_gain", "paper_reward", "sdf_paper", "density_paper")
 HAND_WRITTEN = ("scripted", "expert")
 
 
-def split_world(cfg, obs_kind: str, split: Split, scenes: int, seed: int, goal: str | None) -> World:
-    """The held-out scenes, cameras and goals of one split (test seeds only), ready to roll."""
-    if split not in SPLITS:
-        raise InputError("evaluate", "split", f"must be one of {SPLITS}, got {split!r}")
-    varied_scene, varied_camera, varied_goal = (split in (s, "all") for s in ("initial", "camera", "goal"))
-    sim = sim_config(cfg, random_scenes=False)
-    if varied_scene:
-        sim = sim.replace(scene=SceneConfig.random())
-    if goal is not None:
-        goals = [parse_goal(goal)] * scenes
-    elif varied_goal:
-        goals = cfg.goals.sample_split("test", scenes, start=seed * scenes)
-    else:
-        goals = [REFERENCE_GOAL] * scenes
-    world = World(DoughEnv(sim, scenes), goals, obs_kind, occlusion=cfg.occlusion)
-    world.reset(scene_seeds("test", scenes, start=seed * scenes),
-                cameras_for(scenes, varied_camera, np.random.default_rng([seed, 0xE7A1])))
-    return world
-
-
-def _summarise(world: World, start: dict, end: dict, returns: np.ndarray) -> dict[str, np.ndarray]:
-    per_scene = {"reward": returns, "paper_reward": world.paper_return.copy(),
-                 "binary_iou_gain": end["binary_iou"] - start["binary_iou"],
+def summary_at(result: EpisodeResult, world: World, k: int) -> dict[str, np.ndarray]:
+    """Per-scene metrics of ``REPORT_KEYS`` after the first ``k`` horizons of an episode."""
+    end = result.horizons[k - 1].metrics
+    per_scene = {"reward": sum(h.rewards.sum(axis=0) for h in result.horizons[:k]),
+                 "binary_iou_gain": end["binary_iou"] - result.start["binary_iou"],
                  "sdf_paper": end["sdf"] * world.paper_scale, "density_paper": end["density"] * world.paper_scale}
-    per_scene.update({k: end[k] for k in TABLE_KEYS[1:]})
+    per_scene.update({key: end[key] for key in TABLE_KEYS[1:]})
+    per_scene.update(result.scores_after(k))
+    per_scene["paper_reward"] = result.paper_returns[k - 1]
     return per_scene
 
 
@@ -77,43 +57,53 @@ def mean_std(per_scene: dict[str, np.ndarray]) -> dict[str, dict[str, float]]:
     return {k: {"mean": float(np.mean(v)), "std": float(np.std(v))} for k, v in per_scene.items()}
 
 
-def evaluate_split(policy: Policy | str, split: Split = "all", scenes: int = 8, rollouts: int | None = None,
-                   seed: int = 0, goal: str | None = None, cfg=None, progress: Progress | None = None) -> dict:
-    """Table 2 metrics (mean and std over ``scenes``) of ``policy`` (or a ``HAND_WRITTEN`` controller's
-    name, with a ``cfg``) on one held-out split, ``rollouts`` short horizons per scene (default: the K
-    it trained with)."""
+def task_policy(policy: Policy | str, seed: int = 0):
+    """A checkpoint's agent, or a hand-written controller by name, as a task policy."""
+    if isinstance(policy, str):
+        if policy not in HAND_WRITTEN:
+            raise InputError("evaluate", "policy", f"a hand-written controller is one of {HAND_WRITTEN}, got {policy!r}")
+        return controller_policy(policy, seed)
+    return AgentPolicy(policy.agent, policy.model_based, policy.algo)
+
+
+def evaluate_split(policy, split: Split = "all", scenes: int = 8, rollouts: int | None = None,
+                   seed: int = 0, goal: str | None = None, cfg=None, progress: Progress | None = None,
+                   report_at: Sequence[int] = ()) -> dict:
+    """Table 2 metrics and the shape scores (mean and std over ``scenes``) of ``policy`` on one held-out
+    split, ``rollouts`` short horizons per scene (default: the K it trained with). ``policy`` is a
+    checkpoint's ``Policy``, a ``HAND_WRITTEN`` controller's name (with a ``cfg``), or any task policy
+    (``dgform.task.episode.Policy``, with a ``cfg``: the planners). ``report_at`` adds the metrics
+    after fewer horizons (``at_k``: K -> metrics), from the same episode."""
     if scenes < 1 or (rollouts is not None and rollouts < 1):
         raise InputError("evaluate", "scenes/rollouts", f"must be >= 1, got {scenes}/{rollouts}")
     progress = progress or silent()
-    hand_written = policy if isinstance(policy, str) else None
-    if hand_written is not None and hand_written not in HAND_WRITTEN:
-        raise InputError("evaluate", "policy", f"a hand-written controller is one of {HAND_WRITTEN}, got {policy!r}")
-    cfg = cfg if hand_written else policy.cfg
+    trained = isinstance(policy, Policy)
+    cfg = policy.cfg if trained else cfg
+    if cfg is None:
+        raise InputError("evaluate", "cfg", "a hand-written controller or planner needs the task's config")
+    actor = task_policy(policy, seed) if trained or isinstance(policy, str) else policy
     torch.set_num_threads(cfg.threads)
     rollouts = rollouts or cfg.horizons
-    world = split_world(cfg, "hetero" if hand_written else cfg.policy.obs, split, scenes, seed, goal)
+    if any(k < 1 or k > rollouts for k in report_at):
+        raise InputError("evaluate", "report_at", f"every K must lie in [1, {rollouts}], got {list(report_at)}")
+    draw = draw_split(split, scenes, seed, goal, cfg.goals)
+    world = draw.world(sim_config(cfg, random_scenes=False), cfg.policy.obs if trained else "hetero", cfg.occlusion)
     horizon = cfg.sim_horizon(world.env.cfg.horizon)
-    start, end = world.metrics(), {}
-    returns = np.zeros(scenes)
-    for k in range(rollouts):
-        if hand_written:
-            rewards, end = run_horizon(CONTROLLERS[hand_written], world, horizon, k * horizon, np.random.default_rng(seed))
-        else:
-            seg = collect(policy.agent, world, horizon, policy.model_based, deterministic=True, record_graphs=False,
-                          on_step=lambda s, n: progress.update(k + s / n, rollouts, f"{split}: rollout {k + 1}"))
-            rewards, end = seg.rewards, seg.metrics
-        returns += rewards.sum(axis=0)
-        world.reset_pin()
-    out = {"algo": hand_written or cfg.algo, "split": split, "scenes": scenes, "rollouts": rollouts}
-    out.update(mean_std(_summarise(world, start, end, returns)))
+    result = run_episode(world, actor, rollouts, horizon,
+                         on_step=lambda s, n: progress.update(s, n, f"{split}: rollout {s // horizon + 1}"))
+    out = {"algo": policy if isinstance(policy, str) else getattr(actor, "name", cfg.algo), "split": split,
+           "scenes": scenes, "rollouts": rollouts}
+    out.update(mean_std(summary_at(result, world, rollouts)))
+    if report_at:
+        out["at_k"] = {str(k): mean_std(summary_at(result, world, k)) for k in sorted(set(report_at))}
     return out
 
 
-def evaluate_policy(policy: Policy | str, splits: tuple[Split, ...] = SPLITS, scenes: int = 8,
+def evaluate_policy(policy, splits: tuple[Split, ...] = SPLITS, scenes: int = 8,
                     rollouts: int | None = None, seed: int = 0, goal: str | None = None, cfg=None,
-                    progress: Progress | None = None) -> dict[str, dict]:
+                    progress: Progress | None = None, report_at: Sequence[int] = ()) -> dict[str, dict]:
     """``evaluate_split`` for each split: split -> metric -> {mean, std}."""
-    return {s: evaluate_split(policy, s, scenes, rollouts, seed, goal, cfg, progress) for s in splits}
+    return {s: evaluate_split(policy, s, scenes, rollouts, seed, goal, cfg, progress, report_at) for s in splits}
 
 
 @dataclass

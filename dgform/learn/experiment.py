@@ -19,17 +19,19 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, TextIO
 
 import numpy as np
 
 from dgform import atomic
-from dgform.errors import InputError, require
+from dgform.errors import Cancelled, InputError, require
 from dgform.learn.config import TrainConfig
-from dgform.learn.evaluate import HAND_WRITTEN, REPORT_KEYS, SPLITS, Split
+from dgform.learn.evaluate import HAND_WRITTEN, REPORT_KEYS
+from dgform.task.splits import SPLITS, Split
 from dgform.learn.policies import POLICIES
 from dgform.progress import Progress, silent
 
@@ -265,10 +267,41 @@ def run_experiment(cfg: ExperimentConfig, out: str | Path, progress: Progress | 
             "wall_s": time.perf_counter() - t0, "env_steps_per_run": int(max(steps))}
 
 
+def experiment_progress(stream: TextIO | None = None) -> Progress:
+    """The CLI's progress for an experiment (stream: stderr, so stdout stays JSON): on a terminal a
+    tqdm bar redrawn in place; otherwise (a log file, CI) one line per change of state, never the
+    same line again while runs are in flight."""
+    stream = stream if stream is not None else sys.stderr
+    isatty = getattr(stream, "isatty", None)
+    if isatty is not None and isatty():
+        from tqdm import tqdm
+
+        bar = tqdm(total=100, file=stream, dynamic_ncols=True, leave=True,
+                   bar_format="{percentage:5.1f}%|{bar}| {desc} [{elapsed}<{remaining}]")
+
+        def draw(fraction: float, message: str) -> None:
+            bar.n = round(100 * fraction, 1)
+            bar.set_description_str(message, refresh=False)
+            bar.refresh()
+            if fraction >= 1.0:
+                bar.close()
+
+        return Progress(draw)
+    last: list[tuple[float, str] | None] = [None]
+
+    def line(fraction: float, message: str) -> None:
+        if (fraction, message) != last[0]:
+            last[0] = (fraction, message)
+            print(f"[{fraction * 100:5.1f}%] {message}", file=stream, flush=True)
+
+    return Progress(line)
+
+
 def _progressing(specs, progress: Progress):
     for i, s in enumerate(specs):
         progress.update(i, len(specs), f"{_label(s)} seed {s.seed}")
         yield s
+    progress.update(len(specs), len(specs), f"{len(specs)}/{len(specs)} runs done")
 
 
 def _run_all(specs: list[RunSpec], cfg: ExperimentConfig, progress: Progress) -> list[tuple[RunSpec, dict]]:
@@ -281,7 +314,7 @@ def _run_all(specs: list[RunSpec], cfg: ExperimentConfig, progress: Progress) ->
     try:
         task = ray.remote(num_cpus=1, max_retries=0)(execute)
         refs = {task.remote(s, cfg.splits, cfg.scenes): s for s in specs}
-        pending, done = list(refs), {}
+        pending, done, shown = list(refs), {}, None
         while pending:
             ready, pending = ray.wait(pending, num_returns=1, timeout=1.0)
             for r in ready:
@@ -291,8 +324,12 @@ def _run_all(specs: list[RunSpec], cfg: ExperimentConfig, progress: Progress) ->
                     if isinstance(e.cause, InputError):
                         raise e.cause from None
                     raise
-            try:
-                progress.update(len(done), len(refs), f"{len(done)}/{len(refs)} runs done")
+            try:  # report a change once; in between only check for a cancel (every second)
+                if shown != len(done):
+                    shown = len(done)
+                    progress.update(len(done), len(refs), f"{len(done)}/{len(refs)} runs done")
+                elif progress.cancelled:
+                    raise Cancelled("experiment cancelled")
             except BaseException:
                 for r in pending:
                     ray.cancel(r, force=True)

@@ -24,6 +24,7 @@ from dgform.learn.agents import Agent
 from dgform.sim.config import PinConfig
 from dgform.sim.pin import executed_handle_poses
 from dgform.task.actions import handles_from_action
+from dgform.task.episode import HorizonOutcome
 from dgform.task.world import World
 from dgform.timing import section
 
@@ -126,3 +127,25 @@ def collect(agent: Agent, world: World, horizon: int, model_based: bool, determi
     return Segment(Obs.stack(states), actions, logp, values, np.stack(rewards), waypoints, np.stack(handles),
                    np.stack(graphs) if record_graphs else None, np.stack(oks) if record_graphs else None,
                    pred, metrics)
+
+
+@dataclass
+class AgentPolicy:
+    """A trained agent as a task policy (``dgform.task.episode``), acting on its means: its batched
+    form is ``collect``'s horizon (model-based or step by step), the segment kept as the detail."""
+
+    agent: Agent
+    model_based: bool
+    name: str
+    record_graphs: bool = False
+
+    def act(self, world: World, step: int) -> np.ndarray:
+        obs = world.observe()[0].to(self.agent.log_std.device)
+        with torch.no_grad():
+            a = self.agent.act(obs, deterministic=True)[0]
+        return next_handles(obs.manip, a, self.agent, world.env.cfg.pin)[..., :3].cpu().numpy()
+
+    def run_horizon(self, world: World, horizon: int, step0: int, on_step=None) -> HorizonOutcome:
+        seg = collect(self.agent, world, horizon, self.model_based, deterministic=True,
+                      record_graphs=self.record_graphs, on_step=on_step)
+        return HorizonOutcome(seg.rewards, seg.handles[1:], seg.metrics, detail=seg)

@@ -8,6 +8,11 @@ holds at least half the mass of a node deep inside uniform dough (``occupancy * 
 ``area_m2`` is the top-down footprint (grid columns of size dx holding a particle) and
 ``max_height_m`` the highest particle above the board.
 
+``shape_iou`` is the headline shape score (``dgform.sim.shape_score``): the volumetric IoU of the
+dough and the goal solid, 1 for a dough in the goal's shape. ``binary_iou`` is the grid occupancy IoU
+the project reported before it (a goal-shaped dough scores 0.6-0.8 there), also named
+``binary_iou_grid``.
+
 ``evaluate`` runs on the simulator's arch (``metric_kernels``); ``evaluate_numpy`` is its NumPy
 reference, kept for tests.
 """
@@ -22,6 +27,7 @@ import numpy as np
 from dgform.sim.goals import Goal
 from dgform.sim.gridmass import grid_mass
 from dgform.sim.pin import capsule_sdf
+from dgform.sim.shape_score import inside_fraction, inside_fraction_numpy, shape_iou_from_inside
 
 
 @dataclass(frozen=True)
@@ -89,13 +95,17 @@ def evaluate(env, goal: Goal | Sequence[Goal], weights: LossWeights = LossWeight
     inter = node[:, 2] / (mmax * tmax)
     union = node[:, 3] / mmax + g.total / tmax
     cell = cfg.dx * cfg.m_per_unit
+    goals = list(goal) if isinstance(goal, (list, tuple)) else [goal] * env.n_envs
+    grid_iou = node[:, 5] / np.maximum(node[:, 6], 1)
     return {
         "density": density,
         "sdf": sdf,
         "contact": contact,
         "loss": weights.density * density + weights.sdf * sdf + weights.contact * contact,
         "iou": inter / (union - inter),
-        "binary_iou": node[:, 5] / np.maximum(node[:, 6], 1),
+        "binary_iou": grid_iou,
+        "binary_iou_grid": grid_iou,
+        "shape_iou": shape_iou_from_inside(inside_fraction(env, goals)),
         "area_m2": node[:, 7] * cell * cell,
         "max_height_m": particle[:, 1],
     }
@@ -124,13 +134,17 @@ def evaluate_numpy(env, goal: Goal | Sequence[Goal], weights: LossWeights = Loss
     contact = np.maximum(gap.min(axis=1), 0.0) ** 2
     loss = weights.density * density + weights.sdf * sdf + weights.contact * contact
     thr = weights.occupancy * cfg.material.density * cfg.dx ** 3
+    goals = list(goal) if isinstance(goal, (list, tuple)) else [goal] * env.n_envs
+    grid_iou = binary_iou(m >= thr, target >= thr)
     return {
         "density": density,
         "sdf": sdf,
         "contact": contact,
         "loss": loss,
         "iou": soft_iou(m, target),
-        "binary_iou": binary_iou(m >= thr, target >= thr),
+        "binary_iou": grid_iou,
+        "binary_iou_grid": grid_iou,
+        "shape_iou": shape_iou_from_inside(inside_fraction_numpy(x_board, goals)),
         "area_m2": footprint_area(x_board, cfg.dx * cfg.m_per_unit),
         "max_height_m": x_board[..., 2].max(axis=1),
     }

@@ -3,16 +3,18 @@
 ``scripted``: the back-and-forth stroke of ``dgform.sim.scripted`` centred on each env's goal, pressing
 down at the pin's per-step limit to the goal's thickness. ``expert``: ``dgform.task.expert``, which
 decides from the observed graphs alone (the demonstrator imitation can learn from). ``random``: uniform commands within one
-step's reach. ``still``: the pin held where it is. Each runs one short horizon and returns the rewards
-[H,B] and the metrics at its end, as ``dgform.learn.rollout.collect`` does for a policy.
+step's reach. ``still``: the pin held where it is. ``controller_policy`` wraps one as a task policy
+(``dgform.task.episode``), which runs it step by step.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
 
+from dgform.errors import InputError
 from dgform.sim.scripted import goal_script, scripted_rolling_targets
 from dgform.task.actions import ActionConfig
 from dgform.task.expert import expert_targets
@@ -48,11 +50,24 @@ DEMONSTRATORS: dict[str, Controller] = {"stroke": scripted, "expert": expert}
 scripted stroke, clocked by its step index, and the expert, which decides from the observed graphs."""
 
 
-def run_horizon(controller: Controller, world: World, horizon: int, step0: int,
-                rng: np.random.Generator) -> tuple[np.ndarray, dict]:
-    """One short horizon of ``controller``; (rewards [H,B], metrics at the end)."""
-    rewards, m = [], {}
-    for t in range(horizon):
-        r, m = world.step(controller(world, step0 + t, rng))
-        rewards.append(r)
-    return np.stack(rewards), m
+@dataclass
+class ControllerPolicy:
+    """A hand-written controller as a task policy, with its own random stream."""
+
+    name: str
+    controller: Controller
+    rng: np.random.Generator
+    horizon_clock: int | None = None
+    """Clock the controller by the step within each short horizon of this length (the recorded
+    demonstrations' stroke restarts with every pin reset) instead of the step within the episode."""
+
+    def act(self, world: World, step: int) -> np.ndarray:
+        return self.controller(world, step if self.horizon_clock is None else step % self.horizon_clock, self.rng)
+
+
+def controller_policy(name: str, seed: int = 0, table: dict[str, Controller] = CONTROLLERS,
+                      horizon_clock: int | None = None) -> ControllerPolicy:
+    """The controller (or demonstrator) ``name`` of ``table`` as a policy, seeded."""
+    if name not in table:
+        raise InputError("controller", name, f"must be one of {tuple(table)}")
+    return ControllerPolicy(name, table[name], np.random.default_rng(seed), horizon_clock)

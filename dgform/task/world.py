@@ -170,6 +170,16 @@ class World:
         """Move the pins toward handle targets [B,2,3]; returns (rewards [B], metrics after the step)."""
         with section("sim"):
             faulted = self.env.step(np.asarray(handle_targets, np.float64))
+        return self._score_step(faulted)
+
+    def step_pin(self, actions: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        """Move the pins by low-level (roll, yaw, height) actions [B,3] in [-1, 1] (the planners'
+        commands, under the same per-step limits); returns what ``step`` returns."""
+        with section("sim"):
+            faulted = self.env.step_lowlevel(np.asarray(actions, np.float64))
+        return self._score_step(faulted)
+
+    def _score_step(self, faulted: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         m = self.metrics()
         if faulted.size:  # the env restarted these from fresh scenes: their episode starts over
             self.l0[faulted] = self.l_prev[faulted] = m["loss"][faulted]
