@@ -2,7 +2,12 @@
 
 Inference is the paper's loop in simulation: observe (render -> graph) -> the policy's H waypoints
 (for DGform from its own model-based rollout) -> execute -> reset the pin -> next rollout. The
-timeline then shows, step by step, the graph the model predicted next to the one the simulator gave.
+timeline then shows, step by step, the graph the model predicted next to the one the simulator gave;
+it opens on the last step, the state the dough is shown in.
+
+The checkpoint dropdown names checkpoints relative to the folders they live in (``runs/NAME/...``,
+``demos/checkpoints/...``): the same on every machine, and no absolute path of the server's checkout
+is sent to browsers.
 """
 
 from __future__ import annotations
@@ -62,6 +67,17 @@ def demo_folders(root: Path) -> tuple[str, ...]:
     return tuple(str(p) for p in (root, *subs))
 
 
+def checkpoint_label(path: Path, roots: tuple[Path, ...]) -> str:
+    """``ROOT/relative/path`` for a checkpoint under one of ``roots`` (ROOT its folder's own name, e.g.
+    ``runs/dgform-il-20250101-120000/checkpoint.pt``); a path under none keeps its own text."""
+    resolved = Path(path).resolve()
+    for root in roots:
+        r = Path(root).resolve()
+        if resolved.is_relative_to(r):
+            return (Path(r.name) / resolved.relative_to(r)).as_posix()
+    return str(path)
+
+
 def experiment_tables(roots: tuple[Path, ...] = (Path("exp"), Path(__file__).resolve().parents[2] / "static" / "results")):
     """Table files of the experiments under ``roots`` (the user's exp/ and the shipped results)."""
     return sorted(t for root in roots if root.is_dir() for t in root.glob("*/table.md"))
@@ -99,8 +115,11 @@ class LearnPanel:
         self.experiment.on_update(lambda _: self.show_experiment())
         self.show_experiment()
         with gui.add_folder("Inference", order=70, expand_by_default=False):
-            names = tuple(str(p) for p in checkpoints) or ("(none)",)
-            self.checkpoint = gui.add_dropdown("Checkpoint", names)
+            self.checkpoints: dict[str, Path] = {}
+            """Dropdown label -> checkpoint file."""
+            for p in checkpoints:
+                self._label(p)
+            self.checkpoint = gui.add_dropdown("Checkpoint", tuple(self.checkpoints) or ("(none)",))
             self.rollouts = gui.add_slider("Rollouts K", min=1, max=10, step=1, initial_value=3)
             self.infer_button = gui.add_button("Run inference", color="green")
             self.step = gui.add_slider("Timeline step", min=0, max=1, step=1, initial_value=0, disabled=True)
@@ -108,6 +127,17 @@ class LearnPanel:
         self.train_button.on_click(lambda _: studio.jobs.start("Train", self._train_job))
         self.infer_button.on_click(lambda _: studio.jobs.start("Inference", self._infer_job))
         self.step.on_update(lambda _: self.show_step(int(self.step.value)))
+
+    def _label(self, path: str | Path) -> str:
+        """The dropdown label of a checkpoint (relative to runs/ or demos/), remembered for lookup."""
+        roots = (self.runs_root, self.studio.demos_panel.root)
+        label = checkpoint_label(Path(path), roots)
+        self.checkpoints[label] = Path(path)
+        return label
+
+    def checkpoint_path(self) -> Path | None:
+        """The file of the picked checkpoint; None when there is none (or the value is not one listed)."""
+        return self.checkpoints.get(self.checkpoint.value)
 
     # -- experiments --------------------------------------------------------------------------
     def show_experiment(self) -> None:
@@ -184,11 +214,11 @@ class LearnPanel:
         if proc.returncode != 0:
             lines = stderr.strip().splitlines() or [f"exit code {proc.returncode}"]
             raise RuntimeError(f"dgform train failed: {lines[-1]}")
-        checkpoint = json.loads(stdout)["checkpoint"]
-        options = tuple(o for o in self.checkpoint.options if o != "(none)")
-        self.checkpoint.options = (checkpoint, *options)
-        self.checkpoint.value = checkpoint
-        return f"trained {len(self.history)} iterations; checkpoint {checkpoint}"
+        label = self._label(json.loads(stdout)["checkpoint"])
+        options = tuple(o for o in self.checkpoint.options if o not in ("(none)", label))
+        self.checkpoint.options = (label, *options)
+        self.checkpoint.value = label
+        return f"trained {len(self.history)} iterations; checkpoint {label}"
 
     # -- inference ------------------------------------------------------------------------------
     def _infer_job(self, progress) -> str:
@@ -198,7 +228,9 @@ class LearnPanel:
 
         if self.checkpoint.value == "(none)":
             raise InputError("inference", "checkpoint", "no checkpoint: train one first")
-        path = Path(self.checkpoint.value).resolve()
+        if self.checkpoint_path() is None:
+            raise InputError("inference", "checkpoint", f"{self.checkpoint.value!r} is not a listed checkpoint")
+        path = self.checkpoint_path().resolve()
         roots = (self.studio.demos_panel.root / "checkpoints", self.runs_root)
         if not any(path.is_relative_to(root.resolve()) for root in roots):
             raise InputError("inference", "checkpoint", "not under demos/checkpoints or the runs folder")
@@ -213,11 +245,12 @@ class LearnPanel:
                                     rollout_steps=waypoints.shape[1])
         self.inference = result
         self.studio.show_frame(particles, handles)
-        self.step.max = max(waypoints.shape[0] * waypoints.shape[1] - 1, 1)
+        last = waypoints.shape[0] * waypoints.shape[1] - 1
+        self.step.max = max(last, 1)
         self.step.disabled = False
-        self.step.value = 0
+        self.step.value = last  # the timeline ends where the dough is: after the last step
         self.waypoint_pin.visible = True
-        self.show_step(0)
+        self.show_step(last)
         m = result.rollouts[-1].metrics
         err = result.prediction_error_m
         return (f"{len(result.rollouts)} rollouts: reward {m['reward']:.3g}, binary IoU {m['binary_iou']:.3f}"

@@ -112,8 +112,8 @@ class RobotPanel:
         from dgform.learn.checkpoint import load_policy
 
         studio, state = self.studio, self.studio.state
-        checkpoint = studio.learn_panel.checkpoint.value
-        if checkpoint == "(none)":
+        checkpoint = studio.learn_panel.checkpoint_path()  # the dropdown shows names, not paths
+        if checkpoint is None:
             raise InputError("deploy", "checkpoint", "no checkpoint: train one first")
         cfg = DeployConfig(rollouts=int(self.rollouts.value), points=int(self.points.value))
         model = self.relative_model() if self.birp.value else None
