@@ -1,14 +1,19 @@
-"""Every GUI value a client sends is checked on the server before viser applies it.
+"""Every GUI message a client sends is checked on the server before viser acts on it.
 
 The browser UI only offers valid values, but anything can speak the websocket protocol: a dropdown
 value outside its options (a planted checkpoint path), a slider past its bounds, a click on a
-disabled button, a change to a property other than ``value``. ``install`` puts ``refusal`` in
-front of viser's one handler for client GUI updates, so a refused update leaves the state (and every
-callback) untouched. This relies on viser 1.1's handler registry (pinned ``viser<1.2``).
+disabled button, a change to a property other than ``value``, a file upload aimed at a dropdown or
+declaring a billion parts. ``install`` puts a check in front of each of viser's handlers that runs
+element callbacks or stores client data (value updates, button holds, form submits, file uploads and
+their parts), so a refused message leaves the state (and every callback) untouched; it refuses to
+start if viser dispatches a message kind it does not know. Uploads go only to an enabled, visible
+upload button, up to ``MAX_UPLOAD_BYTES``, in viser's own part size, ``MAX_UPLOADS_PER_CLIENT`` at
+a time. This relies on viser 1.1's handler registry (pinned ``viser<1.2``).
 """
 
 from __future__ import annotations
 
+import inspect
 import math
 import sys
 from typing import Any, Callable
@@ -18,6 +23,11 @@ from viser import _messages
 
 MAX_TEXT = 4096
 """Longest text field value accepted (notes, names, paths)."""
+MAX_UPLOAD_BYTES = 64 << 20
+"""Largest file a client may upload (the studio has no upload element today)."""
+UPLOAD_PART_BYTES = 512 << 10
+"""The part size viser's browser client splits uploads into (client/src/components/UploadButton.tsx)."""
+MAX_UPLOADS_PER_CLIENT = 2
 
 
 def _number(v: Any, lo: float | None, hi: float | None, integral: bool) -> str | None:
@@ -93,24 +103,103 @@ def refusal(handle: Any, updates: dict[str, Any]) -> str | None:
     return check(handle, updates["value"])
 
 
+def _live(handle: Any) -> str | None:
+    return "the element is disabled or hidden" if getattr(handle, "disabled", False) or not handle.visible else None
+
+
+def _whole(v: Any) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def upload_refusal(gui: Any, client_id: int, m: _messages.FileTransferStartUpload) -> str | None:
+    """Why a client may not start this upload, or None."""
+    handle = gui._gui_input_handle_from_uuid.get(m.source_component_uuid)
+    if not isinstance(handle, viser.GuiUploadButtonHandle):
+        return "uploads go only to an upload button"
+    if (problem := _live(handle)) is not None:
+        return problem
+    size, parts = m.size_bytes, m.part_count
+    if not (_whole(size) and 0 <= size <= MAX_UPLOAD_BYTES):
+        return f"declared size {str(size)[:20]} is outside [0, {MAX_UPLOAD_BYTES}] bytes"
+    if not _whole(parts) or parts != math.ceil(size / UPLOAD_PART_BYTES):
+        return f"{str(parts)[:20]} parts for {size} bytes; expected parts of {UPLOAD_PART_BYTES} bytes"
+    states = gui._current_file_upload_states
+    if m.transfer_uuid in states:
+        return "that transfer has already started"
+    if sum(st["client_id"] == client_id for st in states.values()) >= MAX_UPLOADS_PER_CLIENT:
+        return f"more than {MAX_UPLOADS_PER_CLIENT} uploads at once"
+    return None
+
+
+def part_refusal(gui: Any, client_id: int, m: _messages.FileTransferPart) -> str | None:
+    """Why a part is not buffered: another client's transfer, or more bytes than the upload declared."""
+    state = gui._current_file_upload_states.get(m.transfer_uuid)
+    if state is None:
+        return "no such upload in progress"
+    if state["client_id"] != client_id:
+        return "the upload belongs to another client"
+    if not isinstance(m.content, bytes) or len(m.content) > UPLOAD_PART_BYTES or \
+            state["transferred_bytes"] + len(m.content) > state["total_bytes"]:
+        return "the part is larger than the upload declared"
+    return None
+
+
+def _update(gui: Any, client_id: int, m: _messages.GuiUpdateMessage) -> str | None:
+    handle = gui._gui_input_handle_from_uuid.get(m.uuid)
+    return None if handle is None else refusal(handle, m.updates)  # viser ignores unknown elements too
+
+
+def _hold(gui: Any, client_id: int, m: _messages.GuiButtonHoldMessage) -> str | None:
+    handle = gui._gui_input_handle_from_uuid.get(m.uuid)
+    return None if handle is None else _live(handle)
+
+
+def _submit(gui: Any, client_id: int, m: _messages.GuiFormSubmitMessage) -> str | None:
+    handle = gui._container_handle_from_uuid.get(m.uuid)
+    return None if handle is None else _live(handle)
+
+
+GUARDS: dict[type, Callable[[Any, int, Any], str | None]] = {
+    _messages.GuiUpdateMessage: _update,
+    _messages.GuiButtonHoldMessage: _hold,
+    _messages.GuiFormSubmitMessage: _submit,
+    _messages.FileTransferStartUpload: upload_refusal,
+    _messages.FileTransferPart: part_refusal,
+}
+UNGUARDED = (_messages.GuiFormDirtyMessage, _messages.CommandTriggerMessage)
+"""Kinds viser handles safely itself: a dirty flag it only relays; commands it checks for disabled."""
+
+
+def _guarded(gui: Any, kind: type, handler: Callable, check: Callable) -> Callable:
+    def problem(client_id: int, message: Any) -> str | None:
+        why = check(gui, client_id, message)
+        if why is not None:
+            print(f"refused a {kind.__name__} from client {client_id}: {why}", file=sys.stderr)
+        return why
+
+    if inspect.iscoroutinefunction(handler):
+        async def guarded(client_id: int, message: Any) -> None:
+            if problem(client_id, message) is None:
+                await handler(client_id, message)
+    else:
+        def guarded(client_id: int, message: Any) -> None:
+            if problem(client_id, message) is None:
+                handler(client_id, message)
+    return guarded
+
+
 def install(server: viser.ViserServer) -> None:
-    """Route the server GUI's update messages through ``refusal``, and ignore clients' requests for a
+    """Put ``GUARDS`` in front of the server GUI's message handlers, and ignore clients' requests for a
     public share URL (a viser tunnel would put the studio on the internet)."""
     gui = server.gui
     interface = gui._websock_interface
     interface.unregister_handler(_messages.ShareUrlRequest)
-    apply = gui._handle_gui_updates
-
-    async def guarded(client_id: int, message: _messages.GuiUpdateMessage) -> None:
-        handle = gui._gui_input_handle_from_uuid.get(message.uuid)
-        if handle is None:
-            return  # viser ignores unknown elements too
-        problem = refusal(handle, message.updates)
-        if problem is not None:
-            label = getattr(handle, "label", type(handle).__name__)
-            print(f"refused a GUI update from client {client_id} for {label!r}: {problem}", file=sys.stderr)
-            return
-        await apply(client_id, message)
-
-    interface.unregister_handler(_messages.GuiUpdateMessage, apply)
-    interface.register_handler(_messages.GuiUpdateMessage, guarded)
+    for kind, handlers in list(interface._incoming_handlers.items()):
+        for handler in [h for h in handlers if getattr(h, "__self__", None) is gui]:
+            if kind in UNGUARDED:
+                continue
+            if kind not in GUARDS:
+                raise RuntimeError(f"viser dispatches {kind.__name__} to GUI callbacks, which app.gui_guard "
+                                   "does not check; add a check before serving")
+            interface.unregister_handler(kind, handler)
+            interface.register_handler(kind, _guarded(gui, kind, handler, GUARDS[kind]))

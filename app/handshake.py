@@ -1,10 +1,13 @@
 """Who may open the app's websocket: pages served by the app itself, plus a token beyond loopback.
 
 Browsers let any web page open ``ws://127.0.0.1:8080``, so without a check every page the user visits
-could drive the studio. The handshake's Origin must be the app's own address (a loopback name when
-serving on loopback; the served host, or on 0.0.0.0 an IP address or this machine's name) unless
-``--allow-origin`` names it; a request without an Origin (not a browser) passes that check. Served beyond loopback, every request also needs the
-token printed at start, from ``?token=`` in the URL or the cookie the first page sets.
+could drive the studio. Every HTTP request's Host must name this server (a loopback name when serving
+on loopback; the served host; on 0.0.0.0 one of this machine's own addresses or its name; or a host
+``--allow-origin`` names), so a page on a foreign domain that resolves here (DNS rebinding) is not
+even served the app's files. The handshake's Origin must be such an address too, with the server's
+port, unless ``--allow-origin`` names it; a request without an Origin (not a browser) passes that
+check. Served beyond loopback, every request also needs the token printed at start, from
+``?token=`` in the URL or the cookie the first page sets.
 
 viser 1.1 offers no handshake hook, so ``guard`` wraps ``websockets.asyncio.server.serve`` only while
 the ViserServer binds its socket, putting ``Access.check`` in front of viser's own ``process_request``
@@ -40,19 +43,29 @@ def is_loopback(host: str) -> bool:
         return False
 
 
-def is_ip(host: str) -> bool:
+def is_own_address(host: str) -> bool:
+    """Whether ``host`` is an IP address of this machine: one a socket can bind (no interface list
+    needed; a foreign address fails with EADDRNOTAVAIL)."""
     try:
-        ipaddress.ip_address(host.strip("[]"))
-        return True
+        ip = ipaddress.ip_address(host.strip("[]"))
     except ValueError:
         return False
+    if ip.is_multicast:
+        return False
+    with socket.socket(socket.AF_INET6 if ip.version == 6 else socket.AF_INET) as s:
+        try:
+            s.bind((str(ip), 0))
+        except OSError:
+            return False
+    return True
 
 
 def normalise_origin(origin: str) -> str:
-    """``scheme://host:port`` in lower case with the default port made explicit."""
+    """``scheme://host:port`` in lower case with the default port made explicit (IPv6 in brackets)."""
     u = urllib.parse.urlsplit(origin.strip().lower())
     port = u.port or {"http": 80, "https": 443}.get(u.scheme, 0)
-    return f"{u.scheme}://{u.hostname}:{port}"
+    host = u.hostname or ""
+    return f"{u.scheme}://{f'[{host}]' if ':' in host else host}:{port}"
 
 
 @dataclass
@@ -64,9 +77,11 @@ class Access:
     token: str | None = None
     """Required on every request when set (``None``: no authentication)."""
     _allowed: frozenset[str] = field(init=False, repr=False)
+    _allowed_hosts: frozenset[str] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         self._allowed = frozenset(normalise_origin(o) for o in self.allowed_origins)
+        self._allowed_hosts = frozenset(urllib.parse.urlsplit(o).hostname or "" for o in self._allowed)
 
     @classmethod
     def for_host(cls, host: str, allowed_origins: tuple[str, ...] = (), auth: bool = True) -> "Access":
@@ -74,25 +89,34 @@ class Access:
         token = secrets.token_urlsafe(18) if auth and not is_loopback(host) else None
         return cls(host, tuple(allowed_origins), token)
 
+    def serves(self, hostname: str) -> bool:
+        """Whether a request's Host (or a page's Origin) names this server: see the module docstring."""
+        hostname = hostname.lower().strip("[]")
+        if hostname in self._allowed_hosts:
+            return True
+        if is_loopback(self.host):
+            return is_loopback(hostname)
+        if self.host in WILDCARD_HOSTS:
+            return hostname in ("localhost", socket.gethostname().lower()) or is_own_address(hostname)
+        return hostname == self.host.lower().strip("[]")
+
+    def host_ok(self, host: str | None) -> bool:
+        try:
+            return host is not None and self.serves(urllib.parse.urlsplit(f"//{host}").hostname or "")
+        except ValueError:  # a malformed Host header
+            return False
+
     def origin_ok(self, origin: str | None, port: int) -> bool:
         if origin is None:
             return True  # not a browser: the threat is web pages, which always send an Origin
         try:
             norm = normalise_origin(origin)
             u = urllib.parse.urlsplit(norm)
+            if norm in self._allowed:
+                return True
+            return u.scheme in ("http", "https") and u.port == port and self.serves(u.hostname or "")
         except ValueError:
             return False
-        if norm in self._allowed:
-            return True
-        if u.scheme not in ("http", "https") or u.port != port:
-            return False
-        if is_loopback(self.host):
-            return is_loopback(u.hostname or "")
-        if self.host in WILDCARD_HOSTS:
-            # any address of this machine, by IP or its own name: a page on a foreign domain that
-            # resolves here (DNS rebinding) has neither
-            return is_ip(u.hostname or "") or u.hostname in ("localhost", socket.gethostname().lower())
-        return u.hostname == self.host.lower()
 
     def token_in(self, request: Request) -> str | None:
         """The token the request carries (query parameter or cookie), if any."""
@@ -107,6 +131,8 @@ class Access:
 
     def check(self, connection: ServerConnection, request: Request) -> Response | None:
         """A refusal response, or None to let the request through."""
+        if not self.host_ok(request.headers.get("Host")):
+            return connection.respond(http.HTTPStatus.MISDIRECTED_REQUEST, "This server does not serve that host name.\n")
         if request.headers.get("Upgrade", "").lower() == "websocket":
             if not self.origin_ok(request.headers.get("Origin"), connection.local_address[1]):
                 return connection.respond(http.HTTPStatus.FORBIDDEN, "Cross-origin websocket refused.\n")

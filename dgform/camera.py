@@ -18,6 +18,9 @@ from dgform import atomic
 from dgform.errors import InputError
 from dgform.geometry import invert_transform
 
+MAX_SIDE_PX = 1 << 16
+"""Widest or tallest image a camera file may declare (a ZED 2i frame is 2208 px wide at 2K)."""
+
 
 @dataclass(frozen=True)
 class Camera:
@@ -80,42 +83,59 @@ class Camera:
     def from_json(cls, obj: dict, source: str | Path = "<camera>",
                   width: int | None = None, height: int | None = None) -> "Camera":
         """Parse a camera dict; width/height may come from the image when the file lacks them."""
-        if not isinstance(obj, dict):
-            raise InputError(source, "top level", "expected a JSON object with K and T_board_camera")
-        arrays = {}
-        for key, shape in (("K", (3, 3)), ("T_board_camera", (4, 4))):
-            if key not in obj:
-                raise InputError(source, key, f"missing key {key!r} ({shape[0]}x{shape[1]} matrix)")
-            try:
-                a = np.asarray(obj[key], dtype=float)
-            except (TypeError, ValueError):
-                raise InputError(source, key, f"expected a {shape[0]}x{shape[1]} matrix of numbers") from None
-            if a.shape != shape or not np.all(np.isfinite(a)):
-                raise InputError(source, key, f"expected a finite {shape[0]}x{shape[1]} matrix, got shape {a.shape}")
-            arrays[key] = a
-        K = arrays["K"]
-        if K[0, 0] <= 0 or K[1, 1] <= 0:
-            raise InputError(source, "K", "focal lengths K[0][0] and K[1][1] must be positive")
-        R = arrays["T_board_camera"][:3, :3]
+        K, w, h = parse_intrinsics(obj, source, width, height)
+        T = _matrix(obj, "T_board_camera", (4, 4), source)
+        R = T[:3, :3]
         if not np.allclose(R @ R.T, np.eye(3), atol=1e-4) or np.linalg.det(R) < 0:
             raise InputError(source, "T_board_camera", "rotation part is not a proper rotation matrix")
-        w = obj.get("width", width)
-        h = obj.get("height", height)
-        if w is None or h is None:
-            w = int(round(2 * K[0, 2] + 1)) if w is None else w
-            h = int(round(2 * K[1, 2] + 1)) if h is None else h
-        return cls(K, arrays["T_board_camera"], int(w), int(h))
+        return cls(K, T, w, h)
 
     @classmethod
     def load(cls, path: str | Path, width: int | None = None, height: int | None = None) -> "Camera":
         path = Path(path)
-        try:
+        try:  # (dgform.npio.read_json says the same, a layer above this module)
             obj = json.loads(path.read_text())
         except FileNotFoundError:
             raise InputError(path, "", "file not found") from None
-        except (UnicodeDecodeError, json.JSONDecodeError) as e:
-            raise InputError(path, getattr(e, "lineno", "") and f"line {e.lineno}", f"not valid JSON ({e})") from None
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError, RecursionError) as e:
+            raise InputError(path, "", f"not a readable camera JSON ({type(e).__name__})") from None
         return cls.from_json(obj, path, width, height)
+
+
+def _matrix(obj: dict, key: str, shape: tuple[int, int], source: str | Path) -> np.ndarray:
+    if key not in obj:
+        raise InputError(source, key, f"missing key {key!r} ({shape[0]}x{shape[1]} matrix)")
+    try:
+        a = np.asarray(obj[key], dtype=float)
+    except (TypeError, ValueError, OverflowError):
+        raise InputError(source, key, f"expected a {shape[0]}x{shape[1]} matrix of numbers") from None
+    if a.shape != shape or not np.all(np.isfinite(a)):
+        raise InputError(source, key, f"expected a finite {shape[0]}x{shape[1]} matrix, got shape {a.shape}")
+    return a
+
+
+def _image_size(value, source: str | Path, key: str) -> int:
+    """A width or height: a positive whole number of pixels, at most ``MAX_SIDE_PX``."""
+    whole = type(value) is int or (type(value) is float and value.is_integer())
+    if not whole or not 1 <= value <= MAX_SIDE_PX:
+        raise InputError(source, key, f"{str(value)[:40]}; expected a positive whole number of pixels")
+    return int(value)
+
+
+def parse_intrinsics(obj, source: str | Path = "<camera>", width: int | None = None,
+                     height: int | None = None) -> tuple[np.ndarray, int, int]:
+    """(K, width, height) of a camera dict: K 3x3 with positive focal lengths; a missing size comes from
+    ``width``/``height`` (the image), else from the principal point."""
+    if not isinstance(obj, dict):
+        raise InputError(source, "top level", "expected a JSON object with K and T_board_camera")
+    K = _matrix(obj, "K", (3, 3), source)
+    if K[0, 0] <= 0 or K[1, 1] <= 0:
+        raise InputError(source, "K", "focal lengths K[0][0] and K[1][1] must be positive")
+    w = obj.get("width", width)
+    h = obj.get("height", height)
+    w = int(round(2 * K[0, 2] + 1)) if w is None else w
+    h = int(round(2 * K[1, 2] + 1)) if h is None else h
+    return K, _image_size(w, source, "width"), _image_size(h, source, "height")
 
 
 def look_at(eye: np.ndarray, target: np.ndarray, up=(0.0, 0.0, 1.0)) -> np.ndarray:

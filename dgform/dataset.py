@@ -24,6 +24,7 @@ import numpy as np
 
 from dgform import atomic
 from dgform.errors import InputError
+from dgform.npio import read_json
 
 FORMAT = "dgform-demo-1"
 STATUSES = ("pending", "accepted", "rejected")
@@ -194,26 +195,35 @@ def _read_messages(mcap_path: Path, topics: list[str] | None = None) -> Iterator
 def read_info(path: str | Path) -> dict:
     mcap_path, _ = demo_paths(path)
     for _, msg in _read_messages(mcap_path, [T_INFO]):
-        if msg.get("format") == FORMAT:
+        if isinstance(msg, dict) and msg.get("format") == FORMAT:
+            if type(msg.get("frames")) is not int or msg["frames"] < 0:
+                raise InputError(mcap_path, f"{T_INFO} frames", "expected a count of frames")
             return msg
     raise InputError(mcap_path, T_INFO, f"no {FORMAT} info message; expected a dgform demonstration")
 
 
-def load_curation(path: str | Path) -> Curation:
+def load_curation(path: str | Path, frames: int | None = None) -> Curation:
+    """The curation beside a demonstration (pending when there is none); with ``frames``, the trim
+    must also lie within them."""
     _, cur_path = demo_paths(path)
     if not cur_path.exists():
         return Curation()
-    try:
-        d = json.loads(cur_path.read_text())
-        trim = tuple(int(x) for x in d["trim"]) if d.get("trim") is not None else None
-        notes = d.get("notes", [])
-        cur = Curation(str(d.get("status", "pending")), trim, [notes] if isinstance(notes, str) else list(notes),
-                       str(d.get("updated_utc", "")))
-    except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError, ValueError) as e:
-        raise InputError(cur_path, "", f"not a curation file ({type(e).__name__}); expected status/trim/notes") from None
-    if cur.status not in STATUSES or (trim is not None and len(trim) != 2):
-        raise InputError(cur_path, "status/trim", f"expected status in {STATUSES} and trim [start, end]")
-    return cur
+    d = read_json(cur_path, "a curation file (status/trim/notes)")
+    if not isinstance(d, dict):
+        raise InputError(cur_path, "top level", f"{type(d).__name__}; expected a JSON object with status/trim/notes")
+    status, trim, notes = d.get("status", "pending"), d.get("trim"), d.get("notes", [])
+    if status not in STATUSES:
+        raise InputError(cur_path, "status", f"{str(status)[:40]!r}; expected one of {STATUSES}")
+    if trim is not None:
+        ints = isinstance(trim, list) and len(trim) == 2 and all(type(x) is int for x in trim)
+        if not ints or not 0 <= trim[0] < trim[1] or (frames is not None and trim[1] > frames):
+            raise InputError(cur_path, "trim", f"{str(trim)[:40]}; expected [start, end] with 0 <= start < end"
+                             + (f" <= {frames} frames" if frames is not None else ""))
+        trim = (trim[0], trim[1])
+    notes = [notes] if isinstance(notes, str) else notes
+    if not isinstance(notes, list) or not all(isinstance(n, str) for n in notes):
+        raise InputError(cur_path, "notes", "expected a list of texts")
+    return Curation(status, trim, notes, str(d.get("updated_utc", "")))
 
 
 def save_curation(path: str | Path, *, status: str | None = None, trim: tuple[int, int] | None = None,
@@ -226,7 +236,7 @@ def save_curation(path: str | Path, *, status: str | None = None, trim: tuple[in
     mcap_path, cur_path = demo_paths(path)
     info = read_info(mcap_path)
     with atomic.locked(cur_path):
-        cur = load_curation(mcap_path)
+        cur = load_curation(mcap_path, info["frames"])
         if status is not None:
             if status not in STATUSES:
                 raise InputError(cur_path, "status", f"{status!r}; expected one of {STATUSES}")
@@ -252,13 +262,15 @@ def list_demos(root: str | Path = "demos") -> list[DemoInfo]:
     for p in sorted(Path(root).glob("*.mcap")):
         try:
             info = read_info(p)
-            cur = load_curation(p)
+            cur = load_curation(p, info["frames"])
+            out.append(DemoInfo(p.stem, str(p), info["frames"], len(info.get("rollouts", [])),
+                                float(info.get("duration_s", 0.0)), cur.status, cur.trim, cur.notes,
+                                source=str(info.get("source", "capture"))))
         except InputError as e:
             out.append(DemoInfo(p.stem, str(p), 0, 0, 0.0, "error", None, [], str(e)))
-            continue
-        out.append(DemoInfo(p.stem, str(p), int(info["frames"]), len(info.get("rollouts", [])),
-                            float(info.get("duration_s", 0.0)), cur.status, cur.trim, cur.notes,
-                            source=str(info.get("source", "capture"))))
+        except (TypeError, ValueError) as e:  # an info message with fields of the wrong type
+            problem = InputError(p, T_INFO, f"malformed ({type(e).__name__}: {e})")
+            out.append(DemoInfo(p.stem, str(p), 0, 0, 0.0, "error", None, [], str(problem)))
     return out
 
 
@@ -299,7 +311,7 @@ def load_demo(path: str | Path) -> Demo:
         raise InputError(mcap_path, T_GRAPH, f"graph arrays of the wrong shape ({e})") from None
     graph = DynamicGraph.from_dict(arrays, str(mcap_path))
     return Demo(mcap_path.stem, mcap_path, graph, np.asarray(nodes, float).reshape(len(t), 9, 3), rollouts,
-                load_curation(mcap_path), thumbs, info)
+                load_curation(mcap_path, len(t)), thumbs, info)
 
 
 UNUSED_STATUSES = ("rejected", "error")

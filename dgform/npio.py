@@ -1,11 +1,14 @@
-"""Reading NumPy files users hand to the CLI (.npy arrays, .npz archives) with errors that name the file.
+"""Reading files users hand to the CLI (.npy arrays, .npz archives, JSON) with errors that name the file.
 
 Headers are checked before any data is read: an array whose header claims more bytes than the file
-(or the archive member) holds, or more than ``MAX_BYTES``, is refused without allocating it.
+(or the archive member) holds, or more than ``MAX_BYTES``, is refused without allocating it; every
+member of an archive is checked, whatever its name. JSON nested too deep for the parser is refused
+like any other malformed JSON.
 """
 
 from __future__ import annotations
 
+import json
 import tokenize
 import zipfile
 import zlib
@@ -54,13 +57,16 @@ def _check(path: Path) -> None:
                                                f"{available}")
             return
     with zipfile.ZipFile(path) as z:
-        for info in z.infolist():
-            if info.filename.endswith(".npy"):
-                with z.open(info) as member:
-                    claimed = _claimed_bytes(member, path, info.filename[:-4])
-                    if claimed > info.file_size:
-                        raise InputError(path, info.filename[:-4], "truncated: the header claims more data "
-                                                                   "than the archive member holds")
+        for info in z.infolist():  # np.load reads any member that starts like a .npy, named so or not
+            name = info.filename[:-4] if info.filename.endswith(".npy") else info.filename
+            with z.open(info) as member:
+                if member.read(len(np.lib.format.MAGIC_PREFIX)) != np.lib.format.MAGIC_PREFIX:
+                    raise InputError(path, name, "archive member is not a .npy array")
+                member.seek(0)
+                claimed = _claimed_bytes(member, path, name)
+                if claimed > info.file_size:
+                    raise InputError(path, name, "truncated: the header claims more data than the archive "
+                                                 "member holds")
 
 
 def read_numpy(path: str | Path, what: str = "a .npy/.npz array file") -> np.ndarray | dict[str, np.ndarray]:
@@ -89,3 +95,20 @@ def read_archive(path: str | Path, what: str) -> dict[str, np.ndarray]:
     if not isinstance(loaded, dict):
         raise InputError(path, "", f"expected {what}, got a single .npy array")
     return loaded
+
+
+def read_json(path: str | Path, what: str = "a JSON file") -> object:
+    """A JSON file's value; missing, unreadable, malformed or absurdly nested files raise InputError."""
+    path = Path(path)
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise InputError(path, "", "file not found") from None
+    except IsADirectoryError:
+        raise InputError(path, "", f"is a folder; expected {what}") from None
+    except json.JSONDecodeError as e:
+        raise InputError(path, f"line {e.lineno}", f"not valid JSON ({e.msg}); expected {what}") from None
+    except RecursionError:
+        raise InputError(path, "", f"nested too deeply; expected {what}") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise InputError(path, "", f"cannot be read as {what} ({type(e).__name__}: {e})") from None

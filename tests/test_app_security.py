@@ -110,7 +110,8 @@ def test_non_loopback_host_needs_the_token():
         with urllib.request.urlopen(f"http://127.0.0.1:{port}/?token={access.token}", timeout=10) as page:
             cookie = page.headers["Set-Cookie"]
         assert access.token in cookie and "HttpOnly" in cookie
-        assert access.origin_ok(f"http://192.168.1.5:{port}", port) and not access.origin_ok("http://192.168.1.5", port)
+        own = f"http://127.0.0.1:{port}"  # an address of this machine (a foreign IP is refused: round 2)
+        assert access.origin_ok(own, port) and not access.origin_ok("http://127.0.0.1", port)
         assert not access.origin_ok(f"http://rebound.example:{port}", port)  # a foreign name resolving here
         with pytest.raises(websockets.exceptions.InvalidStatus):
             _ws(port, f"http://127.0.0.1:{port}").close()

@@ -24,9 +24,10 @@ from dgform.capture.frame_processor import FrameProcessor
 from dgform.capture.optitrack import read_motive_csv
 from dgform.capture.rollouts import split_rollouts
 from dgform.capture.sync import estimate_offset, mocap_signal, rolling_axis, sample_handles
-from dgform.capture.zed import RGBDSource, open_rgbd
+from dgform.capture.zed import RGBDSource, inside, open_rgbd
 from dgform.dataset import FORMAT, Curation, DemoRecord, demo_paths, load_curation, read_info, write_demo
 from dgform.errors import InputError
+from dgform.npio import read_json
 from dgform.progress import Progress, silent
 
 DIGEST_SAMPLE_BYTES = 1 << 20
@@ -50,7 +51,8 @@ def capture_digest(paths: list[Path], cfg: ImportConfig) -> str:
     """Identity of a capture + config + dataset format: whole small files, size + head + tail of
     large ones (hashing a multi-GB recording would cost more than importing it)."""
     h = hashlib.sha256(json.dumps([FORMAT, __version__, asdict(cfg)], sort_keys=True, default=str).encode())
-    files = sorted(f for p in paths for f in ([p] if p.is_file() else p.rglob("*")) if f.is_file())
+    files = sorted(f for p in paths for f in ([p] if p.is_file() else (inside(p, f) for f in p.rglob("*")))
+                   if f.is_file())
     for f in files:
         size = f.stat().st_size
         h.update(f"{f.name}:{size}".encode())
@@ -161,10 +163,7 @@ def calibrated_pose(source: RGBDSource, camera_calib: str | Path | None) -> np.n
     """T_board_camera from a calibration file, else the frame folder's own; None when neither has one."""
     if camera_calib:
         path = Path(camera_calib)
-        try:
-            obj = json.loads(path.read_text())
-        except (json.JSONDecodeError, UnicodeDecodeError) as e:
-            raise InputError(path, "", f"not valid JSON ({e})") from None
+        obj = read_json(path, "a camera calibration JSON (T_board_camera)")
         if isinstance(obj, dict) and "K" not in obj:  # extrinsics-only file: intrinsics come from the recording
             obj = {**obj, "K": np.eye(3).tolist()}
         return Camera.from_json(obj, path, width=source.width, height=source.height).T_board_camera

@@ -58,7 +58,8 @@ def estimate_offset(cam_t: np.ndarray, cam_s: np.ndarray, cam_ok: np.ndarray, mo
         return SyncResult(cfg.clock_offset_s, None, False, int(len(t)))
     window_offsets = []
     fine = best + np.arange(-0.25, 0.25 + step / 2, step)
-    for w0 in np.arange(t[0], t[-1], cfg.window_s):
+    # windows of window_s from the first frame on; only those holding frames (a gap costs nothing)
+    for w0 in t[0] + cfg.window_s * np.unique(np.floor((t - t[0]) / cfg.window_s)):
         sel = (t >= w0) & (t < w0 + cfg.window_s)
         if sel.sum() >= cfg.min_signal_frames and np.ptp(s[sel]) > 0.02:
             b = _best_lag(t[sel], s[sel], mo_t, mo_s, fine)

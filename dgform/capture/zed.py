@@ -5,12 +5,17 @@ Colour and depth pair by header stamp. Frames stream one at a time (a 60 s 720p 
 in memory). Frame folders hold ``camera.json`` (K, width, height, optional T_board_camera and fps),
 ``color_NNNN.png|jpg`` and ``depth_NNNN.png`` (uint16 mm) or ``depth_NNNN.npy`` (float32 m), either
 beside it or in ``color/`` and ``depth/``, and optionally ``timestamps.csv`` (frame,time_s).
+
+Every file a folder's import opens (bag files a ``metadata.yaml`` lists, frames, ``camera.json``,
+``timestamps.csv``) must resolve inside that folder: a symlink or ``../`` path pointing elsewhere is
+refused, so the app's import roots (``app.panels.demos.import_path``) bound everything an import reads.
+Frame times must increase and span at most ``MAX_SPAN_S``: a corrupt stamp is refused, not waited on.
 """
 
 from __future__ import annotations
 
 import abc
-import json
+import math
 import re
 from collections import deque
 from dataclasses import dataclass, field
@@ -21,14 +26,27 @@ import numpy as np
 import yaml
 
 from dgform.capture.cdr import ImageMsg, parse_image
+from dgform.camera import Camera, parse_intrinsics
 from dgform.capture.config import COLOR_SUFFIXES, DEPTH_SUFFIXES, INFO_SUFFIXES
 from dgform.errors import InputError
+from dgform.graph.frame_io import _imread, load_rgb  # both check an image's size before decoding it
+from dgform.npio import read_json, read_numpy
 
 IMAGE_TYPE = "sensor_msgs/msg/Image"
 INFO_TYPE = "sensor_msgs/msg/CameraInfo"
 # encoding -> (bytes per pixel, cv2 conversion code name to RGB or None)
 COLOR_ENCODINGS = {"bgra8": (4, "COLOR_BGRA2RGB"), "bgr8": (3, "COLOR_BGR2RGB"), "rgb8": (3, None),
                    "rgba8": (4, "COLOR_RGBA2RGB")}
+MAX_SPAN_S = 24 * 3600.0
+"""Longest time from a recording's first frame to its last: a capture lasts minutes; more is a bad stamp."""
+
+
+def inside(folder: Path, path: Path) -> Path:
+    """``path`` if it resolves (symlinks followed) inside ``folder``; else the import is refused."""
+    if not path.resolve().is_relative_to(folder.resolve()):
+        raise InputError(path, "", f"points outside the capture folder {folder} (a symlink or '..' path); "
+                         "expected the capture's files inside it")
+    return path
 
 
 @dataclass
@@ -71,8 +89,8 @@ def open_rgbd(path: str | Path, pair_tolerance_s: float = 0.02) -> RGBDSource:
         return McapSource.open(path, [path], pair_tolerance_s)
     meta = path / "metadata.yaml"
     if meta.exists():
-        return McapSource.open(path, _bag_files(path, meta), pair_tolerance_s)
-    mcaps = sorted(path.glob("*.mcap"))
+        return McapSource.open(path, _bag_files(path, inside(path, meta)), pair_tolerance_s)
+    mcaps = [inside(path, p) for p in sorted(path.glob("*.mcap"))]
     if mcaps:
         return McapSource.open(path, mcaps, pair_tolerance_s)
     if (path / "camera.json").exists():
@@ -85,12 +103,12 @@ def _bag_files(path: Path, meta: Path) -> list[Path]:
         info = yaml.safe_load(meta.read_text())["rosbag2_bagfile_information"]
         storage = info.get("storage_identifier", "")
         rel = info.get("relative_file_paths") or []
-    except (yaml.YAMLError, UnicodeDecodeError, TypeError, KeyError, AttributeError) as e:
+    except (yaml.YAMLError, UnicodeDecodeError, TypeError, KeyError, AttributeError, RecursionError) as e:
         raise InputError(meta, "", f"not a rosbag2 metadata.yaml ({type(e).__name__})") from None
     if storage != "mcap":
         raise InputError(meta, "storage_identifier", f"{storage!r}; expected 'mcap' "
                          "(convert sqlite3 bags with `ros2 bag convert`)")
-    files = [path / str(r) for r in rel]
+    files = [inside(path, path / str(r)) for r in rel]
     missing = [f.name for f in files if not f.exists()]
     if not files or missing:
         raise InputError(meta, "relative_file_paths", f"missing bag files {missing or '(none listed)'}")
@@ -183,6 +201,9 @@ class McapSource(RGBDSource):
                 if last is not None and t <= last:
                     raise InputError(self.path, f"frame {index}", f"header stamp {t} ns is not after the previous "
                                      f"frame's {last} ns; expected increasing stamps")
+                if (t - t0) * 1e-9 > MAX_SPAN_S:
+                    raise InputError(self.path, f"frame {index}", f"header stamp {t} ns is {(t - t0) * 1e-9:.3g} s "
+                                     f"after the first frame's; expected a recording of at most {MAX_SPAN_S:.0f} s")
                 last = t
                 rgb = self._color(color, index, stride) if colour else None
                 d = self._depth(depth, index, stride)
@@ -261,19 +282,12 @@ class FolderSource(RGBDSource):
 
     @classmethod
     def open(cls, path: Path) -> "FolderSource":
-        cam_path = path / "camera.json"
-        try:
-            obj = json.loads(cam_path.read_text())
-            K = np.asarray(obj["K"], float)
-            assert K.shape == (3, 3) and np.all(np.isfinite(K)) and K[0, 0] > 0 and K[1, 1] > 0
-            width, height = int(obj["width"]), int(obj["height"])
-        except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError, ValueError, AssertionError):
-            raise InputError(cam_path, "", "expected JSON with K (3x3, positive focal lengths), width, height") from None
-        T = None
-        if "T_board_camera" in obj:
-            from dgform.camera import Camera
-
-            T = Camera.from_json(obj, cam_path).T_board_camera
+        cam_path = inside(path, path / "camera.json")
+        obj = read_json(cam_path, "a camera.json (K, width, height)")
+        if not isinstance(obj, dict) or "width" not in obj or "height" not in obj:
+            raise InputError(cam_path, "", "expected a JSON object with K (3x3, positive focal lengths), width, height")
+        K, width, height = parse_intrinsics(obj, cam_path)
+        T = Camera.from_json(obj, cam_path).T_board_camera if "T_board_camera" in obj else None
         colors = _indexed(path, ("color", "rgb"), (".png", ".jpg"))
         depths = _indexed(path, ("depth",), (".png", ".npy"))
         common = sorted(set(colors) & set(depths))
@@ -285,29 +299,27 @@ class FolderSource(RGBDSource):
         return src
 
     def frames(self, stride: int = 1, colour: bool = True) -> Iterator[RGBDFrame]:
-        import cv2
-
         for k, (cpath, dpath) in enumerate(self.pairs):
-            bgr = cv2.imread(str(cpath), cv2.IMREAD_COLOR) if colour else None
-            if colour and bgr is None:
-                raise InputError(cpath, f"frame {k}", "unreadable image; expected PNG or JPEG colour")
+            rgb = load_rgb(cpath) if colour else None
             if dpath.suffix == ".npy":
-                try:
-                    depth = np.load(dpath, allow_pickle=False).astype(np.float32)
-                except (ValueError, OSError, EOFError) as e:
-                    raise InputError(dpath, f"frame {k}", f"unreadable .npy ({e}); expected float32 metres") from None
+                d = read_numpy(dpath, "a .npy depth array (float32 metres)")
+                real = not isinstance(d, dict) and (np.issubdtype(d.dtype, np.floating) or
+                                                    np.issubdtype(d.dtype, np.integer))
+                if not real or d.ndim != 2:
+                    raise InputError(dpath, f"frame {k}", "expected a 2-D array of depths in metres")
+                depth = d.astype(np.float32)
             else:
-                raw = cv2.imread(str(dpath), cv2.IMREAD_UNCHANGED)
-                if raw is None or raw.dtype != np.uint16 or raw.ndim != 2:
+                raw = _imread(dpath, "a 16-bit PNG")
+                if raw.dtype != np.uint16 or raw.ndim != 2:
                     raise InputError(dpath, f"frame {k}", "expected a single-channel 16-bit PNG (millimetres)")
                 depth = np.where(raw > 0, raw.astype(np.float32) * 1e-3, np.nan).astype(np.float32)
-            shape = (self.height, self.width) if bgr is None else bgr.shape[:2]
+            shape = (self.height, self.width) if rgb is None else rgb.shape[:2]
             if depth.shape != shape or depth.shape != (self.height, self.width):
                 raise InputError(dpath, f"frame {k}", f"depth {depth.shape[::-1]} and colour {shape[::-1]} "
                                  f"differ or are not {self.width}x{self.height}; expected one size")
             depth = np.ascontiguousarray(depth[::stride, ::stride])
             depth[~np.isfinite(depth) | (depth <= 0)] = np.nan
-            rgb = None if bgr is None else cv2.cvtColor(bgr[::stride, ::stride], cv2.COLOR_BGR2RGB)
+            rgb = None if rgb is None else np.ascontiguousarray(rgb[::stride, ::stride])
             yield RGBDFrame(k, float(self.times[k]), rgb, depth)
 
 
@@ -317,7 +329,7 @@ def _indexed(path: Path, prefixes: tuple[str, ...], exts: tuple[str, ...]) -> di
         for p in list(path.glob(f"{prefix}_*")) + list((path / prefix).glob("*")):
             m = re.search(r"(\d+)$", p.stem)
             if p.suffix.lower() in exts and m:
-                out.setdefault(int(m.group(1)), p)
+                out.setdefault(int(m.group(1)), inside(path, p))
     return out
 
 
@@ -325,19 +337,29 @@ def _folder_times(path: Path, obj: dict, indices: list[int]) -> np.ndarray:
     ts_path = path / "timestamps.csv"
     if ts_path.exists():
         try:
-            table = np.loadtxt(ts_path, delimiter=",", skiprows=1, ndmin=2)
-        except ValueError as e:
+            table = np.loadtxt(inside(path, ts_path), delimiter=",", skiprows=1, ndmin=2)
+        except (ValueError, UnicodeDecodeError) as e:
             raise InputError(ts_path, "", f"expected rows 'frame,time_s' of numbers ({e})") from None
+        if table.shape[1] < 2:
+            raise InputError(ts_path, "", f"{table.shape[1]} column(s); expected rows 'frame,time_s'")
+        bad = ~np.isfinite(table[:, :2]).all(axis=1) | (table[:, 0] != np.round(table[:, 0]))
+        if bad.any():
+            raise InputError(ts_path, f"row {int(np.argmax(bad)) + 1}", "expected a whole frame number and a "
+                             "finite time (no NaN or infinity)")
         lookup = dict(zip(table[:, 0].astype(int), table[:, 1]))
         missing = [i for i in indices if i not in lookup]
         if missing:
             raise InputError(ts_path, f"frame {missing[0]}", "no time for this frame")
         t = np.array([lookup[i] for i in indices], float)
     else:
+        ts_path = path / "camera.json"
         fps = obj.get("fps")
-        if not isinstance(fps, (int, float)) or fps <= 0:
-            raise InputError(path / "camera.json", "fps", "no timestamps.csv and no positive 'fps'")
+        if type(fps) not in (int, float) or not math.isfinite(fps) or fps <= 0:
+            raise InputError(ts_path, "fps", "no timestamps.csv and no positive 'fps'")
         t = np.asarray(indices, float) / float(fps)
     if len(t) > 1 and np.any(np.diff(t) <= 0):
         raise InputError(ts_path, "", "frame times do not increase")
+    if t[-1] - t[0] > MAX_SPAN_S:
+        raise InputError(ts_path, "", f"frames span {t[-1] - t[0]:.3g} s; expected a recording of at most "
+                         f"{MAX_SPAN_S:.0f} s")
     return t - t[0]

@@ -11,6 +11,7 @@ would run code) is refused, never executed.
 from __future__ import annotations
 
 import io
+import math
 import pickle
 from dataclasses import dataclass
 from pathlib import Path
@@ -76,6 +77,46 @@ def _check_layout(blob: dict, path: Path) -> None:
         raise InputError(path, "model", "expected a dict of tensors")
     if not isinstance(blob["config"].get("algo"), str):
         raise InputError(path, "config.algo", "missing")
+    state = blob["state"]
+    for key in ("iteration", "env_steps"):
+        if type(state.get(key)) is not int or state[key] < 0:
+            raise InputError(path, f"state.{key}", f"{str(state.get(key))[:40]!r}; expected a whole number >= 0")
+    for key in ("alpha", "wall_s", "tau"):  # tau: None until the demonstrations set it
+        v = state.get(key)
+        if not (type(v) in (int, float) and math.isfinite(v)) and not (key == "tau" and v is None):
+            raise InputError(path, f"state.{key}", f"{str(v)[:40]!r}; expected a finite number")
+    rng, current = blob["torch_rng"], torch.get_rng_state()
+    try:  # torch checks a generator state only by setting it
+        torch.set_rng_state(rng)
+    except (RuntimeError, TypeError, ValueError) as e:
+        raise InputError(path, "torch_rng", f"not a CPU generator state ({e})") from None
+    finally:
+        torch.set_rng_state(current)
+
+
+def check_resume(blob: dict, path: str | Path, cfg: TrainConfig) -> None:
+    """What resuming ``cfg`` from ``blob`` loads, loaded here first: a checkpoint that cannot continue this
+    run is refused before the run folder is touched."""
+    if blob["config"]["algo"] != cfg.algo:
+        raise InputError(path, "algo", f"run was trained with {blob['config']['algo']!r}, not {cfg.algo!r}")
+    if blob["optimizer"] is None:
+        raise InputError(path, "optimizer", "missing; a run resumes with its optimiser state")
+    agent = build_agent(cfg)
+    try:
+        agent.load_state_dict(blob["model"])
+    except RuntimeError as e:
+        raise InputError(path, "model", f"weights do not match the {cfg.algo} network ({e})") from None
+    opt = torch.optim.Adam(agent.parameters())
+    try:
+        opt.load_state_dict(blob["optimizer"])
+    except (KeyError, TypeError, ValueError, RuntimeError) as e:
+        raise InputError(path, "optimizer", f"not this network's optimiser state ({type(e).__name__}: {e})") from None
+    for n, p in enumerate(q for group in opt.param_groups for q in group["params"]):
+        st = opt.state.get(p, {})
+        moments = [st.get(k) for k in ("exp_avg", "exp_avg_sq") if k in st]
+        if any(not isinstance(m, torch.Tensor) or m.shape != p.shape for m in moments) or (
+                "step" in st and not (isinstance(st["step"], torch.Tensor) and st["step"].numel() == 1)):
+            raise InputError(path, f"optimizer.state.{n}", f"expected moments of shape {list(p.shape)} and a step")
 
 
 @dataclass

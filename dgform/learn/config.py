@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
+import typing
 from dataclasses import dataclass, field
 from typing import Annotated, Any, Literal
 
@@ -164,13 +166,17 @@ class TrainConfig:
         o = "TrainConfig"
         require(self.algo in POLICIES, o, "algo", f"unknown algorithm {self.algo!r}; expected one of {sorted(POLICIES)}")
         require(self.preset in ("quick", "paper"), o, "preset", f"must be quick or paper, got {self.preset!r}")
-        require(isinstance(self.iterations, int) and self.iterations >= 1, o, "iterations", "must be an int >= 1")
-        require(isinstance(self.envs, int) and self.envs >= 1, o, "envs", "must be an int >= 1")
-        require(self.horizon is None or self.horizon >= 1, o, "horizon", "must be >= 1")
+        for part in (self, self.ppo, self.imitation, self.action, self.norm, self.goals):
+            check_types(part)
+        require(self.iterations >= 1, o, "iterations", "must be an int >= 1")
+        require(self.envs >= 1, o, "envs", "must be an int >= 1")
+        require(0 <= self.seed < 2**32, o, "seed", "must be an int in [0, 2**32)")
+        require(self.horizon is None or (isinstance(self.horizon, int) and self.horizon >= 1), o, "horizon",
+                "must be an int >= 1")
         require(self.horizons >= 1, o, "horizons", "must be >= 1")
         if self.goal is not None:
             parse_goal(self.goal)
-        require(self.threads >= 1, o, "threads", "must be >= 1")
+        require(self.threads >= 1, o, "threads", "must be an int >= 1")
         require(self.device == "cpu" or self.device == "cuda" or
                 (self.device.startswith("cuda:") and self.device[5:].isdigit()), o, "device",
                 f"must be cpu, cuda or cuda:N, got {self.device!r}")
@@ -179,6 +185,12 @@ class TrainConfig:
             # default config when only --algo changes): this algorithm's defaults
             object.__setattr__(self, "policy", policy_config(self.algo))
         require(self.policy.name == self.algo, o, "policy", f"config is for {self.policy.name!r}, not {self.algo!r}")
+        check_types(self.policy)
+        for f in dataclasses.fields(self.policy):  # layer widths, depths and channel counts
+            v = getattr(self.policy, f.name)
+            sizes = v if isinstance(v, tuple) else (v,)
+            if all(isinstance(x, numbers.Integral) and not isinstance(x, bool) for x in sizes):
+                require(len(sizes) > 0 and min(sizes) >= 1, self.policy.name, f.name, f"must be >= 1, got {v!r}")
 
     def sim_horizon(self, sim_horizon: int) -> int:
         return self.horizon if self.horizon is not None else sim_horizon
@@ -194,8 +206,8 @@ class TrainConfig:
         try:
             d = dict(d)
             pol = d.pop("policy", None)  # a hand-written config may leave the algorithm's defaults
-            policy = None if pol is None else policy_config(dict(pol).pop("name"), **{k: v for k, v in pol.items()
-                                                                                    if k != "name"})
+            policy = None if pol is None else policy_config(dict(pol).pop("name"), **_tuples({
+                k: v for k, v in pol.items() if k != "name"}))
             subs = {"ppo": PPOConfig, "imitation": ImitationConfig, "action": ActionConfig, "norm": FeatureNorm,
                     "goals": GoalDistribution}
             kw = {k: (subs[k](**_tuples(v)) if k in subs else v) for k, v in d.items()}
@@ -204,6 +216,23 @@ class TrainConfig:
             raise InputError(source, "config", f"not a DGform training config ({type(e).__name__}: {e})") from None
         except InputError as e:  # a field's value: named in the file it came from
             raise InputError(source, f"{e.source}.{e.where}", e.problem) from None
+
+
+def check_types(config: Any) -> None:
+    """Each int, float, bool or str field of a config dataclass holds that type (a float a finite
+    number): a hand-written JSON config is refused here, not where the value is first used."""
+    hints = typing.get_type_hints(type(config))
+    owner = type(config).__name__
+    for f in dataclasses.fields(config):
+        kind, v = hints.get(f.name), getattr(config, f.name)
+        if kind is float:
+            ok = isinstance(v, numbers.Real) and not isinstance(v, bool) and math.isfinite(v)
+            require(ok, owner, f.name, f"must be a finite number, got {str(v)[:40]!r}")
+        elif kind is int:
+            ok = isinstance(v, numbers.Integral) and not isinstance(v, bool)
+            require(ok, owner, f.name, f"must be a whole number, got {str(v)[:40]!r}")
+        elif kind in (bool, str):
+            require(isinstance(v, kind), owner, f.name, f"must be {kind.__name__}, got {str(v)[:40]!r}")
 
 
 def _tuples(d: dict) -> dict:
