@@ -99,18 +99,23 @@ def _build():
                 pre[b, i, j] = acc
         for i in range(i0, i1):
             for j in range(j0, j1):
-                ok = erode
-                for k in range(2 * r + 1):
-                    ii = i + k - r
-                    if 0 <= ii and ii < H:
-                        w = half[r_idx, k]
-                        a, c = ti.max(j - w, rj0), ti.min(j + w, rj1 - 1)
-                        n = pre[b, ii, c] - (pre[b, ii, a - 1] if a > rj0 else 0)
-                        if erode:
-                            if n < c - a + 1:
-                                ok = 0
-                        elif n > 0:
-                            ok = 1
+                centre = src[b, i, j] != 0
+                ok = 1 if centre else 0
+                if erode == 0 and not centre or erode != 0 and centre:
+                    # the centre alone does not decide: the disc's rows, until one does
+                    for k in range(2 * r + 1):
+                        ii = i + k - r
+                        if 0 <= ii and ii < H:
+                            w = half[r_idx, k]
+                            a, c = ti.max(j - w, rj0), ti.min(j + w, rj1 - 1)
+                            n = pre[b, ii, c] - (pre[b, ii, a - 1] if a > rj0 else 0)
+                            if erode != 0:
+                                if n < c - a + 1:
+                                    ok = 0
+                                    break
+                            elif n > 0:
+                                ok = 1
+                                break
                 dst[b, i, j] = u8(ok)
 
     @ti.func
@@ -287,7 +292,7 @@ def _build():
     @ti.kernel
     def k_segment(depth: nd, occ: nd, has_occ: nd, cam: nd, prm: nd, half: nd, z: nd, far: nd, m1: nd,
                   m2: nd, m3: nd, cand: nd, excl: nd, pre: nd, lab: nd, stack: nd, buf: nd, st: nd, fst: nd,
-                  region: nd, vis: nd):
+                  region: nd, vis: nd, uv: nd):
         """Heights, the dough's top, the pin's support height, the candidate and raised masks,
         opening, closing, bridging, the largest filled region (m1) and its dough area."""
         B, H, W = depth.shape[0], depth.shape[1], depth.shape[2]
@@ -297,10 +302,15 @@ def _build():
             T23 = ti.cast(cam[b, 15], f32)
             ai0, ai1, aj0, aj1, n_above = H, 0, W, 0, 0
             oi0, oi1, oj0, oj1 = H, 0, W, 0
+            for j in range(W):
+                uv[b, j] = (ti.cast(j, f64) - cam[b, 2]) / cam[b, 0]
             for i in range(H):
-                v = (ti.cast(i, f64) - cam[b, 3]) / cam[b, 1]
+                uv[b, W + i] = (ti.cast(i, f64) - cam[b, 3]) / cam[b, 1]
+            hi0, hi1, hj0, hj1 = H, 0, W, 0
+            for i in range(H):
+                v = uv[b, W + i]
                 for j in range(W):
-                    u = (ti.cast(j, f64) - cam[b, 2]) / cam[b, 0]
+                    u = uv[b, j]
                     zr = ti.cast(cam[b, 10] * u + (cam[b, 11] * v + cam[b, 12]), f32)
                     d = depth[b, i, j]
                     zz = zr * d + T23
@@ -309,12 +319,16 @@ def _build():
                     z[b, i, j] = zz
                     region[b, i, j] = u8(0)
                     vis[b, i, j] = u8(0)
+                    excl[b, i, j] = u8(0)
                     dd = ti.cast(d, f64)
                     x = (cam[b, 4] * u + cam[b, 5] * v + cam[b, 6]) * dd + cam[b, 13]
                     y = (cam[b, 7] * u + cam[b, 8] * v + cam[b, 9]) * dd + cam[b, 14]
                     fa = ti.abs(x) > reach or ti.abs(y) > reach
                     far[b, i, j] = u8(fa)
-                    ab = (not fa) and zz > hmin and zz < hmax
+                    high = (not fa) and zz > hmin
+                    if high:
+                        hi0, hi1, hj0, hj1 = ti.min(hi0, i), ti.max(hi1, i + 1), ti.min(hj0, j), ti.max(hj1, j + 1)
+                    ab = high and zz < hmax
                     m2[b, i, j] = u8(ab)
                     if ab:
                         n_above += 1
@@ -899,18 +913,26 @@ class _Buffers:
 
     @classmethod
     def make(cls, B: int, H: int, W: int) -> "_Buffers":
+        """Numpy arrays on the CPU (the kernels read and write them in place, and the host reads the
+        results without a copy); Taichi ndarrays on a GPU (they stay there between the kernels)."""
         import taichi as ti
 
+        from dgform.runtime import taichi_arch
+
         maxc = 8 * (H + W)
-        spec = {"z": (ti.f32, (B, H, W)), "far": (ti.u8, (B, H, W)), "m1": (ti.u8, (B, H, W)),
-                "m2": (ti.u8, (B, H, W)), "m3": (ti.u8, (B, H, W)), "m4": (ti.u8, (B, H, W)),
-                "cand": (ti.u8, (B, H, W)), "excl": (ti.u8, (B, H, W)), "region": (ti.u8, (B, H, W)),
-                "vis": (ti.u8, (B, H, W)), "pre": (ti.i32, (B, H, W)), "lab": (ti.i32, (B, H, W)),
-                "stack": (ti.i32, (B, H * W)), "buf": (ti.f32, (B, H * W)), "hist": (ti.i32, (B, 6 * 256)),
-                "contour": (ti.i32, (B, maxc)), "poly": (ti.f64, (B, maxc, 18)),
-                "st": (ti.i32, (B, _N_STATE)), "fst": (ti.f64, (B, _N_STATE)), "out": (ti.f64, (B, _N_OUT)),
-                "pix": (ti.f64, (B, 2 * N_OBJECT_NODES))}
-        return cls((B, H, W), {k: ti.ndarray(dtype=d, shape=s) for k, (d, s) in spec.items()})
+        spec = {"z": (np.float32, (B, H, W)), "far": (np.uint8, (B, H, W)), "m1": (np.uint8, (B, H, W)),
+                "m2": (np.uint8, (B, H, W)), "m3": (np.uint8, (B, H, W)), "m4": (np.uint8, (B, H, W)),
+                "cand": (np.uint8, (B, H, W)), "excl": (np.uint8, (B, H, W)), "region": (np.uint8, (B, H, W)),
+                "vis": (np.uint8, (B, H, W)), "pre": (np.int32, (B, H, W)), "lab": (np.int32, (B, H, W)),
+                "stack": (np.int32, (B, H * W)), "buf": (np.float32, (B, H * W)),
+                "hist": (np.int32, (B, 6 * 256)), "uv": (np.float64, (B, W + H)),
+                "contour": (np.int32, (B, maxc)), "poly": (np.float64, (B, maxc, 18)),
+                "st": (np.int32, (B, _N_STATE)), "fst": (np.float64, (B, _N_STATE)),
+                "out": (np.float64, (B, _N_OUT)), "pix": (np.float64, (B, 2 * N_OBJECT_NODES))}
+        if taichi_arch() in (None, "cpu"):
+            return cls((B, H, W), {k: np.zeros(s, d) for k, (d, s) in spec.items()})
+        tdt = {np.float32: ti.f32, np.float64: ti.f64, np.uint8: ti.u8, np.int32: ti.i32}
+        return cls((B, H, W), {k: ti.ndarray(dtype=tdt[d], shape=s) for k, (d, s) in spec.items()})
 
 
 _buffers: _Buffers | None = None
@@ -961,14 +983,15 @@ def _run(rgb: np.ndarray, depth: np.ndarray, cams: list[Camera], cfg: GraphConfi
     offs = colour_offsets(cfg.colour_band_px, cfg.line_step_px).astype(np.float64)
     k = _kernels
     k["segment"](depth, occ, has_occ, cam, prm, _HALF, a["z"], a["far"], a["m1"], a["m2"], a["m3"], a["cand"],
-                 a["excl"], a["pre"], a["lab"], a["stack"], a["buf"], a["st"], a["fst"], a["region"], a["vis"])
+                 a["excl"], a["pre"], a["lab"], a["stack"], a["buf"], a["st"], a["fst"], a["region"], a["vis"],
+                 a["uv"])
     k["edge"](rgb, cam, prm, _HALF, a["far"], a["m1"], a["m2"], a["m3"], a["m4"], a["excl"], a["pre"], a["lab"],
               a["stack"], a["hist"], a["st"], a["fst"], a["region"])
     k["outline"](rgb, depth, cam, prm, dirs, offs, a["z"], a["excl"], a["region"], a["vis"], a["contour"],
                  a["poly"], a["buf"], a["st"], a["fst"], a["out"], a["pix"])
-    st, fst, out, pix = (a[n].to_numpy() for n in ("st", "fst", "out", "pix"))
-    region = a["region"].to_numpy().view(bool)
-    m1 = a["m1"].to_numpy().view(bool) if np.any(st[:, 0] == _NO_DOUGH) else None
+    st, fst, out, pix = (_host(a[n]) for n in ("st", "fst", "out", "pix"))
+    region = _host(a["region"]).view(bool)
+    m1 = _host(a["m1"]).view(bool) if np.any(st[:, 0] == _NO_DOUGH) else None
     graphs = []
     for b in range(B):
         code = int(st[b, 0])
