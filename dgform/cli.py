@@ -62,6 +62,7 @@ COMMANDS: list[tuple[str, Any]] = [
         ("observation", ("dgform.bench.observation", "BenchObservation")),
         ("learn", ("dgform.bench.learn", "BenchLearn")),
         ("imitation", ("dgform.bench.imitation", "BenchImitation")),
+        ("plan", ("dgform.bench.plan", "BenchPlan")),
     ]),
 ]
 

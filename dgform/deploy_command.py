@@ -95,40 +95,100 @@ class DemosRecord(Command):
     ``ellipse:A:B:YAW_DEG[:X:Y]``) for ``--horizons`` short horizons, a pin reset after each."""
     demonstrator: str = "stroke"
     """Who rolls toward ``--scripted-goal``: ``stroke`` (the task's scripted stroke, clocked by its step
-    index) or ``expert`` (decides from the observed graphs alone, so imitation can learn it)."""
+    index), ``expert`` (decides from the observed graphs alone, so imitation can learn it) or
+    ``planner`` (the sampling planner with the simulator's true state: privileged, simulation only)."""
     horizons: int = 2
     preset: str = "paper"
     seed: int = 0
     """Scene seed of the initial dough (training scenes)."""
+    batch: int = 0
+    """With ``--demonstrator planner`` and no ``--scripted-goal``: record this many training scenes
+    (random initial shapes, seeds ``seed`` on) toward training goals, planned in one batch, as the
+    datasets ``OUT/planner_SEED`` (a folder ``dgform train --demos`` reads)."""
+    candidates: int = 16
+    """planner: candidates per scene and round."""
     overwrite: bool = False
 
-    def run(self) -> CommandResult:
-        from dgform.progress import stderr_progress
-        from dgform.robot.curi import CuriScene
-        from dgform.sim.config import SimConfig
-        from dgform.sim.env import DoughEnv
-        from dgform.task.goal_distribution import parse_goal
+    def _check(self) -> None:
         from dgform.task.baselines import DEMONSTRATORS
-        from dgform.teleop import TeleopConfig, load_script, record_script, scripted_demonstration
 
-        if (self.script is None) == (self.scripted_goal is None):
-            raise InputError("dgform demos record", "--script/--scripted-goal", "give exactly one of them")
+        name = "dgform demos record"
+        names = (*DEMONSTRATORS, "planner")
+        if self.demonstrator not in names:
+            raise InputError(name, "--demonstrator", f"must be one of {names}, got {self.demonstrator!r}")
+        if self.batch:
+            if self.demonstrator != "planner" or self.script is not None or self.scripted_goal is not None:
+                raise InputError(name, "--batch", "records the planner toward training goals: use it with "
+                                 "--demonstrator planner and neither --script nor --scripted-goal")
+            if self.batch < 1:
+                raise InputError(name, "--batch", f"must be >= 1, got {self.batch}")
+        elif (self.script is None) == (self.scripted_goal is None):
+            raise InputError(name, "--script/--scripted-goal", "give exactly one of them")
         if self.script is not None and self.demonstrator != "stroke":
-            raise InputError("dgform demos record", "--demonstrator", "applies to --scripted-goal, not to --script")
-        if self.demonstrator not in DEMONSTRATORS:
-            raise InputError("dgform demos record", "--demonstrator", f"must be one of {tuple(DEMONSTRATORS)}, got {self.demonstrator!r}")
-        if self.horizons < 1:
-            raise InputError("dgform demos record", "--horizons", f"must be >= 1, got {self.horizons}")
+            raise InputError(name, "--demonstrator", "applies to --scripted-goal, not to --script")
+        if self.horizons < 1 or self.candidates < 1:
+            raise InputError(name, "--horizons/--candidates", f"must be >= 1, got {self.horizons}/{self.candidates}")
+
+    def run(self) -> CommandResult:
+        from dgform.sim.config import SimConfig
+        from dgform.task.goal_distribution import GoalDistribution, parse_goal
+        from dgform.task.planners.sampling import CEMConfig
+        from dgform.teleop import load_script, planner_demonstrations, scripted_demonstration
+
+        self._check()
         sim = SimConfig.preset(self.preset)
-        steps = (load_script(self.script) if self.script is not None else
-                 scripted_demonstration(sim, self.seed, parse_goal(self.scripted_goal), self.horizons,
-                                        self.demonstrator))
-        cfg = TeleopConfig()
-        env = DoughEnv(sim, 1, seed=self.seed)
-        camera = CuriScene().head_camera(cfg.camera_width, cfg.camera_height)
-        rec = record_script(env, camera, steps, self.out, cfg, self.overwrite, {"script": str(self.script or f"{self.demonstrator}:{self.scripted_goal}")},
-                            None if self.json else stderr_progress())
+        if self.batch:
+            return self._record_batch(sim)
+        info = {"script": str(self.script or f"{self.demonstrator}:{self.scripted_goal}")}
+        if self.script is not None:
+            steps = load_script(self.script)
+        elif self.demonstrator == "planner":
+            goal = parse_goal(self.scripted_goal)
+            GoalDistribution().check(goal)
+            (steps,), cost = planner_demonstrations(sim, [self.seed], [goal], self.horizons,
+                                                    CEMConfig(candidates=self.candidates))
+            info.update(source="planner", planner=cost)
+        else:
+            steps = scripted_demonstration(sim, self.seed, parse_goal(self.scripted_goal), self.horizons,
+                                           self.demonstrator)
+        rec = self._record(sim, self.seed, steps, self.out, info)
         data = {"path": str(self.out.with_name(self.out.name + ".mcap")), "frames": rec.frames,
                 "rollouts": len(rec.rollouts()), "graph_ok_fraction": float(sum(rec.proc.ok)) / rec.frames,
-                "source": "teleop"}
-        return CommandResult(data, summary_lines(f"recorded teleoperated demonstration {data['path']}", data))
+                "source": info.get("source", "teleop")}
+        return CommandResult(data, summary_lines(f"recorded demonstration {data['path']}", data))
+
+    def _record(self, sim, seed: int, steps, out: Path, info: dict):
+        from dgform.progress import stderr_progress
+        from dgform.robot.curi import CuriScene
+        from dgform.sim.env import DoughEnv
+        from dgform.teleop import TeleopConfig, record_script
+
+        cfg = TeleopConfig()
+        env = DoughEnv(sim, 1, seed=seed)
+        camera = CuriScene().head_camera(cfg.camera_width, cfg.camera_height)
+        return record_script(env, camera, steps, out, cfg, self.overwrite, info, None if self.json else stderr_progress())
+
+    def _record_batch(self, sim) -> CommandResult:
+        from dgform.dataset import demo_paths
+        from dgform.sim.config import SceneConfig
+        from dgform.task.goal_distribution import GoalDistribution
+        from dgform.task.planners.sampling import CEMConfig
+        from dgform.teleop import planner_demonstrations
+
+        sim = sim.replace(scene=SceneConfig.random())
+        seeds = list(range(self.seed, self.seed + self.batch))
+        outs = [self.out / f"planner_s{s}" for s in seeds]
+        for out in outs:  # refuse before planning, not after
+            if demo_paths(out)[0].exists() and not self.overwrite:
+                raise InputError(demo_paths(out)[0], "", "a dataset exists here; pass --overwrite to replace it")
+        goals = GoalDistribution().sample_split("train", self.batch, start=self.seed)
+        scripts, cost = planner_demonstrations(sim, seeds, goals, self.horizons, CEMConfig(candidates=self.candidates))
+        frames = 0
+        for seed, goal, steps, out in zip(seeds, goals, scripts, outs):
+            info = {"script": f"planner:train seed {seed}", "source": "planner", "goal": goal.kind,
+                    "goal_radii": list(goal.radii), "goal_centre": list(goal.centre), "goal_yaw": goal.yaw,
+                    "planner": cost}
+            frames += self._record(sim, seed, steps, out, info).frames
+        data = {"path": str(self.out), "datasets": [str(demo_paths(o)[0]) for o in outs], "frames": frames,
+                "source": "planner", "sim_steps": cost["sim_steps"], "planner_wall_s": cost["wall_s"]}
+        return CommandResult(data, summary_lines(f"recorded {self.batch} planner demonstrations in {self.out}", data))

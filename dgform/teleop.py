@@ -31,7 +31,9 @@ from dgform.sim.config import SimConfig
 from dgform.sim.env import DoughEnv
 from dgform.sim.goals import GoalShape
 from dgform.task.baselines import DEMONSTRATORS, controller_policy
+from dgform.sim.initial_dough import TEST_SEED_OFFSET
 from dgform.task.episode import run_episode
+from dgform.task.planners.sampling import CEMConfig, SamplingPlanner
 from dgform.task.world import World
 
 RESET = "reset"
@@ -170,6 +172,33 @@ def scripted_demonstration(sim: SimConfig, seed: int, goal: GoalShape, horizons:
     for h in result.horizons:
         steps += [c[0] for c in h.commands] + [RESET]
     return steps
+
+
+def planner_demonstrations(sim: SimConfig, seeds, goals: list[GoalShape], horizons: int,
+                           planner_cfg: CEMConfig = CEMConfig()) -> tuple[list[list[np.ndarray | str]], dict]:
+    """Scripts of the sampling planner (privileged: it sees the simulator's true state) toward each
+    scene's goal: ``horizons`` short horizons of the preset's length with a pin reset after each, all
+    scenes planned in one batch. Each script holds the handle poses the pin reached, so replaying it
+    on a fresh env of the same seed passes through the planner's states (to float rounding). Only
+    training scenes: a held-out seed is refused. Returns (scripts, the planner's cost)."""
+    seeds = np.atleast_1d(np.asarray(seeds, dtype=np.int64))
+    if seeds.min() < 0 or seeds.max() >= TEST_SEED_OFFSET:
+        raise InputError("planner demonstrations", "seed", f"demonstrations come from training scenes only "
+                         f"(seeds below {TEST_SEED_OFFSET}), got {seeds.tolist()}")
+    env = DoughEnv(sim, len(seeds))
+    env.reset(seeds=seeds)
+    world = World(env, goals, "hetero")
+    planner = SamplingPlanner(planner_cfg)
+    result = run_episode(world, planner, horizons, sim.horizon)
+    scripts: list[list[np.ndarray | str]] = [[] for _ in seeds]
+    for h in result.horizons:
+        for e, script in enumerate(scripts):
+            script += [pose[e, :, :3] for pose in h.executed] + [RESET]
+    cost = {"planner": "cem", "privileged": True, "sim_steps": int(planner.cost.sim_steps),
+            "wall_s": float(planner.cost.wall_s), "scenes": len(seeds), "horizons": horizons,
+            "shape_iou_start": result.start["shape_iou"].tolist(),
+            "shape_iou_end": result.per_horizon[-1]["shape_iou"].tolist()}
+    return scripts, cost
 
 
 def record_script(env: DoughEnv, camera: Camera, steps: list[np.ndarray | str], out: str | Path,

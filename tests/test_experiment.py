@@ -21,7 +21,7 @@ TINY = TrainConfig(envs=2, horizon=3, horizons=1, demos="demos", ppo=PPOConfig(e
 
 def _config(steps: int) -> ExperimentConfig:
     return ExperimentConfig(methods=("dgform-il", "ppo-he"), seeds=2, steps=steps, train=TINY,
-                            splits=("initial", "all"), scenes=2)
+                            splits=("initial", "all"), scenes=2, rollouts=(1,))
 
 
 def test_experiment_writes_table_and_curves_and_resumes(taichi_cpu, tmp_path):
@@ -98,3 +98,21 @@ def test_bad_experiments_are_refused(tmp_path):
         ExperimentConfig(methods=("ppo-x",))
     with pytest.raises(InputError, match="splits"):
         ExperimentConfig(splits=("nowhere",))
+
+
+def test_a_tiny_experiment_reports_k2_and_k10_side_by_side(taichi_cpu, tmp_path):
+    """Two methods, one seed, a few updates: the table holds every metric after 2 and after 10
+    rollouts of the same episodes, and table.md shows both columns."""
+    import dataclasses
+
+    cfg = dataclasses.replace(_config(steps=6), seeds=1, splits=("all",), rollouts=(2, 10))
+    data = run_experiment(cfg, tmp_path / "exp", use_ray=False)
+    for label in ("dgform-il", "ppo-he", "expert"):
+        at = data["table"][label]["all"]["at_k"]
+        assert set(at) == {"2", "10"}
+        for k in ("2", "10"):
+            for metric in ("shape_iou", "normalized_iou", "footprint_iou", "binary_iou_grid", "reward"):
+                assert np.isfinite(at[k][metric]["mean"]), (label, k, metric)
+        assert at["10"]["shape_iou"]["mean"] == data["table"][label]["all"]["shape_iou"]["mean"]
+    md = (tmp_path / "exp" / "table.md").read_text()
+    assert "shape_iou K=2" in md and "shape_iou K=10" in md

@@ -138,12 +138,14 @@ class Infer(Command):
             record_inference(res, self.record)
         last = res.rollouts[-1].metrics
         data = {"algo": policy.algo, "rollouts": len(res.rollouts), "waypoints_shape": list(wp.shape),
-                "reward": last["reward"], "binary_iou": last["binary_iou"],
+                "reward": last["reward"], "binary_iou": last["binary_iou"], "shape_iou": last["shape_iou"],
+                "normalized_iou": last["normalized_iou"], "footprint_iou": last["footprint_iou"],
                 "prediction_error_m": res.prediction_error_m,
                 "per_rollout": [r.metrics for r in res.rollouts],
                 "waypoints": str(self.out) if self.out is not None else None,
                 "recording": str(self.record) if self.record is not None else None}
-        keys = ["algo", "rollouts", "waypoints_shape", "reward", "binary_iou", "prediction_error_m", "waypoints",
+        keys = ["algo", "rollouts", "waypoints_shape", "reward", "shape_iou", "normalized_iou", "footprint_iou",
+                "binary_iou", "prediction_error_m", "waypoints",
                 "recording"]
         return CommandResult(data, summary_lines(f"dgform infer ({policy.algo})", data, keys))
 
@@ -166,6 +168,10 @@ class Experiment(Command):
     demos: Path = Path("demos")
     address: str | None = None
     """Ray cluster address; default: a local Ray on this machine's cores."""
+    rollouts: tuple[int, ...] = (2, 10)
+    """Episode lengths K reported side by side (one episode of the longest)."""
+    planners: tuple[str, ...] = ()
+    """Planners with the simulator's true state as rows (privileged): ``cem``, ``adam``."""
     out: Path = Path("exp/quick")
 
     def run(self) -> CommandResult:
@@ -173,12 +179,13 @@ class Experiment(Command):
 
         train = TrainConfig(preset=self.preset, envs=self.envs, demos=str(self.demos))
         cfg = ExperimentConfig(methods=self.methods, seeds=self.seeds, steps=self.steps, train=train,
-                               splits=self.splits, scenes=self.scenes, address=self.address)
+                               splits=self.splits, scenes=self.scenes, address=self.address,
+                               rollouts=self.rollouts, planners=self.planners)
         data = run_experiment(cfg, self.out, experiment_progress())
         lines = [f"dgform experiment -> {self.out} ({data['wall_s']:.0f} s, {data['env_steps_per_run']} env steps per run)"]
         for method, per_split in data["table"].items():
             row = per_split[self.splits[-1]]
-            lines.append(f"  {method:28s} binary IoU {row['binary_iou']['mean']:.3f} +- {row['binary_iou']['std']:.3f}"
+            lines.append(f"  {method:28s} shape IoU {row['shape_iou']['mean']:.3f} +- {row['shape_iou']['std']:.3f}"
                          f"  reward {row['reward']['mean']:.3g}  ({self.splits[-1]})")
         lines.append(f"  table: {self.out / 'table.md'}  plot: {data['plot']}")
         return CommandResult(data, "\n".join(lines))

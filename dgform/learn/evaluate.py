@@ -161,15 +161,13 @@ def run_inference(policy: Policy, env: DoughEnv, goal: GoalShape, rollouts: int,
                   occlusion=policy.cfg.occlusion)
     horizon = policy.cfg.sim_horizon(env.cfg.horizon)
     result = InferenceResult(policy.algo, world.goal_obj[0].numpy().copy())
-    total = 0.0
-    for k in range(rollouts):
-        seg = collect(policy.agent, world, horizon, policy.model_based, deterministic=True,
-                      on_step=lambda s, n: progress.update(k + s / n, rollouts, f"rollout {k + 1}/{rollouts}"))
-        world.reset_pin()
-        total += float(seg.rewards[:, 0].sum())
+    actor = AgentPolicy(policy.agent, policy.model_based, policy.algo, record_graphs=True)
+    episode = run_episode(world, actor, rollouts, horizon,
+                          on_step=lambda s, n: progress.update(s / horizon, rollouts, f"rollout {s // horizon + 1}/{rollouts}"))
+    for k, out in enumerate(episode.horizons):
+        seg = out.detail
         pred = None if seg.pred_obj is None else seg.pred_obj[:, 0]
-        m = {key: float(seg.metrics[key][0]) for key in TABLE_KEYS[1:]}
-        m["reward"] = total
+        m = {key: float(v[0]) for key, v in summary_at(episode, world, k + 1).items()}
         if pred is not None:
             m["prediction_error_m"] = node_error(pred, seg.obs_obj[1:, 0], seg.obs_ok[1:, 0])
         result.rollouts.append(RolloutRecord(seg.waypoints[:, 0], pred, seg.obs_obj[1:, 0], seg.obs_ok[1:, 0],

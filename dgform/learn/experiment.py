@@ -31,11 +31,14 @@ from dgform import atomic
 from dgform.errors import Cancelled, InputError, require
 from dgform.learn.config import TrainConfig
 from dgform.learn.evaluate import HAND_WRITTEN, REPORT_KEYS
+from dgform.task.planners.registry import METHODS as PLANNERS
+from dgform.task.planners.registry import make_planner
 from dgform.task.splits import SPLITS, Split
 from dgform.learn.policies import POLICIES
 from dgform.progress import Progress, silent
 
 EVAL_FILE = "eval.json"
+PLANNER_KIND = "planner:"
 UNTRAINED = "untrained"
 CURVE_KEYS = ("reward", "binary_iou", "iou", "sdf", "density", "alpha")
 
@@ -53,6 +56,12 @@ class ExperimentConfig:
     """Held-out scenes per split."""
     address: str | None = None
     """Ray cluster to join; None = a local Ray on this machine's cores."""
+    rollouts: tuple[int, ...] = (2, 10)
+    """Episode lengths K the table reports side by side, from one episode of the longest: the training
+    episode's and the deployment's ("within 10 rollouts")."""
+    planners: tuple[str, ...] = ()
+    """Planners with the simulator's true state (``dgform.task.planners``: privileged) as rows beside
+    the learned methods; their simulator steps are reported apart from the learners' env steps."""
 
     def __post_init__(self) -> None:
         o = "ExperimentConfig"
@@ -62,6 +71,10 @@ class ExperimentConfig:
         require(self.seeds >= 1 and self.steps >= 1 and self.scenes >= 1, o, "seeds/steps/scenes", "must be >= 1")
         for s in self.splits:
             require(s in SPLITS, o, "splits", f"unknown split {s!r}; expected some of {SPLITS}")
+        require(len(self.rollouts) > 0 and all(isinstance(k, int) and k >= 1 for k in self.rollouts), o, "rollouts",
+                f"must be episode lengths >= 1, got {self.rollouts}")
+        for p in self.planners:
+            require(p in PLANNERS, o, "planners", f"unknown planner {p!r}; expected some of {PLANNERS}")
 
     def run_config(self, method: str, seed: int) -> TrainConfig:
         t = self.train
@@ -80,7 +93,7 @@ def _preset_horizon(preset: str) -> int:
 class RunSpec:
     """One unit of work: a trained run, an untrained policy, or a hand-written controller."""
 
-    kind: str  # "train" | UNTRAINED | one of HAND_WRITTEN
+    kind: str  # "train" | UNTRAINED | one of HAND_WRITTEN | PLANNER_KIND + a planner's name
     method: str
     seed: int
     folder: str
@@ -97,6 +110,9 @@ def _specs(cfg: ExperimentConfig, out: Path) -> list[RunSpec]:
                 specs.append(RunSpec(UNTRAINED, m, s, str(out / UNTRAINED / f"{m}-s{s}"), rc))
     for name in HAND_WRITTEN:
         specs.append(RunSpec(name, name, 0, str(out / name), cfg.run_config(cfg.methods[0], 0).to_dict()))
+    for name in cfg.planners:
+        specs.append(RunSpec(PLANNER_KIND + name, name, 0, str(out / "planners" / name),
+                             cfg.run_config(cfg.methods[0], 0).to_dict()))
     return specs
 
 
@@ -128,8 +144,10 @@ def _refuse_changed_runs(specs: list[RunSpec]) -> None:
                              "--out, or remove the run folder to retrain it")
 
 
-def execute(spec: RunSpec, splits: tuple[str, ...], scenes: int, threads: int = 1) -> dict:
-    """Train (resuming) and evaluate one spec; returns its evaluation (split -> metric -> {mean, std}).
+def execute(spec: RunSpec, splits: tuple[str, ...], scenes: int, rollouts: tuple[int, ...] = (2, 10),
+            threads: int = 1) -> dict:
+    """Train (resuming) and evaluate one spec; returns its evaluation (split -> metric -> {mean, std},
+    and ``at_k``: K -> metric -> {mean, std} for every K of ``rollouts``).
 
     Runs in a Ray worker (or in-process): initialises Taichi itself, on ``threads`` CPU threads."""
     from dgform.learn.checkpoint import Policy, build_agent, load_policy
@@ -146,7 +164,8 @@ def execute(spec: RunSpec, splits: tuple[str, ...], scenes: int, threads: int = 
     if done.exists():
         cached = json.loads(done.read_text())
         same_config = "config" in cached and _shaping(cached["config"]) == _shaping(spec.config)
-        if same_config and cached.get("splits") == list(splits) and cached.get("scenes") == scenes:
+        if (same_config and cached.get("splits") == list(splits) and cached.get("scenes") == scenes
+                and cached.get("rollouts") == list(rollouts)):
             return cached["results"]
     if spec.kind == "train":
         have = (folder / CHECKPOINT).exists()
@@ -157,20 +176,36 @@ def execute(spec: RunSpec, splits: tuple[str, ...], scenes: int, threads: int = 
         agent = build_agent(cfg)
         agent.eval()
         policy = Policy(agent, cfg, {"iteration": 0}, folder)
+    elif spec.kind.startswith(PLANNER_KIND):
+        policy = make_planner(spec.method)
     else:
         policy = spec.kind
-    results = evaluate_policy(policy, tuple(splits), scenes, seed=0, cfg=cfg)
+    results = evaluate_policy(policy, tuple(splits), scenes, rollouts=max(rollouts), seed=0, cfg=cfg,
+                              report_at=tuple(rollouts))
+    if spec.kind.startswith(PLANNER_KIND):
+        for split in splits:  # the planner's own cost: simulator steps of the candidates it tried
+            results[split]["planner_sim_steps"] = {"mean": float(policy.cost.sim_steps), "std": 0.0}
     folder.mkdir(parents=True, exist_ok=True)
-    atomic.write_json(done, {"config": spec.config, "splits": list(splits), "scenes": scenes, "results": results})
+    atomic.write_json(done, {"config": spec.config, "splits": list(splits), "scenes": scenes,
+                             "rollouts": list(rollouts), "results": results})
     return results
 
 
 def _label(spec: RunSpec) -> str:
+    if spec.kind.startswith(PLANNER_KIND):
+        return f"{spec.method} planner (privileged)"
     return f"{spec.method} ({UNTRAINED})" if spec.kind == UNTRAINED else spec.method
 
 
+def _over_seeds(runs: list[dict], keys) -> dict:
+    """metric -> {mean, std, n} over runs (each a metric -> {mean, std} over its scenes)."""
+    return {k: {"mean": float(np.mean(v)), "std": float(np.std(v)), "n": len(v)}
+            for k in keys if (v := [r[k]["mean"] for r in runs if k in r])}
+
+
 def table_from(results: list[tuple[RunSpec, dict]], splits: tuple[str, ...]) -> dict:
-    """method -> split -> metric -> {mean, std} over seeds of each seed's scene mean."""
+    """method -> split -> metric -> {mean, std, n} over seeds of each seed's scene mean, at the longest
+    episode, and ``at_k`` -> K -> the same after K rollouts."""
     by_label: dict[str, list[dict]] = {}
     for spec, res in results:
         by_label.setdefault(_label(spec), []).append(res)
@@ -178,22 +213,30 @@ def table_from(results: list[tuple[RunSpec, dict]], splits: tuple[str, ...]) -> 
     for label, runs in by_label.items():
         table[label] = {}
         for split in splits:
-            table[label][split] = {}
-            for k in REPORT_KEYS:
-                vals = [r[split][k]["mean"] for r in runs]
-                table[label][split][k] = {"mean": float(np.mean(vals)), "std": float(np.std(vals)), "n": len(vals)}
+            table[label][split] = _over_seeds([r[split] for r in runs], REPORT_KEYS + ("planner_sim_steps",))
+            ks = runs[0][split].get("at_k", {})
+            table[label][split]["at_k"] = {k: _over_seeds([r[split]["at_k"][k] for r in runs], REPORT_KEYS)
+                                           for k in ks}
     return table
 
 
+MARKDOWN_COLUMNS = ("shape_iou", "normalized_iou", "footprint_iou", "binary_iou_grid", "reward")
+"""The table's metrics, each at every K (mean ± std over seeds)."""
+
+
 def table_markdown(table: dict, splits: tuple[str, ...], title: str) -> str:
-    cols = ("reward", "iou", "binary_iou", "binary_iou_gain", "sdf_paper", "density_paper", "paper_reward")
-    lines = [f"# {title}", ""]
+    lines = [f"# {title}", "", "shape_iou: volumetric IoU with the goal solid (1 = the goal's shape); normalized_iou: "
+             "(IoU_K - IoU_0) / (IoU* - IoU_0); binary_iou_grid: the solver-grid occupancy IoU reported before. "
+             "Planners see the simulator's true state (privileged).", ""]
     for split in splits:
-        lines += [f"## split: {split}", "", "| method | " + " | ".join(cols) + " |",
+        ks = sorted({k for per_split in table.values() for k in per_split[split].get("at_k", {})}, key=int)
+        cols = [(c, k) for c in MARKDOWN_COLUMNS for k in ks]
+        lines += [f"## split: {split}", "", "| method | " + " | ".join(f"{c} K={k}" for c, k in cols) + " |",
                   "|---|" + "---|" * len(cols)]
         for label, per_split in table.items():
-            row = per_split[split]
-            cells = [f"{row[c]['mean']:.4g} ± {row[c]['std']:.2g}" for c in cols]
+            at = per_split[split].get("at_k", {})
+            cells = [f"{at[k][c]['mean']:.3f} ± {at[k][c]['std']:.2g}" if k in at and c in at[k] else "-"
+                     for c, k in cols]
             lines.append(f"| {label} | " + " | ".join(cells) + " |")
         lines.append("")
     return "\n".join(lines)
@@ -246,11 +289,12 @@ def run_experiment(cfg: ExperimentConfig, out: str | Path, progress: Progress | 
         raise InputError(out, "", f"cannot create the experiment folder ({e.strerror})") from None
     atomic.write_json(out / "experiment.json", {"methods": list(cfg.methods), "seeds": cfg.seeds, "steps": cfg.steps,
                                                 "splits": list(cfg.splits), "scenes": cfg.scenes,
+                                                "rollouts": list(cfg.rollouts), "planners": list(cfg.planners),
                                                 "train": cfg.train.to_dict()})
     specs = _specs(cfg, out)
     _refuse_changed_runs(specs)
     results = _run_all(specs, cfg, progress) if use_ray else [
-        (s, execute(s, cfg.splits, cfg.scenes)) for s in _progressing(specs, progress)]
+        (s, execute(s, cfg.splits, cfg.scenes, cfg.rollouts)) for s in _progressing(specs, progress)]
     table = table_from(results, cfg.splits)
     atomic.write_json(out / "table.json", table)
     title = (f"{', '.join(cfg.methods)}: {cfg.seeds} seeds x {cfg.steps} env steps, preset {cfg.train.preset}, "
@@ -313,7 +357,7 @@ def _run_all(specs: list[RunSpec], cfg: ExperimentConfig, progress: Progress) ->
         ray.init(address=cfg.address, include_dashboard=False, log_to_driver=False, configure_logging=False)
     try:
         task = ray.remote(num_cpus=1, max_retries=0)(execute)
-        refs = {task.remote(s, cfg.splits, cfg.scenes): s for s in specs}
+        refs = {task.remote(s, cfg.splits, cfg.scenes, cfg.rollouts): s for s in specs}
         pending, done, shown = list(refs), {}, None
         while pending:
             ready, pending = ray.wait(pending, num_returns=1, timeout=1.0)

@@ -2,9 +2,9 @@
 the simulator's true state (privileged: simulation only).
 
 It runs the task's own episode (K horizons, the pin reset after each, the per-step limits every
-policy has) on ``draw_split``'s scenes, cameras and goals, and writes per scene the executed handle
-poses [K, H, 2, 7] (``scene_NN/waypoints.npy``, what ``dgform plan`` and ``deploy`` read) and the pin
-actions [K, H, 3] it commanded, then ``solve.json``. Files are written when the run is done, each
+policy has) on ``draw_split``'s scenes, cameras and goals, and writes per scene and rollout the
+executed handle poses [H, 2, 7] (``scene_NN/rollout_KK/waypoints.npy``, what ``dgform plan`` reads, as
+in a ``dgform deploy`` rollout) and the pin actions [H, 3] it commanded, then ``solve.json``. Files are written when the run is done, each
 atomically: an interrupted or refused run leaves nothing.
 """
 
@@ -111,18 +111,20 @@ class Solve(Command):
                                                  data, ["start_shape_iou", "iou_per_horizon", "normalized_iou",
                                                         "footprint_iou", "sim_steps", "wall_s", "actions"]))
 
-    def _write(self, result) -> list[str]:
-        """Per scene: executed handle poses [K, H, 2, 7] and the commanded pin actions [K, H, 3]."""
+    def _write(self, result) -> list[list[str]]:
+        """Per scene and rollout: the executed handle poses [H, 2, 7] (``waypoints.npy``, as a
+        ``dgform deploy`` rollout holds them) and the commanded pin actions [H, 3]."""
         executed = result.executed  # [K, H, B, 2, 7]
         commands = np.stack([h.commands for h in result.horizons])  # [K, H, B, 3]
         paths = []
         for e in range(executed.shape[2]):
-            folder = self.out / f"scene_{e:02d}"
-            for name, array in (("waypoints.npy", executed[:, :, e]), ("pin_actions.npy", commands[:, :, e])):
-                buf = io.BytesIO()
-                np.save(buf, np.ascontiguousarray(array))
-                atomic.write_bytes(folder / name, buf.getvalue())
-            paths.append(str(folder / "waypoints.npy"))
-        per_horizon = [{k: v for k, v in h.items()} for h in result.per_horizon]
-        atomic.write_text(self.out / "solve.json", json.dumps(jsonable({"per_horizon": per_horizon}), indent=1))
+            paths.append([])
+            for k in range(executed.shape[0]):
+                folder = self.out / f"scene_{e:02d}" / f"rollout_{k:02d}"
+                for name, array in (("waypoints.npy", executed[k, :, e]), ("pin_actions.npy", commands[k, :, e])):
+                    buf = io.BytesIO()
+                    np.save(buf, np.ascontiguousarray(array))
+                    atomic.write_bytes(folder / name, buf.getvalue())
+                paths[-1].append(str(folder / "waypoints.npy"))
+        atomic.write_text(self.out / "solve.json", json.dumps(jsonable({"per_horizon": result.per_horizon}), indent=1))
         return paths

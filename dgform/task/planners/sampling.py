@@ -25,6 +25,7 @@ from dgform.sim.metrics import evaluate
 from dgform.sim.state_copy import copy_envs
 from dgform.task.episode import HorizonOutcome
 from dgform.task.world import World
+from dgform.timing import section
 
 
 @dataclass(frozen=True)
@@ -100,7 +101,8 @@ class SamplingPlanner:
         return HorizonOutcome(np.stack(rewards), np.stack(executed), m, detail=self.cost, commands=np.stack(commands))
 
     def _score(self, env: DoughEnv, goals: list, l0: np.ndarray) -> np.ndarray:
-        m = evaluate(env, goals)
+        with section("metrics"):
+            m = evaluate(env, goals)
         return m["shape_iou"] + self.cfg.loss_weight * (1.0 - m["loss"] / np.maximum(l0, 1e-12))
 
     def decide(self, world: World, steps: int) -> np.ndarray:
@@ -115,22 +117,26 @@ class SamplingPlanner:
         mean, std = self._mean.copy(), np.full((B, L, 3), cfg.init_std)
         best_score, best_seq = np.full(B, -np.inf), mean.copy()
         for _ in range(cfg.rounds):
-            seqs = np.clip(mean[:, None] + std[:, None] * self.rng.standard_normal((B, N, L, 3)), -1.0, 1.0)
-            seqs[:, 0] = mean  # the mean itself is always a candidate
-            copy_envs(world.env, np.repeat(np.arange(B), N), scratch, np.arange(B * N))
-            for l in range(L):
-                for _ in range(steps if l == 0 else cfg.hold):
-                    scratch.step_lowlevel(seqs[:, :, l].reshape(B * N, 3))
-                    self.cost.sim_steps += B * N
+            with section("optimiser"):
+                seqs = np.clip(mean[:, None] + std[:, None] * self.rng.standard_normal((B, N, L, 3)), -1.0, 1.0)
+                seqs[:, 0] = mean  # the mean itself is always a candidate
+            with section("copy"):
+                copy_envs(world.env, np.repeat(np.arange(B), N), scratch, np.arange(B * N))
+            with section("sim"):
+                for l in range(L):
+                    for _ in range(steps if l == 0 else cfg.hold):
+                        scratch.step_lowlevel(seqs[:, :, l].reshape(B * N, 3))
+                        self.cost.sim_steps += B * N
             score = self._score(scratch, goals, l0).reshape(B, N)
-            order = np.argsort(-score, axis=1, kind="stable")
-            top = order[:, 0]
-            better = score[np.arange(B), top] > best_score
-            best_score[better] = score[np.arange(B), top][better]
-            best_seq[better] = seqs[np.arange(B), top][better]
-            n_elites = cfg.elites or max(1, N // 4)
-            elites = np.take_along_axis(seqs, order[:, :n_elites, None, None], axis=1)
-            mean, std = elites.mean(axis=1), np.maximum(elites.std(axis=1), cfg.min_std)
+            with section("optimiser"):
+                order = np.argsort(-score, axis=1, kind="stable")
+                top = order[:, 0]
+                better = score[np.arange(B), top] > best_score
+                best_score[better] = score[np.arange(B), top][better]
+                best_seq[better] = seqs[np.arange(B), top][better]
+                n_elites = cfg.elites or max(1, N // 4)
+                elites = np.take_along_axis(seqs, order[:, :n_elites, None, None], axis=1)
+                mean, std = elites.mean(axis=1), np.maximum(elites.std(axis=1), cfg.min_std)
         self._mean = np.concatenate([best_seq[:, 1:], best_seq[:, -1:]], axis=1)  # warm start
         self.cost.decisions += 1
         self.cost.predicted.append(best_score.copy())

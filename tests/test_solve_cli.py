@@ -1,0 +1,47 @@
+"""``dgform solve``: its keys, the files plan and deploy read, and bad input refused with nothing written."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from dgform.cli import main
+
+
+@pytest.mark.parametrize("args,where", [
+    (["--method", "magic"], "--method"),
+    (["--horizons", "0"], "--horizons"),
+    (["--goal", "disc:0.1"], "radius"),
+    (["--goal", "disc:0.23:0.3:0.3"], "centre"),
+])
+def test_bad_input_exits_2_with_one_line_and_writes_nothing(tmp_path, capsys, args, where):
+    out = tmp_path / "solve"
+    assert main(["solve", "--scenes", "1", "--out", str(out), *args]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and where in err, err
+    assert not out.exists()
+
+
+def test_an_unwritable_out_is_refused_before_any_work(tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    assert main(["solve", "--scenes", "1", "--out", str(blocker / "solve")]) == 2
+    assert "file" in capsys.readouterr().err
+
+
+def test_solve_writes_waypoints_for_plan(taichi_cpu, tmp_path, capsys):
+    out = tmp_path / "solve"
+    assert main(["solve", "--scenes", "1", "--horizons", "2", "--candidates", "2", "--rounds", "1",
+                 "--out", str(out), "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    for key in ("method", "scenes", "horizons", "iou_per_horizon", "normalized_iou", "footprint_iou", "sim_steps",
+                "wall_s", "actions"):
+        assert key in data
+    assert data["privileged"] is True and len(data["iou_per_horizon"]) == 2
+    assert len(data["actions"]) == 1 and len(data["actions"][0]) == 2  # scenes x rollouts
+    wp = np.load(data["actions"][0][1])
+    assert wp.shape == (25, 2, 7)
+    assert main(["plan", "--waypoints", data["actions"][0][1], "--points", "500", "--out", str(tmp_path / "t.npz"),
+                 "--json"]) == 0
