@@ -212,3 +212,12 @@ def test_malformed_frames_are_input_errors_naming_the_frame(taichi_cpu):
         extract_object_graphs_kernel(rgb, depth, cams[:1], TASK_GRAPH)
     with pytest.raises(InputError, match="occluders"):
         extract_object_graphs_kernel(rgb, depth, cams, TASK_GRAPH, occluders=np.zeros((2, 128, 128), np.uint8))
+
+
+def test_bench_graph_reports_the_kernels_beside_the_reference(taichi_cpu):
+    from dgform.bench.graph import BenchGraph
+
+    data = BenchGraph(repeats=1).run().data
+    assert data["ms_per_batch64_kernel"] > 0 and data["cpu_ms_per_batch64_kernel"] > 0
+    assert data["batch64_kernel_ok"] == data["batch64_ok"] == 64 and data["batch64_kernel_same_pass_fail"]
+    assert data["batch64_kernel_max_node_px_difference"] <= PX_TOL

@@ -1,5 +1,6 @@
 """``dgform bench graph``: graph extraction on simulator renders (128 x 128 top-down, 720p head camera,
-a batch of 64), against the bare OpenCV threshold-contour-moments steps in the same run."""
+a batch of 64, also through the Taichi kernels of ``dgform.graph.kernels``), against the bare OpenCV
+threshold-contour-moments steps in the same run."""
 
 from __future__ import annotations
 
@@ -26,6 +27,7 @@ class BenchGraph(Command):
         import torch
 
         from dgform.graph.abstraction import extract_object_graph, extract_object_graphs
+        from dgform.graph.kernels import extract_object_graphs_kernel
         from dgform.sim.render import HeadCameraConfig, head_camera, render_rgbd, topdown_camera
 
         rng = np.random.default_rng(self.seed)
@@ -72,6 +74,17 @@ class BenchGraph(Command):
         ms_extract64, cpu_extract64 = median_ms(extract64, 1)
         ok = extract64()[1]
 
+        def extract64_kernel():
+            feats, ok, graphs = extract_object_graphs_kernel(frames.rgb, frames.depth, frames.camera)
+            return torch.from_numpy(feats), ok, graphs
+
+        ms_kernel64, cpu_kernel64 = median_ms(extract64_kernel, max(n // 3, 1))
+        _, ok_kernel, graphs_kernel = extract64_kernel()
+        _, _, graphs_ref = extract_object_graphs(frames.rgb, frames.depth, frames.camera)
+        same = all(a.ok == b.ok and a.reason == b.reason for a, b in zip(graphs_ref, graphs_kernel))
+        px_diff = max((float(np.abs(a.pixels - b.pixels).max()) for a, b in zip(graphs_ref, graphs_kernel) if a.ok),
+                      default=0.0)
+
         data = {
             "ms_per_frame_128": ms128,
             "ms_per_frame_128_orthographic": ms128_ortho,
@@ -85,6 +98,12 @@ class BenchGraph(Command):
             "cpu_ms_per_batch64_extract": cpu_extract64,
             "cpu_ms_per_batch64_render": cpu_render64,
             "batch64_ok": int(ok.sum()),
+            "ms_per_batch64_kernel": ms_kernel64,
+            "cpu_ms_per_batch64_kernel": cpu_kernel64,
+            "batch64_kernel_ok": int(ok_kernel.sum()),
+            "batch64_kernel_same_pass_fail": same,
+            "batch64_kernel_max_node_px_difference": px_diff,
+            "ratio_batch64_extract_to_kernel": ms_extract64 / max(ms_kernel64, 1e-9),
             "baseline_ms_threshold_contour_moments_128": ms_base,
             "ratio_128_to_baseline": cpu128 / max(cpu_base, 1e-9),
             "particles": self.particles,
@@ -92,7 +111,9 @@ class BenchGraph(Command):
             "note": "extraction in camera mode (deprojection onto the board plane) unless named "
                     "orthographic; ms = median wall time, cpu_ms = this process's CPU time (steadier "
                     "when the machine is shared; the ratio uses it); batch64 = 64 jittered top-down "
-                    "128x128 sim frames, render and extract timed apart, extract includes the torch tensor",
+                    "128x128 sim frames, render and extract timed apart, extract includes the torch tensor; "
+                    "kernel = the same batch through dgform.graph.kernels (Taichi, the simulator's arch), "
+                    "compared with the reference's graphs",
         }
         return CommandResult(data, summary_lines("graph extraction benchmark", data))
 

@@ -38,7 +38,11 @@ from dgform.graph.config import GraphConfig
 from dgform.graph.contour import NODE_ANGLES_DEG, colour_offsets
 from dgform.graph.segment import disc
 
-__all__ = ["extract_object_graphs_kernel", "covered"]
+__all__ = ["extract_object_graphs_kernel", "extract_for_task", "covered", "USE_IN_TASK"]
+
+USE_IN_TASK = True
+"""Whether ``World._extract`` (the task's observations) uses the kernels; they give the reference's
+graphs on tests/test_graph_kernels.py's frames (set False to run the reference there)."""
 
 # frame status codes written by the kernels
 _OK, _NO_ABOVE, _NO_DOUGH, _BORDER, _OCCLUDED, _NO_AREA, _OUTSIDE, _NO_CROSSING, _FALLBACK = range(9)
@@ -119,72 +123,128 @@ def _build():
                 dst[b, i, j] = u8(ok)
 
     @ti.func
-    def largest_filled(m: tt, out: tt, lab: tt, stack: tt, b: i32, i0: i32, i1: i32, j0: i32, j1: i32,
+    def cross(src: tt, dst: tt, erode: i32, b: i32, i0: i32, i1: i32, j0: i32, j1: i32, H: i32, W: i32):
+        """``morph`` by disc(1), OpenCV's 3x3 cross, from the four neighbours."""
+        for i in range(i0, i1):
+            for j in range(j0, j1):
+                v = src[b, i, j] != 0
+                if erode != 0:
+                    if v:
+                        if i > 0 and src[b, i - 1, j] == 0 or i + 1 < H and src[b, i + 1, j] == 0 \
+                                or j > 0 and src[b, i, j - 1] == 0 or j + 1 < W and src[b, i, j + 1] == 0:
+                            v = False
+                elif not v:
+                    if i > 0 and src[b, i - 1, j] != 0 or i + 1 < H and src[b, i + 1, j] != 0 \
+                            or j > 0 and src[b, i, j - 1] != 0 or j + 1 < W and src[b, i, j + 1] != 0:
+                        v = True
+                dst[b, i, j] = u8(v)
+
+    @ti.func
+    def find(runs: tt, b: i32, x: i32) -> i32:
+        """Union-find root of run x (slot 3 is its parent), halving the path on the way."""
+        while runs[b, 5 * x + 3] != x:
+            p = runs[b, 5 * runs[b, 5 * x + 3] + 3]
+            runs[b, 5 * x + 3] = p
+            x = p
+        return x
+
+    @ti.func
+    def union_rows(runs: tt, b: i32, p: i32, pe: i32, q: i32, qe: i32, diag: i32):
+        """Join the runs of two adjacent rows ([p, pe) above [q, qe)) that touch: sharing a column,
+        or (``diag``, 8-connectivity) a corner."""
+        while p < pe and q < qe:
+            sp, ep, sq, eq = runs[b, 5 * p + 1], runs[b, 5 * p + 2], runs[b, 5 * q + 1], runs[b, 5 * q + 2]
+            if sp < eq + diag and sq < ep + diag:
+                rp, rq = find(runs, b, p), find(runs, b, q)
+                if rp != rq:
+                    if rp < rq:
+                        runs[b, 5 * rq + 3] = rp
+                    else:
+                        runs[b, 5 * rp + 3] = rq
+            if ep < eq:
+                p += 1
+            else:
+                q += 1
+
+    @ti.func
+    def largest_filled(m: tt, out: tt, runs: tt, rows: tt, b: i32, i0: i32, i1: i32, j0: i32, j1: i32,
                        H: i32, W: i32) -> i32:
-        """out = the 8-connected region of m (in the box) with the most pixels, holes filled;
-        returns its pixel count (0: none). ``lab``: 0 unvisited, else a region's label."""
+        """segment.largest_filled in the box, on row runs: out = the 8-connected region of m with the
+        most pixels, its holes (background not 4-connected to the outside) filled; returns its pixel
+        count (0: none). A run is 5 ints: row, start, end (exclusive), parent, pixel count."""
+        nr = 0
+        for i in range(i0, i1):
+            rows[b, i - i0] = nr
+            j = j0
+            while j < j1:
+                if m[b, i, j] != 0:
+                    e = j + 1
+                    while e < j1 and m[b, i, e] != 0:
+                        e += 1
+                    runs[b, 5 * nr], runs[b, 5 * nr + 1], runs[b, 5 * nr + 2] = i, j, e
+                    runs[b, 5 * nr + 3], runs[b, 5 * nr + 4] = nr, 0
+                    nr += 1
+                    j = e + 1
+                else:
+                    j += 1
+        rows[b, i1 - i0] = nr
+        for i in range(i0 + 1, i1):
+            union_rows(runs, b, rows[b, i - 1 - i0], rows[b, i - i0], rows[b, i - i0], rows[b, i + 1 - i0], 1)
+        best, best_n = -1, 0
+        for k in range(nr):
+            r = find(runs, b, k)
+            runs[b, 5 * r + 4] += runs[b, 5 * k + 2] - runs[b, 5 * k + 1]
+        for k in range(nr):
+            if runs[b, 5 * k + 3] == k and runs[b, 5 * k + 4] > best_n:
+                best, best_n = k, runs[b, 5 * k + 4]
         for i in range(i0, i1):
             for j in range(j0, j1):
-                lab[b, i, j] = 0
                 out[b, i, j] = u8(0)
-        best, best_n, nlab = 0, 0, 0
-        for i in range(i0, i1):
-            for j in range(j0, j1):
-                if m[b, i, j] != 0 and lab[b, i, j] == 0:
-                    nlab += 1
-                    lab[b, i, j] = nlab
-                    top, n = 1, 0
-                    stack[b, 0] = i * W + j
-                    while top > 0:
-                        top -= 1
-                        p = stack[b, top]
-                        pi, pj = p // W, p % W
-                        n += 1
-                        for di in ti.static(range(-1, 2)):
-                            for dj in ti.static(range(-1, 2)):
-                                qi, qj = pi + di, pj + dj
-                                if i0 <= qi and qi < i1 and j0 <= qj and qj < j1:
-                                    if m[b, qi, qj] != 0 and lab[b, qi, qj] == 0:
-                                        lab[b, qi, qj] = nlab
-                                        stack[b, top] = qi * W + qj
-                                        top += 1
-                    if n > best_n:
-                        best, best_n = nlab, n
         count = 0
-        if best_n > 0:
-            # the region's box; its background 4-connected to the box's outside is not a hole
-            bi0, bi1, bj0, bj1 = i1, i0, j1, j0
-            for i in range(i0, i1):
-                for j in range(j0, j1):
-                    if lab[b, i, j] == best:
-                        bi0, bi1 = ti.min(bi0, i), ti.max(bi1, i + 1)
-                        bj0, bj1 = ti.min(bj0, j), ti.max(bj1, j + 1)
-            mark = -1
-            top = 0
-            for i in range(bi0, bi1):
-                for j in range(bj0, bj1):
-                    if (i == bi0 or i == bi1 - 1 or j == bj0 or j == bj1 - 1) and lab[b, i, j] != best \
-                            and lab[b, i, j] != mark:
-                        lab[b, i, j] = mark
-                        stack[b, top] = i * W + j
-                        top += 1
-            while top > 0:
-                top -= 1
-                p = stack[b, top]
-                pi, pj = p // W, p % W
-                for k in ti.static(range(4)):
-                    qi = pi + (1 if k == 0 else (-1 if k == 1 else 0))
-                    qj = pj + (1 if k == 2 else (-1 if k == 3 else 0))
-                    if bi0 <= qi and qi < bi1 and bj0 <= qj and qj < bj1:
-                        if lab[b, qi, qj] != best and lab[b, qi, qj] != mark:
-                            lab[b, qi, qj] = mark
-                            stack[b, top] = qi * W + qj
-                            top += 1
-            for i in range(bi0, bi1):
-                for j in range(bj0, bj1):
-                    if lab[b, i, j] != mark:
-                        out[b, i, j] = u8(1)
-                        count += 1
+        if best >= 0:
+            ci0, ci1, cj0, cj1 = i1, i0, j1, j0
+            for k in range(nr):  # slot 4 = -1: the region's runs
+                if find(runs, b, k) == best:
+                    runs[b, 5 * k + 4] = -1
+            for k in range(nr):
+                if runs[b, 5 * k + 4] == -1:
+                    ci0, ci1 = ti.min(ci0, runs[b, 5 * k]), ti.max(ci1, runs[b, 5 * k] + 1)
+                    cj0, cj1 = ti.min(cj0, runs[b, 5 * k + 1]), ti.max(cj1, runs[b, 5 * k + 2])
+            # the background runs of the region's box, against the region alone (slot 4: touches the box edge)
+            nb = nr
+            rb = rows.shape[1] // 2
+            for i in range(ci0, ci1):
+                rows[b, rb + i - ci0] = nb
+                s = cj0
+                for k in range(rows[b, i - i0], rows[b, i + 1 - i0]):
+                    if runs[b, 5 * k + 4] == -1:
+                        if runs[b, 5 * k + 1] > s:
+                            runs[b, 5 * nb], runs[b, 5 * nb + 1], runs[b, 5 * nb + 2] = i, s, runs[b, 5 * k + 1]
+                            runs[b, 5 * nb + 3] = nb
+                            runs[b, 5 * nb + 4] = 1 if (i == ci0 or i == ci1 - 1 or s == cj0) else 0
+                            nb += 1
+                        s = runs[b, 5 * k + 2]
+                if s < cj1:
+                    runs[b, 5 * nb], runs[b, 5 * nb + 1], runs[b, 5 * nb + 2] = i, s, cj1
+                    runs[b, 5 * nb + 3], runs[b, 5 * nb + 4] = nb, 1
+                    nb += 1
+            rows[b, rb + ci1 - ci0] = nb
+            for i in range(ci0 + 1, ci1):
+                union_rows(runs, b, rows[b, rb + i - 1 - ci0], rows[b, rb + i - ci0], rows[b, rb + i - ci0],
+                           rows[b, rb + i + 1 - ci0], 0)
+            for k in range(nr, nb):
+                if runs[b, 5 * k + 4] != 0:
+                    runs[b, 5 * find(runs, b, k) + 4] = 1
+            for k in range(nr):
+                if runs[b, 5 * k + 4] == -1:
+                    for j in range(runs[b, 5 * k + 1], runs[b, 5 * k + 2]):
+                        out[b, runs[b, 5 * k], j] = u8(1)
+                    count += runs[b, 5 * k + 2] - runs[b, 5 * k + 1]
+            for k in range(nr, nb):
+                if runs[b, 5 * find(runs, b, k) + 4] == 0:  # a hole
+                    for j in range(runs[b, 5 * k + 1], runs[b, 5 * k + 2]):
+                        out[b, runs[b, 5 * k], j] = u8(1)
+                    count += runs[b, 5 * k + 2] - runs[b, 5 * k + 1]
         return count
 
     @ti.func
@@ -291,7 +351,7 @@ def _build():
 
     @ti.kernel
     def k_segment(depth: nd, occ: nd, has_occ: nd, cam: nd, prm: nd, half: nd, z: nd, far: nd, m1: nd,
-                  m2: nd, m3: nd, cand: nd, excl: nd, pre: nd, lab: nd, stack: nd, buf: nd, st: nd, fst: nd,
+                  m2: nd, m3: nd, cand: nd, excl: nd, pre: nd, runs: nd, rows: nd, stack: nd, buf: nd, st: nd, fst: nd,
                   region: nd, vis: nd, uv: nd):
         """Heights, the dough's top, the pin's support height, the candidate and raised masks,
         opening, closing, bridging, the largest filled region (m1) and its dough area."""
@@ -300,45 +360,70 @@ def _build():
             hmin, hmax, above_top, reach = f32(prm[0]), f32(prm[1]), prm[2], prm[3]
             min_area = ti.cast(prm[4], i32)
             T23 = ti.cast(cam[b, 15], f32)
-            ai0, ai1, aj0, aj1, n_above = H, 0, W, 0, 0
-            oi0, oi1, oj0, oj1 = H, 0, W, 0
+            # what the previous batch left in the arrays the host reads: its work box
+            clear(region, b, st[b, 8], st[b, 9], st[b, 10], st[b, 11])
+            clear(vis, b, st[b, 8], st[b, 9], st[b, 10], st[b, 11])
+            clear(m1, b, st[b, 8], st[b, 9], st[b, 10], st[b, 11])
+            for q in ti.static(range(4)):
+                st[b, 8 + q] = 0
             for j in range(W):
                 uv[b, j] = (ti.cast(j, f64) - cam[b, 2]) / cam[b, 0]
             for i in range(H):
                 uv[b, W + i] = (ti.cast(i, f64) - cam[b, 3]) / cam[b, 1]
+            # heights.heights; the box of what stands above the board plane, and the depth range
             hi0, hi1, hj0, hj1 = H, 0, W, 0
+            dmax, dmin = -ti.math.inf, ti.math.inf
             for i in range(H):
                 v = uv[b, W + i]
                 for j in range(W):
-                    u = uv[b, j]
-                    zr = ti.cast(cam[b, 10] * u + (cam[b, 11] * v + cam[b, 12]), f32)
+                    zr = ti.cast(cam[b, 10] * uv[b, j] + (cam[b, 11] * v + cam[b, 12]), f32)
                     d = depth[b, i, j]
                     zz = zr * d + T23
                     if not (d > 0) or ti.math.isinf(d):
                         zz = ti.cast(ti.math.nan, f32)
                     z[b, i, j] = zz
-                    region[b, i, j] = u8(0)
-                    vis[b, i, j] = u8(0)
-                    excl[b, i, j] = u8(0)
-                    dd = ti.cast(d, f64)
-                    x = (cam[b, 4] * u + cam[b, 5] * v + cam[b, 6]) * dd + cam[b, 13]
-                    y = (cam[b, 7] * u + cam[b, 8] * v + cam[b, 9]) * dd + cam[b, 14]
-                    fa = ti.abs(x) > reach or ti.abs(y) > reach
-                    far[b, i, j] = u8(fa)
-                    high = (not fa) and zz > hmin
-                    if high:
+                    if zz > hmin:
                         hi0, hi1, hj0, hj1 = ti.min(hi0, i), ti.max(hi1, i + 1), ti.min(hj0, j), ti.max(hj1, j + 1)
-                    ab = high and zz < hmax
+                    if d > dmax:
+                        dmax = d
+                    if d < dmin:
+                        dmin = d
+            # board_xy_far: only where a pixel's board point can lie beyond the board's reach
+            rd = ti.cast(ti.max(dmax, -dmin), f64)
+            lim = reach * (f64(1.0) - f64(1e-6))
+            need_far = 0
+            if not (cam[b, 28] * rd + ti.abs(cam[b, 13]) < lim and cam[b, 29] * rd + ti.abs(cam[b, 14]) < lim):
+                need_far = 1
+            st[b, 6] = need_far
+            hi0, hi1, hj0, hj1 = ti.max(hi0 - 13, 0), ti.min(hi1 + 13, H), ti.max(hj0 - 13, 0), ti.min(hj1 + 13, W)
+            if need_far != 0:
+                for i in range(hi0, hi1):
+                    v = uv[b, W + i]
+                    for j in range(hj0, hj1):
+                        u = uv[b, j]
+                        dd = ti.cast(depth[b, i, j], f64)
+                        x = (cam[b, 4] * u + cam[b, 5] * v + cam[b, 6]) * dd + cam[b, 13]
+                        y = (cam[b, 7] * u + cam[b, 8] * v + cam[b, 9]) * dd + cam[b, 14]
+                        far[b, i, j] = u8(ti.abs(x) > reach or ti.abs(y) > reach)
+            ai0, ai1, aj0, aj1, n_above = H, 0, W, 0, 0
+            for i in range(hi0, hi1):
+                for j in range(hj0, hj1):
+                    zz = z[b, i, j]
+                    ab = zz > hmin and zz < hmax and not (need_far != 0 and far[b, i, j] != 0)
                     m2[b, i, j] = u8(ab)
                     if ab:
                         n_above += 1
                         ai0, ai1, aj0, aj1 = ti.min(ai0, i), ti.max(ai1, i + 1), ti.min(aj0, j), ti.max(aj1, j + 1)
-                    if has_occ[b] != 0 and occ[b, i, j] != 0:
-                        oi0, oi1, oj0, oj1 = ti.min(oi0, i), ti.max(oi1, i + 1), ti.min(oj0, j), ti.max(oj1, j + 1)
+            oi0, oi1, oj0, oj1 = H, 0, W, 0
+            if has_occ[b] != 0:
+                for i in range(H):
+                    for j in range(W):
+                        if occ[b, i, j] != 0:
+                            oi0, oi1, oj0, oj1 = ti.min(oi0, i), ti.max(oi1, i + 1), ti.min(oj0, j), ti.max(oj1, j + 1)
             st[b, 0] = _NO_ABOVE
             if n_above >= min_area:
                 # segment_by_height.dough_top: the most common height bin of the largest region above
-                largest_filled(m2, m1, lab, stack, b, ai0, ai1, aj0, aj1, H, W)
+                largest_filled(m2, m1, runs, rows, b, ai0, ai1, aj0, aj1, H, W)
                 nb = ti.cast(prm[5], i32)
                 for q in range(nb):
                     stack[b, q] = 0
@@ -387,20 +472,22 @@ def _build():
                     fst[b, 1] = base
                     thr = ti.cast(base + above_top, f32)
                 # _masks: candidates and raised (m2: dough before the unknown-depth rule)
-                ci0, ci1, cj0, cj1, n_ex = H, 0, W, 0, 0
-                for i in range(H):
-                    for j in range(W):
+                ci0, ci1, cj0, cj1, n_ex, n_nan = H, 0, W, 0, 0, 0
+                for i in range(hi0, hi1):
+                    for j in range(hj0, hj1):
                         zz = z[b, i, j]
                         ra = zz > thr
                         if has_occ[b] != 0:
                             ra = ra and occ[b, i, j] != 0
-                        fa = far[b, i, j] != 0
+                        fa = need_far != 0 and far[b, i, j] != 0
                         dgh = zz > hmin and not ra and not fa
                         ra = ra and not fa
                         m2[b, i, j] = u8(dgh)
                         excl[b, i, j] = u8(ra)
                         if ra:
                             n_ex += 1
+                        if ti.math.isnan(zz):
+                            n_nan += 1
                         if dgh or ra:
                             ci0, ci1, cj0, cj1 = ti.min(ci0, i), ti.max(ci1, i + 1), ti.min(cj0, j), ti.max(cj1, j + 1)
                 st[b, 0] = _NO_DOUGH
@@ -413,11 +500,16 @@ def _build():
                     wi0, wi1, wj0, wj1 = ti.max(ci0 - 12, 0), ti.min(ci1 + 12, H), ti.max(cj0 - 12, 0), ti.min(cj1 + 12, W)
                     st[b, 8], st[b, 9], st[b, 10], st[b, 11] = wi0, wi1, wj0, wj1
                     clear(m1, b, wi0, wi1, wj0, wj1)
-                    morph(m2, m1, pre, half, 0, 1, 0, b, wi0, wi1, wj0, wj1, H, W)
-                    for i in range(wi0, wi1):
-                        for j in range(wj0, wj1):
-                            c = m2[b, i, j] != 0 or (ti.math.isnan(z[b, i, j]) and m1[b, i, j] != 0)
-                            cand[b, i, j] = u8(c)
+                    if n_nan > 0:  # unknown depth next to dough is dough
+                        cross(m2, m1, 0, b, wi0, wi1, wj0, wj1, H, W)
+                        for i in range(wi0, wi1):
+                            for j in range(wj0, wj1):
+                                c = m2[b, i, j] != 0 or (ti.math.isnan(z[b, i, j]) and m1[b, i, j] != 0)
+                                cand[b, i, j] = u8(c)
+                    else:
+                        for i in range(wi0, wi1):
+                            for j in range(wj0, wj1):
+                                cand[b, i, j] = m2[b, i, j]
                     # dough_region: opening and closing by disc(1), in the box around dough | excluded
                     bi0, bi1, bj0, bj1 = H, 0, W, 0
                     for i in range(wi0, wi1):
@@ -427,10 +519,10 @@ def _build():
                     bi0, bi1, bj0, bj1 = ti.max(bi0 - 3, 0), ti.min(bi1 + 3, H), ti.max(bj0 - 3, 0), ti.min(bj1 + 3, W)
                     clear(m2, b, wi0, wi1, wj0, wj1)
                     clear(m3, b, wi0, wi1, wj0, wj1)
-                    morph(cand, m2, pre, half, 0, 1, 1, b, bi0, bi1, bj0, bj1, H, W)
-                    morph(m2, m3, pre, half, 0, 1, 0, b, bi0, bi1, bj0, bj1, H, W)
-                    morph(m3, m2, pre, half, 0, 1, 0, b, bi0, bi1, bj0, bj1, H, W)
-                    morph(m2, m3, pre, half, 0, 1, 1, b, bi0, bi1, bj0, bj1, H, W)
+                    cross(cand, m2, 1, b, bi0, bi1, bj0, bj1, H, W)
+                    cross(m2, m3, 0, b, bi0, bi1, bj0, bj1, H, W)
+                    cross(m3, m2, 0, b, bi0, bi1, bj0, bj1, H, W)
+                    cross(m2, m3, 1, b, bi0, bi1, bj0, bj1, H, W)
                     # bridged: excluded runs with dough at both ends (rows, columns) and near the dough
                     if n_ex > 0:
                         di0, di1, dj0, dj1 = H, 0, W, 0
@@ -471,7 +563,7 @@ def _build():
                                 if excl[b, i, j] != 0 and m2[b, i, j] != 0:
                                     m3[b, i, j] = u8(1)
                     clear(m1, b, wi0, wi1, wj0, wj1)
-                    largest_filled(m3, m1, lab, stack, b, bi0, bi1, bj0, bj1, H, W)
+                    largest_filled(m3, m1, runs, rows, b, bi0, bi1, bj0, bj1, H, W)
                     area = 0
                     for i in range(bi0, bi1):
                         for j in range(bj0, bj1):
@@ -483,7 +575,7 @@ def _build():
 
     @ti.kernel
     def k_edge(rgb: nd, cam: nd, prm: nd, half: nd, far: nd, m1: nd, m2: nd, m3: nd, m4: nd, excl: nd,
-               pre: nd, lab: nd, stack: nd, hist: nd, st: nd, fst: nd, region: nd):
+               pre: nd, runs: nd, rows: nd, hist: nd, st: nd, fst: nd, region: nd):
         """colour_edge (the outline moved onto the colour edge) and outline_check; region = m1 or
         its colour-edge version."""
         B, H, W = m1.shape[0], m1.shape[1], m1.shape[2]
@@ -508,7 +600,7 @@ def _build():
                 n_in, n_out = 0, 0
                 for i in range(bi0, bi1):
                     for j in range(bj0, bj1):
-                        ex = excl[b, i, j] != 0 or far[b, i, j] != 0
+                        ex = excl[b, i, j] != 0 or (st[b, 6] != 0 and far[b, i, j] != 0)
                         if not ex:
                             if m1[b, i, j] != 0 and m3[b, i, j] == 0:
                                 n_in += 1
@@ -544,7 +636,7 @@ def _build():
                         changed = 1
                         for i in range(bi0, bi1):
                             for j in range(bj0, bj1):
-                                ex = excl[b, i, j] != 0 or far[b, i, j] != 0
+                                ex = excl[b, i, j] != 0 or (st[b, 6] != 0 and far[b, i, j] != 0)
                                 if m2[b, i, j] != 0 and m3[b, i, j] == 0 and not ex:
                                     a = f32(0.0)
                                     for c in ti.static(range(3)):
@@ -555,7 +647,7 @@ def _build():
                 n_reg = 0
                 if changed:
                     clear(m2, b, wi0, wi1, wj0, wj1)
-                    n_reg = largest_filled(m4, m2, lab, stack, b, bi0, bi1, bj0, bj1, H, W)
+                    n_reg = largest_filled(m4, m2, runs, rows, b, bi0, bi1, bj0, bj1, H, W)
                 for i in range(wi0, wi1):
                     for j in range(wj0, wj1):
                         v = m2[b, i, j] if changed else m1[b, i, j]
@@ -575,7 +667,7 @@ def _build():
                 elif st[b, 7] > 0:
                     oi0, oi1, oj0, oj1 = ri0 - 1, ri1 + 1, rj0 - 1, rj1 + 1
                     clear(m3, b, oi0, oi1, oj0, oj1)
-                    morph(region, m3, pre, half, 0, 1, 0, b, oi0, oi1, oj0, oj1, H, W)
+                    cross(region, m3, 0, b, oi0, oi1, oj0, oj1, H, W)
                     n_ring, n_occ = 0, 0
                     for i in range(oi0, oi1):
                         for j in range(oj0, oj1):
@@ -923,7 +1015,8 @@ class _Buffers:
         spec = {"z": (np.float32, (B, H, W)), "far": (np.uint8, (B, H, W)), "m1": (np.uint8, (B, H, W)),
                 "m2": (np.uint8, (B, H, W)), "m3": (np.uint8, (B, H, W)), "m4": (np.uint8, (B, H, W)),
                 "cand": (np.uint8, (B, H, W)), "excl": (np.uint8, (B, H, W)), "region": (np.uint8, (B, H, W)),
-                "vis": (np.uint8, (B, H, W)), "pre": (np.int32, (B, H, W)), "lab": (np.int32, (B, H, W)),
+                "vis": (np.uint8, (B, H, W)), "pre": (np.int32, (B, H, W)), "runs": (np.int32, (B, 5 * H * (W + 4))),
+                "rows": (np.int32, (B, 2 * (H + 1))),
                 "stack": (np.int32, (B, H * W)), "buf": (np.float32, (B, H * W)),
                 "hist": (np.int32, (B, 6 * 256)), "uv": (np.float64, (B, W + H)),
                 "contour": (np.int32, (B, maxc)), "poly": (np.float64, (B, maxc, 18)),
@@ -938,9 +1031,10 @@ class _Buffers:
 _buffers: _Buffers | None = None
 
 
-def _camera_rows(cams: list[Camera]) -> np.ndarray:
+def _camera_rows(cams: list[Camera], H: int, W: int) -> np.ndarray:
     """[B,32] float64 per frame: fx, fy, cx, cy, T_board_camera's rotation (row-major) and
-    translation, then T_camera_board's (inverted as ``Camera.T_camera_board`` does)."""
+    translation, then T_camera_board's (inverted as ``Camera.T_camera_board`` does), then the rays'
+    reach in board x and y per unit depth."""
     K = np.stack([c.K for c in cams])
     T = np.stack([c.T_board_camera for c in cams])
     Tcb = invert_transform(T)
@@ -950,6 +1044,11 @@ def _camera_rows(cams: list[Camera]) -> np.ndarray:
     rows[:, 13:16] = T[:, :3, 3]
     rows[:, 16:25] = Tcb[:, :3, :3].reshape(-1, 9)
     rows[:, 25:28] = Tcb[:, :3, 3]
+    # heights._ray_grid's xy_reach: the largest |board x|, |board y| of a ray per unit depth (at a corner)
+    u = (np.array([0.0, W - 1.0])[None] - K[:, 0, 2:3]) / K[:, 0, 0:1]
+    v = (np.array([0.0, H - 1.0])[None] - K[:, 1, 2:3]) / K[:, 1, 1:2]
+    corners = np.stack([np.stack([u[:, a], v[:, c], np.ones(len(cams))], axis=-1) for a in (0, 1) for c in (0, 1)], 1)
+    rows[:, 28:30] = np.abs(np.einsum("bkj,bij->bki", corners, T[:, :2, :3])).max(axis=1)
     return rows
 
 
@@ -962,11 +1061,20 @@ def _params(cfg: GraphConfig, posed: bool) -> np.ndarray:
     return p
 
 
+def extract_for_task(rgb, depth, cameras, cfg: GraphConfig, occluders=None):
+    """The task's extraction: the kernels where ``USE_IN_TASK``, else the reference."""
+    fn = extract_object_graphs_kernel if USE_IN_TASK else ref.extract_object_graphs
+    return fn(rgb, depth, cameras, cfg, occluders=occluders)
+
+
 def _run(rgb: np.ndarray, depth: np.ndarray, cams: list[Camera], cfg: GraphConfig,
          occluders: np.ndarray | None) -> list[ObjectGraph]:
     """The kernels over a batch of covered frames (rgb uint8 [B,H,W,3], depth float32 [B,H,W])."""
     global _kernels, _HALF, _buffers
     if _kernels is None:
+        from dgform.runtime import init_taichi, taichi_arch
+
+        init_taichi(taichi_arch() or "cpu")
         _kernels, _HALF = _build(), _disc_halves()
     B, H, W = depth.shape
     if _buffers is None or _buffers.shape != (B, H, W):
@@ -977,16 +1085,16 @@ def _run(rgb: np.ndarray, depth: np.ndarray, cams: list[Camera], cfg: GraphConfi
         occ = np.zeros((B, H, W), np.uint8) if B else occ
     else:
         occ, has_occ = np.ascontiguousarray(occluders).view(np.uint8), np.ones(B, np.int32)
-    cam = _camera_rows(cams)
+    cam = _camera_rows(cams, H, W)
     prm = _params(cfg, occluders is not None)
     dirs = np.ascontiguousarray(ref._BOARD_DIRS, np.float64)
     offs = colour_offsets(cfg.colour_band_px, cfg.line_step_px).astype(np.float64)
     k = _kernels
     k["segment"](depth, occ, has_occ, cam, prm, _HALF, a["z"], a["far"], a["m1"], a["m2"], a["m3"], a["cand"],
-                 a["excl"], a["pre"], a["lab"], a["stack"], a["buf"], a["st"], a["fst"], a["region"], a["vis"],
+                 a["excl"], a["pre"], a["runs"], a["rows"], a["stack"], a["buf"], a["st"], a["fst"], a["region"], a["vis"],
                  a["uv"])
-    k["edge"](rgb, cam, prm, _HALF, a["far"], a["m1"], a["m2"], a["m3"], a["m4"], a["excl"], a["pre"], a["lab"],
-              a["stack"], a["hist"], a["st"], a["fst"], a["region"])
+    k["edge"](rgb, cam, prm, _HALF, a["far"], a["m1"], a["m2"], a["m3"], a["m4"], a["excl"], a["pre"], a["runs"],
+              a["rows"], a["hist"], a["st"], a["fst"], a["region"])
     k["outline"](rgb, depth, cam, prm, dirs, offs, a["z"], a["excl"], a["region"], a["vis"], a["contour"],
                  a["poly"], a["buf"], a["st"], a["fst"], a["out"], a["pix"])
     st, fst, out, pix = (_host(a[n]) for n in ("st", "fst", "out", "pix"))

@@ -201,13 +201,15 @@ class World:
         rgb, depth = (r.rgb, r.depth) if ids is None else (r.rgb[ids], r.depth[ids])
         ids = np.arange(self.n_envs) if ids is None else ids
         cams = [self.cameras[i] for i in ids]
+        from dgform.graph.kernels import extract_for_task  # kernels on the sim's arch (kernels.USE_IN_TASK)
+
         with section("graph"):
             if pin:  # the pin's pose is known: only where it is can something standing high be it
                 ends = self.env.handle_poses()[ids, :, :3]
                 occluders = np.stack([capsule_mask(c, e, self.env.pin_radius) for c, e in zip(cams, ends)])
-                feats, ok, _ = extract_object_graphs(rgb, depth, cams, TASK_GRAPH, occluders=occluders)
+                feats, ok, _ = extract_for_task(rgb, depth, cams, TASK_GRAPH, occluders=occluders)
             else:
-                feats, ok, _ = extract_object_graphs(rgb, depth, cams, UNOCCLUDED_GRAPH)
+                feats, ok, _ = extract_for_task(rgb, depth, cams, UNOCCLUDED_GRAPH)
         return feats, ok
 
     def _graphs(self, views: dict[bool, RGBD]) -> dict[bool, tuple[np.ndarray, np.ndarray]]:
