@@ -1,8 +1,10 @@
 """Entry point of the browser app: ``serve()`` builds the studio on a guarded viser server and blocks.
 
-``demos/`` and ``runs/`` are the current directory's, as for the CLI. The server refuses
-cross-origin websockets and out-of-range GUI values (``app.handshake``, ``app.gui_guard``); served
-beyond loopback it needs the token it prints.
+``demos/`` and ``runs/`` are the current directory's, as for the CLI. The server refuses requests
+for host names it does not serve, cross-origin websockets (``app.handshake``), and GUI messages
+outside what an element offers: out-of-range values, clicks and holds on disabled elements, uploads
+to anything but an upload button (``app.gui_guard``); served beyond loopback it needs the token it
+prints. docs/security.md describes the whole model.
 """
 
 from __future__ import annotations

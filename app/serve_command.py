@@ -25,11 +25,13 @@ class Serve(Command):
     demos: Path | None = None
     """Folder of demonstration datasets to browse (default: ./demos)."""
     allow_origin: tuple[str, ...] = ()
-    """Web origins besides the app's own whose pages may connect, e.g. http://lab-pc:8080."""
+    """Web origins besides the app's own whose pages may connect, e.g. http://lab-pc:8080 (their host
+    names are also accepted in requests' Host headers)."""
     no_auth: bool = False
     """Serve a non-loopback host without the token (anyone on the network can use the studio)."""
     import_root: tuple[Path, ...] = ()
-    """Folders the browser may import captures from (default: the current directory and your home)."""
+    """Folders the browser may import captures from (default: the current directory and your home);
+    every file of a capture folder must lie inside that folder (symlinks resolved)."""
 
     def run(self) -> CommandResult:
         from app.main import serve
