@@ -132,7 +132,8 @@ class Access:
     def check(self, connection: ServerConnection, request: Request) -> Response | None:
         """A refusal response, or None to let the request through."""
         if not self.host_ok(request.headers.get("Host")):
-            return connection.respond(http.HTTPStatus.MISDIRECTED_REQUEST, "This server does not serve that host name.\n")
+            return connection.respond(http.HTTPStatus.MISDIRECTED_REQUEST,
+                                      "This server does not serve that host name.\n")
         if request.headers.get("Upgrade", "").lower() == "websocket":
             if not self.origin_ok(request.headers.get("Origin"), connection.local_address[1]):
                 return connection.respond(http.HTTPStatus.FORBIDDEN, "Cross-origin websocket refused.\n")

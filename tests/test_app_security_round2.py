@@ -233,7 +233,8 @@ def test_on_0000_only_this_machines_addresses_are_origins():
 
 def test_ipv6_loopback_origin():
     assert normalise_origin("HTTP://[::1]:8080") == "http://[::1]:8080"
-    assert Access("::1").origin_ok("http://[::1]:8080", 8080) and Access("127.0.0.1").origin_ok("http://[::1]:8080", 8080)
+    assert Access("::1").origin_ok("http://[::1]:8080", 8080)
+    assert Access("127.0.0.1").origin_ok("http://[::1]:8080", 8080)  # both loopback
     assert not Access("::1").origin_ok("http://[::1]:8081", 8080)
     if not socket.has_ipv6:
         pytest.skip("no IPv6 on this machine")

@@ -51,8 +51,7 @@ def capture_digest(paths: list[Path], cfg: ImportConfig) -> str:
     """Identity of a capture + config + dataset format: whole small files, size + head + tail of
     large ones (hashing a multi-GB recording would cost more than importing it)."""
     h = hashlib.sha256(json.dumps([FORMAT, __version__, asdict(cfg)], sort_keys=True, default=str).encode())
-    files = sorted(f for p in paths for f in ([p] if p.is_file() else (inside(p, f) for f in p.rglob("*")))
-                   if f.is_file())
+    files = sorted(f for p in paths for f in _capture_files(p) if f.is_file())
     for f in files:
         size = f.stat().st_size
         h.update(f"{f.name}:{size}".encode())
@@ -62,6 +61,11 @@ def capture_digest(paths: list[Path], cfg: ImportConfig) -> str:
                 fh.seek(size - DIGEST_SAMPLE_BYTES)
                 h.update(fh.read())
     return h.hexdigest()
+
+
+def _capture_files(path: Path) -> list[Path]:
+    """A file, or every file under a folder, each inside it (a symlink out of it is refused)."""
+    return [path] if path.is_file() else [inside(path, f) for f in path.rglob("*")]
 
 
 def import_capture(optitrack: str | Path, zed: str | Path, out: str | Path, camera_calib: str | Path | None = None,

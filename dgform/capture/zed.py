@@ -25,8 +25,8 @@ from typing import Iterator
 import numpy as np
 import yaml
 
-from dgform.capture.cdr import ImageMsg, parse_image
 from dgform.camera import Camera, parse_intrinsics
+from dgform.capture.cdr import ImageMsg, parse_image
 from dgform.capture.config import COLOR_SUFFIXES, DEPTH_SUFFIXES, INFO_SUFFIXES
 from dgform.errors import InputError
 from dgform.graph.frame_io import _imread, load_rgb  # both check an image's size before decoding it
@@ -344,8 +344,8 @@ def _folder_times(path: Path, obj: dict, indices: list[int]) -> np.ndarray:
             raise InputError(ts_path, "", f"{table.shape[1]} column(s); expected rows 'frame,time_s'")
         bad = ~np.isfinite(table[:, :2]).all(axis=1) | (table[:, 0] != np.round(table[:, 0]))
         if bad.any():
-            raise InputError(ts_path, f"row {int(np.argmax(bad)) + 1}", "expected a whole frame number and a "
-                             "finite time (no NaN or infinity)")
+            raise InputError(ts_path, f"row {int(np.argmax(bad)) + 1} after the header",
+                             "expected a whole frame number and a finite time (no NaN or infinity)")
         lookup = dict(zip(table[:, 0].astype(int), table[:, 1]))
         missing = [i for i in indices if i not in lookup]
         if missing:
