@@ -135,7 +135,7 @@ def part_refusal(gui: Any, client_id: int, m: _messages.FileTransferPart) -> str
     """Why a part is not buffered: another client's transfer, or more bytes than the upload declared."""
     state = gui._current_file_upload_states.get(m.transfer_uuid)
     if state is None:
-        return "no such upload in progress"
+        return None  # viser drops parts of unknown transfers itself (no log line per part of a refused upload)
     if state["client_id"] != client_id:
         return "the upload belongs to another client"
     if not isinstance(m.content, bytes) or len(m.content) > UPLOAD_PART_BYTES or \
