@@ -179,7 +179,7 @@ def node_velocity(pin, I, s, mom, m, phys: ti.template()):
             if ti.static(a == 2):
                 vt = ti.Vector([v[0], v[1]])
                 tn = _norm(vt, phys)
-                scale = 0.0
+                scale = ti.cast(0.0, phys.real)
                 if tn + phys.floor_mu * v[2] > 0:
                     scale = 1.0 + phys.floor_mu * v[2] / tn
                 v = ti.Vector([v[0] * scale, v[1] * scale, 0.0])
