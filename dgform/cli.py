@@ -11,6 +11,7 @@ so atomic writes in flight clean up their temp files.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import importlib
 import math
@@ -150,7 +151,8 @@ def run_command(command: Any) -> int:
     try:
         check_numbers(command)
         check_outputs(command)
-        result: CommandResult = command.run()
+        with contextlib.redirect_stdout(sys.stderr):  # stdout holds the result alone (Taichi's banner,
+            result: CommandResult = command.run()     # printed when a kernel module is first imported)
     except InputError as e:
         print(f"error: {one_line(str(e))}", file=sys.stderr)
         return 2

@@ -91,6 +91,8 @@ class LearnPanel:
         self.studio = studio
         self.runs_root = runs_root
         self.inference = None
+        self.policy_scores: list[float] = []
+        """The learned policy's shape score per rollout in its last inference, shown beside a planner's."""
         self.history: list[dict] = []
         gui, scene = studio.server.gui, studio.server.scene
         edges = np.asarray(EDGES_OO)
@@ -122,10 +124,13 @@ class LearnPanel:
             self.checkpoint = gui.add_dropdown("Checkpoint", tuple(self.checkpoints) or ("(none)",))
             self.rollouts = gui.add_slider("Rollouts K", min=1, max=10, step=1, initial_value=3)
             self.infer_button = gui.add_button("Run inference", color="green")
+            self.plan_button = gui.add_button("Run the planner (true state, privileged)")
             self.step = gui.add_slider("Timeline step", min=0, max=1, step=1, initial_value=0, disabled=True)
             self.infer_info = gui.add_markdown("Red: simulated graph. Green: the model's prediction.")
+            self.result_info = gui.add_markdown("")
         self.train_button.on_click(lambda _: studio.jobs.start("Train", self._train_job))
         self.infer_button.on_click(lambda _: studio.jobs.start("Inference", self._infer_job))
+        self.plan_button.on_click(lambda _: studio.jobs.start("Planner", self._planner_job))
         self.step.on_update(lambda _: self.show_step(int(self.step.value)))
 
     def _label(self, path: str | Path) -> str:
@@ -239,6 +244,29 @@ class LearnPanel:
         with state.lock:
             state.env.reset_pin()
             result = run_inference(policy, state.env, state.goal_shape, int(self.rollouts.value), progress)
+        self.policy_scores = [r.metrics["shape_iou"] for r in result.rollouts]
+        return self._show_result(result)
+
+    def _planner_job(self, progress) -> str:
+        """The sampling planner on the current scene and goal, drawn live: how close to the goal the
+        task lets anyone get (it sees the simulator's true state, which no policy or robot does)."""
+        from dgform.learn.evaluate import run_planner_inference
+        from dgform.task.planners.sampling import SamplingPlanner
+
+        state = self.studio.state
+        with state.lock:
+            state.env.reset_pin()
+            result = run_planner_inference(SamplingPlanner(), state.env, state.goal_shape, int(self.rollouts.value),
+                                           progress, on_step=lambda w: self.studio.show_frame(
+                                               w.env.particles()[0], w.env.handle_poses()[0]))
+        return self._show_result(result)
+
+    def _show_result(self, result) -> str:
+        """Keep a deployment loop's result for the timeline and the robot panel; the timeline ends on
+        the last step, where the dough now is. Returns the job's summary (shape score per rollout, with
+        the learned policy's beside a planner's)."""
+        state = self.studio.state
+        with state.lock:
             particles, handles = state.env.particles()[0], state.env.handle_poses()[0]
             waypoints = result.waypoints  # [K, H, 2, 7]
             state.episode = Episode(waypoints.reshape(-1, 2, 7), result.rollouts[-1].metrics,
@@ -252,9 +280,15 @@ class LearnPanel:
         self.waypoint_pin.visible = True
         self.show_step(last)
         m = result.rollouts[-1].metrics
-        err = result.prediction_error_m
-        return (f"{len(result.rollouts)} rollouts: reward {m['reward']:.3g}, binary IoU {m['binary_iou']:.3f}"
-                + ("" if err is None else f", prediction error {1000 * err:.1f} mm"))
+        scores = ", ".join(f"{r.metrics['shape_iou']:.2f}" for r in result.rollouts)
+        text = (f"{result.algo}, {len(result.rollouts)} rollouts: shape IoU per rollout {scores}; footprint IoU "
+                f"{m['footprint_iou']:.2f}, reward {m['reward']:.3g}")
+        if result.prediction_error_m is not None:
+            text += f", prediction error {1000 * result.prediction_error_m:.1f} mm"
+        if result.rollouts[0].predicted_obj is None and self.policy_scores:
+            text += "; the learned policy's last run: " + ", ".join(f"{v:.2f}" for v in self.policy_scores)
+        self.result_info.content = text
+        return text
 
     def show_step(self, i: int) -> None:
         """Timeline: the simulated and predicted graphs after step i, and the commanded handles."""
@@ -270,4 +304,4 @@ class LearnPanel:
         self.predicted_layer.update(None if r.predicted_obj is None else r.predicted_obj[t, :, :3])
         self.waypoint_pin.update(r.waypoints[t])
         self.infer_info.content = (f"rollout {k + 1}/{len(result.rollouts)}, step {t + 1}/{H}; "
-                                   f"binary IoU after the rollout {r.metrics['binary_iou']:.3f}")
+                                   f"shape IoU after the rollout {r.metrics['shape_iou']:.3f}")

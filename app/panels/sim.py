@@ -61,12 +61,12 @@ class SimPanel:
             live.finish(env)
             wall_s, frames = time.monotonic() - t0, live.frames - frames0
             end = evaluate(env, goal)
-        metrics = {k: float(np.asarray(end[k])[0]) for k in ("iou", "binary_iou", "sdf", "density", "max_height_m",
-                                                            "area_m2")}
+        metrics = {k: float(np.asarray(end[k])[0]) for k in ("shape_iou", "iou", "binary_iou", "sdf", "density",
+                                                            "max_height_m", "area_m2")}
         l0, l1 = float(np.asarray(start["loss"])[0]), float(np.asarray(end["loss"])[0])
         metrics["reward"] = 100.0 * (l0 - l1) / l0  # percent of the initial loss removed, as the task's return
         with state.lock:
             state.episode = Episode(np.stack(handles), metrics, rollout_steps=steps)
         self.metrics.content = "\n".join(f"- **{k}**: {v:.4g}" for k, v in metrics.items())
         return (f"rolled {steps} steps in {wall_s:.2f} s, shown live in {frames} frames; "
-                f"binary IoU {metrics['binary_iou']:.3f}, reward {metrics['reward']:.1f} (% of the initial loss removed)")
+                f"shape IoU {metrics['shape_iou']:.3f} (binary IoU on the grid {metrics['binary_iou']:.3f}), reward {metrics['reward']:.1f} (% of the initial loss removed)")

@@ -48,7 +48,7 @@ def _sampling_row(preset: str, scenes: int, candidates: int, decisions: int) -> 
            "decisions_per_s": decisions * scenes / wall,
            "sim_steps_per_decision": (planner.cost.sim_steps - steps0) / (decisions * scenes),
            "split": sw.shares(wall, SPLIT)}
-    scratch = planner._candidates_env(world.env)
+    scratch = planner._candidates_env(world.env, scenes)
     n = scratch.n_envs
     reps = 5
     t0 = time.perf_counter()

@@ -117,6 +117,26 @@ class ImitationConfig:
         require(self.batch_size >= 1, o, "batch_size", "must be >= 1")
 
 
+@dataclass(frozen=True)
+class DaggerConfig:
+    """DAgger with the privileged planner as teacher (``dgform.learn.dagger``): states the policy
+    visits, labelled with the sampling planner's action, join the imitation term's demonstrations."""
+
+    labels_per_update: int = 0
+    """Visited states labelled per PPO update (0: no DAgger). Each costs the planner
+    ``planner_candidates x planner_rounds x 5`` simulator steps."""
+    planner_candidates: int = 8
+    planner_rounds: int = 1
+
+    def __post_init__(self) -> None:
+        o = "DaggerConfig"
+        require(isinstance(self.labels_per_update, int) and self.labels_per_update >= 0, o, "labels_per_update",
+                "must be an int >= 0")
+        require(isinstance(self.planner_candidates, int) and self.planner_candidates >= 1
+                and isinstance(self.planner_rounds, int) and self.planner_rounds >= 1, o,
+                "planner_candidates/planner_rounds", "must be ints >= 1")
+
+
 _FLAT = tyro.conf.arg(name="")
 """Nested settings as options of their own (``--alpha-lr``): also lets a bad value's InputError reach
 the CLI, which prints it as one line (tyro boxes errors of prefixed nested configs)."""
@@ -159,6 +179,7 @@ class TrainConfig:
     imitation: Annotated[ImitationConfig, _FLAT] = field(default_factory=ImitationConfig)
     action: Annotated[ActionConfig, _FLAT] = field(default_factory=ActionConfig)
     norm: Annotated[FeatureNorm, _FLAT] = field(default_factory=FeatureNorm)
+    dagger: Annotated[DaggerConfig, _FLAT] = field(default_factory=DaggerConfig)
     policy: tyro.conf.Suppress[Any] = None
     """The policy config (a registered dataclass); None = the registered default for ``algo``."""
 
@@ -166,7 +187,7 @@ class TrainConfig:
         o = "TrainConfig"
         require(self.algo in POLICIES, o, "algo", f"unknown algorithm {self.algo!r}; expected one of {sorted(POLICIES)}")
         require(self.preset in ("quick", "paper"), o, "preset", f"must be quick or paper, got {self.preset!r}")
-        for part in (self, self.ppo, self.imitation, self.action, self.norm, self.goals):
+        for part in (self, self.ppo, self.imitation, self.action, self.norm, self.goals, self.dagger):
             check_types(part)
         require(self.iterations >= 1, o, "iterations", "must be an int >= 1")
         require(self.envs >= 1, o, "envs", "must be an int >= 1")
@@ -185,6 +206,8 @@ class TrainConfig:
             # default config when only --algo changes): this algorithm's defaults
             object.__setattr__(self, "policy", policy_config(self.algo))
         require(self.policy.name == self.algo, o, "policy", f"config is for {self.policy.name!r}, not {self.algo!r}")
+        require(self.dagger.labels_per_update == 0 or self.policy.imitation != "off", o, "labels_per_update",
+                f"DAgger's labels feed the imitation term, which {self.algo} does not have (use dgform-il or dgform-i)")
         check_types(self.policy)
         for f in dataclasses.fields(self.policy):  # layer widths, depths and channel counts
             v = getattr(self.policy, f.name)
@@ -209,6 +232,7 @@ class TrainConfig:
             policy = None if pol is None else policy_config(dict(pol).pop("name"), **_tuples({
                 k: v for k, v in pol.items() if k != "name"}))
             subs = {"ppo": PPOConfig, "imitation": ImitationConfig, "action": ActionConfig, "norm": FeatureNorm,
+                    "dagger": DaggerConfig,
                     "goals": GoalDistribution}
             kw = {k: (subs[k](**_tuples(v)) if k in subs else v) for k, v in d.items()}
             return cls(policy=policy, **kw)

@@ -173,3 +173,35 @@ def run_inference(policy: Policy, env: DoughEnv, goal: GoalShape, rollouts: int,
         result.rollouts.append(RolloutRecord(seg.waypoints[:, 0], pred, seg.obs_obj[1:, 0], seg.obs_ok[1:, 0],
                                              seg.obs_obj[0, 0], m))
     return result
+
+
+def run_planner_inference(planner, env: DoughEnv, goal: GoalShape, rollouts: int, progress: Progress | None = None,
+                          on_step=None) -> InferenceResult:
+    """``run_inference`` for a planner with the simulator's true state (privileged; ``dgform.task.planners``)
+    on a single-env ``env``: the same loop and records (no predicted graphs), the simulated graph
+    observed after every step; ``on_step(world)`` sees each step's state (the app draws it live)."""
+    if env.n_envs != 1:
+        raise InputError("run_planner_inference", "env", f"needs a single-env DoughEnv, got {env.n_envs} envs")
+    if rollouts < 1:
+        raise InputError("run_planner_inference", "rollouts", f"must be >= 1, got {rollouts}")
+    progress = progress or silent()
+    world = World(env, goal, "hetero")
+    horizon = env.cfg.horizon
+    graphs: list[tuple[np.ndarray, np.ndarray]] = []
+
+    def step_done(s: int, n: int) -> None:
+        graphs.append(world.observe_graph())
+        progress.update(s / horizon, rollouts, f"planner: rollout {s // horizon + 1}/{rollouts}")
+        if on_step is not None:
+            on_step(world)
+
+    start_obj = world.observe_graph()[0][0]
+    episode = run_episode(world, planner, rollouts, horizon, on_step=step_done)
+    result = InferenceResult(f"{planner.name} planner (privileged)", world.goal_obj[0].numpy().copy())
+    for k, out in enumerate(episode.horizons):
+        obj = np.stack([g[0][0] for g in graphs[k * horizon:(k + 1) * horizon]])
+        ok = np.array([g[1][0] for g in graphs[k * horizon:(k + 1) * horizon]])
+        m = {key: float(v[0]) for key, v in summary_at(episode, world, k + 1).items()}
+        result.rollouts.append(RolloutRecord(out.executed[:, 0], None, obj, ok, start_obj, m))
+        start_obj = obj[-1]
+    return result

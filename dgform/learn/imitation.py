@@ -53,6 +53,11 @@ class DemoSampler:
         nxt = torch.as_tensor(np.concatenate(nexts), dtype=torch.float32, device=device)
         return cls(obs, action_from_handles(obs.manip, nxt, action), batch_size, seed)
 
+    def add(self, obs: Obs, actions: torch.Tensor) -> None:
+        """More (state, action) pairs: the planner's labels of states the policy visited (DAgger)."""
+        self.obs, self.actions = Obs.stack([self.obs, obs]), torch.cat([self.actions, actions])
+        self.n_pairs = len(self.actions)
+
     def sample(self) -> tuple[Obs, torch.Tensor]:
         """(demonstrated states with their goal, demonstrated actions [b,6])."""
         i = torch.as_tensor(self.rng.integers(0, self.n_pairs, min(self.batch_size, self.n_pairs)),

@@ -131,21 +131,23 @@ def collect(agent: Agent, world: World, horizon: int, model_based: bool, determi
 
 @dataclass
 class AgentPolicy:
-    """A trained agent as a task policy (``dgform.task.episode``), acting on its means: its batched
-    form is ``collect``'s horizon (model-based or step by step), the segment kept as the detail."""
+    """A trained agent as a task policy (``dgform.task.episode``): its batched form is ``collect``'s
+    horizon (model-based or step by step), the segment kept as the detail."""
 
     agent: Agent
     model_based: bool
     name: str
     record_graphs: bool = False
+    deterministic: bool = True
+    """Act on the means (evaluation, deployment) or sample (training)."""
 
     def act(self, world: World, step: int) -> np.ndarray:
         obs = world.observe()[0].to(self.agent.log_std.device)
         with torch.no_grad():
-            a = self.agent.act(obs, deterministic=True)[0]
+            a = self.agent.act(obs, deterministic=self.deterministic)[0]
         return next_handles(obs.manip, a, self.agent, world.env.cfg.pin)[..., :3].cpu().numpy()
 
     def run_horizon(self, world: World, horizon: int, step0: int, on_step=None) -> HorizonOutcome:
-        seg = collect(self.agent, world, horizon, self.model_based, deterministic=True,
+        seg = collect(self.agent, world, horizon, self.model_based, deterministic=self.deterministic,
                       record_graphs=self.record_graphs, on_step=on_step)
         return HorizonOutcome(seg.rewards, seg.handles[1:], seg.metrics, detail=seg)

@@ -33,13 +33,15 @@ from dgform.learn.checkpoint import build_agent, read_checkpoint, save_checkpoin
 from dgform.learn.config import TrainConfig
 from dgform.learn.imitation import DemoSampler, demo_log_prob, load_demos
 from dgform.learn.features import norm_obj
-from dgform.learn.rollout import Segment, collect
+from dgform.learn.dagger import LabelledPolicy, PlannerLabels
+from dgform.learn.rollout import AgentPolicy, Segment
 from dgform.progress import Progress, silent
 from dgform.sim.env import DoughEnv
 from dgform.sim.goals import GoalShape
 from dgform.sim.initial_dough import scene_seeds
 from dgform.task.actions import ACTION_DIM
 from dgform.task.goal_distribution import parse_goal
+from dgform.task.episode import run_episode
 from dgform.task.world import World, cameras_for
 from dgform.timing import section
 
@@ -102,18 +104,20 @@ class Batch:
     dyn: tuple | None
 
 
-def collect_episode(agent, world: World, cfg: TrainConfig, horizon: int, on_step) -> tuple[list[Segment], dict]:
-    """K short horizons in the current scenes, the pin reset over the dough after each."""
-    start = world.metrics()
-    segs = []
-    for k in range(cfg.horizons):
-        segs.append(collect(agent, world, horizon, cfg.policy.model_based, record_graphs=agent.has_dynamics,
-                            on_step=lambda s, n, k=k: on_step(k * n + s, cfg.horizons * n)))
-        world.reset_pin()
-    end = segs[-1].metrics
-    summary = {"return": np.sum([s.rewards.sum(0) for s in segs], axis=0), "paper_reward": world.paper_return.copy(),
-               "binary_iou_start": start["binary_iou"], **{k: end[k] for k in ("binary_iou", "iou", "sdf", "density")}}
-    return segs, summary
+def collect_episode(agent, world: World, cfg: TrainConfig, horizon: int, on_step,
+                    teacher: PlannerLabels | None = None) -> tuple[list[Segment], dict]:
+    """One training episode (``run_episode``: K short horizons, the pin reset after each) of the
+    agent's sampled actions in the current scenes; with a ``teacher``, DAgger labels its states."""
+    policy = AgentPolicy(agent, cfg.policy.model_based, cfg.algo, record_graphs=agent.has_dynamics,
+                         deterministic=False)
+    result = run_episode(world, policy if teacher is None else LabelledPolicy(policy, teacher), cfg.horizons,
+                         horizon, on_step=on_step)
+    end, scores = result.end, result.per_horizon[-1]
+    summary = {"return": result.returns, "paper_reward": result.paper_returns[-1],
+               "binary_iou_start": result.start["binary_iou"], "shape_iou_start": result.start["shape_iou"],
+               **{k: end[k] for k in ("binary_iou", "iou", "sdf", "density")},
+               **{k: scores[k] for k in ("shape_iou", "normalized_iou", "footprint_iou")}}
+    return [h.detail for h in result.horizons], summary
 
 
 @section("learner")
@@ -276,16 +280,22 @@ def train(cfg: TrainConfig, progress: Progress | None = None, on_metrics: Callab
     t_start = time.perf_counter() - state["wall_s"]
     board = tensorboard_log.open_board(out, state["env_steps"])  # OUT/tensorboard/, beside metrics.jsonl
 
+    teacher = PlannerLabels(cfg.dagger, cfg.action, cfg.seed) if cfg.dagger.labels_per_update else None
+
     for it in range(state["iteration"], cfg.iterations):
-        # ---- 1. collect E episodes of K short horizons in every env
+        # ---- 1. collect E episodes of K short horizons in every env (DAgger: the teacher labels some states)
         batches, summaries = [], []
+        if teacher is not None:
+            teacher.start_update()
         for e in range(E):
             _scene_reset(world, cfg, it * E + e)
             segs, summary = collect_episode(agent, world, cfg, horizon, lambda s, n, e=e: progress.update(
-                it + (e + s / n) / E, cfg.iterations, f"iteration {it + 1}"))
+                it + (e + s / n) / E, cfg.iterations, f"iteration {it + 1}"), teacher)
             batches.append(_episode_batch(segs, p, cfg.norm, agent.has_dynamics))
             summaries.append(summary)
         b = _concat(batches)
+        if teacher is not None and teacher.actions:
+            demos.add(Obs.stack(teacher.obs), torch.cat(teacher.actions))
 
         # ---- 2./3. PPO epochs over minibatches
         weight = cfg.imitation.weight if imitation == "fixed" else state["alpha"]
@@ -304,6 +314,10 @@ def train(cfg: TrainConfig, progress: Progress | None = None, on_metrics: Callab
         row = {"iteration": it, "env_steps": state["env_steps"], "wall_s": state["wall_s"],
                "reward": float(ep["return"].mean()), "paper_reward": float(ep["paper_reward"].mean()),
                "binary_iou": float(ep["binary_iou"].mean()),
+               "shape_iou": float(ep["shape_iou"].mean()), "normalized_iou": float(ep["normalized_iou"].mean()),
+               "footprint_iou": float(ep["footprint_iou"].mean()),
+               "dagger_labels": teacher.labelled if teacher is not None else None,
+               "planner_sim_steps": teacher.planner.cost.sim_steps if teacher is not None else None,
                "binary_iou_gain": float((ep["binary_iou"] - ep["binary_iou_start"]).mean()),
                "iou": float(ep["iou"].mean()), "sdf": float(ep["sdf"].mean()), "density": float(ep["density"].mean()),
                "alpha": state["alpha"] if imitation == "lagrange" else (weight if imitation == "fixed" else None),

@@ -26,6 +26,7 @@ import numpy as np
 import taichi as ti
 
 from dgform.sim import edt_kernels
+from dgform.sim.shape_score import ShapeScoreConfig, goal_solids
 from dgform.sim.device import (CPU_MIN_ITEMS, chunk_of, f64_1, f64_2, f64_3, f64_4, i32_2, i32_3, positions, vec3_2,
                                vec3d)
 
@@ -290,3 +291,37 @@ def grid_mass(env) -> np.ndarray:
         out = grids.mass.to_numpy()
         grids.clean()
     return out
+
+
+@ti.kernel
+def _inside(x: vec3_2, solids: f64_2, offset_x: ti.f64, offset_y: ti.f64, offset_z: ti.f64, scale: ti.f64,
+            tol: ti.f64, spread: ti.i32, partial: f64_2):
+    """partial[e, c]: particles of chunk c of env e inside env e's goal solid (``solids`` [B, 7])."""
+    for t in range(x.shape[0] * spread):
+        e, lo, hi = chunk_of(t, spread, x.shape[1], False)
+        cx, cy, a, b = solids[e, 0], solids[e, 1], solids[e, 2], solids[e, 3]
+        co, si, h = solids[e, 4], solids[e, 5], solids[e, 6]
+        count = ti.cast(0.0, ti.f64)
+        for p in range(lo, hi):
+            xs = ti.cast(x[e, p], ti.f64)  # to the board frame in f64, then f32, as env.particles() does
+            q = ti.cast(ti.cast((xs - ti.Vector([offset_x, offset_y, offset_z])) * scale, ti.f32), ti.f64)
+            px, py, pz = q[0] - cx, q[1] - cy, q[2]
+            u, v = co * px + si * py, -si * px + co * py
+            ua, vb = u / (a + tol), v / (b + tol)
+            if ua * ua + vb * vb <= 1.0 and pz <= h + tol:
+                count += 1.0
+        partial[e, t % spread] = count
+
+
+def inside_fraction(env, goals, cfg: ShapeScoreConfig = ShapeScoreConfig()) -> np.ndarray:
+    """[B] share of each env's particles inside its goal solid (``dgform.sim.shape_score``), on the
+    simulator's arch; equal to ``shape_score.inside_fraction_numpy``."""
+    from dgform.sim.units import sim_offset
+
+    B, N = env.n_envs, env.cfg.n_particles
+    spread = max(1, math.ceil(CPU_MIN_ITEMS / B)) if env.cfg.arch == "cpu" else max(1, math.ceil(N / 64))
+    partial = np.zeros((B, spread))
+    off = sim_offset(env.cfg)
+    _inside(positions(env.solver), np.ascontiguousarray(goal_solids(goals)), float(off[0]), float(off[1]),
+            float(off[2]), float(env.cfg.m_per_unit), float(cfg.tolerance_m), spread, partial)
+    return partial.sum(axis=1) / N

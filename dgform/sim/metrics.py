@@ -27,7 +27,7 @@ import numpy as np
 from dgform.sim.goals import Goal
 from dgform.sim.gridmass import grid_mass
 from dgform.sim.pin import capsule_sdf
-from dgform.sim.shape_score import inside_fraction, inside_fraction_numpy, shape_iou_from_inside
+from dgform.sim.shape_score import inside_fraction_numpy, shape_iou_from_inside
 
 
 @dataclass(frozen=True)
@@ -105,7 +105,7 @@ def evaluate(env, goal: Goal | Sequence[Goal], weights: LossWeights = LossWeight
         "iou": inter / (union - inter),
         "binary_iou": grid_iou,
         "binary_iou_grid": grid_iou,
-        "shape_iou": shape_iou_from_inside(inside_fraction(env, goals)),
+        "shape_iou": shape_iou_from_inside(metric_kernels.inside_fraction(env, goals)),
         "area_m2": node[:, 7] * cell * cell,
         "max_height_m": particle[:, 1],
     }

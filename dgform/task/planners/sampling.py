@@ -80,8 +80,8 @@ class SamplingPlanner:
         self._mean: np.ndarray | None = None
         self._scratch: DoughEnv | None = None
 
-    def _candidates_env(self, env: DoughEnv) -> DoughEnv:
-        n = env.n_envs * self.cfg.candidates
+    def _candidates_env(self, env: DoughEnv, scenes: int) -> DoughEnv:
+        n = scenes * self.cfg.candidates
         if self._scratch is None or self._scratch.n_envs != n or self._scratch.cfg != env.cfg:
             self._scratch = DoughEnv(env.cfg, n)
         return self._scratch
@@ -105,23 +105,25 @@ class SamplingPlanner:
             m = evaluate(env, goals)
         return m["shape_iou"] + self.cfg.loss_weight * (1.0 - m["loss"] / np.maximum(l0, 1e-12))
 
-    def decide(self, world: World, steps: int) -> np.ndarray:
-        """Search from the world's current state; the chosen actions [steps, B, 3] of the first decision."""
+    def decide(self, world: World, steps: int, env_ids: np.ndarray | None = None) -> np.ndarray:
+        """Search from the world's current state; the chosen actions [steps, B, 3] of the first decision.
+        ``env_ids``: decide for these envs only (no warm start: a teacher labelling visited states)."""
         cfg, t0 = self.cfg, time.perf_counter()
-        B, N, L = world.n_envs, cfg.candidates, cfg.lookahead
-        scratch = self._candidates_env(world.env)
-        goals = [g for g in world.goals for _ in range(N)]
-        l0 = np.repeat(world.l0, N)
-        if self._mean is None or self._mean.shape[0] != B:
-            self._mean = np.tile(np.asarray(cfg.init_mean, float), (B, L, 1))
-        mean, std = self._mean.copy(), np.full((B, L, 3), cfg.init_std)
+        ids = np.arange(world.n_envs) if env_ids is None else np.asarray(env_ids, dtype=np.int64)
+        B, N, L = len(ids), cfg.candidates, cfg.lookahead
+        scratch = self._candidates_env(world.env, B)
+        goals = [world.goals[i] for i in ids for _ in range(N)]
+        l0 = np.repeat(world.l0[ids], N)
+        start = np.tile(np.asarray(cfg.init_mean, float), (B, L, 1))
+        warm = env_ids is None and self._mean is not None and self._mean.shape[0] == B
+        mean, std = (self._mean.copy() if warm else start), np.full((B, L, 3), cfg.init_std)
         best_score, best_seq = np.full(B, -np.inf), mean.copy()
         for _ in range(cfg.rounds):
             with section("optimiser"):
                 seqs = np.clip(mean[:, None] + std[:, None] * self.rng.standard_normal((B, N, L, 3)), -1.0, 1.0)
                 seqs[:, 0] = mean  # the mean itself is always a candidate
             with section("copy"):
-                copy_envs(world.env, np.repeat(np.arange(B), N), scratch, np.arange(B * N))
+                copy_envs(world.env, np.repeat(ids, N), scratch, np.arange(B * N))
             with section("sim"):
                 for l in range(L):
                     for _ in range(steps if l == 0 else cfg.hold):
@@ -137,7 +139,8 @@ class SamplingPlanner:
                 n_elites = cfg.elites or max(1, N // 4)
                 elites = np.take_along_axis(seqs, order[:, :n_elites, None, None], axis=1)
                 mean, std = elites.mean(axis=1), np.maximum(elites.std(axis=1), cfg.min_std)
-        self._mean = np.concatenate([best_seq[:, 1:], best_seq[:, -1:]], axis=1)  # warm start
+        if env_ids is None:
+            self._mean = np.concatenate([best_seq[:, 1:], best_seq[:, -1:]], axis=1)  # warm start
         self.cost.decisions += 1
         self.cost.predicted.append(best_score.copy())
         self.cost.wall_s += time.perf_counter() - t0
