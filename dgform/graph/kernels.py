@@ -90,54 +90,47 @@ def _build():
                 m[b, i, j] = u8(0)
 
     @ti.func
-    def morph(src: tt, dst: tt, pre: tt, half: tt, r_idx: i32, r: i32, erode: i32, b: i32,
+    def morph(src: tt, dst: tt, pre: tt, half: tt, runs: tt, rows: tt, r_idx: i32, r: i32, erode: i32, b: i32,
               i0: i32, i1: i32, j0: i32, j1: i32, H: i32, W: i32):
-        """dst = dilate (erode) of src by disc r within the box; pixels outside the image are
-        ignored (OpenCV's default border). Row prefix counts make each row of the disc O(1)."""
-        ri0, ri1 = ti.max(i0 - r, 0), ti.min(i1 + r, H)
-        rj0, rj1 = ti.max(j0 - r, 0), ti.min(j1 + r, W)
-        for i in range(ri0, ri1):
+        """dst = dilate (erode) of src by OpenCV's disc of radius r (row half-widths ``half[r_idx]``)
+        within the box; pixels outside the image are ignored (OpenCV's default border). On row runs:
+        a dilation is the union of the rows' runs widened by the disc's rows, summed along each
+        output row as +1/-1 at their ends; an erosion is the complement of the complement's dilation."""
+        ra, rb = ti.max(i0 - r, 0), ti.min(i1 + r, H)
+        ca, cb = ti.max(j0 - r, 0), ti.min(j1 + r, W)
+        nr = 0
+        for i in range(ra, rb):
+            rows[b, i - ra] = nr
+            j = ca
+            while j < cb:
+                if (src[b, i, j] != 0) != (erode != 0):
+                    e = j + 1
+                    while e < cb and (src[b, i, e] != 0) != (erode != 0):
+                        e += 1
+                    runs[b, 5 * nr + 1] = j
+                    runs[b, 5 * nr + 2] = e
+                    nr += 1
+                    j = e + 1
+                else:
+                    j += 1
+        rows[b, rb - ra] = nr
+        for i in range(i0, i1):
+            for j in range(j1 - j0):
+                pre[b, i, j] = 0
+            for k in range(2 * r + 1):
+                ii = i + k - r
+                if 0 <= ii and ii < H:
+                    w = half[r_idx, k]
+                    for q in range(rows[b, ii - ra], rows[b, ii - ra + 1]):
+                        s, e = ti.max(runs[b, 5 * q + 1] - w, j0), ti.min(runs[b, 5 * q + 2] + w, j1)
+                        if s < e:
+                            pre[b, i, s - j0] += 1
+                            if e < j1:
+                                pre[b, i, e - j0] -= 1
             acc = 0
-            for j in range(rj0, rj1):
-                acc += ti.cast(src[b, i, j] != 0, i32)
-                pre[b, i, j] = acc
-        for i in range(i0, i1):
             for j in range(j0, j1):
-                centre = src[b, i, j] != 0
-                ok = 1 if centre else 0
-                if erode == 0 and not centre or erode != 0 and centre:
-                    # the centre alone does not decide: the disc's rows, until one does
-                    for k in range(2 * r + 1):
-                        ii = i + k - r
-                        if 0 <= ii and ii < H:
-                            w = half[r_idx, k]
-                            a, c = ti.max(j - w, rj0), ti.min(j + w, rj1 - 1)
-                            n = pre[b, ii, c] - (pre[b, ii, a - 1] if a > rj0 else 0)
-                            if erode != 0:
-                                if n < c - a + 1:
-                                    ok = 0
-                                    break
-                            elif n > 0:
-                                ok = 1
-                                break
-                dst[b, i, j] = u8(ok)
-
-    @ti.func
-    def cross(src: tt, dst: tt, erode: i32, b: i32, i0: i32, i1: i32, j0: i32, j1: i32, H: i32, W: i32):
-        """``morph`` by disc(1), OpenCV's 3x3 cross, from the four neighbours."""
-        for i in range(i0, i1):
-            for j in range(j0, j1):
-                v = src[b, i, j] != 0
-                if erode != 0:
-                    if v:
-                        if i > 0 and src[b, i - 1, j] == 0 or i + 1 < H and src[b, i + 1, j] == 0 \
-                                or j > 0 and src[b, i, j - 1] == 0 or j + 1 < W and src[b, i, j + 1] == 0:
-                            v = False
-                elif not v:
-                    if i > 0 and src[b, i - 1, j] != 0 or i + 1 < H and src[b, i + 1, j] != 0 \
-                            or j > 0 and src[b, i, j - 1] != 0 or j + 1 < W and src[b, i, j + 1] != 0:
-                        v = True
-                dst[b, i, j] = u8(v)
+                acc += pre[b, i, j - j0]
+                dst[b, i, j] = u8((acc > 0) != (erode != 0))
 
     @ti.func
     def find(runs: tt, b: i32, x: i32) -> i32:
@@ -248,9 +241,10 @@ def _build():
         return count
 
     @ti.func
-    def select(buf: tt, b: i32, n: i32, k: i32) -> f32:
-        """The k-th smallest of buf[b, :n] (partly reorders it: after it, buf[b, k+1:n] >= it)."""
-        lo, hi = 0, n - 1
+    def select(buf: tt, b: i32, o: i32, n: i32, k: i32) -> f32:
+        """The k-th smallest of buf[b, o:o+n] (partly reorders it: after it, the rest are >= it)."""
+        lo, hi = o, o + n - 1
+        kk = o + k
         while lo < hi:
             pivot = buf[b, (lo + hi) // 2]
             a, c = lo, hi
@@ -265,25 +259,52 @@ def _build():
                     buf[b, c] = t
                     a += 1
                     c -= 1
-            if k <= c:
+            if kk <= c:
                 hi = c
-            elif k >= a:
+            elif kk >= a:
                 lo = a
             else:
-                lo = hi = k
-        return buf[b, k]
+                lo = hi = kk
+        return buf[b, kk]
 
     @ti.func
-    def median_pair(buf: tt, b: i32, n: i32) -> ti.math.vec2:
-        """(buf's ((n-1)//2)-th, (n//2)-th smallest) of buf[b, :n]."""
+    def median_pair(buf: tt, b: i32, o: i32, n: i32) -> ti.math.vec2:
+        """(the ((n-1)//2)-th, the (n//2)-th smallest) of buf[b, o:o+n]."""
         k1 = (n - 1) // 2
-        v1 = select(buf, b, n, k1)
+        v1 = select(buf, b, o, n, k1)
         v2 = v1
         if n // 2 != k1:
-            v2 = buf[b, k1 + 1]
-            for q in range(k1 + 2, n):
+            v2 = buf[b, o + k1 + 1]
+            for q in range(o + k1 + 2, o + n):
                 v2 = ti.min(v2, buf[b, q])
         return ti.math.vec2(v1, v2)
+
+    @ti.func
+    def probe_medians(z: tt, depth: tt, valid: tt, buf: tt, b: i32, r: f64, c: f64, H: i32, W: i32) -> ti.math.vec2:
+        """``window_median`` of the heights and of the valid depths in the 5 x 5 window at rint(row,
+        col), read in one pass (board_outline's probes): (height, depth), NaN where none."""
+        out = ti.math.vec2(ti.math.nan, ti.math.nan)
+        if not (ti.math.isnan(r) or ti.math.isinf(r) or ti.math.isnan(c) or ti.math.isinf(c)):
+            ci, cj = rint(r), rint(c)
+            nz, nd_ = 0, 0
+            for di in range(-2, 3):
+                for dj in range(-2, 3):
+                    ii, jj = ci + di, cj + dj
+                    if inb(ii, jj, H, W):
+                        if valid[b, ii, jj] != 0:
+                            buf[b, nz] = z[b, ii, jj]
+                            nz += 1
+                            d = depth[b, ii, jj]
+                            if not (ti.math.isnan(d) or ti.math.isinf(d)) and d > 0:
+                                buf[b, 32 + nd_] = d
+                                nd_ += 1
+            if nz > 0:
+                m = median_pair(buf, b, 0, nz)
+                out[0] = f32(0.5) * (m[0] + m[1])
+            if nd_ > 0:
+                m = median_pair(buf, b, 32, nd_)
+                out[1] = f32(0.5) * (m[0] + m[1])
+        return out
 
     @ti.func
     def window_median(vals: tt, valid: tt, depth: tt, need_depth: i32, buf: tt, b: i32, r: f64, c: f64,
@@ -307,7 +328,7 @@ def _build():
                                 buf[b, n] = vals[b, ii, jj]
                                 n += 1
             if n > 0:
-                m = median_pair(buf, b, n)
+                m = median_pair(buf, b, 0, n)
                 out = f32(0.5) * (m[0] + m[1])
         return out
 
@@ -331,531 +352,522 @@ def _build():
         return out
 
     @ti.func
-    def sample(rgb: tt, b: i32, x: f64, y: f64, ch: i32, H: i32, W: i32) -> f32:
-        """cv2.remap INTER_LINEAR of a uint8 image at float32 (x, y) as OpenCV 5 computes it: float32
-        weights from the unquantised coordinates, each row's lerp then the columns', rounded half to
-        even; zero outside (BORDER_CONSTANT)."""
+    def sample(rgb: tt, b: i32, x: f64, y: f64, H: i32, W: i32) -> ti.math.vec3:
+        """cv2.remap INTER_LINEAR of a uint8 RGB image at float32 (x, y) as OpenCV 5 computes it:
+        float32 weights from the unquantised coordinates, each row's lerp then the columns', rounded
+        half to even; zero outside (BORDER_CONSTANT)."""
         xf, yf = ti.cast(x, f32), ti.cast(y, f32)
         x0, y0 = ti.floor(xf), ti.floor(yf)
         ax, ay = xf - x0, yf - y0
         j0, i0 = ti.cast(x0, i32), ti.cast(y0, i32)
-        p = ti.Vector([f32(0.0), f32(0.0), f32(0.0), f32(0.0)])
-        for k in ti.static(range(4)):
-            ii, jj = i0 + k // 2, j0 + k % 2
-            if inb(ii, jj, H, W):
-                p[k] = ti.cast(rgb[b, ii, jj, ch], f32)
-        top = p[0] + ax * (p[1] - p[0])
-        bottom = p[2] + ax * (p[3] - p[2])
-        v = top + ay * (bottom - top)
-        return ti.cast(ti.min(ti.max(rint(ti.cast(v, f64)), 0), 255), f32)
+        out = ti.math.vec3(0.0, 0.0, 0.0)
+        for ch in ti.static(range(3)):
+            p = ti.Vector([f32(0.0), f32(0.0), f32(0.0), f32(0.0)])
+            for k in ti.static(range(4)):
+                ii, jj = i0 + k // 2, j0 + k % 2
+                if inb(ii, jj, H, W):
+                    p[k] = ti.cast(rgb[b, ii, jj, ch], f32)
+            top = p[0] + ax * (p[1] - p[0])
+            bottom = p[2] + ax * (p[3] - p[2])
+            v = top + ay * (bottom - top)
+            out[ch] = ti.cast(ti.min(ti.max(rint(ti.cast(v, f64)), 0), 255), f32)
+        return out
 
-    @ti.kernel
-    def k_segment(depth: nd, occ: nd, has_occ: nd, cam: nd, prm: nd, half: nd, z: nd, far: nd, m1: nd,
-                  m2: nd, m3: nd, cand: nd, excl: nd, pre: nd, runs: nd, rows: nd, stack: nd, buf: nd, st: nd, fst: nd,
-                  region: nd, vis: nd, uv: nd):
+    @ti.func
+    def seg_frame(b: i32, depth: tt, occ: tt, has_occ: tt, cam: tt, prm: tt, half: tt, z: tt, far: tt, m1: tt, m2: tt, m3: tt, cand: tt, excl: tt, pre: tt, runs: tt, rows: tt, stack: tt, buf: tt, st: tt, fst: tt, region: tt, vis: tt, uv: tt, H: i32, W: i32):
         """Heights, the dough's top, the pin's support height, the candidate and raised masks,
         opening, closing, bridging, the largest filled region (m1) and its dough area."""
-        B, H, W = depth.shape[0], depth.shape[1], depth.shape[2]
-        for b in range(B):
-            hmin, hmax, above_top, reach = f32(prm[0]), f32(prm[1]), prm[2], prm[3]
-            min_area = ti.cast(prm[4], i32)
-            T23 = ti.cast(cam[b, 15], f32)
-            # what the previous batch left in the arrays the host reads: its work box
-            clear(region, b, st[b, 8], st[b, 9], st[b, 10], st[b, 11])
-            clear(vis, b, st[b, 8], st[b, 9], st[b, 10], st[b, 11])
-            clear(m1, b, st[b, 8], st[b, 9], st[b, 10], st[b, 11])
-            for q in ti.static(range(4)):
-                st[b, 8 + q] = 0
+        hmin, hmax, above_top, reach = f32(prm[0]), f32(prm[1]), prm[2], prm[3]
+        min_area = ti.cast(prm[4], i32)
+        T23 = ti.cast(cam[b, 15], f32)
+        # what the previous batch left in the arrays the host reads: its work box
+        clear(region, b, st[b, 8], st[b, 9], st[b, 10], st[b, 11])
+        clear(vis, b, st[b, 8], st[b, 9], st[b, 10], st[b, 11])
+        clear(m1, b, st[b, 8], st[b, 9], st[b, 10], st[b, 11])
+        for q in ti.static(range(4)):
+            st[b, 8 + q] = 0
+        for j in range(W):
+            uv[b, j] = (ti.cast(j, f64) - cam[b, 2]) / cam[b, 0]
+        for i in range(H):
+            uv[b, W + i] = (ti.cast(i, f64) - cam[b, 3]) / cam[b, 1]
+        # heights.heights; the box of what stands above the board plane, and the depth range
+        hi0, hi1, hj0, hj1 = H, 0, W, 0
+        dmax, dmin = -ti.math.inf, ti.math.inf
+        for i in range(H):
+            v = uv[b, W + i]
             for j in range(W):
-                uv[b, j] = (ti.cast(j, f64) - cam[b, 2]) / cam[b, 0]
-            for i in range(H):
-                uv[b, W + i] = (ti.cast(i, f64) - cam[b, 3]) / cam[b, 1]
-            # heights.heights; the box of what stands above the board plane, and the depth range
-            hi0, hi1, hj0, hj1 = H, 0, W, 0
-            dmax, dmin = -ti.math.inf, ti.math.inf
-            for i in range(H):
+                zr = ti.cast(cam[b, 10] * uv[b, j] + (cam[b, 11] * v + cam[b, 12]), f32)
+                d = depth[b, i, j]
+                zz = zr * d + T23
+                if not (d > 0) or ti.math.isinf(d):
+                    zz = ti.cast(ti.math.nan, f32)
+                z[b, i, j] = zz
+                if zz > hmin:
+                    hi0, hi1, hj0, hj1 = ti.min(hi0, i), ti.max(hi1, i + 1), ti.min(hj0, j), ti.max(hj1, j + 1)
+                if d > dmax:
+                    dmax = d
+                if d < dmin:
+                    dmin = d
+        # board_xy_far: only where a pixel's board point can lie beyond the board's reach
+        rd = ti.cast(ti.max(dmax, -dmin), f64)
+        lim = reach * (f64(1.0) - f64(1e-6))
+        need_far = 0
+        if not (cam[b, 28] * rd + ti.abs(cam[b, 13]) < lim and cam[b, 29] * rd + ti.abs(cam[b, 14]) < lim):
+            need_far = 1
+        st[b, 6] = need_far
+        hr0, hr1, hs0, hs1 = hi0, hi1, hj0, hj1  # the raw box (what stands above the board lies in it)
+        # every later read of the candidates, the raised and far masks lies within 7 px of it
+        hi0, hi1, hj0, hj1 = ti.max(hi0 - 7, 0), ti.min(hi1 + 7, H), ti.max(hj0 - 7, 0), ti.min(hj1 + 7, W)
+        if need_far != 0:
+            for i in range(hi0, hi1):
                 v = uv[b, W + i]
+                for j in range(hj0, hj1):
+                    u = uv[b, j]
+                    dd = ti.cast(depth[b, i, j], f64)
+                    x = (cam[b, 4] * u + cam[b, 5] * v + cam[b, 6]) * dd + cam[b, 13]
+                    y = (cam[b, 7] * u + cam[b, 8] * v + cam[b, 9]) * dd + cam[b, 14]
+                    far[b, i, j] = u8(ti.abs(x) > reach or ti.abs(y) > reach)
+        ai0, ai1, aj0, aj1, n_above = H, 0, W, 0, 0
+        for i in range(hr0, hr1):
+            for j in range(hs0, hs1):
+                zz = z[b, i, j]
+                ab = zz > hmin and zz < hmax and not (need_far != 0 and far[b, i, j] != 0)
+                m2[b, i, j] = u8(ab)
+                if ab:
+                    n_above += 1
+                    ai0, ai1, aj0, aj1 = ti.min(ai0, i), ti.max(ai1, i + 1), ti.min(aj0, j), ti.max(aj1, j + 1)
+        oi0, oi1, oj0, oj1 = H, 0, W, 0
+        if has_occ[b] != 0:
+            for i in range(H):
                 for j in range(W):
-                    zr = ti.cast(cam[b, 10] * uv[b, j] + (cam[b, 11] * v + cam[b, 12]), f32)
-                    d = depth[b, i, j]
-                    zz = zr * d + T23
-                    if not (d > 0) or ti.math.isinf(d):
-                        zz = ti.cast(ti.math.nan, f32)
-                    z[b, i, j] = zz
-                    if zz > hmin:
-                        hi0, hi1, hj0, hj1 = ti.min(hi0, i), ti.max(hi1, i + 1), ti.min(hj0, j), ti.max(hj1, j + 1)
-                    if d > dmax:
-                        dmax = d
-                    if d < dmin:
-                        dmin = d
-            # board_xy_far: only where a pixel's board point can lie beyond the board's reach
-            rd = ti.cast(ti.max(dmax, -dmin), f64)
-            lim = reach * (f64(1.0) - f64(1e-6))
-            need_far = 0
-            if not (cam[b, 28] * rd + ti.abs(cam[b, 13]) < lim and cam[b, 29] * rd + ti.abs(cam[b, 14]) < lim):
-                need_far = 1
-            st[b, 6] = need_far
-            hi0, hi1, hj0, hj1 = ti.max(hi0 - 13, 0), ti.min(hi1 + 13, H), ti.max(hj0 - 13, 0), ti.min(hj1 + 13, W)
-            if need_far != 0:
-                for i in range(hi0, hi1):
-                    v = uv[b, W + i]
-                    for j in range(hj0, hj1):
-                        u = uv[b, j]
-                        dd = ti.cast(depth[b, i, j], f64)
-                        x = (cam[b, 4] * u + cam[b, 5] * v + cam[b, 6]) * dd + cam[b, 13]
-                        y = (cam[b, 7] * u + cam[b, 8] * v + cam[b, 9]) * dd + cam[b, 14]
-                        far[b, i, j] = u8(ti.abs(x) > reach or ti.abs(y) > reach)
-            ai0, ai1, aj0, aj1, n_above = H, 0, W, 0, 0
+                    if occ[b, i, j] != 0:
+                        oi0, oi1, oj0, oj1 = ti.min(oi0, i), ti.max(oi1, i + 1), ti.min(oj0, j), ti.max(oj1, j + 1)
+        st[b, 0] = _NO_ABOVE
+        if n_above >= min_area:
+            # segment_by_height.dough_top: the most common height bin of the largest region above
+            largest_filled(m2, m1, runs, rows, b, ai0, ai1, aj0, aj1, H, W)
+            nb = ti.cast(prm[5], i32)
+            for q in range(nb):
+                stack[b, q] = 0
+            for i in range(ai0, ai1):
+                for j in range(aj0, aj1):
+                    if m1[b, i, j] != 0 and m2[b, i, j] != 0:
+                        k = ti.cast(z[b, i, j] / f32(prm[6]), i32)
+                        if k < nb:
+                            stack[b, k] += 1
+            arg, best = 0, -1
+            for q in range(nb):
+                if stack[b, q] > best:
+                    arg, best = q, stack[b, q]
+            top = (ti.cast(arg, f64) + f64(0.5)) * prm[6]
+            fst[b, 0] = top
+            thr = ti.cast(top + above_top, f32)
+            if has_occ[b] != 0:
+                # support_height: the lower quartile of the dough heights around the pin's footprint
+                base = top
+                if oi1 > oi0:
+                    morph(occ, m3, pre, half, runs, rows, 1, 3, 0, b, ti.max(oi0 - 3, 0), ti.min(oi1 + 3, H),
+                          ti.max(oj0 - 3, 0), ti.min(oj1 + 3, W), H, W)
+                    n = 0
+                    for i in range(ti.max(oi0 - 3, 0), ti.min(oi1 + 3, H)):
+                        for j in range(ti.max(oj0 - 3, 0), ti.min(oj1 + 3, W)):
+                            if m3[b, i, j] != 0 and occ[b, i, j] == 0:
+                                h = z[b, i, j]
+                                if h > hmin and h < hmax:
+                                    buf[b, n] = h
+                                    n += 1
+                    if n >= min_area:
+                        pos = f64(0.25) * ti.cast(n - 1, f64)
+                        k = ti.cast(ti.floor(pos), i32)
+                        g = pos - ti.cast(k, f64)
+                        lo = select(buf, b, 0, n, k)
+                        hi = lo
+                        if k + 1 < n:
+                            hi = buf[b, k + 1]
+                            for q in range(k + 2, n):
+                                hi = ti.min(hi, buf[b, q])
+                        dv = ti.cast(hi - lo, f64)
+                        base = ti.cast(lo, f64) + dv * g
+                        if g >= f64(0.5):
+                            base = ti.cast(hi, f64) - dv * (f64(1.0) - g)
+                        base = ti.cast(ti.cast(base, f32), f64)
+                fst[b, 1] = base
+                thr = ti.cast(base + above_top, f32)
+            # _masks: candidates (cand) and raised (excl)
+            ci0, ci1, cj0, cj1, n_ex, n_nan = H, 0, W, 0, 0, 0
             for i in range(hi0, hi1):
                 for j in range(hj0, hj1):
                     zz = z[b, i, j]
-                    ab = zz > hmin and zz < hmax and not (need_far != 0 and far[b, i, j] != 0)
-                    m2[b, i, j] = u8(ab)
-                    if ab:
-                        n_above += 1
-                        ai0, ai1, aj0, aj1 = ti.min(ai0, i), ti.max(ai1, i + 1), ti.min(aj0, j), ti.max(aj1, j + 1)
-            oi0, oi1, oj0, oj1 = H, 0, W, 0
-            if has_occ[b] != 0:
-                for i in range(H):
-                    for j in range(W):
-                        if occ[b, i, j] != 0:
-                            oi0, oi1, oj0, oj1 = ti.min(oi0, i), ti.max(oi1, i + 1), ti.min(oj0, j), ti.max(oj1, j + 1)
-            st[b, 0] = _NO_ABOVE
-            if n_above >= min_area:
-                # segment_by_height.dough_top: the most common height bin of the largest region above
-                largest_filled(m2, m1, runs, rows, b, ai0, ai1, aj0, aj1, H, W)
-                nb = ti.cast(prm[5], i32)
-                for q in range(nb):
-                    stack[b, q] = 0
-                for i in range(ai0, ai1):
-                    for j in range(aj0, aj1):
-                        if m1[b, i, j] != 0 and m2[b, i, j] != 0:
-                            k = ti.cast(z[b, i, j] / f32(prm[6]), i32)
-                            if k < nb:
-                                stack[b, k] += 1
-                arg, best = 0, -1
-                for q in range(nb):
-                    if stack[b, q] > best:
-                        arg, best = q, stack[b, q]
-                top = (ti.cast(arg, f64) + f64(0.5)) * prm[6]
-                fst[b, 0] = top
-                thr = ti.cast(top + above_top, f32)
-                if has_occ[b] != 0:
-                    # support_height: the lower quartile of the dough heights around the pin's footprint
-                    base = top
-                    if oi1 > oi0:
-                        morph(occ, m3, pre, half, 1, 3, 0, b, ti.max(oi0 - 3, 0), ti.min(oi1 + 3, H),
-                              ti.max(oj0 - 3, 0), ti.min(oj1 + 3, W), H, W)
-                        n = 0
-                        for i in range(ti.max(oi0 - 3, 0), ti.min(oi1 + 3, H)):
-                            for j in range(ti.max(oj0 - 3, 0), ti.min(oj1 + 3, W)):
-                                if m3[b, i, j] != 0 and occ[b, i, j] == 0:
-                                    h = z[b, i, j]
-                                    if h > hmin and h < hmax:
-                                        buf[b, n] = h
-                                        n += 1
-                        if n >= min_area:
-                            pos = f64(0.25) * ti.cast(n - 1, f64)
-                            k = ti.cast(ti.floor(pos), i32)
-                            g = pos - ti.cast(k, f64)
-                            lo = select(buf, b, n, k)
-                            hi = lo
-                            if k + 1 < n:
-                                hi = buf[b, k + 1]
-                                for q in range(k + 2, n):
-                                    hi = ti.min(hi, buf[b, q])
-                            dv = ti.cast(hi - lo, f64)
-                            base = ti.cast(lo, f64) + dv * g
-                            if g >= f64(0.5):
-                                base = ti.cast(hi, f64) - dv * (f64(1.0) - g)
-                            base = ti.cast(ti.cast(base, f32), f64)
-                    fst[b, 1] = base
-                    thr = ti.cast(base + above_top, f32)
-                # _masks: candidates and raised (m2: dough before the unknown-depth rule)
-                ci0, ci1, cj0, cj1, n_ex, n_nan = H, 0, W, 0, 0, 0
-                for i in range(hi0, hi1):
-                    for j in range(hj0, hj1):
-                        zz = z[b, i, j]
-                        ra = zz > thr
-                        if has_occ[b] != 0:
-                            ra = ra and occ[b, i, j] != 0
-                        fa = need_far != 0 and far[b, i, j] != 0
-                        dgh = zz > hmin and not ra and not fa
-                        ra = ra and not fa
-                        m2[b, i, j] = u8(dgh)
-                        excl[b, i, j] = u8(ra)
-                        if ra:
-                            n_ex += 1
-                        if ti.math.isnan(zz):
-                            n_nan += 1
-                        if dgh or ra:
-                            ci0, ci1, cj0, cj1 = ti.min(ci0, i), ti.max(ci1, i + 1), ti.min(cj0, j), ti.max(cj1, j + 1)
-                st[b, 0] = _NO_DOUGH
-                st[b, 2] = 0
-                st[b, 7] = n_ex
-                for q in ti.static(range(4)):
-                    st[b, 8 + q] = 0
-                if ci1 > ci0:
-                    # the work box: everything from here on lies within 12 px of the candidates
-                    wi0, wi1, wj0, wj1 = ti.max(ci0 - 12, 0), ti.min(ci1 + 12, H), ti.max(cj0 - 12, 0), ti.min(cj1 + 12, W)
-                    st[b, 8], st[b, 9], st[b, 10], st[b, 11] = wi0, wi1, wj0, wj1
-                    clear(m1, b, wi0, wi1, wj0, wj1)
-                    if n_nan > 0:  # unknown depth next to dough is dough
-                        cross(m2, m1, 0, b, wi0, wi1, wj0, wj1, H, W)
-                        for i in range(wi0, wi1):
-                            for j in range(wj0, wj1):
-                                c = m2[b, i, j] != 0 or (ti.math.isnan(z[b, i, j]) and m1[b, i, j] != 0)
-                                cand[b, i, j] = u8(c)
-                    else:
-                        for i in range(wi0, wi1):
-                            for j in range(wj0, wj1):
-                                cand[b, i, j] = m2[b, i, j]
-                    # dough_region: opening and closing by disc(1), in the box around dough | excluded
-                    bi0, bi1, bj0, bj1 = H, 0, W, 0
-                    for i in range(wi0, wi1):
-                        for j in range(wj0, wj1):
-                            if cand[b, i, j] != 0 or excl[b, i, j] != 0:
-                                bi0, bi1, bj0, bj1 = ti.min(bi0, i), ti.max(bi1, i + 1), ti.min(bj0, j), ti.max(bj1, j + 1)
-                    bi0, bi1, bj0, bj1 = ti.max(bi0 - 3, 0), ti.min(bi1 + 3, H), ti.max(bj0 - 3, 0), ti.min(bj1 + 3, W)
-                    clear(m2, b, wi0, wi1, wj0, wj1)
-                    clear(m3, b, wi0, wi1, wj0, wj1)
-                    cross(cand, m2, 1, b, bi0, bi1, bj0, bj1, H, W)
-                    cross(m2, m3, 0, b, bi0, bi1, bj0, bj1, H, W)
-                    cross(m3, m2, 0, b, bi0, bi1, bj0, bj1, H, W)
-                    cross(m2, m3, 1, b, bi0, bi1, bj0, bj1, H, W)
-                    # bridged: excluded runs with dough at both ends (rows, columns) and near the dough
-                    if n_ex > 0:
-                        di0, di1, dj0, dj1 = H, 0, W, 0
-                        for i in range(bi0, bi1):
-                            for j in range(bj0, bj1):
-                                if m3[b, i, j] != 0:
-                                    di0, di1, dj0, dj1 = ti.min(di0, i), ti.max(di1, i + 1), ti.min(dj0, j), ti.max(dj1, j + 1)
-                        clear(m2, b, wi0, wi1, wj0, wj1)
-                        morph(m3, m2, pre, half, 1, 3, 0, b, bi0, bi1, bj0, bj1, H, W)
-                        for i in range(di0, di1):
-                            j = dj0
-                            while j < dj1:
-                                if excl[b, i, j] != 0:
-                                    e = j
-                                    while e < dj1 and excl[b, i, e] != 0:
-                                        e += 1
-                                    if j > dj0 and e < dj1 and m3[b, i, j - 1] != 0 and m3[b, i, e] != 0:
-                                        for q in range(j, e):
-                                            m2[b, i, q] = u8(1)
-                                    j = e
-                                else:
-                                    j += 1
-                        for j in range(dj0, dj1):
-                            i = di0
-                            while i < di1:
-                                if excl[b, i, j] != 0:
-                                    e = i
-                                    while e < di1 and excl[b, e, j] != 0:
-                                        e += 1
-                                    if i > di0 and e < di1 and m3[b, i - 1, j] != 0 and m3[b, e, j] != 0:
-                                        for q in range(i, e):
-                                            m2[b, q, j] = u8(1)
-                                    i = e
-                                else:
-                                    i += 1
-                        for i in range(bi0, bi1):
-                            for j in range(bj0, bj1):
-                                if excl[b, i, j] != 0 and m2[b, i, j] != 0:
-                                    m3[b, i, j] = u8(1)
-                    clear(m1, b, wi0, wi1, wj0, wj1)
-                    largest_filled(m3, m1, runs, rows, b, bi0, bi1, bj0, bj1, H, W)
-                    area = 0
-                    for i in range(bi0, bi1):
-                        for j in range(bj0, bj1):
-                            if m1[b, i, j] != 0 and cand[b, i, j] != 0:
-                                area += 1
-                    st[b, 2] = area
-                    if area >= min_area:
-                        st[b, 0] = _OK
-
-    @ti.kernel
-    def k_edge(rgb: nd, cam: nd, prm: nd, half: nd, far: nd, m1: nd, m2: nd, m3: nd, m4: nd, excl: nd,
-               pre: nd, runs: nd, rows: nd, hist: nd, st: nd, fst: nd, region: nd):
-        """colour_edge (the outline moved onto the colour edge) and outline_check; region = m1 or
-        its colour-edge version."""
-        B, H, W = m1.shape[0], m1.shape[1], m1.shape[2]
-        for b in range(B):
-            if st[b, 0] == _OK:
-                wi0, wi1, wj0, wj1 = st[b, 8], st[b, 9], st[b, 10], st[b, 11]
-                min_area = ti.cast(prm[4], i32)
-                ri0, ri1, rj0, rj1 = H, 0, W, 0
-                for i in range(wi0, wi1):
-                    for j in range(wj0, wj1):
-                        if m1[b, i, j] != 0:
-                            ri0, ri1, rj0, rj1 = ti.min(ri0, i), ti.max(ri1, i + 1), ti.min(rj0, j), ti.max(rj1, j + 1)
-                bi0, bi1, bj0, bj1 = ti.max(ri0 - 6, 0), ti.min(ri1 + 6, H), ti.max(rj0 - 6, 0), ti.min(rj1 + 6, W)
+                    ra = zz > thr
+                    if has_occ[b] != 0:
+                        ra = ra and occ[b, i, j] != 0
+                    fa = need_far != 0 and far[b, i, j] != 0
+                    dgh = zz > hmin and not ra and not fa
+                    ra = ra and not fa
+                    cand[b, i, j] = u8(dgh)
+                    excl[b, i, j] = u8(ra)
+                    if ra:
+                        n_ex += 1
+                    if ti.math.isnan(zz):
+                        n_nan += 1
+                    if dgh or ra:
+                        ci0, ci1, cj0, cj1 = ti.min(ci0, i), ti.max(ci1, i + 1), ti.min(cj0, j), ti.max(cj1, j + 1)
+            st[b, 0] = _NO_DOUGH
+            st[b, 2] = 0
+            st[b, 7] = n_ex
+            for q in ti.static(range(4)):
+                st[b, 8 + q] = 0
+            if ci1 > ci0:
+                # the work box: everything from here on lies within 12 px of the candidates
+                wi0, wi1, wj0, wj1 = ti.max(ci0 - 12, 0), ti.min(ci1 + 12, H), ti.max(cj0 - 12, 0), ti.min(cj1 + 12, W)
+                st[b, 8], st[b, 9], st[b, 10], st[b, 11] = wi0, wi1, wj0, wj1
+                clear(m1, b, wi0, wi1, wj0, wj1)
+                g = 0
+                if n_nan > 0:  # unknown depth next to dough is dough (the candidates grow by a pixel at most)
+                    g = 1
+                    ui0, ui1, uj0, uj1 = ti.max(ci0 - 1, 0), ti.min(ci1 + 1, H), ti.max(cj0 - 1, 0), ti.min(cj1 + 1, W)
+                    morph(cand, m1, pre, half, runs, rows, 0, 1, 0, b, ui0, ui1, uj0, uj1, H, W)
+                    for i in range(ui0, ui1):
+                        for j in range(uj0, uj1):
+                            if ti.math.isnan(z[b, i, j]) and m1[b, i, j] != 0:
+                                cand[b, i, j] = u8(1)
+                # dough_region: opening and closing by disc(1), in a box 3 px around dough | excluded (or
+                # more: the same result)
+                bi0, bi1 = ti.max(ci0 - 3 - g, 0), ti.min(ci1 + 3 + g, H)
+                bj0, bj1 = ti.max(cj0 - 3 - g, 0), ti.min(cj1 + 3 + g, W)
                 clear(m2, b, wi0, wi1, wj0, wj1)
                 clear(m3, b, wi0, wi1, wj0, wj1)
-                clear(m4, b, wi0, wi1, wj0, wj1)
-                morph(m1, m2, pre, half, 1, 3, 0, b, bi0, bi1, bj0, bj1, H, W)  # grown
-                morph(m1, m3, pre, half, 1, 3, 1, b, bi0, bi1, bj0, bj1, H, W)  # core
-                morph(m1, m4, pre, half, 2, 6, 0, b, bi0, bi1, bj0, bj1, H, W)  # ring_out's outer edge
-                for q in range(6 * 256):
-                    hist[b, q] = 0
-                n_in, n_out = 0, 0
+                morph(cand, m2, pre, half, runs, rows, 0, 1, 1, b, bi0, bi1, bj0, bj1, H, W)
+                morph(m2, m3, pre, half, runs, rows, 0, 1, 0, b, bi0, bi1, bj0, bj1, H, W)
+                morph(m3, m2, pre, half, runs, rows, 0, 1, 0, b, bi0, bi1, bj0, bj1, H, W)
+                morph(m2, m3, pre, half, runs, rows, 0, 1, 1, b, bi0, bi1, bj0, bj1, H, W)
+                # bridged: excluded runs with dough at both ends (rows, columns) and near the dough
+                if n_ex > 0:
+                    di0, di1, dj0, dj1 = H, 0, W, 0
+                    for i in range(bi0, bi1):
+                        for j in range(bj0, bj1):
+                            if m3[b, i, j] != 0:
+                                di0, di1, dj0, dj1 = ti.min(di0, i), ti.max(di1, i + 1), ti.min(dj0, j), ti.max(dj1, j + 1)
+                    clear(m2, b, wi0, wi1, wj0, wj1)
+                    morph(m3, m2, pre, half, runs, rows, 1, 3, 0, b, bi0, bi1, bj0, bj1, H, W)
+                    for i in range(di0, di1):
+                        j = dj0
+                        while j < dj1:
+                            if excl[b, i, j] != 0:
+                                e = j
+                                while e < dj1 and excl[b, i, e] != 0:
+                                    e += 1
+                                if j > dj0 and e < dj1 and m3[b, i, j - 1] != 0 and m3[b, i, e] != 0:
+                                    for q in range(j, e):
+                                        m2[b, i, q] = u8(1)
+                                j = e
+                            else:
+                                j += 1
+                    for j in range(dj0, dj1):
+                        i = di0
+                        while i < di1:
+                            if excl[b, i, j] != 0:
+                                e = i
+                                while e < di1 and excl[b, e, j] != 0:
+                                    e += 1
+                                if i > di0 and e < di1 and m3[b, i - 1, j] != 0 and m3[b, e, j] != 0:
+                                    for q in range(i, e):
+                                        m2[b, q, j] = u8(1)
+                                i = e
+                            else:
+                                i += 1
+                    for i in range(bi0, bi1):
+                        for j in range(bj0, bj1):
+                            if excl[b, i, j] != 0 and m2[b, i, j] != 0:
+                                m3[b, i, j] = u8(1)
+                clear(m1, b, wi0, wi1, wj0, wj1)
+                largest_filled(m3, m1, runs, rows, b, bi0, bi1, bj0, bj1, H, W)
+                area = 0
                 for i in range(bi0, bi1):
                     for j in range(bj0, bj1):
-                        ex = excl[b, i, j] != 0 or (st[b, 6] != 0 and far[b, i, j] != 0)
-                        if not ex:
-                            if m1[b, i, j] != 0 and m3[b, i, j] == 0:
-                                n_in += 1
-                                for c in ti.static(range(3)):
-                                    hist[b, c * 256 + ti.cast(rgb[b, i, j, c], i32)] += 1
-                            elif m4[b, i, j] != 0 and m2[b, i, j] == 0:
-                                n_out += 1
-                                for c in ti.static(range(3)):
-                                    hist[b, (3 + c) * 256 + ti.cast(rgb[b, i, j, c], i32)] += 1
-                changed = 0
-                if n_in >= min_area and n_out >= min_area:
-                    c_in = ti.Vector([f32(0.0), f32(0.0), f32(0.0)])
-                    c_out = ti.Vector([f32(0.0), f32(0.0), f32(0.0)])
-                    for s in ti.static(range(6)):
-                        n = n_in if s < 3 else n_out
-                        k1, k2 = (n - 1) // 2, n // 2
-                        v1, v2, acc = -1, -1, 0
-                        for q in range(256):
-                            acc += hist[b, s * 256 + q]
-                            if v1 < 0 and acc > k1:
-                                v1 = q
-                            if v2 < 0 and acc > k2:
-                                v2 = q
-                        med = ti.cast(f64(0.5) * (ti.cast(v1, f64) + ti.cast(v2, f64)), f32)
-                        if ti.static(s < 3):
-                            c_in[s] = med
-                        else:
-                            c_out[s - 3] = med
-                    diff = c_in - c_out
-                    contrast2 = diff[0] * diff[0] + diff[1] * diff[1] + diff[2] * diff[2]
-                    mc = f32(prm[7])
-                    if contrast2 >= mc * mc:
-                        changed = 1
-                        for i in range(bi0, bi1):
-                            for j in range(bj0, bj1):
-                                ex = excl[b, i, j] != 0 or (st[b, 6] != 0 and far[b, i, j] != 0)
-                                if m2[b, i, j] != 0 and m3[b, i, j] == 0 and not ex:
-                                    a = f32(0.0)
-                                    for c in ti.static(range(3)):
-                                        a += (ti.cast(rgb[b, i, j, c], f32) - c_out[c]) * diff[c]
-                                    m4[b, i, j] = u8(a / contrast2 > f32(0.5))
-                                else:
-                                    m4[b, i, j] = m1[b, i, j]
-                n_reg = 0
-                if changed:
-                    clear(m2, b, wi0, wi1, wj0, wj1)
-                    n_reg = largest_filled(m4, m2, runs, rows, b, bi0, bi1, bj0, bj1, H, W)
-                for i in range(wi0, wi1):
-                    for j in range(wj0, wj1):
-                        v = m2[b, i, j] if changed else m1[b, i, j]
-                        region[b, i, j] = v
-                        if not changed and v != 0:
-                            n_reg += 1
-                # outline_check
-                ri0, ri1, rj0, rj1 = H, 0, W, 0
-                for i in range(wi0, wi1):
-                    for j in range(wj0, wj1):
-                        if region[b, i, j] != 0:
-                            ri0, ri1, rj0, rj1 = ti.min(ri0, i), ti.max(ri1, i + 1), ti.min(rj0, j), ti.max(rj1, j + 1)
-                st[b, 3] = n_reg
-                st[b, 12], st[b, 13], st[b, 14], st[b, 15] = ri0, ri1, rj0, rj1
-                if ri0 == 0 or ri1 == H or rj0 == 0 or rj1 == W:
-                    st[b, 0] = _BORDER
-                elif st[b, 7] > 0:
-                    oi0, oi1, oj0, oj1 = ri0 - 1, ri1 + 1, rj0 - 1, rj1 + 1
-                    clear(m3, b, oi0, oi1, oj0, oj1)
-                    cross(region, m3, 0, b, oi0, oi1, oj0, oj1, H, W)
-                    n_ring, n_occ = 0, 0
-                    for i in range(oi0, oi1):
-                        for j in range(oj0, oj1):
-                            if m3[b, i, j] != 0 and region[b, i, j] == 0:
-                                n_ring += 1
-                                if excl[b, i, j] != 0:
-                                    n_occ += 1
-                    frac = ti.cast(n_occ, f64) / ti.cast(ti.max(n_ring, 1), f64)
-                    fst[b, 2] = frac
-                    if frac > prm[8]:
-                        st[b, 0] = _OCCLUDED
+                        if m1[b, i, j] != 0 and cand[b, i, j] != 0:
+                            area += 1
+                st[b, 2] = area
+                if area >= min_area:
+                    st[b, 0] = _OK
 
-    @ti.kernel
-    def k_outline(rgb: nd, depth: nd, cam: nd, prm: nd, dirs: nd, offs: nd, z: nd, excl: nd, region: nd,
-                  vis: nd, contour: nd, poly: nd, buf: nd, st: nd, fst: nd, out: nd, pix: nd):
+    @ti.func
+    def edge_frame(b: i32, rgb: tt, cam: tt, prm: tt, half: tt, far: tt, m1: tt, m2: tt, m3: tt, m4: tt, excl: tt, pre: tt, runs: tt, rows: tt, hist: tt, st: tt, fst: tt, region: tt, H: i32, W: i32):
+        """colour_edge (the outline moved onto the colour edge) and outline_check; region = m1 or
+        its colour-edge version."""
+        if st[b, 0] == _OK:
+            wi0, wi1, wj0, wj1 = st[b, 8], st[b, 9], st[b, 10], st[b, 11]
+            min_area = ti.cast(prm[4], i32)
+            ri0, ri1, rj0, rj1 = H, 0, W, 0
+            for i in range(wi0, wi1):
+                for j in range(wj0, wj1):
+                    if m1[b, i, j] != 0:
+                        ri0, ri1, rj0, rj1 = ti.min(ri0, i), ti.max(ri1, i + 1), ti.min(rj0, j), ti.max(rj1, j + 1)
+            bi0, bi1, bj0, bj1 = ti.max(ri0 - 6, 0), ti.min(ri1 + 6, H), ti.max(rj0 - 6, 0), ti.min(rj1 + 6, W)
+            clear(m2, b, wi0, wi1, wj0, wj1)
+            clear(m3, b, wi0, wi1, wj0, wj1)
+            clear(m4, b, wi0, wi1, wj0, wj1)
+            morph(m1, m2, pre, half, runs, rows, 1, 3, 0, b, bi0, bi1, bj0, bj1, H, W)  # grown
+            morph(m1, m3, pre, half, runs, rows, 1, 3, 1, b, bi0, bi1, bj0, bj1, H, W)  # core
+            morph(m1, m4, pre, half, runs, rows, 2, 6, 0, b, bi0, bi1, bj0, bj1, H, W)  # ring_out's outer edge
+            for q in range(6 * 256):
+                hist[b, q] = 0
+            n_in, n_out = 0, 0
+            for i in range(bi0, bi1):
+                for j in range(bj0, bj1):
+                    ex = excl[b, i, j] != 0 or (st[b, 6] != 0 and far[b, i, j] != 0)
+                    if not ex:
+                        if m1[b, i, j] != 0 and m3[b, i, j] == 0:
+                            n_in += 1
+                            for c in ti.static(range(3)):
+                                hist[b, c * 256 + ti.cast(rgb[b, i, j, c], i32)] += 1
+                        elif m4[b, i, j] != 0 and m2[b, i, j] == 0:
+                            n_out += 1
+                            for c in ti.static(range(3)):
+                                hist[b, (3 + c) * 256 + ti.cast(rgb[b, i, j, c], i32)] += 1
+            changed = 0
+            if n_in >= min_area and n_out >= min_area:
+                c_in = ti.Vector([f32(0.0), f32(0.0), f32(0.0)])
+                c_out = ti.Vector([f32(0.0), f32(0.0), f32(0.0)])
+                for s in ti.static(range(6)):
+                    n = n_in if s < 3 else n_out
+                    k1, k2 = (n - 1) // 2, n // 2
+                    v1, v2, acc = -1, -1, 0
+                    for q in range(256):
+                        acc += hist[b, s * 256 + q]
+                        if v1 < 0 and acc > k1:
+                            v1 = q
+                        if v2 < 0 and acc > k2:
+                            v2 = q
+                    med = ti.cast(f64(0.5) * (ti.cast(v1, f64) + ti.cast(v2, f64)), f32)
+                    if ti.static(s < 3):
+                        c_in[s] = med
+                    else:
+                        c_out[s - 3] = med
+                diff = c_in - c_out
+                contrast2 = diff[0] * diff[0] + diff[1] * diff[1] + diff[2] * diff[2]
+                mc = f32(prm[7])
+                if contrast2 >= mc * mc:
+                    changed = 1
+                    for i in range(bi0, bi1):
+                        for j in range(bj0, bj1):
+                            ex = excl[b, i, j] != 0 or (st[b, 6] != 0 and far[b, i, j] != 0)
+                            if m2[b, i, j] != 0 and m3[b, i, j] == 0 and not ex:
+                                a = f32(0.0)
+                                for c in ti.static(range(3)):
+                                    a += (ti.cast(rgb[b, i, j, c], f32) - c_out[c]) * diff[c]
+                                m4[b, i, j] = u8(a / contrast2 > f32(0.5))
+                            else:
+                                m4[b, i, j] = m1[b, i, j]
+            n_reg = 0
+            if changed:
+                clear(m2, b, wi0, wi1, wj0, wj1)
+                n_reg = largest_filled(m4, m2, runs, rows, b, bi0, bi1, bj0, bj1, H, W)
+            for i in range(wi0, wi1):
+                for j in range(wj0, wj1):
+                    v = m2[b, i, j] if changed else m1[b, i, j]
+                    region[b, i, j] = v
+                    if not changed and v != 0:
+                        n_reg += 1
+            # outline_check
+            ri0, ri1, rj0, rj1 = H, 0, W, 0
+            for i in range(wi0, wi1):
+                for j in range(wj0, wj1):
+                    if region[b, i, j] != 0:
+                        ri0, ri1, rj0, rj1 = ti.min(ri0, i), ti.max(ri1, i + 1), ti.min(rj0, j), ti.max(rj1, j + 1)
+            st[b, 3] = n_reg
+            st[b, 12], st[b, 13], st[b, 14], st[b, 15] = ri0, ri1, rj0, rj1
+            if ri0 == 0 or ri1 == H or rj0 == 0 or rj1 == W:
+                st[b, 0] = _BORDER
+            elif st[b, 7] > 0:
+                oi0, oi1, oj0, oj1 = ri0 - 1, ri1 + 1, rj0 - 1, rj1 + 1
+                clear(m3, b, oi0, oi1, oj0, oj1)
+                morph(region, m3, pre, half, runs, rows, 0, 1, 0, b, oi0, oi1, oj0, oj1, H, W)
+                n_ring, n_occ = 0, 0
+                for i in range(oi0, oi1):
+                    for j in range(oj0, oj1):
+                        if m3[b, i, j] != 0 and region[b, i, j] == 0:
+                            n_ring += 1
+                            if excl[b, i, j] != 0:
+                                n_occ += 1
+                frac = ti.cast(n_occ, f64) / ti.cast(ti.max(n_ring, 1), f64)
+                fst[b, 2] = frac
+                if frac > prm[8]:
+                    st[b, 0] = _OCCLUDED
+
+    @ti.func
+    def outline_frame(b: i32, rgb: tt, depth: tt, cam: tt, prm: tt, dirs: tt, offs: tt, z: tt, excl: tt, region: tt, vis: tt, contour: tt, poly: tt, buf: tt, st: tt, fst: tt, out: tt, pix: tt, H: i32, W: i32):
         """board_outline, the centroid, the crossings of the four lines, their colour refinement and
         the nodes (abstraction._crossings, outline.refine, abstraction._nodes)."""
-        B, H, W = z.shape[0], z.shape[1], z.shape[2]
         MAXC = contour.shape[1]
-        for b in range(B):
-            if st[b, 0] == _OK:
-                ri0, ri1, rj0, rj1 = st[b, 12], st[b, 13], st[b, 14], st[b, 15]
-                hmin = f32(prm[0])
-                n_vis = 0
-                for i in range(ri0, ri1):
-                    for j in range(rj0, rj1):
-                        v = region[b, i, j] != 0 and excl[b, i, j] == 0 and z[b, i, j] > hmin
-                        vis[b, i, j] = u8(v)
-                        if v:
-                            n_vis += 1
-                # image_outline: OpenCV's outer border following from the first pixel in raster order
-                si, sj = -1, -1
-                for i in range(ri0, ri1):
-                    for j in range(rj0, rj1):
-                        if si < 0 and region[b, i, j] != 0:
-                            si, sj = i, j
-                n = 0
-                s = 4
-                found = False
-                for _ in range(8):
-                    if not found:
-                        s = (s - 1) & 7
-                        di = (0 if s % 4 == 0 else (-1 if s < 4 else 1))
-                        dj = (1 if (s == 0 or s == 1 or s == 7) else (-1 if (s >= 3 and s <= 5) else 0))
-                        if inb(si + di, sj + dj, H, W) and region[b, si + di, sj + dj] != 0:
-                            found = True
-                if found:
-                    i1 = (si + (0 if s % 4 == 0 else (-1 if s < 4 else 1))) * W \
-                        + sj + (1 if (s == 0 or s == 1 or s == 7) else (-1 if (s >= 3 and s <= 5) else 0))
-                    i3 = si * W + sj
-                    i0 = i3
-                    while True:
-                        if n >= MAXC:
-                            break
-                        contour[b, n] = i3
-                        n += 1
-                        p3i, p3j = i3 // W, i3 % W
-                        i4 = i3
-                        for k in range(1, 9):
-                            ss = (s + k) & 7
-                            di = (0 if ss % 4 == 0 else (-1 if ss < 4 else 1))
-                            dj = (1 if (ss == 0 or ss == 1 or ss == 7) else (-1 if (ss >= 3 and ss <= 5) else 0))
-                            if i4 == i3 and inb(p3i + di, p3j + dj, H, W) and region[b, p3i + di, p3j + dj] != 0:
-                                i4 = (p3i + di) * W + p3j + dj
-                                s = ss
-                        if i4 == i0 and i3 == i1:
-                            break
-                        i3 = i4
-                        s = (s + 4) & 7
-                if n >= MAXC:
-                    st[b, 0] = _FALLBACK
-                elif n < 8:
+        if st[b, 0] == _OK:
+            ri0, ri1, rj0, rj1 = st[b, 12], st[b, 13], st[b, 14], st[b, 15]
+            hmin = f32(prm[0])
+            n_vis = 0
+            for i in range(ri0, ri1):
+                for j in range(rj0, rj1):
+                    v = region[b, i, j] != 0 and excl[b, i, j] == 0 and z[b, i, j] > hmin
+                    vis[b, i, j] = u8(v)
+                    if v:
+                        n_vis += 1
+            # image_outline: OpenCV's outer border following from the first pixel in raster order
+            si, sj = -1, -1
+            for i in range(ri0, ri1):
+                for j in range(rj0, rj1):
+                    if si < 0 and region[b, i, j] != 0:
+                        si, sj = i, j
+            n = 0
+            s = 4
+            found = False
+            for _ in range(8):
+                if not found:
+                    s = (s - 1) & 7
+                    di = (0 if s % 4 == 0 else (-1 if s < 4 else 1))
+                    dj = (1 if (s == 0 or s == 1 or s == 7) else (-1 if (s >= 3 and s <= 5) else 0))
+                    if inb(si + di, sj + dj, H, W) and region[b, si + di, sj + dj] != 0:
+                        found = True
+            if found:
+                i1 = (si + (0 if s % 4 == 0 else (-1 if s < 4 else 1))) * W \
+                    + sj + (1 if (s == 0 or s == 1 or s == 7) else (-1 if (s >= 3 and s <= 5) else 0))
+                i3 = si * W + sj
+                i0 = i3
+                while True:
+                    if n >= MAXC:
+                        break
+                    contour[b, n] = i3
+                    n += 1
+                    p3i, p3j = i3 // W, i3 % W
+                    i4 = i3
+                    for k in range(1, 9):
+                        ss = (s + k) & 7
+                        di = (0 if ss % 4 == 0 else (-1 if ss < 4 else 1))
+                        dj = (1 if (ss == 0 or ss == 1 or ss == 7) else (-1 if (ss >= 3 and ss <= 5) else 0))
+                        if i4 == i3 and inb(p3i + di, p3j + dj, H, W) and region[b, p3i + di, p3j + dj] != 0:
+                            i4 = (p3i + di) * W + p3j + dj
+                            s = ss
+                    if i4 == i0 and i3 == i1:
+                        break
+                    i3 = i4
+                    s = (s + 4) & 7
+            if n >= MAXC:
+                st[b, 0] = _FALLBACK
+            elif n < 8:
+                st[b, 0] = _NO_AREA
+            else:
+                # vertices moved half a pixel outwards along the normal; poly[b, k, 0:2] = local (u, v)
+                mx, my = f64(0.0), f64(0.0)
+                for k in range(n):
+                    mx += ti.cast(contour[b, k] % W, f64)
+                    my += ti.cast(contour[b, k] // W, f64)
+                mx, my = mx / n, my / n
+                side = f64(0.0)
+                for k in range(n):
+                    a, c = contour[b, (k + 2) % n], contour[b, (k - 2 + n) % n]
+                    nx = ti.cast(a // W - c // W, f64)
+                    ny = -ti.cast(a % W - c % W, f64)
+                    ln = ti.max(ti.sqrt(nx * nx + ny * ny), f64(1e-9))
+                    poly[b, k, 8], poly[b, k, 9] = nx / ln, ny / ln
+                    side += poly[b, k, 8] * (ti.cast(contour[b, k] % W, f64) - mx) \
+                        + poly[b, k, 9] * (ti.cast(contour[b, k] // W, f64) - my)
+                sg = f64(-0.5) if side < 0 else f64(0.5)
+                lx, ly = f64(0.0), f64(0.0)
+                for k in range(n):
+                    poly[b, k, 0] = ti.cast(contour[b, k] % W, f64) + sg * poly[b, k, 8]
+                    poly[b, k, 1] = ti.cast(contour[b, k] // W, f64) + sg * poly[b, k, 9]
+                    lx += poly[b, k, 0]
+                    ly += poly[b, k, 1]
+                lx, ly = lx / n, ly / n
+                ox, oy, oz = cam[b, 13], cam[b, 14], cam[b, 15]
+                n_ok = 0
+                for k in range(n):
+                    u, v = poly[b, k, 0], poly[b, k, 1]
+                    p = deproject(cam, b, u, v, f64(1.0))
+                    dx, dy, dz = p[0] - ox, p[1] - oy, p[2] - oz
+                    ln = ti.sqrt(dx * dx + dy * dy + dz * dz)
+                    dx, dy, dz = dx / ln, dy / ln, dz / ln
+                    poly[b, k, 2], poly[b, k, 3], poly[b, k, 4] = dx, dy, dz
+                    tb = (f64(0.0) - oz) / dz
+                    poly[b, k, 5], poly[b, k, 6] = ox + tb * dx, oy + tb * dy  # on the board
+                    poly[b, k, 7] = f64(0.0)  # the plane's height
+                    poly[b, k, 10] = ti.math.nan  # probe's height (NaN: not ok)
+                    if n_vis > 0:
+                        ix, iy = lx - u, ly - v
+                        il = ti.max(ti.sqrt(ix * ix + iy * iy), f64(1e-9))
+                        px, py = u + f64(1.5) * (ix / il), v + f64(1.5) * (iy / il)
+                        hd = probe_medians(z, depth, vis, buf, b, py, px, H, W)
+                        h, d = hd[0], hd[1]
+                        if not (ti.math.isnan(h) or ti.math.isinf(h)) and h > 0 and \
+                                not (ti.math.isnan(d) or ti.math.isinf(d)):
+                            q = deproject(cam, b, px, py, ti.cast(d, f64))
+                            poly[b, k, 10], poly[b, k, 11], poly[b, k, 12] = ti.cast(h, f64), q[0], q[1]
+                            n_ok += 1
+                if n_ok > 0:
+                    # _closed_interp of (height, seen) around the outline, then the nearest point
+                    # of each ray's stretch between the board and the local top
+                    finite = True
+                    for k in range(n):
+                        if ti.math.isnan(poly[b, k, 10]):
+                            pk, nk = k, k
+                            gp, gn = 0, 0
+                            while ti.math.isnan(poly[b, pk, 10]):
+                                pk = (pk - 1 + n) % n
+                                gp += 1
+                            while ti.math.isnan(poly[b, nk, 10]):
+                                nk = (nk + 1) % n
+                                gn += 1
+                            xp, xn = ti.cast(k - gp, f64), ti.cast(k + gn, f64)
+                            for q in ti.static(range(3)):
+                                fp, fn = poly[b, pk, 10 + q], poly[b, nk, 10 + q]
+                                poly[b, k, 13 + q] = (fn - fp) / (xn - xp) * (ti.cast(k, f64) - xp) + fp
+                        else:
+                            for q in ti.static(range(3)):
+                                poly[b, k, 13 + q] = poly[b, k, 10 + q]
+                        top = poly[b, k, 13]
+                        tt = (top - oz) / poly[b, k, 4]
+                        tx, ty = ox + tt * poly[b, k, 2], oy + tt * poly[b, k, 3]
+                        if ti.math.isnan(tx) or ti.math.isinf(tx) or ti.math.isnan(ty) or ti.math.isinf(ty):
+                            finite = False
+                        poly[b, k, 16], poly[b, k, 17] = tx, ty
+                    if finite:
+                        for k in range(n):
+                            sx, sy = poly[b, k, 16] - poly[b, k, 5], poly[b, k, 17] - poly[b, k, 6]
+                            num = (poly[b, k, 14] - poly[b, k, 5]) * sx + (poly[b, k, 15] - poly[b, k, 6]) * sy
+                            tau = ti.min(ti.max(num / ti.max(sx * sx + sy * sy, f64(1e-18)), f64(0.0)), f64(1.0))
+                            poly[b, k, 5] += tau * sx
+                            poly[b, k, 6] += tau * sy
+                            poly[b, k, 7] = tau * poly[b, k, 13]
+                # polygon_centroid
+                a2, cx, cy = f64(0.0), f64(0.0), f64(0.0)
+                for k in range(n):
+                    x, y = poly[b, k, 5], poly[b, k, 6]
+                    xn, yn = poly[b, (k + 1) % n, 5], poly[b, (k + 1) % n, 6]
+                    cr = x * yn - xn * y
+                    a2 += cr
+                    cx += (x + xn) * cr
+                    cy += (y + yn) * cr
+                if ti.abs(a2 / 2) < f64(1e-12):
                     st[b, 0] = _NO_AREA
                 else:
-                    # vertices moved half a pixel outwards along the normal; poly[b, k, 0:2] = local (u, v)
-                    mx, my = f64(0.0), f64(0.0)
+                    cx, cy = cx / (6 * (a2 / 2)), cy / (6 * (a2 / 2))
+                    # cv2.pointPolygonTest on the float32 polygon (< 0: outside), and the area
+                    inside = False
+                    area = f64(0.0)
+                    fcx, fcy = ti.cast(ti.cast(cx, f32), f64), ti.cast(ti.cast(cy, f32), f64)
                     for k in range(n):
-                        mx += ti.cast(contour[b, k] % W, f64)
-                        my += ti.cast(contour[b, k] // W, f64)
-                    mx, my = mx / n, my / n
-                    side = f64(0.0)
-                    for k in range(n):
-                        a, c = contour[b, (k + 2) % n], contour[b, (k - 2 + n) % n]
-                        nx = ti.cast(a // W - c // W, f64)
-                        ny = -ti.cast(a % W - c % W, f64)
-                        ln = ti.max(ti.sqrt(nx * nx + ny * ny), f64(1e-9))
-                        poly[b, k, 8], poly[b, k, 9] = nx / ln, ny / ln
-                        side += poly[b, k, 8] * (ti.cast(contour[b, k] % W, f64) - mx) \
-                            + poly[b, k, 9] * (ti.cast(contour[b, k] // W, f64) - my)
-                    sg = f64(-0.5) if side < 0 else f64(0.5)
-                    lx, ly = f64(0.0), f64(0.0)
-                    for k in range(n):
-                        poly[b, k, 0] = ti.cast(contour[b, k] % W, f64) + sg * poly[b, k, 8]
-                        poly[b, k, 1] = ti.cast(contour[b, k] // W, f64) + sg * poly[b, k, 9]
-                        lx += poly[b, k, 0]
-                        ly += poly[b, k, 1]
-                    lx, ly = lx / n, ly / n
-                    ox, oy, oz = cam[b, 13], cam[b, 14], cam[b, 15]
-                    n_ok = 0
-                    for k in range(n):
-                        u, v = poly[b, k, 0], poly[b, k, 1]
-                        p = deproject(cam, b, u, v, f64(1.0))
-                        dx, dy, dz = p[0] - ox, p[1] - oy, p[2] - oz
-                        ln = ti.sqrt(dx * dx + dy * dy + dz * dz)
-                        dx, dy, dz = dx / ln, dy / ln, dz / ln
-                        poly[b, k, 2], poly[b, k, 3], poly[b, k, 4] = dx, dy, dz
-                        tb = (f64(0.0) - oz) / dz
-                        poly[b, k, 5], poly[b, k, 6] = ox + tb * dx, oy + tb * dy  # on the board
-                        poly[b, k, 7] = f64(0.0)  # the plane's height
-                        poly[b, k, 10] = ti.math.nan  # probe's height (NaN: not ok)
-                        if n_vis > 0:
-                            ix, iy = lx - u, ly - v
-                            il = ti.max(ti.sqrt(ix * ix + iy * iy), f64(1e-9))
-                            px, py = u + f64(1.5) * (ix / il), v + f64(1.5) * (iy / il)
-                            h = window_median(z, vis, depth, 0, buf, b, py, px, 2, H, W)
-                            d = window_median(depth, vis, depth, 1, buf, b, py, px, 2, H, W)
-                            if not (ti.math.isnan(h) or ti.math.isinf(h)) and h > 0 and \
-                                    not (ti.math.isnan(d) or ti.math.isinf(d)):
-                                q = deproject(cam, b, px, py, ti.cast(d, f64))
-                                poly[b, k, 10], poly[b, k, 11], poly[b, k, 12] = ti.cast(h, f64), q[0], q[1]
-                                n_ok += 1
-                    if n_ok > 0:
-                        # _closed_interp of (height, seen) around the outline, then the nearest point
-                        # of each ray's stretch between the board and the local top
-                        finite = True
-                        for k in range(n):
-                            if ti.math.isnan(poly[b, k, 10]):
-                                pk, nk = k, k
-                                gp, gn = 0, 0
-                                while ti.math.isnan(poly[b, pk, 10]):
-                                    pk = (pk - 1 + n) % n
-                                    gp += 1
-                                while ti.math.isnan(poly[b, nk, 10]):
-                                    nk = (nk + 1) % n
-                                    gn += 1
-                                xp, xn = ti.cast(k - gp, f64), ti.cast(k + gn, f64)
-                                for q in ti.static(range(3)):
-                                    fp, fn = poly[b, pk, 10 + q], poly[b, nk, 10 + q]
-                                    poly[b, k, 13 + q] = (fn - fp) / (xn - xp) * (ti.cast(k, f64) - xp) + fp
-                            else:
-                                for q in ti.static(range(3)):
-                                    poly[b, k, 13 + q] = poly[b, k, 10 + q]
-                            top = poly[b, k, 13]
-                            tt = (top - oz) / poly[b, k, 4]
-                            tx, ty = ox + tt * poly[b, k, 2], oy + tt * poly[b, k, 3]
-                            if ti.math.isnan(tx) or ti.math.isinf(tx) or ti.math.isnan(ty) or ti.math.isinf(ty):
-                                finite = False
-                            poly[b, k, 16], poly[b, k, 17] = tx, ty
-                        if finite:
-                            for k in range(n):
-                                sx, sy = poly[b, k, 16] - poly[b, k, 5], poly[b, k, 17] - poly[b, k, 6]
-                                num = (poly[b, k, 14] - poly[b, k, 5]) * sx + (poly[b, k, 15] - poly[b, k, 6]) * sy
-                                tau = ti.min(ti.max(num / ti.max(sx * sx + sy * sy, f64(1e-18)), f64(0.0)), f64(1.0))
-                                poly[b, k, 5] += tau * sx
-                                poly[b, k, 6] += tau * sy
-                                poly[b, k, 7] = tau * poly[b, k, 13]
-                    # polygon_centroid
-                    a2, cx, cy = f64(0.0), f64(0.0), f64(0.0)
-                    for k in range(n):
-                        x, y = poly[b, k, 5], poly[b, k, 6]
-                        xn, yn = poly[b, (k + 1) % n, 5], poly[b, (k + 1) % n, 6]
-                        cr = x * yn - xn * y
-                        a2 += cr
-                        cx += (x + xn) * cr
-                        cy += (y + yn) * cr
-                    if ti.abs(a2 / 2) < f64(1e-12):
-                        st[b, 0] = _NO_AREA
+                        x0 = ti.cast(ti.cast(poly[b, (k - 1 + n) % n, 5], f32), f64)
+                        y0 = ti.cast(ti.cast(poly[b, (k - 1 + n) % n, 6], f32), f64)
+                        x1 = ti.cast(ti.cast(poly[b, k, 5], f32), f64)
+                        y1 = ti.cast(ti.cast(poly[b, k, 6], f32), f64)
+                        area += x0 * y1 - y0 * x1
+                        if (y1 > fcy) != (y0 > fcy):
+                            if fcx < (x0 - x1) * (fcy - y1) / (y0 - y1) + x1:
+                                inside = not inside
+                    fst[b, 3] = ti.abs(area * f64(0.5))
+                    if not inside:
+                        st[b, 0] = _OUTSIDE
                     else:
-                        cx, cy = cx / (6 * (a2 / 2)), cy / (6 * (a2 / 2))
-                        # cv2.pointPolygonTest on the float32 polygon (< 0: outside), and the area
-                        inside = False
-                        area = f64(0.0)
-                        fcx, fcy = ti.cast(ti.cast(cx, f32), f64), ti.cast(ti.cast(cy, f32), f64)
-                        for k in range(n):
-                            x0 = ti.cast(ti.cast(poly[b, (k - 1 + n) % n, 5], f32), f64)
-                            y0 = ti.cast(ti.cast(poly[b, (k - 1 + n) % n, 6], f32), f64)
-                            x1 = ti.cast(ti.cast(poly[b, k, 5], f32), f64)
-                            y1 = ti.cast(ti.cast(poly[b, k, 6], f32), f64)
-                            area += x0 * y1 - y0 * x1
-                            if (y1 > fcy) != (y0 > fcy):
-                                if fcx < (x0 - x1) * (fcy - y1) / (y0 - y1) + x1:
-                                    inside = not inside
-                        fst[b, 3] = ti.abs(area * f64(0.5))
-                        if not inside:
-                            st[b, 0] = _OUTSIDE
-                        else:
-                            _crossings(b, n, cx, cy, rgb, depth, cam, prm, dirs, offs, z, vis, n_vis, poly, buf,
-                                       st, fst, out, pix, H, W)
+                        _crossings(b, n, cx, cy, rgb, depth, cam, prm, dirs, offs, z, vis, n_vis, poly, buf,
+                                   st, fst, out, pix, H, W)
 
     @ti.func
     def _crossings(b: i32, n: i32, cx: f64, cy: f64, rgb: tt, depth: tt, cam: tt, prm: tt, dirs: tt,
@@ -869,11 +881,14 @@ def _build():
                 ax, ay = poly[b, k, 5] - cx, poly[b, k, 6] - cy
                 ex, ey = poly[b, (k + 1) % n, 5] - poly[b, k, 5], poly[b, (k + 1) % n, 6] - poly[b, k, 6]
                 den = ux * ey - uy * ex
-                t = (ax * ey - ay * ex) / den
-                s = (ax * uy - ay * ux) / den
-                if s >= 0 and s < 1 and t > 0 and not (ti.math.isnan(t) or ti.math.isinf(t)):
-                    if t > best:
-                        best, bs, bi = t, s, k
+                sn = ax * uy - ay * ux
+                # s = sn / den in [0, 1) needs sn and den of one sign and |sn| <= |den| (exact)
+                if den != 0 and (sn == 0 or (sn > 0) == (den > 0)) and ti.abs(sn) <= ti.abs(den):
+                    t = (ax * ey - ay * ex) / den
+                    s = sn / den
+                    if s >= 0 and s < 1 and t > 0 and not (ti.math.isnan(t) or ti.math.isinf(t)):
+                        if t > best:
+                            best, bs, bi = t, s, k
             if ti.math.isinf(best) or not best > 0:
                 missing |= 1 << L
             out[b, 40 + L] = best
@@ -910,13 +925,13 @@ def _build():
                     cin = ti.Vector([f32(0.0), f32(0.0), f32(0.0)])
                     cout = ti.Vector([f32(0.0), f32(0.0), f32(0.0)])
                     for q in range(S):
+                        v = sample(rgb, b, mx + dx * offs[q], my + dy * offs[q], H, W)
                         for c in ti.static(range(3)):
-                            v = sample(rgb, b, mx + dx * offs[q], my + dy * offs[q], c, H, W)
-                            buf[b, q * 3 + c] = v
-                            if q < n_in:
-                                cin[c] += v
-                            if q >= out_from:
-                                cout[c] += v
+                            buf[b, q * 3 + c] = v[c]
+                        if q < n_in:
+                            cin += v
+                        if q >= out_from:
+                            cout += v
                     cin = cin / f32(n_in)
                     cout = cout / f32(S - out_from)
                     diff = cin - cout
@@ -951,7 +966,7 @@ def _build():
                         if vis[b, i, j] != 0:
                             buf[b, m] = z[b, i, j]
                             m += 1
-                mp = median_pair(buf, b, m)
+                mp = median_pair(buf, b, 0, m)
                 zt = ti.cast((mp[0] + mp[1]) / f32(2.0), f64)
             inset = prm[9]
             for k in range(9):
@@ -977,7 +992,19 @@ def _build():
                 pix[b, 2 * k] = pn[0]
                 pix[b, 2 * k + 1] = pn[1]
 
-    return {"segment": k_segment, "edge": k_edge, "outline": k_outline}
+    @ti.kernel
+    def k_all(depth: nd, occ: nd, has_occ: nd, cam: nd, prm: nd, half: nd, z: nd, far: nd, m1: nd, m2: nd, m3: nd, cand: nd, excl: nd, pre: nd, runs: nd, rows: nd, stack: nd, buf: nd, st: nd, fst: nd, region: nd, vis: nd, uv: nd, rgb: nd, m4: nd, hist: nd, dirs: nd, offs: nd, contour: nd, poly: nd, out: nd, pix: nd):
+        """Every step of a frame in one task per frame (one launch for the batch)."""
+        B, H, W = depth.shape[0], depth.shape[1], depth.shape[2]
+        for b in range(B):
+            seg_frame(b, depth, occ, has_occ, cam, prm, half, z, far, m1, m2, m3, cand, excl, pre, runs, rows, stack, buf, st, fst, region, vis, uv, H, W)
+            if st[b, 0] == _OK:
+                edge_frame(b, rgb, cam, prm, half, far, m1, m2, m3, m4, excl, pre, runs, rows, hist, st, fst, region, H, W)
+            if st[b, 0] == _OK:
+                outline_frame(b, rgb, depth, cam, prm, dirs, offs, z, excl, region, vis, contour, poly, buf, st, fst, out, pix, H, W)
+
+    return k_all
+
 
 
 _HALF = None
@@ -1089,14 +1116,7 @@ def _run(rgb: np.ndarray, depth: np.ndarray, cams: list[Camera], cfg: GraphConfi
     prm = _params(cfg, occluders is not None)
     dirs = np.ascontiguousarray(ref._BOARD_DIRS, np.float64)
     offs = colour_offsets(cfg.colour_band_px, cfg.line_step_px).astype(np.float64)
-    k = _kernels
-    k["segment"](depth, occ, has_occ, cam, prm, _HALF, a["z"], a["far"], a["m1"], a["m2"], a["m3"], a["cand"],
-                 a["excl"], a["pre"], a["runs"], a["rows"], a["stack"], a["buf"], a["st"], a["fst"], a["region"], a["vis"],
-                 a["uv"])
-    k["edge"](rgb, cam, prm, _HALF, a["far"], a["m1"], a["m2"], a["m3"], a["m4"], a["excl"], a["pre"], a["runs"],
-              a["rows"], a["hist"], a["st"], a["fst"], a["region"])
-    k["outline"](rgb, depth, cam, prm, dirs, offs, a["z"], a["excl"], a["region"], a["vis"], a["contour"],
-                 a["poly"], a["buf"], a["st"], a["fst"], a["out"], a["pix"])
+    _kernels(depth, occ, has_occ, cam, prm, _HALF, a["z"], a["far"], a["m1"], a["m2"], a["m3"], a["cand"], a["excl"], a["pre"], a["runs"], a["rows"], a["stack"], a["buf"], a["st"], a["fst"], a["region"], a["vis"], a["uv"], rgb, a["m4"], a["hist"], dirs, offs, a["contour"], a["poly"], a["out"], a["pix"])
     st, fst, out, pix = (_host(a[n]) for n in ("st", "fst", "out", "pix"))
     region = _host(a["region"]).view(bool)
     m1 = _host(a["m1"]).view(bool) if np.any(st[:, 0] == _NO_DOUGH) else None
