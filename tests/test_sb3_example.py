@@ -55,3 +55,20 @@ def test_steps_that_are_not_whole_updates_are_refused():
     ex = _example()
     with pytest.raises(InputError, match="multiple of n_steps"):
         ex.train(ex.PPOExample(steps=150, n_steps=100))
+
+
+def test_sb3_video_recorder_films_the_env(taichi_cpu, tmp_path):
+    import gymnasium as gym
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecVideoRecorder
+
+    from dgform.task import gym_env
+
+    venv = DummyVecEnv([lambda: gym.make(gym_env.ENV_ID, render_mode="rgb_array")])
+    venv = VecVideoRecorder(venv, str(tmp_path), record_video_trigger=lambda step: step == 0, video_length=8,
+                            name_prefix="sb3")
+    venv.reset()
+    for _ in range(9):
+        venv.step(np.zeros((1, 6), np.float32))
+    venv.close()
+    videos = list(tmp_path.glob("sb3*.mp4"))
+    assert len(videos) == 1 and videos[0].stat().st_size > 1000
