@@ -23,7 +23,7 @@ rendered renders nothing extra.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Literal, get_args
 
 import gymnasium as gym
 import numpy as np
@@ -42,10 +42,10 @@ OBS_DIM = 9 * 4 + 2 * 7 + 9 * 4
 OBS_BOUND = 5.0
 """Every feature is a board coordinate or height (|x| < 0.5 m), a camera depth (< 2 m) or a quaternion entry."""
 RENDER_MODES = ["rgb_array"]
-RENDER_CAMERAS = ("topdown", "head")
+RenderCamera = Literal["topdown", "head"]
+RENDER_CAMERAS = get_args(RenderCamera)
 RENDER_FPS = 10
 """Playback rate of recorded videos: one frame per action step."""
-RenderCamera = Literal["topdown", "head"]
 
 
 def _render_args(render_mode: str | None, render_camera: str) -> None:
