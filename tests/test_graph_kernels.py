@@ -194,6 +194,10 @@ def test_taichi_ndarrays_in_and_batches_of_any_size(taichi_cpu):
     fa, oka, _ = extract_object_graphs_kernel(f.rgb, f.depth, cams, TASK_GRAPH)
     fb, okb, _ = extract_object_graphs_kernel(rgb, depth, cams, TASK_GRAPH)
     assert oka.all() and np.array_equal(fa, fb)
+    _, _, first = extract_object_graphs_kernel(f.rgb, f.depth, cams, TASK_GRAPH)
+    masks = [g.mask.copy() for g in first]
+    extract_object_graphs_kernel(f.rgb[::-1].copy(), f.depth[::-1].copy(), cams[::-1], TASK_GRAPH)
+    assert all(np.array_equal(g.mask, m) for g, m in zip(first, masks))  # the next batch leaves them alone
     one, ok1, _ = extract_object_graphs_kernel(f.rgb[2:3], f.depth[2:3], cams[2:3], TASK_GRAPH)  # another batch shape
     assert ok1.all() and np.array_equal(one[0], fa[2])
     none = extract_object_graphs_kernel(f.rgb[:0], f.depth[:0], [], TASK_GRAPH)

@@ -9,8 +9,9 @@ the largest 8-connected region with its holes filled, the colour edge from per-c
 colours, the occlusion check, OpenCV's outer border following (``findContours``' Suzuki-Abe walk),
 the footprint polygon on the board plane, its centroid, the outermost crossings of the four lines,
 two rounds of colour refinement with OpenCV's bilinear sampling, and the node heights
-and depths from window medians. Each frame is one serial task (the kernels' outer loops run over
-the frames, so a batch spreads over the CPU's cores); its work stays inside a box around the dough.
+and depths from window medians. One kernel launch per batch; each frame is one serial task (the
+kernel's outer loop runs over the frames, so a batch spreads over the CPU's cores), and its work
+after the heights stays inside a box around the dough, with masks as row runs where that is cheaper.
 
 Why kernels: the task's frames are rendered on the simulator's arch, and the reference spends most
 of a batch in per-frame Python and small-array calls. Frames the kernels do not cover go to the
@@ -20,10 +21,11 @@ reference's coarse pass (``cfg.coarse_pixels``: imported 720p captures).
 One known difference: where the reference keeps the largest of several separate regions by the
 area and perimeter of their outlines, the kernels keep the one with the most pixels (the two differ
 only between regions of nearly the same size, never on the tests' frames).
+
+(No ``from __future__ import annotations`` here: Taichi reads the kernels' annotations as objects.)
 """
 
-
-
+import warnings
 from dataclasses import dataclass
 from typing import Sequence
 
@@ -62,9 +64,30 @@ def covered(rgb_shape: tuple[int, ...], camera: Camera | None, cfg: GraphConfig)
 _kernels = None
 
 
+def _batcher(n: int) -> list[tuple[int, int]]:
+    """Batcher's odd-even merge sort network of n (a power of 2) inputs: its compare-exchange pairs."""
+    pairs, p = [], 1
+    while p < n:
+        k = p
+        while k >= 1:
+            for j in range(k % p, n - k, 2 * k):
+                for i in range(min(k, n - j - k)):
+                    if (i + j) // (2 * p) == (i + j + k) // (2 * p):
+                        pairs.append((i + j, i + j + k))
+            k //= 2
+        p *= 2
+    return pairs
+
+
+_SORT32 = _batcher(32)
+
+
 def _build():
     """The kernels, compiled on first use (Taichi must be initialised by then: ``init_taichi``)."""
     import taichi as ti
+
+    # the sorting network is unrolled on purpose (Taichi warns about any static loop over 32 steps)
+    warnings.filterwarnings("ignore", message="You are unrolling more than", category=SyntaxWarning)
 
     f64, f32, i32, u8 = ti.f64, ti.f32, ti.i32, ti.u8
     nd = ti.types.ndarray()
@@ -280,30 +303,45 @@ def _build():
         return ti.math.vec2(v1, v2)
 
     @ti.func
-    def probe_medians(z: tt, depth: tt, valid: tt, buf: tt, b: i32, r: f64, c: f64, H: i32, W: i32) -> ti.math.vec2:
+    def net_median(v: ti.template(), n: i32) -> f32:
+        """The median (mean of the middle two) of the n finite values among v's 32 (the rest +inf),
+        by Batcher's sorting network: no data-dependent branches."""
+        for pr in ti.static(_SORT32):
+            lo_, hi_ = ti.min(v[pr[0]], v[pr[1]]), ti.max(v[pr[0]], v[pr[1]])
+            v[pr[0]], v[pr[1]] = lo_, hi_
+        k1, k2 = (n - 1) // 2, n // 2
+        a, c = f32(0.0), f32(0.0)
+        for q in ti.static(range(32)):
+            if q == k1:
+                a = v[q]
+            if q == k2:
+                c = v[q]
+        return f32(0.5) * (a + c)
+
+    @ti.func
+    def probe_medians(z: tt, depth: tt, valid: tt, b: i32, r: f64, c: f64, H: i32, W: i32) -> ti.math.vec2:
         """``window_median`` of the heights and of the valid depths in the 5 x 5 window at rint(row,
         col), read in one pass (board_outline's probes): (height, depth), NaN where none."""
         out = ti.math.vec2(ti.math.nan, ti.math.nan)
         if not (ti.math.isnan(r) or ti.math.isinf(r) or ti.math.isnan(c) or ti.math.isinf(c)):
             ci, cj = rint(r), rint(c)
+            vz = ti.Vector([ti.math.inf] * 32, dt=f32)
+            vd = ti.Vector([ti.math.inf] * 32, dt=f32)
             nz, nd_ = 0, 0
-            for di in range(-2, 3):
-                for dj in range(-2, 3):
-                    ii, jj = ci + di, cj + dj
-                    if inb(ii, jj, H, W):
-                        if valid[b, ii, jj] != 0:
-                            buf[b, nz] = z[b, ii, jj]
-                            nz += 1
-                            d = depth[b, ii, jj]
-                            if not (ti.math.isnan(d) or ti.math.isinf(d)) and d > 0:
-                                buf[b, 32 + nd_] = d
-                                nd_ += 1
+            for q in ti.static(range(25)):
+                ii, jj = ci + q // 5 - 2, cj + q % 5 - 2
+                if inb(ii, jj, H, W):
+                    if valid[b, ii, jj] != 0:
+                        vz[q] = z[b, ii, jj]
+                        nz += 1
+                        d = depth[b, ii, jj]
+                        if not (ti.math.isnan(d) or ti.math.isinf(d)) and d > 0:
+                            vd[q] = d
+                            nd_ += 1
             if nz > 0:
-                m = median_pair(buf, b, 0, nz)
-                out[0] = f32(0.5) * (m[0] + m[1])
+                out[0] = net_median(vz, nz)
             if nd_ > 0:
-                m = median_pair(buf, b, 32, nd_)
-                out[1] = f32(0.5) * (m[0] + m[1])
+                out[1] = net_median(vd, nd_)
         return out
 
     @ti.func
@@ -794,7 +832,7 @@ def _build():
                         ix, iy = lx - u, ly - v
                         il = ti.max(ti.sqrt(ix * ix + iy * iy), f64(1e-9))
                         px, py = u + f64(1.5) * (ix / il), v + f64(1.5) * (iy / il)
-                        hd = probe_medians(z, depth, vis, buf, b, py, px, H, W)
+                        hd = probe_medians(z, depth, vis, b, py, px, H, W)
                         h, d = hd[0], hd[1]
                         if not (ti.math.isnan(h) or ti.math.isinf(h)) and h > 0 and \
                                 not (ti.math.isnan(d) or ti.math.isinf(d)):
@@ -879,7 +917,8 @@ def _build():
             best, bs, bi = ti.cast(-ti.math.inf, f64), f64(0.0), 0
             for k in range(n):
                 ax, ay = poly[b, k, 5] - cx, poly[b, k, 6] - cy
-                ex, ey = poly[b, (k + 1) % n, 5] - poly[b, k, 5], poly[b, (k + 1) % n, 6] - poly[b, k, 6]
+                kn = k + 1 if k + 1 < n else 0
+                ex, ey = poly[b, kn, 5] - poly[b, k, 5], poly[b, kn, 6] - poly[b, k, 6]
                 den = ux * ey - uy * ex
                 sn = ax * uy - ay * ux
                 # s = sn / den in [0, 1) needs sn and den of one sign and |sn| <= |den| (exact)
@@ -1042,7 +1081,7 @@ class _Buffers:
         spec = {"z": (np.float32, (B, H, W)), "far": (np.uint8, (B, H, W)), "m1": (np.uint8, (B, H, W)),
                 "m2": (np.uint8, (B, H, W)), "m3": (np.uint8, (B, H, W)), "m4": (np.uint8, (B, H, W)),
                 "cand": (np.uint8, (B, H, W)), "excl": (np.uint8, (B, H, W)), "region": (np.uint8, (B, H, W)),
-                "vis": (np.uint8, (B, H, W)), "pre": (np.int32, (B, H, W)), "runs": (np.int32, (B, 5 * H * (W + 4))),
+                "vis": (np.uint8, (B, H, W)), "no_occluders": (np.uint8, (B, H, W)), "pre": (np.int32, (B, H, W)), "runs": (np.int32, (B, 5 * H * (W + 4))),
                 "rows": (np.int32, (B, 2 * (H + 1))),
                 "stack": (np.int32, (B, H * W)), "buf": (np.float32, (B, H * W)),
                 "hist": (np.int32, (B, 6 * 256)), "uv": (np.float64, (B, W + H)),
@@ -1108,18 +1147,19 @@ def _run(rgb: np.ndarray, depth: np.ndarray, cams: list[Camera], cfg: GraphConfi
         _buffers = _Buffers.make(B, H, W)
     a = _buffers.arrays
     if occluders is None:
-        occ, has_occ = np.zeros((1, 1, 1), np.uint8), np.zeros(B, np.int32)
-        occ = np.zeros((B, H, W), np.uint8) if B else occ
+        occ, has_occ = a["no_occluders"], np.zeros(B, np.int32)
     else:
         occ, has_occ = np.ascontiguousarray(occluders).view(np.uint8), np.ones(B, np.int32)
     cam = _camera_rows(cams, H, W)
     prm = _params(cfg, occluders is not None)
     dirs = np.ascontiguousarray(ref._BOARD_DIRS, np.float64)
     offs = colour_offsets(cfg.colour_band_px, cfg.line_step_px).astype(np.float64)
-    _kernels(depth, occ, has_occ, cam, prm, _HALF, a["z"], a["far"], a["m1"], a["m2"], a["m3"], a["cand"], a["excl"], a["pre"], a["runs"], a["rows"], a["stack"], a["buf"], a["st"], a["fst"], a["region"], a["vis"], a["uv"], rgb, a["m4"], a["hist"], dirs, offs, a["contour"], a["poly"], a["out"], a["pix"])
+    _kernels(depth, occ, has_occ, cam, prm, _HALF, a["z"], a["far"], a["m1"], a["m2"], a["m3"], a["cand"],
+             a["excl"], a["pre"], a["runs"], a["rows"], a["stack"], a["buf"], a["st"], a["fst"], a["region"],
+             a["vis"], a["uv"], rgb, a["m4"], a["hist"], dirs, offs, a["contour"], a["poly"], a["out"], a["pix"])
     st, fst, out, pix = (_host(a[n]) for n in ("st", "fst", "out", "pix"))
-    region = _host(a["region"]).view(bool)
-    m1 = _host(a["m1"]).view(bool) if np.any(st[:, 0] == _NO_DOUGH) else None
+    region = _host(a["region"]).view(bool).copy()  # the graphs keep their masks: not the next batch's
+    m1 = _host(a["m1"]).view(bool).copy() if np.any(st[:, 0] == _NO_DOUGH) else None
     graphs = []
     for b in range(B):
         code = int(st[b, 0])
