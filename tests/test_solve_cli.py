@@ -33,7 +33,7 @@ def test_an_unwritable_out_is_refused_before_any_work(tmp_path, capsys):
 
 def test_solve_writes_waypoints_for_plan(taichi_cpu, tmp_path, capsys):
     out = tmp_path / "solve"
-    assert main(["solve", "--scenes", "1", "--horizons", "2", "--candidates", "2", "--rounds", "1",
+    assert main(["solve", "--scenes", "1", "--horizons", "2", "--candidates", "2", "--rounds", "1", "--lookahead", "1",
                  "--out", str(out), "--json"]) == 0
     data = json.loads(capsys.readouterr().out)
     for key in ("method", "scenes", "horizons", "iou_per_horizon", "normalized_iou", "footprint_iou", "sim_steps",

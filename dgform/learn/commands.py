@@ -17,6 +17,11 @@ from dgform.npio import read_json
 from dgform.progress import stderr_progress
 
 
+DEFAULT_DEMOS = "demos/expert"
+"""The demonstrations imitation uses unless told: the graph-reading expert's, with which DGform-il
+learns fastest (docs/results/); the sample captures (``demos``) put it behind PPO-He."""
+
+
 def read_train_config(path: Path) -> TrainConfig:
     data = read_json(path, "a JSON training config")
     if not isinstance(data, dict):
@@ -45,7 +50,7 @@ class Train(Command):
 
         cfg = self.config if self.config_file is None else read_train_config(self.config_file)
         if cfg.policy.imitation != "off" and cfg.demos is None:
-            cfg = dataclasses.replace(cfg, demos="demos")
+            cfg = dataclasses.replace(cfg, demos=DEFAULT_DEMOS)
         ckpt = self.out / CHECKPOINT
         if self.resume and ckpt.is_file():  # all of it checked before train rewrites config.json
             check_resume(read_checkpoint(ckpt), ckpt, cfg)
@@ -165,7 +170,7 @@ class Experiment(Command):
     scenes: int = 8
     """Held-out scenes per split."""
     splits: tuple[Split, ...] = ("initial", "camera", "goal", "all")
-    demos: Path = Path("demos")
+    demos: Path = Path(DEFAULT_DEMOS)
     address: str | None = None
     """Ray cluster address; default: a local Ray on this machine's cores."""
     rollouts: tuple[int, ...] = (2, 10)

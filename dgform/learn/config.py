@@ -167,7 +167,8 @@ class TrainConfig:
     occlusion: bool = True
     """Image and graph observations see the pin in view, as a real camera does (see ``World``)."""
     demos: str | None = None
-    """Folder with demonstration MCAPs; needed by the imitation variants."""
+    """Folder with demonstration MCAPs; needed by the imitation variants (``dgform train`` defaults to
+    ``demos/expert``, the demonstrations DGform-il learns fastest from)."""
     threads: int = 1
     """torch CPU threads (the machines this runs on are shared)."""
     arch: Literal["cpu", "cuda"] = "cpu"

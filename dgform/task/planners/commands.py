@@ -47,6 +47,9 @@ class Solve(Command):
     """cem: candidates per scene and round."""
     rounds: int = 2
     """cem: sampling rounds per decision."""
+    lookahead: int = 2
+    """cem: decisions of 5 steps each candidate simulates before it is scored (only the first is
+    executed); 2 gains about 0.05 shape IoU over 1 at twice the simulator steps (docs/results/planners.md)."""
     pin_max_yaw: float | None = None
     """Relax (or tighten) the pin's yaw limit per step (rad; the task's is 0.0667) to see what a
     limit costs; the result is then not reachable by a policy of the task."""
@@ -61,7 +64,7 @@ class Solve(Command):
             raise InputError("dgform solve", "--method", f"must be one of {METHODS}, got {self.method!r}")
         if self.split not in SPLITS:
             raise InputError("dgform solve", "--split", f"must be one of {SPLITS}, got {self.split!r}")
-        for name in ("scenes", "horizons", "candidates", "rounds"):
+        for name in ("scenes", "horizons", "candidates", "rounds", "lookahead"):
             if getattr(self, name) < 1:
                 raise InputError("dgform solve", f"--{name}", f"must be >= 1, got {getattr(self, name)}")
         if self.pin_max_yaw is not None and not self.pin_max_yaw > 0:
@@ -81,7 +84,8 @@ class Solve(Command):
         sim = SimConfig.preset(self.preset)
         if self.pin_max_yaw is not None:
             sim = sim.replace(pin=dataclasses.replace(sim.pin, max_yaw=self.pin_max_yaw))
-        options = {"candidates": self.candidates, "rounds": self.rounds} if self.method == "cem" else {}
+        options = ({"candidates": self.candidates, "rounds": self.rounds, "lookahead": self.lookahead}
+                   if self.method == "cem" else {})
         planner = make_planner(self.method, self.seed, **options)
         draw = draw_split(self.split, self.scenes, self.seed, self.goal)
         world = draw.world(sim)
