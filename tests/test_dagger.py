@@ -69,3 +69,11 @@ def test_dagger_training_reports_its_labels_and_the_planners_cost(taichi_cpu):
 def test_dagger_needs_an_imitation_term():
     with pytest.raises(InputError, match="imitation term"):
         TrainConfig(algo="ppo-he", dagger=DaggerConfig(labels_per_update=1))
+
+
+def test_an_experiments_dagger_reaches_only_the_imitation_methods():
+    from dgform.learn.experiment import ExperimentConfig
+
+    exp = ExperimentConfig(methods=("dgform-il", "ppo-he"), train=TrainConfig(dagger=DaggerConfig(labels_per_update=2)))
+    assert exp.run_config("dgform-il", 0).dagger.labels_per_update == 2
+    assert exp.run_config("ppo-he", 0).dagger.labels_per_update == 0

@@ -177,12 +177,17 @@ class Experiment(Command):
     """Episode lengths K reported side by side (one episode of the longest)."""
     planners: tuple[str, ...] = ()
     """Planners with the simulator's true state as rows (privileged): ``cem``, ``adam``."""
+    labels_per_update: int = 0
+    """DAgger for the imitation methods: visited states labelled by the privileged planner per update."""
     out: Path = Path("exp/quick")
 
     def run(self) -> CommandResult:
         from dgform.learn.experiment import ExperimentConfig, experiment_progress, run_experiment
 
-        train = TrainConfig(preset=self.preset, envs=self.envs, demos=str(self.demos))
+        from dgform.learn.config import DaggerConfig
+
+        train = TrainConfig(preset=self.preset, envs=self.envs, demos=str(self.demos),
+                            dagger=DaggerConfig(labels_per_update=self.labels_per_update))
         cfg = ExperimentConfig(methods=self.methods, seeds=self.seeds, steps=self.steps, train=train,
                                splits=self.splits, scenes=self.scenes, address=self.address,
                                rollouts=self.rollouts, planners=self.planners)

@@ -29,7 +29,7 @@ import numpy as np
 
 from dgform import atomic
 from dgform.errors import Cancelled, InputError, require
-from dgform.learn.config import TrainConfig
+from dgform.learn.config import DaggerConfig, TrainConfig
 from dgform.learn.evaluate import HAND_WRITTEN, REPORT_KEYS
 from dgform.task.planners.registry import METHODS as PLANNERS
 from dgform.task.planners.registry import make_planner
@@ -79,7 +79,8 @@ class ExperimentConfig:
     def run_config(self, method: str, seed: int) -> TrainConfig:
         t = self.train
         per_update = t.envs * t.sim_horizon(_preset_horizon(t.preset)) * t.horizons * t.ppo.episodes_per_update
-        return dataclasses.replace(t, algo=method, seed=seed, policy=None,
+        dagger = t.dagger if POLICIES[method].imitation != "off" else DaggerConfig()  # labels feed imitation only
+        return dataclasses.replace(t, algo=method, seed=seed, policy=None, dagger=dagger,
                                    iterations=max(1, math.ceil(self.steps / per_update)))
 
 
