@@ -25,6 +25,7 @@ only between regions of nearly the same size, never on the tests' frames).
 (No ``from __future__ import annotations`` here: Taichi reads the kernels' annotations as objects.)
 """
 
+import threading
 import warnings
 from dataclasses import dataclass
 from typing import Sequence
@@ -1064,37 +1065,56 @@ def _disc_halves() -> np.ndarray:
 
 @dataclass
 class _Buffers:
-    """Scratch and output arrays of a batch shape, kept for the next batch of the same shape."""
+    """Scratch and output arrays for batches of one frame size, kept between batches."""
 
     shape: tuple[int, int, int]
+    """(frames it holds, H, W)."""
     arrays: dict
 
     @classmethod
     def make(cls, B: int, H: int, W: int) -> "_Buffers":
         """Numpy arrays on the CPU (the kernels read and write them in place, and the host reads the
-        results without a copy); Taichi ndarrays on a GPU (they stay there between the kernels)."""
+        results without a copy), for a power of two of frames: a smaller batch uses their first
+        frames (the task's batches vary: a reset's retries are a few envs); Taichi ndarrays of
+        exactly B frames on a GPU (they stay there between calls)."""
         import taichi as ti
 
         from dgform.runtime import taichi_arch
 
-        maxc = 8 * (H + W)
-        spec = {"z": (np.float32, (B, H, W)), "far": (np.uint8, (B, H, W)), "m1": (np.uint8, (B, H, W)),
-                "m2": (np.uint8, (B, H, W)), "m3": (np.uint8, (B, H, W)), "m4": (np.uint8, (B, H, W)),
-                "cand": (np.uint8, (B, H, W)), "excl": (np.uint8, (B, H, W)), "region": (np.uint8, (B, H, W)),
-                "vis": (np.uint8, (B, H, W)), "no_occluders": (np.uint8, (B, H, W)), "pre": (np.int32, (B, H, W)), "runs": (np.int32, (B, 5 * H * (W + 4))),
-                "rows": (np.int32, (B, 2 * (H + 1))),
+        cpu = taichi_arch() in (None, "cpu")
+        if cpu:
+            B = 1 << max(B - 1, 0).bit_length()
+        maxc = 4 * (H + W)  # a longer outline (a ragged mask) goes to the reference
+        frame = (B, H, W)
+        spec = {"z": (np.float32, frame), "far": (np.uint8, frame), "m1": (np.uint8, frame),
+                "m2": (np.uint8, frame), "m3": (np.uint8, frame), "m4": (np.uint8, frame),
+                "cand": (np.uint8, frame), "excl": (np.uint8, frame), "region": (np.uint8, frame),
+                "vis": (np.uint8, frame), "no_occluders": (np.uint8, frame), "pre": (np.int32, frame),
+                "runs": (np.int32, (B, 5 * H * (W + 4))), "rows": (np.int32, (B, 2 * (H + 1))),
                 "stack": (np.int32, (B, H * W)), "buf": (np.float32, (B, H * W)),
                 "hist": (np.int32, (B, 6 * 256)), "uv": (np.float64, (B, W + H)),
                 "contour": (np.int32, (B, maxc)), "poly": (np.float64, (B, maxc, 18)),
                 "st": (np.int32, (B, _N_STATE)), "fst": (np.float64, (B, _N_STATE)),
                 "out": (np.float64, (B, _N_OUT)), "pix": (np.float64, (B, 2 * N_OBJECT_NODES))}
-        if taichi_arch() in (None, "cpu"):
-            return cls((B, H, W), {k: np.zeros(s, d) for k, (d, s) in spec.items()})
+        if cpu:
+            return cls(frame, {k: np.zeros(s, d) for k, (d, s) in spec.items()})
         tdt = {np.float32: ti.f32, np.float64: ti.f64, np.uint8: ti.u8, np.int32: ti.i32}
-        return cls((B, H, W), {k: ti.ndarray(dtype=tdt[d], shape=s) for k, (d, s) in spec.items()})
+        return cls(frame, {k: ti.ndarray(dtype=tdt[d], shape=s) for k, (d, s) in spec.items()})
+
+    def fits(self, B: int, H: int, W: int) -> bool:
+        n, h, w = self.shape
+        return (h, w) == (H, W) and (n == B or (n > B and isinstance(self.arrays["z"], np.ndarray)))
+
+    def views(self, B: int) -> dict:
+        """The arrays of the first B frames (numpy views: contiguous, no copy)."""
+        if self.shape[0] == B:
+            return self.arrays
+        return {k: v[:B] for k, v in self.arrays.items()}
 
 
 _buffers: _Buffers | None = None
+_lock = threading.Lock()
+"""One batch at a time through the shared buffers (the reference is safe to call from threads too)."""
 
 
 def _camera_rows(cams: list[Camera], H: int, W: int) -> np.ndarray:
@@ -1143,9 +1163,9 @@ def _run(rgb: np.ndarray, depth: np.ndarray, cams: list[Camera], cfg: GraphConfi
         init_taichi(taichi_arch() or "cpu")
         _kernels, _HALF = _build(), _disc_halves()
     B, H, W = depth.shape
-    if _buffers is None or _buffers.shape != (B, H, W):
+    if _buffers is None or not _buffers.fits(B, H, W):
         _buffers = _Buffers.make(B, H, W)
-    a = _buffers.arrays
+    a = _buffers.views(B)
     if occluders is None:
         occ, has_occ = a["no_occluders"], np.zeros(B, np.int32)
     else:
@@ -1245,7 +1265,9 @@ def extract_object_graphs_kernel(rgb, depth, cameras: Camera | Sequence[Camera] 
         k_rgb = np.ascontiguousarray(rgb if whole else rgb[take], np.uint8)
         k_depth = np.ascontiguousarray(depth if whole else depth[take], np.float32)
         k_occ = None if occluders is None else np.ascontiguousarray(occluders if whole else occluders[take], bool)
-        for b, g in zip(take, _run(k_rgb, k_depth, [cams[b] for b in take], kcfg, k_occ)):
+        with _lock:
+            done = _run(k_rgb, k_depth, [cams[b] for b in take], kcfg, k_occ)
+        for b, g in zip(take, done):
             graphs[b] = g
     rest = [b for b in range(B) if graphs[b] is None]
     if rest:
