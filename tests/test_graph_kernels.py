@@ -225,3 +225,15 @@ def test_bench_graph_reports_the_kernels_beside_the_reference(taichi_cpu):
     assert data["ms_per_batch64_kernel"] > 0 and data["cpu_ms_per_batch64_kernel"] > 0
     assert data["batch64_kernel_ok"] == data["batch64_ok"] == 64 and data["batch64_kernel_same_pass_fail"]
     assert data["batch64_kernel_max_node_px_difference"] <= PX_TOL
+
+
+def test_the_task_uses_the_kernels_on_the_cpu_unless_switched_off(taichi_cpu, monkeypatch):
+    import dgform.graph.kernels as kernels
+
+    calls = []
+    monkeypatch.setattr(kernels, "extract_object_graphs_kernel", lambda *a, **k: calls.append("kernel"))
+    monkeypatch.setattr(kernels.ref, "extract_object_graphs", lambda *a, **k: calls.append("reference"))
+    kernels.extract_for_task(None, None, None, TASK_GRAPH)
+    monkeypatch.setattr(kernels, "USE_IN_TASK", False)
+    kernels.extract_for_task(None, None, None, TASK_GRAPH)
+    assert calls == ["kernel", "reference"]

@@ -44,8 +44,10 @@ from dgform.graph.segment import disc
 __all__ = ["extract_object_graphs_kernel", "extract_for_task", "covered", "USE_IN_TASK"]
 
 USE_IN_TASK = True
-"""Whether ``World._extract`` (the task's observations) uses the kernels; they give the reference's
-graphs on tests/test_graph_kernels.py's frames (set False to run the reference there)."""
+"""Whether ``World._extract`` (the task's observations) uses the kernels where Taichi runs on the
+CPU: there they give the reference's graphs on tests/test_graph_kernels.py's frames (set False to
+run the reference). On a GPU arch the task keeps the reference: the kernels run there too, but no
+test has checked them on one."""
 
 # frame status codes written by the kernels
 _OK, _NO_ABOVE, _NO_DOUGH, _BORDER, _OCCLUDED, _NO_AREA, _OUTSIDE, _NO_CROSSING, _FALLBACK = range(9)
@@ -1148,8 +1150,12 @@ def _params(cfg: GraphConfig, posed: bool) -> np.ndarray:
 
 
 def extract_for_task(rgb, depth, cameras, cfg: GraphConfig, occluders=None):
-    """The task's extraction: the kernels where ``USE_IN_TASK``, else the reference."""
-    fn = extract_object_graphs_kernel if USE_IN_TASK else ref.extract_object_graphs
+    """The task's extraction: the kernels where ``USE_IN_TASK`` and Taichi is on the CPU, else the
+    reference."""
+    from dgform.runtime import taichi_arch
+
+    use = USE_IN_TASK and taichi_arch() in (None, "cpu")
+    fn = extract_object_graphs_kernel if use else ref.extract_object_graphs
     return fn(rgb, depth, cameras, cfg, occluders=occluders)
 
 
