@@ -227,13 +227,13 @@ def test_bench_graph_reports_the_kernels_beside_the_reference(taichi_cpu):
     assert data["batch64_kernel_max_node_px_difference"] <= PX_TOL
 
 
-def test_the_task_uses_the_kernels_on_the_cpu_unless_switched_off(taichi_cpu, monkeypatch):
+def test_the_task_uses_the_kernels_on_the_cpu_when_switched_on(taichi_cpu, monkeypatch):
     import dgform.graph.kernels as kernels
 
     calls = []
     monkeypatch.setattr(kernels, "extract_object_graphs_kernel", lambda *a, **k: calls.append("kernel"))
     monkeypatch.setattr(kernels.ref, "extract_object_graphs", lambda *a, **k: calls.append("reference"))
+    kernels.extract_for_task(None, None, None, TASK_GRAPH)  # off by default
+    monkeypatch.setattr(kernels, "USE_IN_TASK", True)
     kernels.extract_for_task(None, None, None, TASK_GRAPH)
-    monkeypatch.setattr(kernels, "USE_IN_TASK", False)
-    kernels.extract_for_task(None, None, None, TASK_GRAPH)
-    assert calls == ["kernel", "reference"]
+    assert calls == ["reference", "kernel"]

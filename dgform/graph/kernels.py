@@ -43,11 +43,13 @@ from dgform.graph.segment import disc
 
 __all__ = ["extract_object_graphs_kernel", "extract_for_task", "covered", "USE_IN_TASK"]
 
-USE_IN_TASK = True
+USE_IN_TASK = False
 """Whether ``World._extract`` (the task's observations) uses the kernels where Taichi runs on the
-CPU: there they give the reference's graphs on tests/test_graph_kernels.py's frames (set False to
-run the reference). On a GPU arch the task keeps the reference: the kernels run there too, but no
-test has checked them on one."""
+CPU: there they give the reference's graphs on tests/test_graph_kernels.py's frames. Off by default:
+on this 2-core CPU they are only 1.4-1.9x the reference (60 vs 89-113 ms per batch of 64, loaded),
+and their first compile on a fresh machine took minutes (9 s from Taichi's cache after that), which
+every new process (Ray workers, the app's training child) would pay. On a GPU arch the task keeps
+the reference: no test has checked the kernels there."""
 
 # frame status codes written by the kernels
 _OK, _NO_ABOVE, _NO_DOUGH, _BORDER, _OCCLUDED, _NO_AREA, _OUTSIDE, _NO_CROSSING, _FALLBACK = range(9)
