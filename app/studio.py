@@ -21,6 +21,7 @@ from app.state import GOALS, PRESETS, StudioState
 from dgform.graph.abstraction import EDGES_OO
 from dgform.sim.config import SimConfig
 from dgform.sim.goals import Goal, GoalShape
+from dgform.task.planners.sampling import SamplingPlanner
 
 
 def checkpoints(demos_root: Path, runs_root: Path) -> list[Path]:
@@ -42,6 +43,8 @@ class Studio:
         self.import_roots = import_roots
         self.state = StudioState(preset=preset, arch=arch)
         self.envs: dict[str, object] = {}
+        self.planners: dict[str, object] = {}
+        """Per preset, the sampling planner of the Inference panel (privileged: the true state)."""
         self._compiled: set[str] = set()
         server.gui.configure_theme(control_width="large", dark_mode=False)
         self.clients = server.gui.add_markdown("", order=-1)
@@ -96,6 +99,8 @@ class Studio:
                 for name in PRESETS:
                     self.envs[name] = DoughEnv(SimConfig.preset(name).replace(arch=state.arch), n_envs=1,
                                                seed=state.seed)
+                    self.planners[name] = SamplingPlanner()  # its candidates' envs, allocated here too
+                    self.planners[name].prepare(self.envs[name])
             preset = state.preset if preset is None else preset
             seed = state.seed if seed is None else int(seed)
             env = self.envs[preset]

@@ -251,12 +251,13 @@ class LearnPanel:
         """The sampling planner on the current scene and goal, drawn live: how close to the goal the
         task lets anyone get (it sees the simulator's true state, which no policy or robot does)."""
         from dgform.learn.evaluate import run_planner_inference
-        from dgform.task.planners.sampling import SamplingPlanner
 
         state = self.studio.state
+        planner = self.studio.planners[state.preset]
+        planner.reset()  # a new episode: no warm start from the last one
         with state.lock:
             state.env.reset_pin()
-            result = run_planner_inference(SamplingPlanner(), state.env, state.goal_shape, int(self.rollouts.value),
+            result = run_planner_inference(planner, state.env, state.goal_shape, int(self.rollouts.value),
                                            progress, on_step=lambda w: self.studio.show_frame(
                                                w.env.particles()[0], w.env.handle_poses()[0]))
         return self._show_result(result)

@@ -80,6 +80,15 @@ class SamplingPlanner:
         self._mean: np.ndarray | None = None
         self._scratch: DoughEnv | None = None
 
+    def reset(self) -> None:
+        """Forget the warm start: the next decision searches from ``init_mean`` (a new episode)."""
+        self._mean = None
+
+    def prepare(self, env: DoughEnv, scenes: int = 1) -> None:
+        """Allocate the candidates' simulator for ``scenes`` scenes of ``env`` now: Taichi allocates
+        fields on the main thread only, so an app whose jobs run on threads prepares it at start-up."""
+        self._candidates_env(env, scenes)
+
     def _candidates_env(self, env: DoughEnv, scenes: int) -> DoughEnv:
         n = scenes * self.cfg.candidates
         if self._scratch is None or self._scratch.n_envs != n or self._scratch.cfg != env.cfg:
