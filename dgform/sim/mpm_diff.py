@@ -152,10 +152,11 @@ class DiffMPM:
         self.particle_substeps = 0
 
     # ------------------------------------------------------------------ memory
-    def memory_mb(self) -> float:
-        """Bytes of every field this rollout holds (primal and adjoint), MB: per env and horizon."""
+    def memory_mb(self, steps: int | None = None) -> float:
+        """Bytes of the fields a horizon of ``steps`` (default: this rollout's capacity) needs, primal
+        and adjoint, MB per env (only the checkpoints and pin parameters grow with the horizon)."""
         b = 8 if self.precision == "f64" else 4
-        S1, N, n3, H = self.S + 1, self.N, self.n ** 3, self.H
+        S1, N, n3, H = self.S + 1, self.N, self.n ** 3, self.H if steps is None else int(steps)
         frames = S1 * N * (3 + 3 + 9 + 9) * 2 + self.S * N * 9 * 2  # state and stress, with adjoints
         grid = n3 * (3 + 1 + 3) * 2 + n3 * 2 + n3 * 2  # grid + adjoints, mass + adjoint, targets
         ckpt = (H + 1) * N * 24
@@ -485,11 +486,13 @@ _CACHE: dict[tuple, DiffMPM] = {}
 
 
 def acquire(cfg: SimConfig, horizon: int, precision: str = "f64") -> DiffMPM:
-    """A rollout for this physics and horizon, reused between calls (its kernels compile once)."""
-    key = (_pool_key(cfg, 1), int(horizon), precision)
-    if key not in _CACHE:
-        _CACHE[key] = DiffMPM(cfg, horizon, precision)
-    return _CACHE[key]
+    """A rollout for this physics holding at least ``horizon`` steps, reused between calls: one per
+    physics, sized for the preset's horizon (or more), as its kernels compile per instance."""
+    key = (_pool_key(cfg, 1), precision)
+    d = _CACHE.get(key)
+    if d is None or d.H < horizon:
+        d = _CACHE[key] = DiffMPM(cfg, max(int(horizon), cfg.horizon), precision)
+    return d
 
 
 def benchmark_backward(preset: str = "quick", steps: int | None = None, precision: str = "f64",
@@ -527,7 +530,8 @@ def benchmark_backward(preset: str = "quick", steps: int | None = None, precisio
     return {"preset": preset, "arch": arch, "precision": precision, "steps": steps, "substeps": cfg.substeps,
             "particles": cfg.n_particles, "grid": cfg.n_grid, "forward_ms_per_step": fwd,
             "backward_ms_per_step": bwd, "backward_over_forward": bwd / fwd,
-            "memory_mb_per_env_horizon": d.memory_mb(), "svd_share": d.svd_share}
+            "memory_mb_per_env_horizon": d.memory_mb(steps), "memory_mb_allocated": d.memory_mb(),
+            "svd_share": d.svd_share}
 
 
 if __name__ == "__main__":  # python -m dgform.sim.mpm_diff quick [steps]

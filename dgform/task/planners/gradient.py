@@ -10,6 +10,7 @@ sequence found; the env itself is not stepped.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass
@@ -135,3 +136,41 @@ class AdamPlanner:
         self.cost.decisions += 1
         self.cost.predicted.append(np.array([min(t) for t in self.losses]))
         return np.clip(np.concatenate(out, axis=0), -1.0, 1.0)
+
+
+def compare_with_zero(scenes: int = 3, steps: int = 5, preset: str = "quick", **options) -> dict:
+    """Task loss and binary IoU in the env after the planner's actions vs after zero actions, per scene
+    (default box scenes, seeds 0.., goal: a 0.2 m disc), with the planner's cost."""
+    from dgform.runtime import init_taichi
+    from dgform.sim.config import SimConfig
+    from dgform.sim.env import DoughEnv
+    from dgform.sim.goals import GoalShape
+    from dgform.sim.metrics import evaluate
+
+    cfg = SimConfig.preset(preset)
+    init_taichi(cfg.arch)
+    goal = Goal.from_shape(GoalShape(radii=(0.2, 0.2)), cfg)
+    env = DoughEnv(cfg, n_envs=2)
+    planner = AdamPlanner(AdamPlannerConfig(**options))
+    rows = []
+    for seed in range(scenes):
+        env.reset(seeds=[seed, seed])
+        start = evaluate(env, goal)
+        plan = planner.plan(env, 0, goal, steps)
+        for t in range(steps):
+            env.step_lowlevel(np.stack([plan[t], np.zeros(3)]))
+        m = evaluate(env, goal)
+        rows.append({"seed": seed, "start_loss": float(start["loss"][0]), "adam_loss": float(m["loss"][0]),
+                     "zero_loss": float(m["loss"][1]), "adam_binary_iou": float(m["binary_iou"][0]),
+                     "zero_binary_iou": float(m["binary_iou"][1])})
+    mean = {k: float(np.mean([r[k] for r in rows])) for k in rows[0] if k != "seed"}
+    return {"preset": preset, "steps": steps, "config": dataclasses.asdict(planner.cfg), "rows": rows, "mean": mean,
+            "sim_steps": planner.sim_steps, "wall_s": planner.cost.wall_s}
+
+
+if __name__ == "__main__":  # python -m dgform.task.planners.gradient [scenes] [steps] [iterations]
+    import json
+    import sys
+
+    a = [int(v) for v in sys.argv[1:]]
+    print(json.dumps(compare_with_zero(*a[:2], **({"iterations": a[2]} if len(a) > 2 else {})), indent=1))
