@@ -150,6 +150,8 @@ class DiffMPM:
         self.pin_yaw = 0.0
         self.svd_particle_substeps = 0
         self.particle_substeps = 0
+        self.svd_missed = 0
+        self.end_centre, self.end_yaw = self.pin_centre, 0.0  # the pin after the last pass's actions
 
     # ------------------------------------------------------------------ memory
     def memory_mb(self, steps: int | None = None) -> float:
