@@ -195,7 +195,7 @@ def test_resume_after_a_power_cut(taichi_cpu, tmp_path):
     assert rc == 0, err
     rows = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
     assert [r["iteration"] for r in rows] == [0, 1]
-    assert sorted(p.name for p in run.iterdir()) == ["checkpoint.pt", "config.json", "metrics.jsonl"]
+    assert sorted(p.name for p in run.iterdir()) == ["checkpoint.pt", "config.json", "metrics.jsonl", "tensorboard"]
 
 
 def _curate(root: str, name: str, note: str) -> None:
