@@ -257,12 +257,13 @@ def save_curation(path: str | Path, *, status: str | None = None, trim: tuple[in
 
 
 def list_demos(root: str | Path = "demos") -> list[DemoInfo]:
-    """Every demonstration under ``root`` (not recursive), sorted by name."""
+    """Every demonstration under ``root`` (not recursive), sorted by name. Each file is read whole, so
+    one whose later messages are damaged is listed as ``error``, not as a dataset to train on."""
     out = []
     for p in sorted(Path(root).glob("*.mcap")):
         try:
-            info = read_info(p)
-            cur = load_curation(p, info["frames"])
+            demo = load_demo(p)
+            info, cur = demo.info, demo.curation
             out.append(DemoInfo(p.stem, str(p), info["frames"], len(info.get("rollouts", [])),
                                 float(info.get("duration_s", 0.0)), cur.status, cur.trim, cur.notes,
                                 source=str(info.get("source", "capture"))))
