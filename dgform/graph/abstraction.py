@@ -326,6 +326,18 @@ def extract_object_graph(rgb: np.ndarray, depth: np.ndarray, camera: Camera | No
     return _graphs([(rgb, depth, camera, source, occluders)], cfg, exclude_mask)[0]
 
 
+def batch_cameras(rgb, depth, cameras, occluders, source: str) -> list:
+    """One camera per frame of a batch (a single camera is shared); refuses a batch whose colour,
+    depth, camera and occluder counts differ."""
+    B = len(rgb)
+    cams = list(cameras) if isinstance(cameras, (list, tuple)) else [cameras] * B
+    if len(cams) != B or len(depth) != B or (occluders is not None and len(occluders) != B):
+        raise InputError(source, "batch", f"{B} colour images, {len(depth)} depth images, {len(cams)} cameras"
+                         + ("" if occluders is None else f" and {len(occluders)} occluder masks")
+                         + "; expected one of each per frame")
+    return cams
+
+
 def extract_object_graphs(rgb: np.ndarray, depth: np.ndarray, cameras: Camera | Sequence[Camera] | None = None,
                           cfg: GraphConfig = GraphConfig(), source: str = "frame",
                           occluders: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, list[ObjectGraph]]:
@@ -334,11 +346,7 @@ def extract_object_graphs(rgb: np.ndarray, depth: np.ndarray, cameras: Camera | 
     The frames go through the pipeline together: the same graphs as ``extract_object_graph`` of
     each, at less cost."""
     B = len(rgb)
-    cams = list(cameras) if isinstance(cameras, (list, tuple)) else [cameras] * B
-    if len(cams) != B or len(depth) != B or (occluders is not None and len(occluders) != B):
-        raise InputError(source, "batch", f"{B} colour images, {len(depth)} depth images, {len(cams)} cameras"
-                         + ("" if occluders is None else f" and {len(occluders)} occluder masks")
-                         + "; expected one of each per frame")
+    cams = batch_cameras(rgb, depth, cameras, occluders, source)
     occ = [None] * B if occluders is None else occluders
     graphs = _graphs([(rgb[b], depth[b], cams[b], f"{source} {b}", occ[b]) for b in range(B)], cfg, None)
     features = np.stack([g.features for g in graphs]).astype(np.float32)

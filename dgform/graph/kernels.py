@@ -1248,11 +1248,7 @@ def extract_object_graphs_kernel(rgb, depth, cameras: Camera | Sequence[Camera] 
     rgb, depth = _host(rgb), _host(depth)
     occluders = None if occluders is None else _host(occluders)
     B = len(rgb)
-    cams = list(cameras) if isinstance(cameras, (list, tuple)) else [cameras] * B
-    if len(cams) != B or len(depth) != B or (occluders is not None and len(occluders) != B):
-        raise InputError(source, "batch", f"{B} colour images, {len(depth)} depth images, {len(cams)} cameras"
-                         + ("" if occluders is None else f" and {len(occluders)} occluder masks")
-                         + "; expected one of each per frame")
+    cams = ref.batch_cameras(rgb, depth, cameras, occluders, source)
     if B == 0:
         return np.zeros((0, N_OBJECT_NODES, N_FEATURES), np.float32), np.zeros(0, bool), []
     frames = [ref._checked(rgb[b], depth[b], cams[b], f"{source} {b}") for b in range(B)]

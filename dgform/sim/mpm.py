@@ -190,6 +190,21 @@ def node_velocity(pin, I, s, mom, m, phys: ti.template()):
     return v
 
 
+def set_physics_constants(solver, cfg: SimConfig) -> None:
+    """The constants the shared physics functions read from a solver, in sim units (both the batched
+    solver and the differentiable one of ``dgform.sim.mpm_diff`` carry them under these names)."""
+    solver.dx, solver.inv_dx, solver.dt = 1.0 / cfg.n_grid, float(cfg.n_grid), cfg.dt
+    mat = cfg.material
+    solver.mu, solver.lam = mat.mu, mat.lam
+    solver.yield_strain = mat.yield_stress / (2.0 * mat.mu)
+    solver.sig_min = mat.min_singular_value
+    solver.gravity, solver.floor_mu, solver.bound = cfg.gravity, cfg.floor_friction, cfg.bound
+    pin = cfg.pin
+    solver.pin_r = pin.radius_m / cfg.m_per_unit
+    solver.pin_hl = pin.half_length_m / cfg.m_per_unit
+    solver.pin_mu, solver.softness = pin.friction, pin.softness
+
+
 @ti.data_oriented
 class MPMSolver:
     """Fields of B envs (env axis first) and the kernels that advance them.
@@ -201,16 +216,7 @@ class MPMSolver:
     def __init__(self, cfg: SimConfig, n_envs: int):
         self.cfg = cfg
         self.B, self.N, self.n = n_envs, cfg.n_particles, cfg.n_grid
-        self.dx, self.inv_dx, self.dt = 1.0 / cfg.n_grid, float(cfg.n_grid), cfg.dt
-        mat = cfg.material
-        self.mu, self.lam = mat.mu, mat.lam
-        self.yield_strain = mat.yield_stress / (2.0 * mat.mu)
-        self.sig_min = mat.min_singular_value
-        self.gravity, self.floor_mu, self.bound = cfg.gravity, cfg.floor_friction, cfg.bound
-        pin = cfg.pin
-        self.pin_r = pin.radius_m / cfg.m_per_unit
-        self.pin_hl = pin.half_length_m / cfg.m_per_unit
-        self.pin_mu, self.softness = pin.friction, pin.softness
+        set_physics_constants(self, cfg)
         self.serial = cfg.kernel_resolved == "env_serial"
         self.real, self.ad = ti.f32, False  # read by the shared physics functions
         self.spread = max(1, math.ceil(_MIN_PARALLEL_ITERS / n_envs))

@@ -39,7 +39,7 @@ import taichi as ti
 
 from dgform.sim.config import SimConfig
 from dgform.sim.metrics import LossWeights
-from dgform.sim.mpm import (PIN_FIELDS, _pool_key, in_grid, kirchhoff, material_series, material_svd,
+from dgform.sim.mpm import (PIN_FIELDS, _pool_key, set_physics_constants, in_grid, kirchhoff, material_series, material_svd,
                             node_velocity, stencil)
 from dgform.sim.units import sim_offset
 
@@ -106,16 +106,7 @@ class DiffMPM:
         # Constants read by the shared physics functions of dgform.sim.mpm (same names as MPMSolver's).
         self.real, self.ad = _REALS[precision], True
         self.N, self.n, self.S = cfg.n_particles, cfg.n_grid, cfg.substeps
-        self.dx, self.inv_dx, self.dt = 1.0 / cfg.n_grid, float(cfg.n_grid), cfg.dt
-        mat = cfg.material
-        self.mu, self.lam = mat.mu, mat.lam
-        self.yield_strain = mat.yield_stress / (2.0 * mat.mu)
-        self.sig_min = mat.min_singular_value
-        self.gravity, self.floor_mu, self.bound = cfg.gravity, cfg.floor_friction, cfg.bound
-        pin = cfg.pin
-        self.pin_r = pin.radius_m / cfg.m_per_unit
-        self.pin_hl = pin.half_length_m / cfg.m_per_unit
-        self.pin_mu, self.softness = pin.friction, pin.softness
+        set_physics_constants(self, cfg)
 
         real, S, N, n, H = self.real, self.S, self.N, self.n, self.H
         self.x = ti.Vector.field(3, real, shape=(S + 1, N), needs_grad=True)
