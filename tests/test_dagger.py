@@ -71,9 +71,14 @@ def test_dagger_needs_an_imitation_term():
         TrainConfig(algo="ppo-he", dagger=DaggerConfig(labels_per_update=1))
 
 
-def test_an_experiments_dagger_reaches_only_the_imitation_methods():
+def test_an_experiments_planner_teaches_only_the_methods_named_for_it():
     from dgform.learn.experiment import ExperimentConfig
 
-    exp = ExperimentConfig(methods=("dgform-il", "ppo-he"), train=TrainConfig(dagger=DaggerConfig(labels_per_update=2)))
-    assert exp.run_config("dgform-il", 0).dagger.labels_per_update == 2
-    assert exp.run_config("ppo-he", 0).dagger.labels_per_update == 0
+    exp = ExperimentConfig(methods=("dgform-il+planner", "dgform-il", "ppo-he"), teacher_demos="demos/planner",
+                           teacher=DaggerConfig(labels_per_update=2), train=TrainConfig(demos="demos/expert"))
+    taught, plain, ppo = (exp.run_config(m, 0) for m in exp.methods)
+    assert (taught.algo, taught.demos, taught.dagger.labels_per_update) == ("dgform-il", "demos/planner", 2)
+    assert (plain.algo, plain.demos, plain.dagger.labels_per_update) == ("dgform-il", "demos/expert", 0)
+    assert ppo.dagger.labels_per_update == 0
+    with pytest.raises(InputError, match="demonstration guidance"):
+        ExperimentConfig(methods=("ppo-he+planner",))

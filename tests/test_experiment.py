@@ -105,9 +105,17 @@ def test_a_tiny_experiment_reports_k2_and_k10_side_by_side(taichi_cpu, tmp_path)
     rollouts of the same episodes, and table.md shows both columns."""
     import dataclasses
 
-    cfg = dataclasses.replace(_config(steps=6), seeds=1, splits=("all",), rollouts=(2, 10))
+    from dgform.learn.config import DaggerConfig
+
+    cfg = dataclasses.replace(_config(steps=6), methods=("dgform-il+planner", "ppo-he"), seeds=1, splits=("all",),
+                              rollouts=(2, 10), teacher_demos="demos/planner", teacher=DaggerConfig(labels_per_update=2))
     data = run_experiment(cfg, tmp_path / "exp", use_ray=False)
-    for label in ("dgform-il", "ppo-he", "expert"):
+    taught, ppo = data["table"]["dgform-il+planner"]["all"], data["table"]["ppo-he"]["all"]
+    assert taught["planner_sim_steps"]["mean"] > 0 and ppo["planner_sim_steps"]["mean"] == 0  # the teacher's cost
+    assert taught["env_steps"]["mean"] == ppo["env_steps"]["mean"] > 0  # the learner's, counted apart
+    run_cfg = json.loads((tmp_path / "exp" / "runs" / "dgform-il+planner-s0" / "config.json").read_text())
+    assert run_cfg["demos"] == "demos/planner" and run_cfg["dagger"]["labels_per_update"] == 2
+    for label in ("dgform-il+planner", "ppo-he", "expert"):
         at = data["table"][label]["all"]["at_k"]
         assert set(at) == {"2", "10"}
         for k in ("2", "10"):

@@ -161,7 +161,9 @@ class Experiment(Command):
     writes table.json, table.md (the paper's Table 2) and curves.png (Fig. 4). Re-running the same
     command continues an interrupted experiment."""
 
-    methods: tuple[str, ...] = ("dgform-il", "dgform-i", "dgform", "ppo-he", "ppo-ho", "ppo-f", "diffskill")
+    methods: tuple[str, ...] = ("dgform-il+planner", "dgform-il", "dgform-i", "dgform", "ppo-he", "ppo-ho", "ppo-f",
+                                "diffskill")
+    """Methods of ``dgform.learn.policies``; ``METHOD+planner``: taught by the privileged planner."""
     seeds: int = 3
     steps: int = 30_000
     """Env steps per run."""
@@ -177,8 +179,11 @@ class Experiment(Command):
     """Episode lengths K reported side by side (one episode of the longest)."""
     planners: tuple[str, ...] = ()
     """Planners with the simulator's true state as rows (privileged): ``cem``, ``adam``."""
-    labels_per_update: int = 0
-    """DAgger for the imitation methods: visited states labelled by the privileged planner per update."""
+    teacher_demos: Path = Path("demos/planner")
+    """The planner's demonstrations, read by the methods named ``METHOD+planner`` (``dgform-il+planner``)."""
+    labels_per_update: int = 16
+    """DAgger of the ``+planner`` methods: visited states labelled by the privileged planner per update
+    (0: the planner's demonstrations only)."""
     out: Path = Path("exp/quick")
 
     def run(self) -> CommandResult:
@@ -186,11 +191,11 @@ class Experiment(Command):
 
         from dgform.learn.config import DaggerConfig
 
-        train = TrainConfig(preset=self.preset, envs=self.envs, demos=str(self.demos),
-                            dagger=DaggerConfig(labels_per_update=self.labels_per_update))
+        train = TrainConfig(preset=self.preset, envs=self.envs, demos=str(self.demos))
         cfg = ExperimentConfig(methods=self.methods, seeds=self.seeds, steps=self.steps, train=train,
                                splits=self.splits, scenes=self.scenes, address=self.address,
-                               rollouts=self.rollouts, planners=self.planners)
+                               rollouts=self.rollouts, planners=self.planners, teacher_demos=str(self.teacher_demos),
+                               teacher=DaggerConfig(labels_per_update=self.labels_per_update))
         data = run_experiment(cfg, self.out, experiment_progress())
         lines = [f"dgform experiment -> {self.out} ({data['wall_s']:.0f} s, {data['env_steps_per_run']} env steps per run)"]
         for method, per_split in data["table"].items():

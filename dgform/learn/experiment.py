@@ -40,12 +40,24 @@ from dgform.progress import Progress, silent
 EVAL_FILE = "eval.json"
 PLANNER_KIND = "planner:"
 UNTRAINED = "untrained"
-CURVE_KEYS = ("reward", "binary_iou", "iou", "sdf", "density", "alpha")
+CURVE_KEYS = ("reward", "shape_iou", "normalized_iou", "binary_iou", "loss_imi", "alpha")
+TEACHER = "+planner"
+"""Suffix of a method taught by the privileged planner (``dgform-il+planner``): its imitation term reads
+the planner's demonstrations (``teacher_demos``) and DAgger labels (``teacher.labels_per_update``);
+the method without the suffix reads ``train.demos`` and is never labelled by the planner."""
+COST_KEYS = ("env_steps", "planner_sim_steps")
+"""A run's two costs, reported apart: the learner's env steps and the planner's simulator steps."""
+
+
+def base_method(method: str) -> str:
+    """The policy a method name trains (``dgform-il+planner`` -> ``dgform-il``)."""
+    return method.removesuffix(TEACHER)
 
 
 @dataclass(frozen=True)
 class ExperimentConfig:
-    methods: tuple[str, ...] = ("dgform-il", "dgform-i", "dgform", "ppo-he", "ppo-ho", "ppo-f", "diffskill")
+    methods: tuple[str, ...] = ("dgform-il+planner", "dgform-il", "dgform-i", "dgform", "ppo-he", "ppo-ho", "ppo-f",
+                                "diffskill")
     seeds: int = 3
     steps: int = 30_000
     """Env steps per run (rounded up to whole PPO updates)."""
@@ -62,12 +74,20 @@ class ExperimentConfig:
     planners: tuple[str, ...] = ()
     """Planners with the simulator's true state (``dgform.task.planners``: privileged) as rows beside
     the learned methods; their simulator steps are reported apart from the learners' env steps."""
+    teacher_demos: str = "demos/planner"
+    """The planner's demonstrations (``dgform demos record --demonstrator planner``), read by the
+    ``+planner`` methods."""
+    teacher: DaggerConfig = field(default_factory=lambda: DaggerConfig(labels_per_update=16))
+    """DAgger of the ``+planner`` methods: visited states labelled by the planner per update."""
 
     def __post_init__(self) -> None:
         o = "ExperimentConfig"
         require(len(self.methods) > 0, o, "methods", "name at least one method")
         for m in self.methods:
-            require(m in POLICIES, o, "methods", f"unknown method {m!r}; expected some of {sorted(POLICIES)}")
+            require(base_method(m) in POLICIES, o, "methods",
+                    f"unknown method {m!r}; expected some of {sorted(POLICIES)}, or an imitation method + {TEACHER!r}")
+            require(not m.endswith(TEACHER) or POLICIES[base_method(m)].imitation != "off", o, "methods",
+                    f"{m!r}: only a method with demonstration guidance learns from the planner")
         require(self.seeds >= 1 and self.steps >= 1 and self.scenes >= 1, o, "seeds/steps/scenes", "must be >= 1")
         for s in self.splits:
             require(s in SPLITS, o, "splits", f"unknown split {s!r}; expected some of {SPLITS}")
@@ -79,8 +99,10 @@ class ExperimentConfig:
     def run_config(self, method: str, seed: int) -> TrainConfig:
         t = self.train
         per_update = t.envs * t.sim_horizon(_preset_horizon(t.preset)) * t.horizons * t.ppo.episodes_per_update
-        dagger = t.dagger if POLICIES[method].imitation != "off" else DaggerConfig()  # labels feed imitation only
-        return dataclasses.replace(t, algo=method, seed=seed, policy=None, dagger=dagger,
+        taught = method.endswith(TEACHER)
+        return dataclasses.replace(t, algo=base_method(method), seed=seed, policy=None,
+                                   demos=self.teacher_demos if taught else t.demos,
+                                   dagger=self.teacher if taught else DaggerConfig(),
                                    iterations=max(1, math.ceil(self.steps / per_update)))
 
 
@@ -186,6 +208,11 @@ def execute(spec: RunSpec, splits: tuple[str, ...], scenes: int, rollouts: tuple
     if spec.kind.startswith(PLANNER_KIND):
         for split in splits:  # the planner's own cost: simulator steps of the candidates it tried
             results[split]["planner_sim_steps"] = {"mean": float(policy.cost.sim_steps), "std": 0.0}
+    elif spec.kind == "train":  # the learner's env steps and its teacher's simulator steps, apart
+        last = json.loads((folder / "metrics.jsonl").read_text().splitlines()[-1])
+        for split in splits:
+            for key in COST_KEYS:
+                results[split][key] = {"mean": float(last.get(key) or 0), "std": 0.0}
     folder.mkdir(parents=True, exist_ok=True)
     atomic.write_json(done, {"config": spec.config, "splits": list(splits), "scenes": scenes,
                              "rollouts": list(rollouts), "results": results})
@@ -214,7 +241,7 @@ def table_from(results: list[tuple[RunSpec, dict]], splits: tuple[str, ...]) -> 
     for label, runs in by_label.items():
         table[label] = {}
         for split in splits:
-            table[label][split] = _over_seeds([r[split] for r in runs], REPORT_KEYS + ("planner_sim_steps",))
+            table[label][split] = _over_seeds([r[split] for r in runs], REPORT_KEYS + COST_KEYS)
             ks = runs[0][split].get("at_k", {})
             table[label][split]["at_k"] = {k: _over_seeds([r[split]["at_k"][k] for r in runs], REPORT_KEYS)
                                            for k in ks}
@@ -291,6 +318,8 @@ def run_experiment(cfg: ExperimentConfig, out: str | Path, progress: Progress | 
     atomic.write_json(out / "experiment.json", {"methods": list(cfg.methods), "seeds": cfg.seeds, "steps": cfg.steps,
                                                 "splits": list(cfg.splits), "scenes": cfg.scenes,
                                                 "rollouts": list(cfg.rollouts), "planners": list(cfg.planners),
+                                                "teacher_demos": cfg.teacher_demos,
+                                                "teacher": dataclasses.asdict(cfg.teacher),
                                                 "train": cfg.train.to_dict()})
     specs = _specs(cfg, out)
     _refuse_changed_runs(specs)
@@ -304,7 +333,7 @@ def run_experiment(cfg: ExperimentConfig, out: str | Path, progress: Progress | 
     folders: dict[str, list[Path]] = {}
     for s in specs:
         if s.kind == "train":
-            folders.setdefault(s.method, []).append(Path(s.folder))
+            folders.setdefault(_label(s), []).append(Path(s.folder))
     plot = plot_curves(folders, out / "curves.png")
     steps = [json.loads((Path(s.folder) / "metrics.jsonl").read_text().splitlines()[-1])["env_steps"]
              for s in specs if s.kind == "train"]
