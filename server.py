@@ -6,7 +6,7 @@ installed (``dgform serve`` finds the same command through its entry point)."""
 import sys
 
 from app.serve_command import Serve
-from dgform.cli import main
+from dgform.cli.main import main
 
 if __name__ == "__main__":
     sys.exit(main(sys.argv[1:], Serve))

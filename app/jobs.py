@@ -1,7 +1,7 @@
 """Run one long job at a time off viser's callback threads, with a progress bar and a cancel button.
 
 Callbacks only call ``JobRunner.start``; the work runs on a worker thread with a
-``dgform.progress.Progress`` wired to the GUI. Errors become notifications (bad input shows the
+``dgform.core.progress.Progress`` wired to the GUI. Errors become notifications (bad input shows the
 file and place from ``InputError``); the server keeps serving whatever a job raises.
 """
 
@@ -13,8 +13,8 @@ from typing import Callable
 
 import viser
 
-from dgform.errors import Cancelled, InputError
-from dgform.progress import Progress
+from dgform.core.errors import Cancelled, InputError
+from dgform.core.progress import Progress
 
 JobFn = Callable[[Progress], str | None]
 

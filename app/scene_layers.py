@@ -9,8 +9,8 @@ from __future__ import annotations
 import numpy as np
 import viser
 
-from dgform.geometry import quat_from_yaw
-from dgform.rig import RIG
+from dgform.core.geometry import quat_from_yaw
+from dgform.core.rig import RIG
 
 HEIGHT_COLOURS = np.array([[68, 1, 84], [59, 82, 139], [33, 145, 140], [94, 201, 98], [253, 231, 37]], float)
 

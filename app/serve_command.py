@@ -1,7 +1,7 @@
 """``dgform serve`` (and ``python server.py``): start the browser app.
 
 The library never imports the app: this command reaches ``dgform``'s CLI as a plugin, through the
-``dgform.commands`` entry point that pyproject.toml declares (see ``dgform.cli.plugin_commands``).
+``dgform.commands`` entry point that pyproject.toml declares (see ``dgform.cli.main.plugin_commands``).
 It stays light to import (the CLI loads it on every call); viser and the studio load when it runs.
 """
 
@@ -10,7 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from dgform.command import Command, CommandResult
+from dgform.cli.command import Command, CommandResult
 
 
 @dataclass

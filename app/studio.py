@@ -140,7 +140,7 @@ class Studio:
         """The object graph the policy would see: top-down RGB-D render (pin hidden, so nothing in it
         is taken for the pin) -> 9 nodes."""
         from dgform.graph.abstraction import extract_object_graph
-        from dgform.sim.render import render_rgbd, topdown_camera
+        from dgform.sim.render.rgbd import render_rgbd, topdown_camera
         from dgform.task.world import UNOCCLUDED_GRAPH
 
         frame = render_rgbd(particles, topdown_camera())

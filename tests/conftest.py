@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from dgform.runtime import init_taichi
+from dgform.core.runtime import init_taichi
 
 
 @pytest.fixture(scope="session")

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from dgform.camera import Camera
+from dgform.core.camera import Camera
 
 
 @dataclass(frozen=True)

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dgform.errors import InputError
+from dgform.core.errors import InputError
 from tests.conftest import free_port
 
 
@@ -146,7 +146,7 @@ def test_demos_panel_plays_and_curates_a_copy(studio, tmp_path):
     import shutil
 
     from app.panels.demos import DemosPanel
-    from dgform.dataset import load_curation
+    from dgform.demos.dataset import load_curation
 
     shipped = sorted((studio.demos_panel.root).glob("*.mcap"))
     assert shipped, "the app ships sample demonstrations"
@@ -232,9 +232,9 @@ def test_bi_rp_model_comes_from_the_demonstrations(studio):
 def test_plan_cli_on_the_demos_folder_uses_the_apps_bi_rp_model(studio, tmp_path, capsys):
     import json
 
-    from dgform.cli import main
-    from dgform.planning.bimanual import PlanConfig, plan_bimanual
-    from dgform.planning.synthetic import rolling_handles
+    from dgform.cli.main import main
+    from dgform.robot.planning.bimanual import PlanConfig, plan_bimanual
+    from dgform.robot.planning.synthetic import rolling_handles
 
     waypoints = rolling_handles(np.linspace(0.0, 10.0, 50))
     np.save(tmp_path / "w.npy", waypoints)
@@ -280,7 +280,7 @@ def test_importing_a_capture_from_the_app(studio, tmp_path, monkeypatch):
     assert (tmp_path / "mine.mcap").exists() and panel.demo is not None and panel.demo.name == "mine"
     assert studio.jobs.last_result.startswith("imported mine: 73 frames, 3 rollouts"), studio.jobs.last_result
     # what the import warns of reaches the user (a pose the frames contradict, a short take, ...)
-    from dgform.capture import importer
+    from dgform.demos.capture import importer
 
     real = importer.import_capture
     monkeypatch.setattr(importer, "import_capture",

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from dgform.errors import InputError
+from dgform.core.errors import InputError
 from tests.conftest import free_port
 
 REPO = Path(__file__).resolve().parents[1]

@@ -18,8 +18,8 @@ from websockets.sync.client import connect
 from app.gui_guard import refusal
 from app.main import make_server
 from app.panels.demos import import_path
-from dgform.dataset import named_path
-from dgform.errors import InputError
+from dgform.demos.dataset import named_path
+from dgform.core.errors import InputError
 from tests.conftest import free_port
 
 SUBPROTOCOL = f"viser-v{viser.__version__}"

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from dgform.bench.imitation import BenchImitation
-from dgform.errors import InputError
+from dgform.cli.bench.imitation import BenchImitation
+from dgform.core.errors import InputError
 
 
 @pytest.mark.slow

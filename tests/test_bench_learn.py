@@ -7,7 +7,7 @@ import json
 
 import pytest
 
-from dgform.cli import main
+from dgform.cli.main import main
 
 pytestmark = pytest.mark.slow
 
@@ -54,7 +54,7 @@ def test_bench_learn_refuses_bad_arguments(args, says, capsys):
 def test_baseline_commit_trains_both_checkouts_alike_and_leaves_no_worktree():
     import subprocess
 
-    from dgform.bench.learn import _check_commit, baseline_speedup
+    from dgform.cli.bench.learn import _check_commit, baseline_speedup
 
     out = baseline_speedup("HEAD", env_steps=2400, repeats=1)
     assert out["commit"] == "HEAD" and out["repeats"] == 1

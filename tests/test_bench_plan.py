@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from dgform.cli import main
+from dgform.cli.main import main
 
 
 @pytest.mark.slow

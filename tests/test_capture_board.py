@@ -5,13 +5,18 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from dgform.capture.board import find_board, handle_poses, stream_pose
-from dgform.capture.config import BoardConfig, WristConfig
-from dgform.capture.optitrack import MocapStream, read_motive_csv, write_motive_csv
-from dgform.capture.synth import WRIST_MARKERS, SynthConfig, motive_from_board
-from dgform.errors import InputError
-from dgform.geometry import (invert_transform, matrix_to_quat, pose_to_transform, quat_from_yaw,
-                             transform_points)
+from dgform.demos.capture.board import find_board, handle_poses, stream_pose
+from dgform.demos.capture.config import BoardConfig, WristConfig
+from dgform.demos.capture.optitrack import MocapStream, read_motive_csv, write_motive_csv
+from dgform.demos.capture.synth import WRIST_MARKERS, SynthConfig, motive_from_board
+from dgform.core.errors import InputError
+from dgform.core.geometry import (
+    invert_transform,
+    matrix_to_quat,
+    pose_to_transform,
+    quat_from_yaw,
+    transform_points,
+)
 
 N = 60
 

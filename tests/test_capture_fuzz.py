@@ -10,12 +10,12 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from dgform.capture.board import find_board, handle_poses
-from dgform.capture.config import BoardConfig, WristConfig
-from dgform.capture.optitrack import MocapStream, read_motive_csv, write_motive_csv
-from dgform.capture.rosbag import Rosbag2Writer, camera_info_msg, image_msg
-from dgform.capture.zed import open_rgbd
-from dgform.errors import InputError
+from dgform.demos.capture.board import find_board, handle_poses
+from dgform.demos.capture.config import BoardConfig, WristConfig
+from dgform.demos.capture.optitrack import MocapStream, read_motive_csv, write_motive_csv
+from dgform.demos.capture.rosbag import Rosbag2Writer, camera_info_msg, image_msg
+from dgform.demos.capture.zed import open_rgbd
+from dgform.core.errors import InputError
 
 SETTINGS = settings(max_examples=80, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
 N = 12

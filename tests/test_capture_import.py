@@ -9,13 +9,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dgform.bench.demos import BenchConfig, pin_trajectory, write_bench_capture
-from dgform.capture.commands import DemosCurate, DemosImport, DemosInspect, DemosList
-from dgform.capture.config import ImportConfig
-from dgform.capture.importer import import_capture
-from dgform.capture.synth import SAMPLES
-from dgform.dataset import demo_paths, list_demos, load_demo
-from dgform.errors import InputError
+from dgform.cli.bench.demos import BenchConfig, pin_trajectory, write_bench_capture
+from dgform.cli.demos import DemosCurate, DemosImport, DemosInspect, DemosList
+from dgform.demos.capture.config import ImportConfig
+from dgform.demos.capture.importer import import_capture
+from dgform.demos.capture.synth import SAMPLES
+from dgform.demos.dataset import demo_paths, list_demos, load_demo
+from dgform.core.errors import InputError
 
 SMALL = BenchConfig(seconds=8.0, width=320, height=180, camera_hz=15.0)
 TRUE_OFFSET_S = 0.25  # what write_bench_capture puts between the clocks
@@ -135,8 +135,8 @@ def test_shipped_sample_captures_import_to_the_shipped_datasets(csv, tmp_path):
 def test_frame_folder_imports_like_the_rosbag(capture, tmp_path):
     import cv2
 
-    from dgform.camera import Camera
-    from dgform.capture.zed import open_rgbd
+    from dgform.core.camera import Camera
+    from dgform.demos.capture.zed import open_rgbd
 
     csv, bag, calib = capture
     folder = tmp_path / "frames"
@@ -162,14 +162,14 @@ def test_cli_prints_one_json_object_and_one_error_line(tmp_path):
     import subprocess
     import sys
 
-    cmd = [sys.executable, "-m", "dgform.cli", "demos", "list", "--root", str(REPO / "demos"), "--json"]
+    cmd = [sys.executable, "-m", "dgform.cli.main", "demos", "list", "--root", str(REPO / "demos"), "--json"]
     out = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
     assert out.returncode == 0
     names = [d["name"] for d in json.loads(out.stdout)["demos"]]
     assert names == sorted(p.parent.name for p in SHIPPED)
     bad = tmp_path / "bad.csv"
     bad.write_text("Frame,Time\n0,0\n")
-    out = subprocess.run([sys.executable, "-m", "dgform.cli", "demos", "inspect", str(bad), "--json"],
+    out = subprocess.run([sys.executable, "-m", "dgform.cli.main", "demos", "inspect", str(bad), "--json"],
                          capture_output=True, text=True, timeout=120)
     assert out.returncode == 2 and out.stdout == ""
     assert out.stderr.count("\n") == 1 and str(bad) in out.stderr and "line 1" in out.stderr
@@ -179,7 +179,7 @@ def test_a_recording_that_changes_between_the_two_passes_is_named_and_nothing_is
                                                                                          monkeypatch):
     """The importer reads the frames twice (the sync, then the graphs). If the recording is cut short
     in between (still being copied, say), the import stops with an error naming it and writes nothing."""
-    from dgform.capture.frame_processor import FrameProcessor
+    from dgform.demos.capture.frame_processor import FrameProcessor
 
     csv, bag, calib = capture
     copy = tmp_path / "bag"

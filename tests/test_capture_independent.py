@@ -11,14 +11,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from dgform.camera import Camera, intrinsics, look_at
-from dgform.bench.demos import BenchConfig, pin_trajectory
-from dgform.capture.config import ImportConfig, RGBDConfig, WristConfig
-from dgform.capture.importer import import_capture
-from dgform.capture.optitrack import write_motive_csv
-from dgform.capture.rosbag import COLOR_TOPIC, DEPTH_TOPIC, INFO_TOPIC, Rosbag2Writer, camera_info_msg, image_msg
-from dgform.capture.synth import STAMP_EPOCH_NS, SynthConfig, mocap_streams
-from dgform.dataset import load_demo
+from dgform.core.camera import Camera, intrinsics, look_at
+from dgform.cli.bench.demos import BenchConfig, pin_trajectory
+from dgform.demos.capture.config import ImportConfig, RGBDConfig, WristConfig
+from dgform.demos.capture.importer import import_capture
+from dgform.demos.capture.optitrack import write_motive_csv
+from dgform.demos.capture.rosbag import COLOR_TOPIC, DEPTH_TOPIC, INFO_TOPIC, Rosbag2Writer, camera_info_msg, image_msg
+from dgform.demos.capture.synth import STAMP_EPOCH_NS, SynthConfig, mocap_streams
+from dgform.demos.dataset import load_demo
 from dgform.graph.abstraction import GraphConfig, extract_object_graph
 from tests.slab_scene import Look, Slab, render
 

@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dgform.capture.optitrack import MocapStream, read_motive_csv, write_motive_csv
-from dgform.errors import InputError
+from dgform.demos.capture.optitrack import MocapStream, read_motive_csv, write_motive_csv
+from dgform.core.errors import InputError
 
 SAMPLE = Path("/work/shared/samples/optitrack/motive-1.24-markers-centimeters.csv")
 if not SAMPLE.exists():  # CI checkouts keep the sample beside the repository

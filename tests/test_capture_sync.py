@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from dgform.camera import intrinsics
-from dgform.capture.config import ImportConfig, RolloutConfig, SyncConfig
-from dgform.capture.frame_processor import FrameProcessor
-from dgform.capture.rollouts import split_rollouts
-from dgform.capture.sync import estimate_offset, sample_handles
+from dgform.core.camera import intrinsics
+from dgform.demos.capture.config import ImportConfig, RolloutConfig, SyncConfig
+from dgform.demos.capture.frame_processor import FrameProcessor
+from dgform.demos.capture.rollouts import split_rollouts
+from dgform.demos.capture.sync import estimate_offset, sample_handles
 
 
 def _stroke(t):

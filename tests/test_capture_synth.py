@@ -6,11 +6,11 @@ from dataclasses import replace
 
 import pytest
 
-from dgform.capture.importer import import_capture
-from dgform.capture.optitrack import read_motive_csv
-from dgform.capture.synth import SAMPLES, write_capture
-from dgform.capture.zed import open_rgbd
-from dgform.dataset import load_demo
+from dgform.demos.capture.importer import import_capture
+from dgform.demos.capture.optitrack import read_motive_csv
+from dgform.demos.capture.synth import SAMPLES, write_capture
+from dgform.demos.capture.zed import open_rgbd
+from dgform.demos.dataset import load_demo
 
 
 @pytest.mark.slow

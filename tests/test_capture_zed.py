@@ -8,9 +8,9 @@ import cv2
 import numpy as np
 import pytest
 
-from dgform.capture.rosbag import Rosbag2Writer, camera_info_msg, image_msg
-from dgform.capture.zed import open_rgbd
-from dgform.errors import InputError
+from dgform.demos.capture.rosbag import Rosbag2Writer, camera_info_msg, image_msg
+from dgform.demos.capture.zed import open_rgbd
+from dgform.core.errors import InputError
 
 W, H = 16, 12
 K = np.array([[20.0, 0, 7.5], [0, 20.0, 5.5], [0, 0, 1]])

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from dgform.cli import COMMANDS, main
+from dgform.cli.main import COMMANDS, main
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -32,7 +32,7 @@ def test_every_subcommand_has_help(path, capsys):
 
 def test_bad_input_is_one_line_and_exit_code_2(tmp_path):
     missing = tmp_path / "nope.png"
-    proc = subprocess.run([sys.executable, "-m", "dgform.cli", "graph", "--rgb", str(missing), "--depth",
+    proc = subprocess.run([sys.executable, "-m", "dgform.cli.main", "graph", "--rgb", str(missing), "--depth",
                            str(tmp_path / "d.npy"), "--json"], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2
     assert proc.stdout == ""
@@ -44,7 +44,7 @@ def test_bad_input_is_one_line_and_exit_code_2(tmp_path):
                                                 ("--envs", "0", "envs")])
 def test_a_bad_training_setting_is_one_line_naming_it(tmp_path, flag, value, names):
     """Nested settings (imitation, PPO) are refused like top-level ones: one line, exit 2, nothing run."""
-    proc = subprocess.run([sys.executable, "-m", "dgform.cli", "train", flag, value, "--out", str(tmp_path / "run"),
+    proc = subprocess.run([sys.executable, "-m", "dgform.cli.main", "train", flag, value, "--out", str(tmp_path / "run"),
                            "--json"], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2 and proc.stdout == ""
     lines = proc.stderr.strip().splitlines()
@@ -60,7 +60,7 @@ def test_json_output_is_exactly_one_object(tmp_path):
     w[:, :, 1] = np.linspace(-0.1, 0.1, 50)[:, None]
     w[:, :, 2] = 0.08
     np.save(tmp_path / "w.npy", w)
-    proc = subprocess.run([sys.executable, "-m", "dgform.cli", "plan", "--waypoints", str(tmp_path / "w.npy"),
+    proc = subprocess.run([sys.executable, "-m", "dgform.cli.main", "plan", "--waypoints", str(tmp_path / "w.npy"),
                            "--points", "2000", "--out", str(tmp_path / "traj.npz"), "--json"],
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
@@ -89,7 +89,7 @@ def installed(tmp_path, monkeypatch):
 
 def test_serve_is_the_apps_command_found_through_its_entry_point(installed, capsys):
     from app.serve_command import Serve
-    from dgform import cli
+    from dgform.cli import main as cli
 
     assert installed[cli.PLUGIN_GROUP] == {"serve": "app.serve_command:Serve"}
     assert dict(cli.plugin_commands())["serve"].load() is Serve
@@ -103,7 +103,7 @@ def test_serve_is_the_apps_command_found_through_its_entry_point(installed, caps
 def test_the_cli_works_without_the_plugin_and_leaves_out_a_broken_one(monkeypatch, capsys):
     from importlib.metadata import EntryPoint
 
-    from dgform import cli
+    from dgform.cli import main as cli
 
     monkeypatch.setattr(cli, "entry_points", lambda group: [
         EntryPoint("serve", "app.no_such_module:Serve", group), EntryPoint("plan", "app.x:Plan", group)])

@@ -1,7 +1,7 @@
 """Every CLI command that reads files, fed mutated and random files: exit 0 or 2, never a traceback.
 
 Inputs are valid files (the seeds) truncated, with bytes overwritten, or replaced by random bytes;
-the CLI runs in-process through ``dgform.cli.main``, as the ``dgform`` entry point does.
+the CLI runs in-process through ``dgform.cli.main.main``, as the ``dgform`` entry point does.
 """
 
 from __future__ import annotations
@@ -18,9 +18,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from dgform import cli
-from dgform.planning.synthetic import rolling_handles
-from dgform.sim.render import render_rgbd, topdown_camera
+from dgform.cli import main as cli
+from dgform.robot.planning.synthetic import rolling_handles
+from dgform.sim.render.rgbd import render_rgbd, topdown_camera
 
 ROOT = Path(__file__).resolve().parents[1]
 

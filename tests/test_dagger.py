@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from dgform.errors import InputError
+from dgform.core.errors import InputError
 from dgform.learn.checkpoint import build_agent
 from dgform.learn.config import DaggerConfig, PPOConfig, TrainConfig
 from dgform.learn.dagger import LabelledPolicy, PlannerLabels

@@ -7,9 +7,20 @@ import json
 import numpy as np
 import pytest
 
-from dgform.dataset import (T_GRAPH, T_HANDLES, T_THUMBS, DemoRecord, list_demos, load_demo,
-                            save_curation, transitions, trimmed_rollouts, usable_demos, write_demo)
-from dgform.errors import InputError
+from dgform.demos.dataset import (
+    T_GRAPH,
+    T_HANDLES,
+    T_THUMBS,
+    DemoRecord,
+    list_demos,
+    load_demo,
+    save_curation,
+    transitions,
+    trimmed_rollouts,
+    usable_demos,
+    write_demo,
+)
+from dgform.core.errors import InputError
 from dgform.learn.imitation import DemoSampler, load_demos
 from dgform.task.actions import ActionConfig
 
@@ -100,7 +111,7 @@ def test_demonstrations_pair_each_state_with_the_next_handles_and_their_final_sh
 
 
 def test_imitation_and_bi_rp_take_the_same_demonstrations(tmp_path):
-    from dgform.demo_planning import demonstrated_handles, relative_model_from_demos
+    from dgform.demos.robot_plans import demonstrated_handles, relative_model_from_demos
 
     for name, seed in (("a", 1), ("b", 2), ("c", 3), ("d", 4)):
         write_demo(tmp_path / name, _record(seed=seed))
@@ -136,7 +147,7 @@ def test_corrupt_files_are_input_errors(tmp_path):
     assert listed["d"].status == "error" and "d.mcap" in listed["d"].error
     assert listed["e"].status == "error" and "curation" in listed["e"].error
     assert listed["f"].status == "pending" and listed["f"].error is None
-    from dgform.capture.commands import DemosList
+    from dgform.cli.demos import DemosList
     text = {line.split(":")[0].strip(): line for line in DemosList(root=tmp_path).run().summary.splitlines()[1:]}
     assert listed["d"].error in text["d"] and listed["e"].error in text["e"]  # the listing says why
     assert text["f"].endswith("pending")

@@ -7,8 +7,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from dgform.dataset import DemoRecord, list_demos, load_demo, write_demo
-from dgform.errors import InputError
+from dgform.demos.dataset import DemoRecord, list_demos, load_demo, write_demo
+from dgform.core.errors import InputError
 
 
 @pytest.fixture(scope="module")

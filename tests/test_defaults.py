@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from dgform.learn.commands import DEFAULT_DEMOS, Experiment, Train
+from dgform.cli.learn import DEFAULT_DEMOS, Experiment, Train
 from dgform.learn.config import PPOConfig, TrainConfig
 
 

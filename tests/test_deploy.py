@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dgform.cli import main
+from dgform.cli.main import main
 
 REPO = Path(__file__).resolve().parents[1]
 POINTS = "400"  # 1 kHz points per rollout: 0.4 s of motion for the short-trained horizon of 4
@@ -41,8 +41,8 @@ def test_sim_deploy_runs_two_rollouts_and_every_file_reads_back(checkpoint, tmp_
     from mcap.reader import make_reader
     from rerun.chunk import RrdReader
 
-    from dgform.rig import RIG
-    from dgform.robot.commands import load_trajectory
+    from dgform.core.rig import RIG
+    from dgform.cli.robot import load_trajectory
     from dgform.sim.config import SimConfig
     from dgform.sim.pin import executed_handle_poses
 
@@ -88,7 +88,7 @@ def test_sim_deploy_runs_two_rollouts_and_every_file_reads_back(checkpoint, tmp_
 
 
 def test_deploy_on_a_sample_recording_starts_from_its_frame(checkpoint, tmp_path, capsys):
-    from dgform.capture.zed import open_rgbd
+    from dgform.demos.capture.zed import open_rgbd
 
     capture = REPO / "demos" / "captures" / "rolling_a"
     rc, data, _ = _deploy(capsys, "--checkpoint", checkpoint, "--rollouts", "1", "--source", str(capture),
@@ -107,7 +107,7 @@ def test_a_frame_without_dough_stops_with_exit_2_naming_the_frame(checkpoint, tm
     import cv2
 
     from dgform.robot.curi import CuriScene
-    from dgform.sim.render import render_rgbd
+    from dgform.sim.render.rgbd import render_rgbd
 
     cam = CuriScene().head_camera(320, 180)
     empty = render_rgbd(np.zeros((0, 3)), cam)  # the board and table only

@@ -10,10 +10,10 @@ import cv2
 import numpy as np
 import pytest
 
-from dgform.errors import Cancelled, InputError
+from dgform.core.errors import Cancelled, InputError
 from dgform.learn.config import PPOConfig, TrainConfig
 from dgform.learn.experiment import ExperimentConfig, run_experiment
-from dgform.progress import Progress
+from dgform.core.progress import Progress
 
 pytestmark = pytest.mark.slow
 TINY = TrainConfig(envs=2, horizon=3, horizons=1, demos="demos", ppo=PPOConfig(episodes_per_update=1, epochs=1))

@@ -10,9 +10,9 @@ import types
 
 import pytest
 
-from dgform.errors import Cancelled
+from dgform.core.errors import Cancelled
 from dgform.learn.experiment import ExperimentConfig, _run_all, experiment_progress
-from dgform.progress import Progress
+from dgform.core.progress import Progress
 
 
 class FakeRay(types.ModuleType):

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from dgform.errors import InputError
+from dgform.core.errors import InputError
 from dgform.graph.abstraction import EDGES_OO, GraphConfig, extract_object_graph, extract_object_graphs
 
 DOUGH = np.array([225.0, 190.0, 120.0])

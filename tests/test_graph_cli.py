@@ -8,10 +8,10 @@ import cv2
 import numpy as np
 import pytest
 
-from dgform import cli
-from dgform.errors import InputError
-from dgform.graph.commands import Graph
-from dgform.sim.render import render_rgbd, topdown_camera
+from dgform.cli import main as cli
+from dgform.core.errors import InputError
+from dgform.cli.graph import Graph
+from dgform.sim.render.rgbd import render_rgbd, topdown_camera
 
 KEYS = {"ok", "reason", "nodes", "pixels", "edges", "area_m2", "centre_px"}
 
@@ -35,9 +35,9 @@ def frame_files(tmp_path_factory):
 @pytest.fixture
 def graph_cli(monkeypatch):
     """The real CLI entry point, assembled with this area's subcommands only."""
-    monkeypatch.setattr(cli, "COMMANDS", [("graph", ("dgform.graph.commands", "Graph")),
-                                          ("bench", [("graph", ("dgform.bench.graph", "BenchGraph")),
-                                                     ("sim", ("dgform.bench.sim", "BenchSim"))])])
+    monkeypatch.setattr(cli, "COMMANDS", [("graph", ("dgform.cli.graph", "Graph")),
+                                          ("bench", [("graph", ("dgform.cli.bench.graph", "BenchGraph")),
+                                                     ("sim", ("dgform.cli.bench.sim", "BenchSim"))])])
     return cli.main
 
 

@@ -6,14 +6,15 @@ dough, jittered cameras, the pin on and off the dough, the simulator's own envs)
 import numpy as np
 import pytest
 
-from dgform.camera import capsule_mask
-from dgform.errors import InputError
+from dgform.core.camera import capsule_mask
+from dgform.core.errors import InputError
 from dgform.graph.abstraction import extract_object_graphs
 from dgform.graph.config import TOPDOWN_METERS_PER_PIXEL, GraphConfig
 from dgform.graph.kernels import covered, extract_object_graphs_kernel
 from dgform.sim.config import SimConfig
 from dgform.sim.goals import Goal, GoalShape
-from dgform.sim.render import CameraConfig, HeadCameraConfig, head_camera, render_rgbd, topdown_camera
+from dgform.sim.render.config import CameraConfig, HeadCameraConfig
+from dgform.sim.render.rgbd import head_camera, render_rgbd, topdown_camera
 from dgform.task.world import TASK_GRAPH, UNOCCLUDED_GRAPH
 
 PX_TOL = 0.1
@@ -138,7 +139,7 @@ def test_frames_of_the_simulators_envs(taichi_cpu):
     known, as ``World._extract`` passes it) and without; and the small dough whose outline the pin
     borders by a third (tests/test_task.py), which fails without the pin's pose."""
     from dgform.sim.env import DoughEnv
-    from dgform.sim.render import render_env
+    from dgform.sim.render.rgbd import render_env
     from dgform.sim.scripted import scripted_rolling_targets
 
     env = DoughEnv(SimConfig.preset("quick"), 3, seed=5)
@@ -219,7 +220,7 @@ def test_malformed_frames_are_input_errors_naming_the_frame(taichi_cpu):
 
 
 def test_bench_graph_reports_the_kernels_beside_the_reference(taichi_cpu):
-    from dgform.bench.graph import BenchGraph
+    from dgform.cli.bench.graph import BenchGraph
 
     data = BenchGraph(repeats=1).run().data
     assert data["ms_per_batch64_kernel"] > 0 and data["cpu_ms_per_batch64_kernel"] > 0

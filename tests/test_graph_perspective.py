@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from dgform.camera import Camera, intrinsics, look_at
+from dgform.core.camera import Camera, intrinsics, look_at
 from dgform.graph.abstraction import extract_object_graph
 from tests.slab_scene import Look, Slab, render
 

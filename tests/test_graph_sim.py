@@ -13,7 +13,8 @@ import pytest
 from dgform.graph.abstraction import extract_object_graph
 from dgform.sim.config import SimConfig
 from dgform.sim.goals import Goal, GoalShape
-from dgform.sim.render import CameraConfig, HeadCameraConfig, head_camera, render_rgbd, topdown_camera
+from dgform.sim.render.config import CameraConfig, HeadCameraConfig
+from dgform.sim.render.rgbd import head_camera, render_rgbd, topdown_camera
 
 CAMERAS = {
     "topdown-jittered": topdown_camera(rng=np.random.default_rng(1)),
@@ -213,7 +214,7 @@ def _half_rolled(cfg: SimConfig) -> tuple[np.ndarray, np.ndarray]:
 def test_the_pins_known_pose_covers_exactly_its_pixels(camera):
     """``capsule_mask`` (the pin projected from its pose) holds every pixel the rendered pin covers,
     and little else: a 2 px rim."""
-    from dgform.camera import capsule_mask
+    from dgform.core.camera import capsule_mask
 
     particles, ends = _half_rolled(SimConfig.preset("paper"))
     cam = CAMERAS[camera]
@@ -230,7 +231,7 @@ def test_dough_standing_high_away_from_the_pin_is_dough():
     """Height segmentation takes what stands far above the dough's top for the pin or a hand. Where
     the pin's pose is known that holds only where the pin is: the unrolled half of the dough is dough,
     with its own height at its nodes (as the pin-free view, where nothing is an occluder)."""
-    from dgform.camera import capsule_mask
+    from dgform.core.camera import capsule_mask
     from dgform.task.world import TASK_GRAPH, UNOCCLUDED_GRAPH
 
     particles, ends = _half_rolled(SimConfig.preset("paper"))
@@ -251,7 +252,7 @@ def test_dough_standing_high_away_from_the_pin_is_dough():
 
 
 def test_an_occluder_mask_of_the_wrong_shape_is_named():
-    from dgform.errors import InputError
+    from dgform.core.errors import InputError
 
     cam = CAMERAS["topdown-jittered"]
     f = render_rgbd(_half_rolled(SimConfig.preset("quick"))[0], cam)

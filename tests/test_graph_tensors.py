@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 import torch
 
-from dgform.errors import InputError
+from dgform.core.errors import InputError
 from dgform.graph.abstraction import EDGES_OO, extract_object_graphs
 from dgform.graph.dynamic import DynamicGraph
 from dgform.graph.batch import Obs, manipulator_adjacency, object_adjacency
-from dgform.sim.render import render_rgbd, topdown_camera
+from dgform.sim.render.rgbd import render_rgbd, topdown_camera
 
 
 def frames(T, seed=0):
@@ -96,7 +96,7 @@ def test_dynamic_graph_time_access_slicing_and_round_trip():
 
 
 def test_dynamic_graph_npz_round_trip(tmp_path):
-    from dgform import atomic
+    from dgform.core import atomic
 
     obj, manip = frames(3)
     dg = DynamicGraph([0.0, 0.5, 1.0], obj, manip, [True, False, True])

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-from dgform.errors import InputError
-from dgform.sim.render import RenderConfig
+from dgform.core.errors import InputError
+from dgform.sim.render.config import RenderConfig
 from dgform.task import gym_env
 
 pytestmark = pytest.mark.slow

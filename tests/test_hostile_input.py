@@ -20,8 +20,8 @@ import numpy as np
 import pytest
 import torch
 
-from dgform import cli
-from dgform.planning.synthetic import rolling_handles
+from dgform.cli import main as cli
+from dgform.robot.planning.synthetic import rolling_handles
 
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = ROOT / "demos" / "checkpoints" / "dgform-il-quick.pt"
@@ -226,8 +226,8 @@ def test_sigterm_cancels_a_command_and_cleans_its_temp_files(tmp_path):
     import signal
     from dataclasses import dataclass
 
-    from dgform import atomic
-    from dgform.command import Command
+    from dgform.core import atomic
+    from dgform.cli.command import Command
 
     @dataclass
     class Slow(Command):

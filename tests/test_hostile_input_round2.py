@@ -20,9 +20,9 @@ import torch
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from dgform.camera import Camera
-from dgform.dataset import STATUSES, list_demos, load_curation, read_info
-from dgform.errors import InputError
+from dgform.core.camera import Camera
+from dgform.demos.dataset import STATUSES, list_demos, load_curation, read_info
+from dgform.core.errors import InputError
 from tests.test_hostile_input import assert_refused, npy_header, png_header, run_cli
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -163,7 +163,7 @@ def test_timestamps_csv(tmp_path, rows, place):
 
 
 def test_mcap_header_stamp_in_the_far_future(tmp_path):
-    from dgform.capture.rosbag import Rosbag2Writer, camera_info_msg, image_msg
+    from dgform.demos.capture.rosbag import Rosbag2Writer, camera_info_msg, image_msg
 
     bag = tmp_path / "bag"
     K = np.array([[30.0, 0, 15.5], [0, 30.0, 11.5], [0, 0, 1]])

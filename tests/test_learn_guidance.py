@@ -9,10 +9,10 @@ import torch
 
 from dgform.graph.batch import Obs
 from dgform.learn import losses
-from dgform.learn.agents import make_agent
+from dgform.learn.networks import make_agent
 from dgform.learn.config import FeatureNorm
 from dgform.learn.imitation import DemoSampler, demo_log_prob
-from dgform.learn.policies import policy_config
+from dgform.learn.registry import policy_config
 from dgform.task.actions import ActionConfig
 
 

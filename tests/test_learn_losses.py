@@ -9,11 +9,11 @@ import torch
 
 from dgform.graph.batch import Obs
 from dgform.learn import losses
-from dgform.learn.agents import make_agent
+from dgform.learn.networks import make_agent
 from dgform.learn.config import FeatureNorm
 from dgform.task.actions import ActionConfig
 from dgform.learn.imitation import demo_log_prob
-from dgform.learn.policies import policy_config
+from dgform.learn.registry import policy_config
 
 
 def test_ppo_clip_at_ratio_one_is_minus_mean_advantage():
@@ -75,7 +75,7 @@ def test_alpha_decay_lets_alpha_fall_quickly_once_the_policy_imitates_well_enoug
 
 
 def test_alpha_decay_outside_0_1_is_refused_naming_it():
-    from dgform.errors import InputError
+    from dgform.core.errors import InputError
     from dgform.learn.config import ImitationConfig
 
     for bad in (0.0, 1.5, -0.2):

@@ -5,13 +5,13 @@ from __future__ import annotations
 import pytest
 import torch
 
-from dgform.errors import InputError
+from dgform.core.errors import InputError
 from dgform.graph.batch import Obs
-from dgform.learn.agents import HeteroAgent, make_agent
+from dgform.learn.networks import HeteroAgent, make_agent
 from dgform.learn.config import FeatureNorm, TrainConfig
 from dgform.task.actions import ActionConfig, action_from_handles, handles_from_action
 from dgform.learn.gcn import GCNLayer, HeteroGCNLayer
-from dgform.learn.policies import POLICIES, policy_config
+from dgform.learn.registry import POLICIES, policy_config
 
 B, N = 3, 50
 

@@ -8,15 +8,15 @@ import numpy as np
 import pytest
 import torch
 
-from dgform.errors import InputError
+from dgform.core.errors import InputError
 from dgform.learn.checkpoint import build_agent, sim_config
 from dgform.learn.config import TrainConfig
 from dgform.learn.train import _scene_reset, collect_episode, episode_goals, learner_device, train
 from dgform.sim.env import DoughEnv
-from dgform.sim.metrics import evaluate_numpy
-from dgform.sim.render_numpy import render_rgbd_numpy
+from dgform.sim.metrics.scores import evaluate_numpy
+from dgform.sim.render.reference import render_rgbd_numpy
 from dgform.task.world import World
-from dgform.timing import Stopwatch, measuring, section
+from dgform.core.timing import Stopwatch, measuring, section
 
 pytestmark = pytest.mark.slow
 

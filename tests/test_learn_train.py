@@ -10,18 +10,18 @@ import numpy as np
 import pytest
 import torch
 
-from dgform.dataset import DemoRecord, write_demo
-from dgform.errors import Cancelled, InputError
+from dgform.demos.dataset import DemoRecord, write_demo
+from dgform.core.errors import Cancelled, InputError
 from dgform.learn import losses
-from dgform.learn.agents import make_agent
+from dgform.learn.networks import make_agent
 from dgform.learn.checkpoint import load_policy, read_checkpoint, sim_config
-from dgform.learn.commands import Eval, Infer, Train
+from dgform.cli.learn import Eval, Infer, Train
 from dgform.learn.config import PPOConfig, TrainConfig
 from dgform.learn.evaluate import REPORT_KEYS, run_inference
 from dgform.task.splits import REFERENCE_GOAL
 from dgform.learn.features import norm_obj
 from dgform.learn.train import train
-from dgform.progress import Progress
+from dgform.core.progress import Progress
 from dgform.sim.env import DoughEnv
 from dgform.sim.scripted import RollingScript, scripted_rolling_targets
 from dgform.task.world import World

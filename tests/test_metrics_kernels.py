@@ -13,12 +13,12 @@ import weakref
 import numpy as np
 import pytest
 
-from dgform.sim import metric_kernels
+from dgform.sim.metrics import kernels as metric_kernels
 from dgform.sim.config import SceneConfig, SimConfig
 from dgform.sim.env import DoughEnv
 from dgform.sim.goals import Goal, GoalShape
-from dgform.sim.gridmass import grid_mass
-from dgform.sim.metrics import evaluate, evaluate_numpy
+from dgform.sim.metrics.gridmass import grid_mass
+from dgform.sim.metrics.scores import evaluate, evaluate_numpy
 
 RTOL = 1e-5
 RANDOM = SimConfig.preset("quick").replace(scene=SceneConfig.random())
@@ -86,7 +86,7 @@ def test_distance_fields_equal_scipy_bit_for_bit(taichi_cpu):
     import taichi as ti
     from scipy.ndimage import distance_transform_edt
 
-    from dgform.sim import edt_kernels
+    from dgform.sim.metrics import edt_kernels
 
     n, rng = 16, np.random.default_rng(3)
     mass = np.zeros((3, n, n, n))

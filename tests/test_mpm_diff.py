@@ -9,7 +9,7 @@ import pytest
 from dgform.sim.config import SimConfig
 from dgform.sim.env import DoughEnv
 from dgform.sim.goals import Goal, GoalShape
-from dgform.sim.metrics import evaluate
+from dgform.sim.metrics.scores import evaluate
 
 QUICK = SimConfig.preset("quick")
 H = 3
@@ -17,7 +17,7 @@ H = 3
 
 @pytest.fixture(scope="module")
 def setup(taichi_cpu):
-    from dgform.sim import mpm_diff
+    from dgform.sim.mpm import differentiable as mpm_diff
 
     env = DoughEnv(QUICK, n_envs=1, seed=0)
     for _ in range(2):  # a state in motion, with C != 0 and F != I
@@ -70,7 +70,7 @@ def test_gradient_matches_central_differences(setup, seed):
 
 
 def test_benchmark_keys(setup):
-    from dgform.sim.mpm_diff import benchmark_backward
+    from dgform.sim.mpm.differentiable import benchmark_backward
 
     r = benchmark_backward("quick", steps=H)
     for k in ("forward_ms_per_step", "backward_ms_per_step", "backward_over_forward", "memory_mb_per_env_horizon"):

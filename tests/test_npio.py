@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from dgform.errors import InputError
-from dgform.npio import read_archive, read_numpy
+from dgform.core.errors import InputError
+from dgform.core.npio import read_archive, read_numpy
 
 
 def test_reads_npy_and_npz(tmp_path):

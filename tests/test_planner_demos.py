@@ -7,17 +7,17 @@ import json
 import numpy as np
 import pytest
 
-from dgform.cli import main
+from dgform.cli.main import main
 from dgform.sim.config import SimConfig
 from dgform.sim.initial_dough import TEST_SEED_OFFSET
 from dgform.task.goal_distribution import GoalDistribution
-from dgform.teleop import planner_demonstrations
-from dgform.errors import InputError
+from dgform.demos.teleop import planner_demonstrations
+from dgform.core.errors import InputError
 
 
 @pytest.mark.slow
 def test_a_planner_demonstration_reads_back_and_trains_dgform_il(tmp_path, capsys, taichi_cpu):
-    from dgform.dataset import list_demos, load_demo
+    from dgform.demos.dataset import list_demos, load_demo
     from dgform.learn.config import PPOConfig, TrainConfig
     from dgform.learn.train import train
 

@@ -6,11 +6,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from dgform.errors import InputError
+from dgform.core.errors import InputError
 from dgform.sim.config import SimConfig
 from dgform.sim.env import DoughEnv
 from dgform.sim.goals import Goal, GoalShape
-from dgform.sim.metrics import evaluate
+from dgform.sim.metrics.scores import evaluate
 from dgform.task.planners.gradient import AdamPlanner, AdamPlannerConfig
 
 QUICK = SimConfig.preset("quick")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from dgform.sim.config import SimConfig
-from dgform.task.baselines import controller_policy
+from dgform.task.controllers import controller_policy
 from dgform.task.episode import run_episode
 from dgform.task.planners.sampling import CEMConfig, SamplingPlanner
 from dgform.task.splits import draw_split

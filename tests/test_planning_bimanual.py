@@ -8,12 +8,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dgform import cli
-from dgform.errors import InputError
-from dgform.geometry import quat_conj, quat_log, quat_mul
-from dgform.planning.bimanual import PlanConfig, plan_bimanual, validate_waypoints
-from dgform.planning.relative import fit_relative_model, relative_motion
-from dgform.planning.synthetic import RollingMotion, perturb, rolling_handles
+from dgform.cli import main as cli
+from dgform.core.errors import InputError
+from dgform.core.geometry import quat_conj, quat_log, quat_mul
+from dgform.robot.planning.bimanual import PlanConfig, plan_bimanual, validate_waypoints
+from dgform.robot.planning.relative import fit_relative_model, relative_motion
+from dgform.robot.planning.synthetic import RollingMotion, perturb, rolling_handles
 
 PIN = RollingMotion().pin_length
 

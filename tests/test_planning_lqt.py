@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from dgform.planning.bimanual import PlanConfig, plan_bimanual
-from dgform.planning.lqt import LqtProblem, dof_groups, integrator, solve_batch, solve_riccati
-from dgform.planning.synthetic import perturb, rolling_handles
+from dgform.robot.planning.bimanual import PlanConfig, plan_bimanual
+from dgform.robot.planning.lqt import LqtProblem, dof_groups, integrator, solve_batch, solve_riccati
+from dgform.robot.planning.synthetic import perturb, rolling_handles
 
 
 def random_problem(rng: np.random.Generator, order: int, T: int = 40, D: int = 5) -> LqtProblem:

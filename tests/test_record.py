@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from dgform.learn.evaluate import InferenceResult, RolloutRecord
-from dgform.record import record_inference
+from dgform.graph.rerun_log import record_inference
 
 
 def _result(K=2, H=5) -> InferenceResult:
@@ -42,8 +42,8 @@ def test_recording_holds_every_step_and_rollout(tmp_path):
 
 
 def test_infer_cli_refuses_a_wrong_suffix(tmp_path):
-    from dgform.errors import InputError
-    from dgform.learn.commands import Infer
+    from dgform.core.errors import InputError
+    from dgform.cli.learn import Infer
 
     with pytest.raises(InputError, match="rrd"):
         Infer(record=tmp_path / "x.txt").run()

@@ -6,10 +6,16 @@ import cv2
 import numpy as np
 import pytest
 
-from dgform.camera import Camera
+from dgform.core.camera import Camera
 from dgform.graph.config import GraphConfig
-from dgform.sim.render import (CameraConfig, HeadCameraConfig, RenderConfig, head_camera, render_rgbd,
-                               topdown_camera)
+from dgform.sim.render.rgbd import (
+    CameraConfig,
+    HeadCameraConfig,
+    RenderConfig,
+    head_camera,
+    render_rgbd,
+    topdown_camera,
+)
 
 
 def box(n=10_000, seed=0, half=0.15, height=0.1):
@@ -161,7 +167,7 @@ def test_render_speed_128():
 
 def test_buried_particle_culling_is_exact():
     """The z-buffer equals a brute-force splat of every particle (no visible particle is culled)."""
-    from dgform.sim.render_numpy import _splat
+    from dgform.sim.render.reference import _splat
 
     parts = box(3000, seed=4)[None]
     for cam in (topdown_camera(), head_camera(HeadCameraConfig(width=320, height=180))):

@@ -10,11 +10,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from dgform.errors import InputError
+from dgform.core.errors import InputError
 from dgform.sim.config import SceneConfig, SimConfig
 from dgform.sim.env import DoughEnv
-from dgform.sim.render import HeadCameraConfig, RGBD, head_camera, render_env, render_rgbd, topdown_camera
-from dgform.sim.render_numpy import render_rgbd_numpy
+from dgform.sim.render.config import HeadCameraConfig
+from dgform.sim.render.rgbd import RGBD, head_camera, render_env, render_rgbd, topdown_camera
+from dgform.sim.render.reference import render_rgbd_numpy
 
 GREY_TOL = 1
 DEPTH_TOL_M = 5e-4
@@ -108,7 +109,7 @@ def test_env_render_takes_one_camera_for_all_and_refuses_bad_arguments(rolled):
 
 
 def test_bench_render_reports_each_ratio_with_the_load(rolled):
-    from dgform.bench.render import BenchRender
+    from dgform.cli.bench.render import BenchRender
 
     data = BenchRender(presets=("quick",), batch_sizes=(4,), repeats=1).run().data  # the pooled 4-env solver
     for name in ("render", "render_both", "metrics", "goals"):

@@ -7,18 +7,18 @@ import math
 import numpy as np
 import pytest
 
-from dgform.bench.demos import BenchConfig
-from dgform.capture.config import ImportConfig
-from dgform.capture.synth import SynthConfig
-from dgform.deploy_config import DeployConfig
-from dgform.errors import InputError
-from dgform.planning.bimanual import BimanualTrajectory, PlanConfig
-from dgform.planning.synthetic import RollingMotion
-from dgform.rig import RIG, Rig
+from dgform.cli.bench.demos import BenchConfig
+from dgform.demos.capture.config import ImportConfig
+from dgform.demos.capture.synth import SynthConfig
+from dgform.deploy.config import DeployConfig
+from dgform.core.errors import InputError
+from dgform.robot.planning.bimanual import BimanualTrajectory, PlanConfig
+from dgform.robot.planning.synthetic import RollingMotion
+from dgform.core.rig import RIG, Rig
 from dgform.robot.controller import CartesianImpedance, ControllerConfig, track
 from dgform.robot.curi import CuriScene
 from dgform.sim.config import PinConfig, SceneConfig, SimConfig
-from dgform.sim.render import RenderConfig
+from dgform.sim.render.config import RenderConfig
 from dgform.task.actions import ActionConfig
 
 CONFIGS = (PinConfig, SceneConfig, SimConfig, RenderConfig, ImportConfig, SynthConfig, BenchConfig, PlanConfig,

@@ -7,10 +7,10 @@ import json
 import numpy as np
 import pytest
 
-from dgform import cli
-from dgform.errors import InputError
-from dgform.planning.bimanual import BimanualTrajectory, PlanConfig, plan_bimanual
-from dgform.planning.synthetic import perturb, rolling_handles
+from dgform.cli import main as cli
+from dgform.core.errors import InputError
+from dgform.robot.planning.bimanual import BimanualTrajectory, PlanConfig, plan_bimanual
+from dgform.robot.planning.synthetic import perturb, rolling_handles
 from dgform.robot.controller import track
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from dgform.geometry import quat_conj, quat_from_yaw, quat_log, quat_mul
+from dgform.core.geometry import quat_conj, quat_from_yaw, quat_log, quat_mul
 from dgform.robot.ik import solve_ik
 from dgform.robot.curi import CuriScene
 

@@ -7,7 +7,7 @@ import os
 import numpy as np
 import pytest
 
-from dgform.runtime import _cpu_ns, init_taichi, pinned_workers
+from dgform.core.runtime import _cpu_ns, init_taichi, pinned_workers
 
 
 def test_asking_for_another_arch_after_init_is_an_error(taichi_cpu):

@@ -50,7 +50,7 @@ def test_sb3_ppo_trains_the_steps_asked(taichi_cpu, tmp_path):
 
 
 def test_steps_that_are_not_whole_updates_are_refused():
-    from dgform.errors import InputError
+    from dgform.core.errors import InputError
 
     ex = _example()
     with pytest.raises(InputError, match="multiple of n_steps"):

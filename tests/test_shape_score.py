@@ -10,8 +10,8 @@ import pytest
 from dgform.sim.config import SimConfig
 from dgform.sim.env import DoughEnv
 from dgform.sim.goals import Goal, GoalShape
-from dgform.sim.metrics import evaluate
-from dgform.sim.shape_score import footprint_iou, ideal_shape_iou, normalized_iou
+from dgform.sim.metrics.scores import evaluate
+from dgform.sim.metrics.shape_score import footprint_iou, ideal_shape_iou, normalized_iou
 from dgform.task.goal_distribution import GoalDistribution
 
 FAMILIES = [GoalDistribution(kinds=("disc",)), GoalDistribution(kinds=("ellipse",))]

@@ -1,4 +1,4 @@
-"""``dgform sim`` and ``dgform bench sim`` through the real CLI plumbing (dgform.cli.main)."""
+"""``dgform sim`` and ``dgform bench sim`` through the real CLI plumbing (dgform.cli.main.main)."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from dgform import cli
+from dgform.cli import main as cli
 
 SIM_KEYS = {"particles", "envs", "steps", "wall_s", "substeps_per_s", "particle_substeps_per_s", "mass_drift",
             "nan_resets", "iou_start", "iou_end", "binary_iou_start", "binary_iou_end", "sdf_start", "sdf_end",
@@ -17,9 +17,9 @@ SIM_KEYS = {"particles", "envs", "steps", "wall_s", "substeps_per_s", "particle_
 def sim_cli(monkeypatch):
     """The CLI with only the simulator's subcommands (other areas are tested on their own)."""
     monkeypatch.setattr(cli, "COMMANDS", [
-        ("sim", ("dgform.sim.commands", "Sim")),
+        ("sim", ("dgform.cli.sim", "Sim")),
         # Two entries keep "bench" a choice of subcommands, as in the full CLI (tyro collapses one).
-        ("bench", [("sim", ("dgform.bench.sim", "BenchSim")), ("sim-again", ("dgform.bench.sim", "BenchSim"))]),
+        ("bench", [("sim", ("dgform.cli.bench.sim", "BenchSim")), ("sim-again", ("dgform.cli.bench.sim", "BenchSim"))]),
     ])
     return cli.main
 

@@ -7,11 +7,11 @@ import math
 import numpy as np
 import pytest
 
-from dgform.errors import InputError
+from dgform.core.errors import InputError
 from dgform.sim.config import MaterialConfig, PinConfig, SceneConfig, SimConfig
 from dgform.sim.goals import Goal, GoalShape
-from dgform.sim.gridmass import grid_mass
-from dgform.sim.metrics import binary_iou, footprint_area, soft_iou
+from dgform.sim.metrics.gridmass import grid_mass
+from dgform.sim.metrics.scores import binary_iou, footprint_area, soft_iou
 from dgform.sim.pin import PinState, capsule_sdf
 from dgform.sim.initial_dough import SceneSampler, scene_seeds
 

@@ -13,7 +13,7 @@ import pytest
 from dgform.sim.config import SceneConfig, SimConfig
 from dgform.sim.env import DoughEnv
 from dgform.sim.goals import Goal, GoalShape
-from dgform.sim.metrics import evaluate
+from dgform.sim.metrics.scores import evaluate
 from dgform.sim.pin import start_centre
 from dgform.sim.runs import run_scripted
 from dgform.sim.initial_dough import SceneSampler
@@ -159,7 +159,7 @@ def test_a_faulty_env_is_reset_and_counted_without_touching_the_others(env4, env
 
 
 def test_bad_actions_are_refused(env4):
-    from dgform.errors import InputError
+    from dgform.core.errors import InputError
 
     with pytest.raises(InputError):
         env4.step_lowlevel(np.zeros((3, 3)))

@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from dgform.cli import main
+from dgform.cli.main import main
 
 
 @pytest.mark.parametrize("args,where", [

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from dgform.bench.task import held_out_world
+from dgform.cli.bench.task import held_out_world
 from dgform.learn.checkpoint import sim_config
 from dgform.learn.config import TrainConfig
 from dgform.task.splits import draw_split

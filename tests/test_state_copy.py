@@ -6,7 +6,7 @@ import numpy as np
 
 from dgform.sim.config import SceneConfig, SimConfig
 from dgform.sim.env import DoughEnv
-from dgform.sim.state_copy import Snapshot, copy_envs
+from dgform.sim.mpm.state_copy import Snapshot, copy_envs
 
 
 def _state(env: DoughEnv, e: int) -> tuple:

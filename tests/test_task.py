@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 import torch
 
-from dgform.errors import InputError
-from dgform.learn.agents import make_agent
+from dgform.core.errors import InputError
+from dgform.learn.networks import make_agent
 from dgform.learn.config import FeatureNorm
 from dgform.task.actions import ActionConfig
-from dgform.learn.policies import policy_config
+from dgform.learn.registry import policy_config
 from dgform.learn.rollout import next_handles
 from dgform.sim.config import SimConfig
 from dgform.sim.env import DoughEnv
@@ -125,7 +125,7 @@ def test_half_rolled_dough_is_seen_with_the_pin_on_it_and_without(env):
     the pin-free view, the dynamics target, takes nothing for it. Both see a dough whose unrolled
     half stands 9 cm above its rolled half, with its own height at the nodes on that side."""
     from dgform.graph.abstraction import extract_object_graphs
-    from dgform.sim.render import render_env
+    from dgform.sim.render.rgbd import render_env
     from dgform.task.world import TASK_GRAPH
 
     cfg = env.cfg
@@ -180,7 +180,7 @@ def test_bench_observation_measures_the_pin_view_against_the_pin_free_graph(taic
     these 8 scenes gave 95th percentiles of 40 mm (x-y) and 66 mm (height)."""
     import json
 
-    from dgform.cli import main
+    from dgform.cli.main import main
 
     assert main(["bench", "observation", "--scenes", "8", "--horizons", "1", "--json"]) == 0
     data = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
@@ -195,9 +195,9 @@ def test_with_its_pose_known_the_pin_may_border_more_of_the_outline(env):
     """A pin lying across a small dough near its far edge borders 31% of the outline. Without its
     pose that is more than a quarter and the graph fails (the pin could hide anything); with it only
     the pin's footprint is excluded, and the graph holds, within 2 cm of the pin-free one."""
-    from dgform.camera import capsule_mask
+    from dgform.core.camera import capsule_mask
     from dgform.graph.abstraction import extract_object_graphs
-    from dgform.sim.render import render_env
+    from dgform.sim.render.rgbd import render_env
     from dgform.task.world import TASK_GRAPH, UNOCCLUDED_GRAPH
 
     dough = Goal.from_shape(GoalShape("disc", radii=(0.16, 0.16)), env.cfg).particles

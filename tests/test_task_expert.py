@@ -11,7 +11,7 @@ from dgform.sim.config import SceneConfig, SimConfig
 from dgform.sim.env import DoughEnv
 from dgform.sim.initial_dough import scene_seeds
 from dgform.sim.pin import handle_poses_of, pin_from_handles
-from dgform.task.baselines import controller_policy
+from dgform.task.controllers import controller_policy
 from dgform.task.expert import expert_targets
 from dgform.task.goal_distribution import GoalDistribution
 from dgform.task.world import World, cameras_for

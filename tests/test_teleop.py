@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from dgform.cli import main
+from dgform.cli.main import main
 
 STROKE = 12  # action steps per stroke
 
@@ -23,7 +23,7 @@ def _script(path, h0: np.ndarray) -> list:
 
 @pytest.mark.slow
 def test_a_scripted_session_reads_back_as_a_dataset_and_trains_dgform_il(tmp_path, capsys, taichi_cpu):
-    from dgform.dataset import list_demos, load_demo
+    from dgform.demos.dataset import list_demos, load_demo
     from dgform.learn.config import PPOConfig, TrainConfig
     from dgform.learn.train import train
     from dgform.sim.config import SimConfig
@@ -56,8 +56,8 @@ def test_a_scripted_session_reads_back_as_a_dataset_and_trains_dgform_il(tmp_pat
 
 
 def test_a_bad_script_names_the_step(tmp_path):
-    from dgform.errors import InputError
-    from dgform.teleop import load_script
+    from dgform.core.errors import InputError
+    from dgform.demos.teleop import load_script
 
     path = tmp_path / "bad.json"
     path.write_text(json.dumps({"steps": [[[0, 0, 0.1], [0.3, 0, 0.1]], [[0, 0, "x"]]]}))
@@ -69,7 +69,7 @@ def test_a_bad_script_names_the_step(tmp_path):
 
 def test_the_apps_record_toggle_saves_the_dragged_session(tmp_path, taichi_cpu):
     from app.main import build
-    from dgform.dataset import list_demos, load_demo
+    from dgform.demos.dataset import list_demos, load_demo
     from tests.conftest import free_port
 
     studio = build(port=free_port())
@@ -93,13 +93,13 @@ def test_the_apps_record_toggle_saves_the_dragged_session(tmp_path, taichi_cpu):
 def test_the_scripted_stroke_records_as_a_demonstration_that_gains_on_its_goal(tmp_path, capsys, taichi_cpu):
     """``--scripted-goal``: the task's scripted stroke as a demonstrator; the recorded handles are the
     executed ones, one rollout per horizon, and the dough ends closer to the goal than it started."""
-    from dgform.dataset import load_demo
+    from dgform.demos.dataset import load_demo
     from dgform.sim.config import SimConfig
     from dgform.sim.env import DoughEnv
     from dgform.sim.goals import Goal
-    from dgform.sim.metrics import evaluate
+    from dgform.sim.metrics.scores import evaluate
     from dgform.task.goal_distribution import parse_goal
-    from dgform.teleop import RESET, scripted_demonstration
+    from dgform.demos.teleop import RESET, scripted_demonstration
 
     sim = SimConfig.preset("quick")
     steps = scripted_demonstration(sim, 2, parse_goal("disc:0.23"), horizons=2)
@@ -133,7 +133,7 @@ def test_the_shipped_expert_demonstrations_are_what_the_recording_command_makes(
     first rollout (a change to the expert, the simulator or the recorder shows up here)."""
     from pathlib import Path
 
-    from dgform.dataset import load_demo
+    from dgform.demos.dataset import load_demo
 
     root = Path(__file__).resolve().parents[1] / "demos" / "expert"
     command = next(line.split()[1:] for line in (root / "README.md").read_text().splitlines()
@@ -156,14 +156,14 @@ def test_the_recorder_sees_a_half_rolled_dough_under_its_pin(taichi_cpu):
     import dataclasses
     import math
 
-    from dgform.capture.zed import RGBDFrame
+    from dgform.demos.capture.zed import RGBDFrame
     from dgform.graph.abstraction import extract_object_graph
     from dgform.robot.curi import CuriScene
     from dgform.sim.config import SimConfig
     from dgform.sim.env import DoughEnv
     from dgform.sim.goals import Goal, GoalShape
-    from dgform.sim.render import render_rgbd
-    from dgform.teleop import TeleopConfig, TeleopRecorder
+    from dgform.sim.render.rgbd import render_rgbd
+    from dgform.demos.teleop import TeleopConfig, TeleopRecorder
 
     cfg = SimConfig.preset("quick")
     rng = np.random.default_rng(0)

@@ -11,11 +11,11 @@ import pytest
 import torch
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-from dgform.errors import Cancelled
+from dgform.core.errors import Cancelled
 from dgform.learn.config import PPOConfig, TrainConfig
 from dgform.learn.tensorboard_log import TAGS, RunBoard
 from dgform.learn.train import CHECKPOINT, METRICS, train
-from dgform.progress import Progress
+from dgform.core.progress import Progress
 
 pytestmark = pytest.mark.slow
 WANT = ["rollout/reward", "rollout/binary_iou", "rollout/iou", "loss/clip", "loss/value", "loss/entropy",

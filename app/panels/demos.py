@@ -2,7 +2,7 @@
 
 Playback draws the demonstrated object graph and handle poses in the board frame next to the
 simulated dough, with the capture's colour thumbnail; curation writes the demo's curation JSON
-(accept, reject, trim range, notes) through ``dgform.dataset``.
+(accept, reject, trim range, notes) through ``dgform.demos.dataset``.
 """
 
 from __future__ import annotations
@@ -15,8 +15,8 @@ import numpy as np
 
 from app.jobs import notify_all
 from app.scene_layers import GraphLayer, PinLayer
-from dgform.dataset import named_path
-from dgform.errors import InputError
+from dgform.demos.dataset import named_path
+from dgform.core.errors import InputError
 
 if TYPE_CHECKING:
     from app.studio import Studio
@@ -81,7 +81,7 @@ class DemosPanel:
         self.import_button.on_click(lambda _: studio.jobs.start("Import capture", self._import_job))
 
     def _names(self) -> tuple[str, ...]:
-        from dgform.dataset import list_demos
+        from dgform.demos.dataset import list_demos
 
         names = tuple(d.name for d in list_demos(self.root) if d.status != "error") if self.root.is_dir() else ()
         return (NO_DEMO, *names)
@@ -91,7 +91,7 @@ class DemosPanel:
 
     def load(self, name: str) -> None:
         """Load a demonstration and show its first frame (bad files become a notification)."""
-        from dgform.dataset import load_demo
+        from dgform.demos.dataset import load_demo
 
         if name == NO_DEMO:
             self.demo = None
@@ -151,7 +151,7 @@ class DemosPanel:
 
     def _import_job(self, progress) -> str:
         """Import a capture from paths on this machine into ``root`` (same code as ``dgform demos import``)."""
-        from dgform.capture.importer import import_capture
+        from dgform.demos.capture.importer import import_capture
 
         name = self.import_name.value.strip()
         target = named_path(self.root, name)
@@ -170,7 +170,7 @@ class DemosPanel:
         return done + "".join(f"\n\nwarning: {w}" for w in result.warnings)
 
     def curate(self, **change) -> None:
-        from dgform.dataset import save_curation
+        from dgform.demos.dataset import save_curation
 
         if self.demo is None:
             return

@@ -9,7 +9,7 @@ import numpy as np
 from app.jobs import notify_all
 from app.scene_layers import ray_hits_board
 from app.state import GOALS
-from dgform.errors import InputError
+from dgform.core.errors import InputError
 
 if TYPE_CHECKING:
     from app.studio import Studio

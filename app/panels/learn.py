@@ -25,7 +25,7 @@ from viser import uplot
 
 from app.scene_layers import GraphLayer, PinLayer
 from app.state import Episode
-from dgform.dataset import named_path
+from dgform.demos.dataset import named_path
 
 if TYPE_CHECKING:
     from app.studio import Studio
@@ -86,7 +86,7 @@ def experiment_tables(roots: tuple[Path, ...] = (Path("exp"), Path(__file__).res
 class LearnPanel:
     def __init__(self, studio: "Studio", checkpoints: list[Path], runs_root: Path):
         from dgform.graph.abstraction import EDGES_OO
-        from dgform.learn.policies import POLICIES
+        from dgform.learn.registry import POLICIES
 
         self.studio = studio
         self.runs_root = runs_root
@@ -180,9 +180,9 @@ class LearnPanel:
     def _train_job(self, progress) -> str:
         """Train in a child process (``dgform train``): Taichi allocates fields only on a process's
         main thread, and a separate process keeps the server responsive. Curves follow metrics.jsonl."""
-        from dgform.errors import Cancelled
+        from dgform.core.errors import Cancelled
 
-        from dgform import atomic
+        from dgform.core import atomic
         from dgform.learn.config import TrainConfig
 
         state = self.studio.state
@@ -193,7 +193,7 @@ class LearnPanel:
                           demos=self.demos.value, arch=state.arch)
         out.mkdir(parents=True, exist_ok=True)
         config_file = atomic.write_json(out / "config.json", cfg.to_dict())
-        cmd = [sys.executable, "-m", "dgform.cli", "train", "--config-file", str(config_file), "--out", str(out),
+        cmd = [sys.executable, "-m", "dgform.cli.main", "train", "--config-file", str(config_file), "--out", str(out),
                "--json"]
         self.history = []
         # Its own session: Ctrl-C on the server's terminal reaches the server only, which cancels this
@@ -227,7 +227,7 @@ class LearnPanel:
 
     # -- inference ------------------------------------------------------------------------------
     def _infer_job(self, progress) -> str:
-        from dgform.errors import InputError
+        from dgform.core.errors import InputError
         from dgform.learn.checkpoint import load_policy
         from dgform.learn.evaluate import run_inference
 

@@ -1,6 +1,6 @@
 """Robot panel: turn the last rollout's handle path into a 1 kHz bimanual plan (Bi-RP + LQT) and
 step CURI through it in MuJoCo with the Cartesian impedance controller; or run the paper's closed
-loop (``dgform.deploy``) live, rollout by rollout, CURI's hands driving the simulated pin."""
+loop (``dgform.deploy.loop``) live, rollout by rollout, CURI's hands driving the simulated pin."""
 
 from __future__ import annotations
 
@@ -52,8 +52,8 @@ class RobotPanel:
     def show_head_view(self) -> None:
         """What CURI's head camera sees of the simulated dough now: the deploy loop's input (each of
         its rollouts then shows its own frame)."""
-        from dgform.deploy_config import DeployConfig
-        from dgform.sim.render import render_rgbd
+        from dgform.deploy.config import DeployConfig
+        from dgform.sim.render.rgbd import render_rgbd
 
         cfg = DeployConfig()
         camera = self.curi.head_camera(cfg.camera_width, cfg.camera_height)
@@ -63,7 +63,7 @@ class RobotPanel:
         self.head_image.image = render_rgbd(particles, camera, pin_ends=pin_ends, pin_radius=env.pin_radius).rgb
 
     def _plan_job(self, progress) -> str:
-        from dgform.planning.bimanual import PlanConfig, plan_bimanual
+        from dgform.robot.planning.bimanual import PlanConfig, plan_bimanual
         from dgform.robot.controller import track
 
         with self.studio.state.lock:
@@ -89,7 +89,7 @@ class RobotPanel:
     def relative_model(self):
         """Bi-RP's relative-motion GMM from the demonstration datasets the demos panel browses (an
         InputError, shown by the job, when there are none: untick Bi-RP for the rigid pin)."""
-        from dgform.demo_planning import relative_model_from_demos
+        from dgform.demos.robot_plans import relative_model_from_demos
 
         return relative_model_from_demos(self.studio.demos_panel.root).model
 
@@ -106,9 +106,9 @@ class RobotPanel:
     def _deploy_job(self, progress) -> str:
         """The closed loop on the app's simulator: after each rollout the head camera's frame, its
         graph, the dough CURI rolled and CURI where it stopped are shown."""
-        from dgform.deploy import Deployment, SimFrames
-        from dgform.deploy_config import DeployConfig
-        from dgform.errors import InputError
+        from dgform.deploy.loop import Deployment, SimFrames
+        from dgform.deploy.config import DeployConfig
+        from dgform.core.errors import InputError
         from dgform.learn.checkpoint import load_policy
 
         studio, state = self.studio, self.studio.state
@@ -151,7 +151,7 @@ class RobotPanel:
     def move_pin(self, pose: np.ndarray) -> bool:
         """Move both hands so the pin's centre frame goes to ``pose`` [7]; False (and CURI unchanged) if
         IK cannot reach it."""
-        from dgform.geometry import pose_to_transform, transform_to_pose
+        from dgform.core.geometry import pose_to_transform, transform_to_pose
         from dgform.robot.ik import solve_ik
 
         if not np.isfinite(pose).all() or np.linalg.norm(pose[3:]) < 1e-6:

@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from app.state import PRESETS, Episode
-from dgform.task.baselines import DEMONSTRATORS
+from dgform.task.controllers import DEMONSTRATORS
 
 if TYPE_CHECKING:
     from app.studio import Studio
@@ -36,7 +36,7 @@ class SimPanel:
         return f"fresh {state.preset} scene, seed {state.seed}"
 
     def _rolling_job(self, progress) -> str:
-        from dgform.sim.metrics import evaluate
+        from dgform.sim.metrics.scores import evaluate
         from dgform.task.world import World
 
         studio, state = self.studio, self.studio.state

@@ -2,7 +2,7 @@
 
 The gizmo gives a desired pin centre and yaw; they become left/right handle targets (the same action
 the policy emits), and a teleoperation job steps the simulator toward them until they are reached.
-With Record on, the steps go through a ``dgform.teleop.TeleopRecorder`` and the session becomes a
+With Record on, the steps go through a ``dgform.demos.teleop.TeleopRecorder`` and the session becomes a
 demonstration (``source: teleop``) in the demonstrations folder when Record is turned off.
 """
 
@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from dgform.geometry import quat_from_yaw, quat_to_matrix
+from dgform.core.geometry import quat_from_yaw, quat_to_matrix
 
 if TYPE_CHECKING:
     from app.studio import Studio
@@ -78,7 +78,7 @@ class TeleopPanel:
 
     def set_recording(self, on: bool) -> str | None:
         """Start recording the session, or stop and save it; returns the saved dataset's path."""
-        from dgform.teleop import TeleopConfig, TeleopRecorder
+        from dgform.demos.teleop import TeleopConfig, TeleopRecorder
 
         with self.studio.state.lock:
             if on and self.recorder is None:

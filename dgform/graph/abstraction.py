@@ -37,8 +37,8 @@ from typing import Sequence
 import cv2
 import numpy as np
 
-from dgform.camera import Camera
-from dgform.errors import InputError
+from dgform.core.camera import Camera
+from dgform.core.errors import InputError
 from dgform.graph import contour
 from dgform.graph.config import TOPDOWN_HEIGHT_M, TOPDOWN_METERS_PER_PIXEL, GraphConfig
 from dgform.graph.height import heights, segment_by_height

@@ -7,7 +7,7 @@ import math
 from dataclasses import dataclass
 from typing import Literal
 
-from dgform.errors import require
+from dgform.core.errors import require
 
 MODES = ("best", "height", "auto", "hsv")
 TOPDOWN_HEIGHT_M = 1.0

@@ -14,7 +14,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from dgform.errors import InputError
+from dgform.core.errors import InputError
 from dgform.graph.abstraction import N_FEATURES, N_OBJECT_NODES
 
 _SHAPES = {"obj": (N_OBJECT_NODES, N_FEATURES), "manip": (2, 7)}

@@ -11,8 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
-from dgform.errors import InputError
-from dgform.npio import read_numpy
+from dgform.core.errors import InputError
+from dgform.core.npio import read_numpy
 
 MAX_PIXELS = 8192 * 8192
 """Largest frame accepted (67 Mpx; a ZED 2i frame is 2.2 Mpx at 2K)."""

@@ -12,12 +12,20 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from dgform.camera import Camera
+from dgform.core.camera import Camera
 from dgform.graph.config import GraphConfig
 from dgform.graph.contour import median_colour
 from dgform.graph.rectify import masked
-from dgform.graph.segment import (Segmentation, box_around, bridged, disc, dough_region, largest_filled,
-                                  outline_check, touches)
+from dgform.graph.segment import (
+    Segmentation,
+    box_around,
+    bridged,
+    disc,
+    dough_region,
+    largest_filled,
+    outline_check,
+    touches,
+)
 
 
 @dataclass(frozen=True)

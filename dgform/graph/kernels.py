@@ -32,9 +32,8 @@ from typing import Sequence
 
 import numpy as np
 
-from dgform.camera import Camera
-from dgform.errors import InputError
-from dgform.geometry import invert_transform
+from dgform.core.camera import Camera
+from dgform.core.geometry import invert_transform
 from dgform.graph import abstraction as ref
 from dgform.graph.abstraction import N_FEATURES, N_OBJECT_NODES, ObjectGraph
 from dgform.graph.config import GraphConfig
@@ -1083,7 +1082,7 @@ class _Buffers:
         exactly B frames on a GPU (they stay there between calls)."""
         import taichi as ti
 
-        from dgform.runtime import taichi_arch
+        from dgform.core.runtime import taichi_arch
 
         cpu = taichi_arch() in (None, "cpu")
         if cpu:
@@ -1154,7 +1153,7 @@ def _params(cfg: GraphConfig, posed: bool) -> np.ndarray:
 def extract_for_task(rgb, depth, cameras, cfg: GraphConfig, occluders=None):
     """The task's extraction: the kernels where ``USE_IN_TASK`` and Taichi is on the CPU, else the
     reference."""
-    from dgform.runtime import taichi_arch
+    from dgform.core.runtime import taichi_arch
 
     use = USE_IN_TASK and taichi_arch() in (None, "cpu")
     fn = extract_object_graphs_kernel if use else ref.extract_object_graphs
@@ -1166,7 +1165,7 @@ def _run(rgb: np.ndarray, depth: np.ndarray, cams: list[Camera], cfg: GraphConfi
     """The kernels over a batch of covered frames (rgb uint8 [B,H,W,3], depth float32 [B,H,W])."""
     global _kernels, _HALF, _buffers
     if _kernels is None:
-        from dgform.runtime import init_taichi, taichi_arch
+        from dgform.core.runtime import init_taichi, taichi_arch
 
         init_taichi(taichi_arch() or "cpu")
         _kernels, _HALF = _build(), _disc_halves()

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from dgform.camera import Camera
+from dgform.core.camera import Camera
 from dgform.graph import contour
 from dgform.graph.rectify import window_medians
 

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from dgform.errors import InputError
+from dgform.core.errors import InputError
 from dgform.graph.config import GraphConfig
 
 

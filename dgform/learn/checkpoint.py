@@ -19,9 +19,9 @@ from typing import Any
 
 import torch
 
-from dgform import atomic
-from dgform.errors import InputError
-from dgform.learn.agents import Agent, make_agent
+from dgform.core import atomic
+from dgform.core.errors import InputError
+from dgform.learn.networks import Agent, make_agent
 from dgform.learn.config import TrainConfig
 from dgform.sim.config import SceneConfig, SimConfig
 

@@ -1,7 +1,7 @@
 """Typed configuration of DGform training: every paper / PPO number lives here, once.
 
 ``TrainConfig`` is what ``dgform train`` and the app build; it holds the policy's own config
-(``dgform.learn.policies``), the PPO coefficients of the paper's loss
+(``dgform.learn.registry``), the PPO coefficients of the paper's loss
 ``L = E[L_clip + c1 L_vf + c2 L_dyn - c3 S[pi]]``, the demonstration guidance (imitation weight or
 Lagrange threshold), and the task (sim preset, goal, scenes). Construction validates the fields and
 raises ``InputError`` naming the bad one.
@@ -18,8 +18,8 @@ from typing import Annotated, Any, Literal
 
 import tyro
 
-from dgform.errors import InputError, require
-from dgform.learn.policies import POLICIES, policy_config
+from dgform.core.errors import InputError, require
+from dgform.learn.registry import POLICIES, policy_config
 from dgform.task.actions import ActionConfig
 from dgform.task.goal_distribution import GoalDistribution, parse_goal
 

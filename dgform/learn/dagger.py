@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from dgform.errors import InputError
+from dgform.core.errors import InputError
 from dgform.learn.config import DaggerConfig
 from dgform.sim.initial_dough import TEST_SEED_OFFSET
 from dgform.sim.pin import handle_poses_of, move_pin, pin_from_handles

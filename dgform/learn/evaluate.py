@@ -12,7 +12,7 @@ std over the scenes. ``reward`` is the episode's return (percent of the initial 
 ``World``); ``paper_reward``, ``sdf_paper`` and ``density_paper`` are PlasticineLab's reward
 (sum over steps of L_0 - L_t) and losses on its particle-mass scale, to sit beside Table 2.
 
-``HAND_WRITTEN`` controllers (``dgform.task.baselines``) run through the same loop: the scripted
+``HAND_WRITTEN`` controllers (``dgform.task.controllers``) run through the same loop: the scripted
 back-and-forth stroke and the graph-reading expert that records demonstrations, the bars a learned
 policy must clear.
 """
@@ -25,13 +25,13 @@ from typing import Sequence
 import numpy as np
 import torch
 
-from dgform.errors import InputError
+from dgform.core.errors import InputError
 from dgform.learn.checkpoint import Policy, sim_config
 from dgform.learn.rollout import AgentPolicy
-from dgform.progress import Progress, silent
+from dgform.core.progress import Progress, silent
 from dgform.sim.env import DoughEnv
 from dgform.sim.goals import GoalShape
-from dgform.task.baselines import controller_policy
+from dgform.task.controllers import controller_policy
 from dgform.task.episode import SCORE_KEYS, EpisodeResult, run_episode
 from dgform.task.splits import SPLITS, Split, draw_split
 from dgform.task.world import World

@@ -27,15 +27,15 @@ from typing import Any, TextIO
 
 import numpy as np
 
-from dgform import atomic
-from dgform.errors import Cancelled, InputError, require
+from dgform.core import atomic
+from dgform.core.errors import Cancelled, InputError, require
 from dgform.learn.config import DaggerConfig, TrainConfig
 from dgform.learn.evaluate import HAND_WRITTEN, REPORT_KEYS
 from dgform.task.planners.registry import METHODS as PLANNERS
 from dgform.task.planners.registry import make_planner
 from dgform.task.splits import SPLITS, Split
-from dgform.learn.policies import POLICIES
-from dgform.progress import Progress, silent
+from dgform.learn.registry import POLICIES
+from dgform.core.progress import Progress, silent
 
 EVAL_FILE = "eval.json"
 PLANNER_KIND = "planner:"
@@ -176,7 +176,7 @@ def execute(spec: RunSpec, splits: tuple[str, ...], scenes: int, rollouts: tuple
     from dgform.learn.checkpoint import Policy, build_agent, load_policy
     from dgform.learn.evaluate import evaluate_policy
     from dgform.learn.train import CHECKPOINT, train
-    from dgform.runtime import init_taichi
+    from dgform.core.runtime import init_taichi
 
     import torch
 

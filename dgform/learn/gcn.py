@@ -18,7 +18,7 @@ import torch
 from torch import nn
 
 from dgform.graph.batch import manipulator_adjacency, object_adjacency
-from dgform.learn.policies import ManipPool
+from dgform.learn.registry import ManipPool
 
 
 def kipf_normalised(a: torch.Tensor) -> torch.Tensor:

@@ -12,15 +12,15 @@ import numpy as np
 import torch
 from torch.distributions import Normal
 
-from dgform.dataset import Demo, transitions, usable_demos
-from dgform.errors import InputError
+from dgform.demos.dataset import Demo, transitions, usable_demos
+from dgform.core.errors import InputError
 from dgform.graph.batch import Obs
-from dgform.learn.agents import Agent
+from dgform.learn.networks import Agent
 from dgform.task.actions import ActionConfig, action_from_handles
 
 
 def load_demos(root: str | Path) -> list[Demo]:
-    """The usable demonstrations under ``root`` (``dgform.dataset.usable_demos``) with at least one transition."""
+    """The usable demonstrations under ``root`` (``dgform.demos.dataset.usable_demos``) with at least one transition."""
     demos = [d for d in usable_demos(root) if len(transitions(d))]
     if not demos:
         raise InputError(root, "", "no usable demonstrations (*.mcap, not rejected, with valid graph pairs)")

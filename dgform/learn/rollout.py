@@ -20,13 +20,13 @@ import numpy as np
 import torch
 
 from dgform.graph.batch import Obs
-from dgform.learn.agents import Agent
+from dgform.learn.networks import Agent
 from dgform.sim.config import PinConfig
 from dgform.sim.pin import executed_handle_poses
 from dgform.task.actions import handles_from_action
 from dgform.task.episode import HorizonOutcome
 from dgform.task.world import World
-from dgform.timing import section
+from dgform.core.timing import section
 
 
 @dataclass

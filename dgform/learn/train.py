@@ -25,8 +25,8 @@ from typing import Callable
 import numpy as np
 import torch
 
-from dgform import atomic
-from dgform.errors import InputError
+from dgform.core import atomic
+from dgform.core.errors import InputError
 from dgform.graph.batch import Obs
 from dgform.learn import losses, tensorboard_log
 from dgform.learn.checkpoint import build_agent, read_checkpoint, save_checkpoint, sim_config
@@ -35,7 +35,7 @@ from dgform.learn.imitation import DemoSampler, demo_log_prob, load_demos
 from dgform.learn.features import norm_obj
 from dgform.learn.dagger import LabelledPolicy, PlannerLabels
 from dgform.learn.rollout import AgentPolicy, Segment
-from dgform.progress import Progress, silent
+from dgform.core.progress import Progress, silent
 from dgform.sim.env import DoughEnv
 from dgform.sim.goals import GoalShape
 from dgform.sim.initial_dough import scene_seeds
@@ -43,7 +43,7 @@ from dgform.task.actions import ACTION_DIM
 from dgform.task.goal_distribution import parse_goal
 from dgform.task.episode import run_episode
 from dgform.task.world import World, cameras_for
-from dgform.timing import section
+from dgform.core.timing import section
 
 CONFIG, METRICS, CHECKPOINT = "config.json", "metrics.jsonl", "checkpoint.pt"
 

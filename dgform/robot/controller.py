@@ -14,10 +14,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from dgform.errors import InputError
-from dgform.geometry import matrix_to_quat, quat_conj, quat_log, quat_mul, quat_to_matrix
-from dgform.planning.bimanual import BimanualTrajectory
-from dgform.progress import Progress
+from dgform.core.errors import InputError
+from dgform.core.geometry import matrix_to_quat, quat_conj, quat_log, quat_mul, quat_to_matrix
+from dgform.robot.planning.bimanual import BimanualTrajectory
+from dgform.core.progress import Progress
 from dgform.robot.ik import IKConfig, solve_ik
 from dgform.robot.curi import CuriScene
 

@@ -14,9 +14,9 @@ from pathlib import Path
 
 import numpy as np
 
-from dgform.camera import Camera, intrinsics
-from dgform.geometry import matrix_to_quat, quat_to_matrix
-from dgform.rig import HANDS, RIG, Rig
+from dgform.core.camera import Camera, intrinsics
+from dgform.core.geometry import matrix_to_quat, quat_to_matrix
+from dgform.core.rig import HANDS, RIG, Rig
 
 CURI_XML = Path(__file__).resolve().parents[2] / "static" / "curi" / "curi.xml"
 

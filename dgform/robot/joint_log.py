@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dgform import atomic
+from dgform.core import atomic
 
 TOPIC = "/curi/joint_trajectory"
 SCHEMA = {"type": "object", "properties": {

@@ -13,8 +13,8 @@ import math
 from dataclasses import dataclass, field
 from typing import Literal
 
-from dgform.errors import InputError, require
-from dgform.rig import FromRig, rig_field
+from dgform.core.errors import InputError, require
+from dgform.core.rig import FromRig, rig_field
 
 ShapeKind = Literal["box", "cylinder", "ball"]
 KernelKind = Literal["auto", "env_serial", "parallel"]

@@ -29,8 +29,8 @@ from typing import Callable
 
 import numpy as np
 
-from dgform.errors import InputError
-from dgform.runtime import init_taichi
+from dgform.core.errors import InputError
+from dgform.core.runtime import init_taichi
 from dgform.sim.config import SimConfig
 from dgform.sim.initial_dough import Scene, SceneSampler
 from dgform.sim.pin import PinState, start_centre
@@ -44,7 +44,7 @@ class DoughEnv:
         init_taichi(cfg.arch)
         import taichi as ti
 
-        from dgform.sim.mpm import acquire_solver, release_solver
+        from dgform.sim.mpm.solver import acquire_solver, release_solver
 
         if cfg.arch == "cuda" and ti.lang.impl.current_cfg().arch != ti.cuda:
             raise InputError("SimConfig", "arch", "cuda was asked for but Taichi fell back to the CPU "

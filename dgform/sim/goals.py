@@ -17,10 +17,10 @@ from typing import Literal
 import numpy as np
 from scipy.ndimage import distance_transform_edt
 
-from dgform.errors import InputError
+from dgform.core.errors import InputError
 from dgform.sim.config import SimConfig
 from dgform.sim.units import to_sim
-from dgform.sim.gridmass import grid_mass
+from dgform.sim.metrics.gridmass import grid_mass
 
 GOAL_PARTICLE_SEED = 0x60A1
 

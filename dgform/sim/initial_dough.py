@@ -12,7 +12,7 @@ from typing import Literal
 
 import numpy as np
 
-from dgform.errors import InputError
+from dgform.core.errors import InputError
 from dgform.sim.config import SceneConfig, ShapeKind
 
 TEST_SEED_OFFSET = 1 << 30

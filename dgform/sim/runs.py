@@ -13,12 +13,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dgform.progress import Progress
+from dgform.core.progress import Progress
 from dgform.sim.config import SimConfig
 from dgform.sim.env import DoughEnv
 from dgform.sim.goals import Goal, GoalShape
-from dgform.sim.gridmass import grid_mass
-from dgform.sim.metrics import evaluate
+from dgform.sim.metrics.gridmass import grid_mass
+from dgform.sim.metrics.scores import evaluate
 from dgform.sim.scripted import RollingScript, scripted_rolling_targets
 
 

@@ -11,8 +11,8 @@ from dataclasses import dataclass
 
 import torch
 
-from dgform.errors import require
-from dgform.rig import FromRig, rig_field
+from dgform.core.errors import require
+from dgform.core.rig import FromRig, rig_field
 from dgform.sim.config import PinConfig
 
 ACTION_DIM = 6

@@ -17,11 +17,11 @@ from typing import Any, Callable, Protocol, runtime_checkable
 
 import numpy as np
 
-from dgform.sim.shape_score import footprint_iou, ideal_shape_iou, normalized_iou
+from dgform.sim.metrics.shape_score import footprint_iou, ideal_shape_iou, normalized_iou
 from dgform.task.world import World
 
 SCORE_KEYS = ("shape_iou", "normalized_iou", "footprint_iou", "binary_iou_grid")
-"""The shape scores of every horizon's end, headline first (``dgform.sim.shape_score``)."""
+"""The shape scores of every horizon's end, headline first (``dgform.sim.metrics.shape_score``)."""
 
 
 @runtime_checkable

@@ -15,7 +15,7 @@ from typing import Literal
 
 import numpy as np
 
-from dgform.errors import InputError, require
+from dgform.core.errors import InputError, require
 from dgform.sim.goals import GoalShape
 from dgform.sim.initial_dough import scene_seeds
 

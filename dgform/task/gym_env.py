@@ -28,11 +28,11 @@ from typing import Literal, get_args
 import gymnasium as gym
 import numpy as np
 
-from dgform.errors import InputError
+from dgform.core.errors import InputError
 from dgform.sim.config import SceneConfig, SimConfig
 from dgform.sim.env import DoughEnv
 from dgform.sim.initial_dough import scene_seeds
-from dgform.sim.render import head_camera, render_env
+from dgform.sim.render.rgbd import head_camera, render_env
 from dgform.task.actions import ActionConfig
 from dgform.task.goal_distribution import GoalDistribution
 from dgform.task.world import World, cameras_for

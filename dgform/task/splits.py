@@ -14,8 +14,8 @@ from typing import Literal
 
 import numpy as np
 
-from dgform.camera import Camera
-from dgform.errors import InputError
+from dgform.core.camera import Camera
+from dgform.core.errors import InputError
 from dgform.sim.config import SceneConfig, SimConfig
 from dgform.sim.env import DoughEnv
 from dgform.sim.goals import GoalShape

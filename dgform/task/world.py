@@ -27,17 +27,18 @@ from typing import Sequence
 import numpy as np
 import torch
 
-from dgform.camera import Camera, capsule_mask
-from dgform.errors import InputError
+from dgform.core.camera import Camera, capsule_mask
+from dgform.core.errors import InputError
 from dgform.graph.abstraction import N_FEATURES, N_OBJECT_NODES, extract_object_graphs
 from dgform.graph.batch import Obs
 from dgform.graph.config import GraphConfig
 from dgform.sim.config import SimConfig
 from dgform.sim.env import DoughEnv
 from dgform.sim.goals import Goal, GoalShape
-from dgform.sim.metrics import evaluate
-from dgform.sim.render import RGBD, CameraConfig, render_env, render_rgbd, topdown_camera
-from dgform.timing import section
+from dgform.sim.metrics.scores import evaluate
+from dgform.sim.render.config import CameraConfig
+from dgform.sim.render.rgbd import RGBD, render_env, render_rgbd, topdown_camera
+from dgform.core.timing import section
 
 TASK_GRAPH = GraphConfig(mode="height")
 """The task's camera is calibrated and gives metric depth, so the dough is what stands above the board:
@@ -201,7 +202,7 @@ class World:
         rgb, depth = (r.rgb, r.depth) if ids is None else (r.rgb[ids], r.depth[ids])
         ids = np.arange(self.n_envs) if ids is None else ids
         cams = [self.cameras[i] for i in ids]
-        from dgform.graph.kernels import extract_for_task  # kernels on the sim's arch (kernels.USE_IN_TASK)
+        from dgform.graph.kernels import extract_for_task  # kernels on the sim's arch (kernels.USE_IN_TASK
 
         with section("graph"):
             if pin:  # the pin's pose is known: only where it is can something standing high be it

@@ -20,8 +20,8 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 
-from dgform import atomic
-from dgform.errors import InputError
+from dgform.core import atomic
+from dgform.core.errors import InputError
 from dgform.task import gym_env
 
 

@@ -2,7 +2,7 @@
 
 PlasticineLab's recipe for its rolling tasks: Adam on the open-loop low-level action sequence of a
 horizon, the gradient of the task loss at the horizon's end coming from the differentiable MLS-MPM
-(``dgform.sim.mpm_diff``). ``AdamPlanner.plan`` copies one env's state on the device, optimises
+(``dgform.sim.mpm.differentiable``). ``AdamPlanner.plan`` copies one env's state on the device, optimises
 ``horizon_steps`` actions at a time (a longer request is split into horizons, each starting from the
 state the previous one's best actions reach in the differentiable solver), and returns the best
 sequence found; the env itself is not stepped.
@@ -18,7 +18,7 @@ from typing import Literal
 
 import numpy as np
 
-from dgform.errors import InputError
+from dgform.core.errors import InputError
 from dgform.sim.goals import Goal
 from dgform.task.planners.sampling import PlanCost
 
@@ -82,7 +82,7 @@ class AdamPlanner:
     def plan(self, env, env_id: int, goal: Goal, steps: int) -> np.ndarray:
         import torch
 
-        from dgform.sim import mpm_diff
+        from dgform.sim.mpm import differentiable as mpm_diff
 
         if not isinstance(steps, (int, np.integer)) or steps < 1:
             raise InputError("AdamPlanner.plan", "steps", f"must be an int >= 1, got {steps!r}")
@@ -141,11 +141,11 @@ class AdamPlanner:
 def compare_with_zero(scenes: int = 3, steps: int = 5, preset: str = "quick", **options) -> dict:
     """Task loss and binary IoU in the env after the planner's actions vs after zero actions, per scene
     (default box scenes, seeds 0.., goal: a 0.2 m disc), with the planner's cost."""
-    from dgform.runtime import init_taichi
+    from dgform.core.runtime import init_taichi
     from dgform.sim.config import SimConfig
     from dgform.sim.env import DoughEnv
     from dgform.sim.goals import GoalShape
-    from dgform.sim.metrics import evaluate
+    from dgform.sim.metrics.scores import evaluate
 
     cfg = SimConfig.preset(preset)
     init_taichi(cfg.arch)

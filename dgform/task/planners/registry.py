@@ -6,7 +6,7 @@ import time
 
 import numpy as np
 
-from dgform.errors import InputError
+from dgform.core.errors import InputError
 from dgform.task.episode import HorizonOutcome
 from dgform.task.planners.sampling import CEMConfig, PlanCost, SamplingPlanner
 from dgform.task.world import World

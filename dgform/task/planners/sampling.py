@@ -19,13 +19,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from dgform.errors import require
+from dgform.core.errors import require
 from dgform.sim.env import DoughEnv
-from dgform.sim.metrics import evaluate
-from dgform.sim.state_copy import copy_envs
+from dgform.sim.metrics.scores import evaluate
+from dgform.sim.mpm.state_copy import copy_envs
 from dgform.task.episode import HorizonOutcome
 from dgform.task.world import World
-from dgform.timing import section
+from dgform.core.timing import section
 
 
 @dataclass(frozen=True)

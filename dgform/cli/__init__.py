@@ -1,0 +1,1 @@
+"""The ``dgform`` command line: ``main`` assembles the subcommands, one module per command group."""

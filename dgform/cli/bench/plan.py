@@ -1,0 +1,101 @@
+"""``dgform bench plan``: where a planner's decision time goes, and what the state copy and the
+gradient cost beside one simulator step (each measured in the same run).
+
+Per planner and preset: decisions per second (one decision = one scene's next action chosen),
+simulator steps per decision (single-env steps, a batched step of n envs counting n) and the split
+of wall time into ``sim`` (stepping candidates), ``copy`` (the state copied to them on the device),
+``metrics`` (scoring them), ``optimiser`` (sampling and refitting) and ``other``; they add to 1.
+``state_copy_ms_per_env`` is one env's whole state copied to a batch, per destination env;
+``step_ms`` one simulator step of that batch per env; ``backward_over_forward`` the gradient
+planner's backward pass over its forward pass (``dgform.sim.mpm.differentiable``), where it is available.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from dgform.cli.command import Command, CommandResult, summary_lines
+from dgform.core.errors import InputError
+
+SPLIT = ("sim", "copy", "metrics", "optimiser")
+
+
+def _sampling_row(preset: str, scenes: int, candidates: int, decisions: int) -> tuple[dict, dict]:
+    """The CEM planner's row and the copy / step timings, on the held-out split ``all``."""
+    from dgform.sim.config import SimConfig
+    from dgform.sim.mpm.state_copy import copy_envs
+    from dgform.task.planners.sampling import CEMConfig, SamplingPlanner
+    from dgform.task.splits import draw_split
+    from dgform.core.timing import Stopwatch, measuring
+
+    sim = SimConfig.preset(preset)
+    world = draw_split("all", scenes, 0).world(sim)
+    planner = SamplingPlanner(CEMConfig(candidates=candidates, rounds=2))
+    planner.decide(world, planner.cfg.hold)  # compiles the kernels
+    steps0 = planner.cost.sim_steps
+    sw = Stopwatch()
+    t0 = time.perf_counter()
+    with measuring(sw):
+        for _ in range(decisions):
+            planner.decide(world, planner.cfg.hold)
+    wall = time.perf_counter() - t0
+    row = {"planner": "cem", "preset": preset, "candidates": candidates, "scenes": scenes,
+           "decisions_per_s": decisions * scenes / wall,
+           "sim_steps_per_decision": (planner.cost.sim_steps - steps0) / (decisions * scenes),
+           "split": sw.shares(wall, SPLIT)}
+    scratch = planner._candidates_env(world.env, scenes)
+    n = scratch.n_envs
+    reps = 5
+    t0 = time.perf_counter()
+    for _ in range(reps):
+        copy_envs(world.env, 0, scratch, np.arange(n))
+    scratch.particles()  # the copies have landed
+    copy_ms = (time.perf_counter() - t0) / reps / n * 1e3
+    t0 = time.perf_counter()
+    scratch.step_lowlevel(np.zeros((n, 3)))
+    step_ms = (time.perf_counter() - t0) / n * 1e3
+    return row, {"state_copy_ms_per_env": copy_ms, "step_ms": step_ms, "copy_over_step": copy_ms / step_ms}
+
+
+def _backward_over_forward(preset: str) -> float | None:
+    try:
+        from dgform.sim.mpm.differentiable import benchmark_backward
+    except ImportError:
+        return None
+    return float(benchmark_backward(preset)["backward_over_forward"])
+
+
+@dataclass
+class BenchPlan(Command):
+    """Planner decisions per second and their split; state copy and gradient cost beside a step."""
+
+    presets: tuple[Literal["quick", "paper"], ...] = ("quick", "paper")
+    scenes: int = 2
+    candidates: int = 8
+    decisions: int = 2
+    """Timed decisions per preset, after one that compiles the kernels."""
+    gradient: bool = True
+    """Also measure the gradient planner's backward / forward ratio."""
+
+    def run(self) -> CommandResult:
+        if min(self.scenes, self.candidates, self.decisions) < 1:
+            raise InputError("dgform bench plan", "--scenes/--candidates/--decisions", "must be >= 1")
+        t0 = time.perf_counter()
+        rows, per_preset = [], {}
+        for preset in self.presets:
+            row, timings = _sampling_row(preset, self.scenes, self.candidates, self.decisions)
+            if self.gradient:
+                timings["backward_over_forward"] = _backward_over_forward(preset)
+            rows.append(row)
+            per_preset[preset] = timings
+        first = per_preset[self.presets[0]]
+        data = {"rows": rows, "per_preset": per_preset, "state_copy_ms_per_env": first["state_copy_ms_per_env"],
+                "step_ms": first["step_ms"], "backward_over_forward": first.get("backward_over_forward"),
+                "wall_s": time.perf_counter() - t0, "load_avg": os.getloadavg()[0]}
+        return CommandResult(data, summary_lines("dgform bench plan (decisions/s, split, copy and gradient cost)",
+                                                 data))

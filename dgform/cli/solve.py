@@ -1,0 +1,134 @@
+"""CLI: ``dgform solve``: how close to its goal a held-out scene can be rolled by a planner that sees
+the simulator's true state (privileged: simulation only).
+
+It runs the task's own episode (K horizons, the pin reset after each, the per-step limits every
+policy has) on ``draw_split``'s scenes, cameras and goals, and writes per scene and rollout the
+executed handle poses [H, 2, 7] (``scene_NN/rollout_KK/waypoints.npy``, what ``dgform plan`` reads, as
+in a ``dgform deploy`` rollout) and the pin actions [H, 3] it commanded, then ``solve.json``. Files are written when the run is done, each
+atomically: an interrupted or refused run leaves nothing.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+from dgform.core import atomic
+from dgform.cli.command import Command, CommandResult, jsonable, summary_lines
+from dgform.core.errors import InputError
+from dgform.core.progress import stderr_progress
+from dgform.task.splits import Split
+
+
+@dataclass
+class Solve(Command):
+    """Roll held-out scenes toward their goals with a planner that sees the true state (privileged)."""
+
+    method: str = "cem"
+    """``cem`` (sampling over copies of the state on the batched simulator) or ``adam`` (gradient
+    through the differentiable MLS-MPM step)."""
+    split: Split = "all"
+    scenes: int = 8
+    horizons: int = 10
+    """Short horizons K per scene (the pin is reset after each)."""
+    goal: str | None = None
+    """One goal for every scene (``disc:R[:X:Y]`` or ``ellipse:A:B:YAW_DEG[:X:Y]``), inside the
+    task's goal distribution; default: the split's goals."""
+    seed: int = 0
+    preset: Literal["quick", "paper"] = "quick"
+    candidates: int = 16
+    """cem: candidates per scene and round."""
+    rounds: int = 2
+    """cem: sampling rounds per decision."""
+    lookahead: int = 2
+    """cem: decisions of 5 steps each candidate simulates before it is scored (only the first is
+    executed); 2 gains about 0.05 shape IoU over 1 at twice the simulator steps (docs/results/planners.md)."""
+    pin_max_yaw: float | None = None
+    """Relax (or tighten) the pin's yaw limit per step (rad; the task's is 0.0667) to see what a
+    limit costs; the result is then not reachable by a policy of the task."""
+    out: Path = Path("runs/solve")
+
+    def _check(self) -> None:
+        from dgform.task.goal_distribution import GoalDistribution, parse_goal
+        from dgform.task.planners.registry import METHODS
+        from dgform.task.splits import SPLITS
+
+        if self.method not in METHODS:
+            raise InputError("dgform solve", "--method", f"must be one of {METHODS}, got {self.method!r}")
+        if self.split not in SPLITS:
+            raise InputError("dgform solve", "--split", f"must be one of {SPLITS}, got {self.split!r}")
+        for name in ("scenes", "horizons", "candidates", "rounds", "lookahead"):
+            if getattr(self, name) < 1:
+                raise InputError("dgform solve", f"--{name}", f"must be >= 1, got {getattr(self, name)}")
+        if self.pin_max_yaw is not None and not self.pin_max_yaw > 0:
+            raise InputError("dgform solve", "--pin-max-yaw", f"must be > 0, got {self.pin_max_yaw}")
+        if self.goal is not None:
+            GoalDistribution().check(parse_goal(self.goal))
+        if self.out.exists() and not self.out.is_dir():
+            raise InputError(self.out, "", "is a file; --out names a folder")
+
+    def run(self) -> CommandResult:
+        from dgform.sim.config import SimConfig
+        from dgform.task.episode import run_episode
+        from dgform.task.planners.registry import make_planner
+        from dgform.task.splits import draw_split
+
+        self._check()
+        sim = SimConfig.preset(self.preset)
+        if self.pin_max_yaw is not None:
+            sim = sim.replace(pin=dataclasses.replace(sim.pin, max_yaw=self.pin_max_yaw))
+        options = ({"candidates": self.candidates, "rounds": self.rounds, "lookahead": self.lookahead}
+                   if self.method == "cem" else {})
+        planner = make_planner(self.method, self.seed, **options)
+        draw = draw_split(self.split, self.scenes, self.seed, self.goal)
+        world = draw.world(sim)
+        progress = stderr_progress()
+        t0 = time.perf_counter()
+        result = run_episode(world, planner, self.horizons, sim.horizon,
+                             on_step=lambda s, n: progress.update(s, n, f"{self.method}: step {s}/{n}"))
+        wall = time.perf_counter() - t0
+        final = result.per_horizon[-1]
+        data = {
+            "method": self.method, "privileged": True, "split": self.split, "scenes": self.scenes,
+            "horizons": self.horizons, "preset": self.preset, "pin_max_yaw": sim.pin.max_yaw,
+            "start_shape_iou": float(result.start["shape_iou"].mean()),
+            "iou_per_horizon": [float(h["shape_iou"].mean()) for h in result.per_horizon],
+            "normalized_iou_per_horizon": [float(h["normalized_iou"].mean()) for h in result.per_horizon],
+            "shape_iou": float(final["shape_iou"].mean()),
+            "normalized_iou": float(final["normalized_iou"].mean()),
+            "normalized_iou_std": float(final["normalized_iou"].std()),
+            "footprint_iou": float(final["footprint_iou"].mean()),
+            "binary_iou_grid": float(final["binary_iou_grid"].mean()),
+            "per_scene_shape_iou": final["shape_iou"], "sim_steps": int(planner.cost.sim_steps),
+            "wall_s": wall, "wall_s_per_horizon": wall / (self.horizons * self.scenes),
+            "actions": self._write(result),
+        }
+        return CommandResult(data, summary_lines(f"dgform solve ({self.method}, privileged: the simulator's "
+                                                 f"true state; {self.scenes} scenes x {self.horizons} horizons)",
+                                                 data, ["start_shape_iou", "iou_per_horizon", "normalized_iou",
+                                                        "footprint_iou", "sim_steps", "wall_s", "actions"]))
+
+    def _write(self, result) -> list[list[str]]:
+        """Per scene and rollout: the executed handle poses [H, 2, 7] (``waypoints.npy``, as a
+        ``dgform deploy`` rollout holds them) and the commanded pin actions [H, 3]."""
+        executed = result.executed  # [K, H, B, 2, 7]
+        commands = np.stack([h.commands for h in result.horizons])  # [K, H, B, 3]
+        paths = []
+        for e in range(executed.shape[2]):
+            paths.append([])
+            for k in range(executed.shape[0]):
+                folder = self.out / f"scene_{e:02d}" / f"rollout_{k:02d}"
+                for name, array in (("waypoints.npy", executed[k, :, e]), ("pin_actions.npy", commands[k, :, e])):
+                    buf = io.BytesIO()
+                    np.save(buf, np.ascontiguousarray(array))
+                    atomic.write_bytes(folder / name, buf.getvalue())
+                paths[-1].append(str(folder / "waypoints.npy"))
+        atomic.write_text(self.out / "solve.json", json.dumps(jsonable({"per_horizon": result.per_horizon}), indent=1))
+        return paths

@@ -1,0 +1,1 @@
+"""The paper's deployment loop: frame -> graph -> policy -> LQT -> robot, rollout by rollout."""
