@@ -8,7 +8,7 @@ element callbacks or stores client data (value updates, button holds, form submi
 their parts), so a refused message leaves the state (and every callback) untouched; it refuses to
 start if viser dispatches a message kind it does not know. Uploads go only to an enabled, visible
 upload button, up to ``MAX_UPLOAD_BYTES``, in viser's own part size, ``MAX_UPLOADS_PER_CLIENT`` at
-a time. This relies on viser 1.1's handler registry (pinned ``viser<1.2``).
+a time. viser's message kinds and handler registry come from ``app.viser_compat``.
 """
 
 from __future__ import annotations
@@ -19,7 +19,8 @@ import sys
 from typing import Any, Callable
 
 import viser
-from viser import _messages
+
+from app import viser_compat as vc
 
 MAX_TEXT = 4096
 """Longest text field value accepted (notes, names, paths)."""
@@ -111,9 +112,9 @@ def _whole(v: Any) -> bool:
     return isinstance(v, int) and not isinstance(v, bool)
 
 
-def upload_refusal(gui: Any, client_id: int, m: _messages.FileTransferStartUpload) -> str | None:
+def upload_refusal(gui: Any, client_id: int, m: vc.FileTransferStartUpload) -> str | None:
     """Why a client may not start this upload, or None."""
-    handle = gui._gui_input_handle_from_uuid.get(m.source_component_uuid)
+    handle = vc.input_element(gui, m.source_component_uuid)
     if not isinstance(handle, viser.GuiUploadButtonHandle):
         return "uploads go only to an upload button"
     if (problem := _live(handle)) is not None:
@@ -123,7 +124,7 @@ def upload_refusal(gui: Any, client_id: int, m: _messages.FileTransferStartUploa
         return f"declared size {str(size)[:20]} is outside [0, {MAX_UPLOAD_BYTES}] bytes"
     if not _whole(parts) or parts != math.ceil(size / UPLOAD_PART_BYTES):
         return f"{str(parts)[:20]} parts for {size} bytes; expected parts of {UPLOAD_PART_BYTES} bytes"
-    states = gui._current_file_upload_states
+    states = vc.uploads(gui)
     if m.transfer_uuid in states:
         return "that transfer has already started"
     if sum(st["client_id"] == client_id for st in states.values()) >= MAX_UPLOADS_PER_CLIENT:
@@ -131,9 +132,9 @@ def upload_refusal(gui: Any, client_id: int, m: _messages.FileTransferStartUploa
     return None
 
 
-def part_refusal(gui: Any, client_id: int, m: _messages.FileTransferPart) -> str | None:
+def part_refusal(gui: Any, client_id: int, m: vc.FileTransferPart) -> str | None:
     """Why a part is not buffered: another client's transfer, or more bytes than the upload declared."""
-    state = gui._current_file_upload_states.get(m.transfer_uuid)
+    state = vc.uploads(gui).get(m.transfer_uuid)
     if state is None:
         return None  # viser drops parts of unknown transfers itself (no log line per part of a refused upload)
     if state["client_id"] != client_id:
@@ -144,29 +145,29 @@ def part_refusal(gui: Any, client_id: int, m: _messages.FileTransferPart) -> str
     return None
 
 
-def _update(gui: Any, client_id: int, m: _messages.GuiUpdateMessage) -> str | None:
-    handle = gui._gui_input_handle_from_uuid.get(m.uuid)
+def _update(gui: Any, client_id: int, m: vc.GuiUpdateMessage) -> str | None:
+    handle = vc.input_element(gui, m.uuid)
     return None if handle is None else refusal(handle, m.updates)  # viser ignores unknown elements too
 
 
-def _hold(gui: Any, client_id: int, m: _messages.GuiButtonHoldMessage) -> str | None:
-    handle = gui._gui_input_handle_from_uuid.get(m.uuid)
+def _hold(gui: Any, client_id: int, m: vc.GuiButtonHoldMessage) -> str | None:
+    handle = vc.input_element(gui, m.uuid)
     return None if handle is None else _live(handle)
 
 
-def _submit(gui: Any, client_id: int, m: _messages.GuiFormSubmitMessage) -> str | None:
-    handle = gui._container_handle_from_uuid.get(m.uuid)
+def _submit(gui: Any, client_id: int, m: vc.GuiFormSubmitMessage) -> str | None:
+    handle = vc.container(gui, m.uuid)
     return None if handle is None else _live(handle)
 
 
 GUARDS: dict[type, Callable[[Any, int, Any], str | None]] = {
-    _messages.GuiUpdateMessage: _update,
-    _messages.GuiButtonHoldMessage: _hold,
-    _messages.GuiFormSubmitMessage: _submit,
-    _messages.FileTransferStartUpload: upload_refusal,
-    _messages.FileTransferPart: part_refusal,
+    vc.GuiUpdateMessage: _update,
+    vc.GuiButtonHoldMessage: _hold,
+    vc.GuiFormSubmitMessage: _submit,
+    vc.FileTransferStartUpload: upload_refusal,
+    vc.FileTransferPart: part_refusal,
 }
-UNGUARDED = (_messages.GuiFormDirtyMessage, _messages.CommandTriggerMessage)
+UNGUARDED = (vc.GuiFormDirtyMessage, vc.CommandTriggerMessage)
 """Kinds viser handles safely itself: a dirty flag it only relays; commands it checks for disabled."""
 
 
@@ -192,14 +193,11 @@ def install(server: viser.ViserServer) -> None:
     """Put ``GUARDS`` in front of the server GUI's message handlers, and ignore clients' requests for a
     public share URL (a viser tunnel would put the studio on the internet)."""
     gui = server.gui
-    interface = gui._websock_interface
-    interface.unregister_handler(_messages.ShareUrlRequest)
-    for kind, handlers in list(interface._incoming_handlers.items()):
-        for handler in [h for h in handlers if getattr(h, "__self__", None) is gui]:
-            if kind in UNGUARDED:
-                continue
-            if kind not in GUARDS:
-                raise RuntimeError(f"viser dispatches {kind.__name__} to GUI callbacks, which app.gui_guard "
-                                   "does not check; add a check before serving")
-            interface.unregister_handler(kind, handler)
-            interface.register_handler(kind, _guarded(gui, kind, handler, GUARDS[kind]))
+    vc.drop_handlers(gui, vc.ShareUrlRequest)
+    for kind, handler in vc.gui_handlers(gui):
+        if kind in UNGUARDED:
+            continue
+        if kind not in GUARDS:
+            raise RuntimeError(f"viser dispatches {kind.__name__} to GUI callbacks, which app.gui_guard "
+                               "does not check; add a check before serving")
+        vc.replace_handler(gui, kind, handler, _guarded(gui, kind, handler, GUARDS[kind]))

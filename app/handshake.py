@@ -9,14 +9,13 @@ port, unless ``--allow-origin`` names it; a request without an Origin (not a bro
 check. Served beyond loopback, every request also needs the token printed at start, from
 ``?token=`` in the URL or the cookie the first page sets.
 
-viser 1.1 offers no handshake hook, so ``guard`` wraps ``websockets.asyncio.server.serve`` only while
-the ViserServer binds its socket, putting ``Access.check`` in front of viser's own ``process_request``
-(which serves the client files).
+viser 1.1 offers no handshake hook: ``app.main`` makes its server inside
+``app.viser_compat.requests_checked(access.wrap)``, which puts ``Access.check`` in front of viser's
+own ``process_request`` (which serves the client files).
 """
 
 from __future__ import annotations
 
-import contextlib
 import hmac
 import http
 import ipaddress
@@ -24,9 +23,7 @@ import secrets
 import socket
 import urllib.parse
 from dataclasses import dataclass, field
-from typing import Iterator
 
-import websockets.asyncio.server
 from websockets.asyncio.server import ServerConnection
 from websockets.http11 import Request, Response
 
@@ -159,17 +156,3 @@ class Access:
 
         return process_request
 
-
-@contextlib.contextmanager
-def guard(access: Access) -> Iterator[None]:
-    """While active, websockets servers started in this process check ``access`` on every request."""
-    serve = websockets.asyncio.server.serve
-
-    def guarded_serve(*args, process_request=None, **kwargs):
-        return serve(*args, process_request=access.wrap(process_request), **kwargs)
-
-    websockets.asyncio.server.serve = guarded_serve
-    try:
-        yield
-    finally:
-        websockets.asyncio.server.serve = serve

@@ -7,18 +7,20 @@ every substep it asks whether a frame is due (``1 / fps`` since the last one) an
 the dough and draws it (dough, pin, graph overlay). So each frame the browser gets is a new
 simulator state, between steps or at their end, and a fast simulator is shown at ``fps`` while a
 slow one (``paper``, a loaded machine) is shown at every state it can draw. A frame's messages go
-out together (``viser``'s ``atomic``), as one websocket message.
+out together (``viser``'s ``atomic``), as one websocket message. An episode run by the task's loop
+(``dgform.task.episode``) steps a ``LiveEnv``, which passes the hook for it.
 """
 
 from __future__ import annotations
 
+import threading
 import time
-from typing import TYPE_CHECKING, Callable
+from typing import Callable
 
 import numpy as np
+import viser
 
-if TYPE_CHECKING:
-    from app.studio import Studio
+from app.viser_compat import SendQueue
 
 LIVE_FPS = 30.0
 """Frames per second the live view draws at most (the browser has 60 Hz; 30 keeps the drawing cost,
@@ -30,17 +32,18 @@ STALL_S = 0.5
 
 
 class LiveView:
-    def __init__(self, studio: "Studio", fps: float = LIVE_FPS):
-        self.studio = studio
+    def __init__(self, server: viser.ViserServer, draw: Callable[[np.ndarray, np.ndarray], None],
+                 fps: float = LIVE_FPS):
+        self.server = server
+        self.draw = draw
+        """Draws one state: particles [N, 3] and handles [2, 7]."""
         self.period_s = 1.0 / fps
         self.frames = 0
         """Frames drawn so far (each a simulator state not drawn before)."""
         self._last = -np.inf
-        # viser's broadcast queue (viser 1.1 internals; without them frames are paced by time alone):
-        # its message ids and how far each client's sender has read it
-        websock = getattr(studio.server, "_websock_server", None)
-        self._buffer = websock.get_message_buffer() if hasattr(websock, "get_message_buffer") else None
+        self._queue = SendQueue(server)
         self._mark: int | None = None
+        """The id of the last frame's last message."""
         self._end_shown = True  # whether the last state a hook saw (or was shown) is on screen
 
     def due(self) -> bool:
@@ -52,11 +55,10 @@ class LiveView:
     def show(self, particles: np.ndarray, handles: np.ndarray) -> None:
         """Draw one state now, its messages as one websocket message."""
         self._last = time.monotonic()
-        server = self.studio.server
-        with server.atomic():
-            self.studio.show_frame(particles, handles)
-        self._mark = self._counter()
-        server.flush()  # send it now, not after viser's 1/60 s window
+        with self.server.atomic():
+            self.draw(particles, handles)
+        self._mark = self._queue.last_id()
+        self.server.flush()  # send it now, not after viser's 1/60 s window
         # Wait (GIL released) until viser's event loop has taken the frame: the simulator holds the GIL
         # through its kernels, so otherwise the sender gets it only in 5 ms switch intervals, turn by
         # turn of its loop, and the next frame would replace this one unsent.
@@ -66,15 +68,9 @@ class LiveView:
         self.frames += 1
         self._end_shown = True
 
-    def _counter(self) -> int | None:
-        return getattr(self._buffer, "message_counter", None)
-
     def _taken(self) -> bool:
-        """Whether every connected client's sender has read past the last frame's messages."""
-        cursors = getattr(self._buffer, "generator_cursors", None)
-        if self._mark is None or cursors is None:
-            return True
-        return all(c >= self._mark - 1 for c in list(cursors.values()))
+        """Whether every connected client's sender has read the last frame's messages."""
+        return self._mark is None or self._queue.sent(self._mark)
 
     def hook(self, env) -> Callable[[int, int], None]:
         """``on_substep`` for one ``env.step`` (env 0 is drawn); call it right before the step. The pin
@@ -97,3 +93,19 @@ class LiveView:
         """Draw the env's current state unless it is already on screen (the end of a run)."""
         if not self._end_shown:
             self.show(env.particles()[0], env.handle_poses()[0])
+
+
+class LiveEnv:
+    """A ``DoughEnv`` whose every ``step`` is drawn live, between and at the end of its substeps, and
+    runs under ``lock`` (the one of ``StudioState``: GUI callbacks get in between steps). Everything
+    else is the env's own, so ``dgform.task.world.World`` can step it like the env itself."""
+
+    def __init__(self, env, live: LiveView, lock: threading.RLock):
+        self._env, self._live, self._lock = env, live, lock
+
+    def step(self, handle_targets: np.ndarray) -> np.ndarray:
+        with self._lock:
+            return self._env.step(handle_targets, on_substep=self._live.hook(self._env))
+
+    def __getattr__(self, name: str):
+        return getattr(self._env, name)

@@ -15,8 +15,8 @@ from pathlib import Path
 
 import viser
 
-from app import gui_guard
-from app.handshake import Access, guard, is_loopback
+from app import gui_guard, viser_compat
+from app.handshake import Access, is_loopback
 from app.studio import Studio
 
 
@@ -24,7 +24,7 @@ def make_server(host: str = "127.0.0.1", port: int = 8080, allow_origins: tuple[
                 auth: bool = True) -> tuple[viser.ViserServer, Access]:
     """A viser server with the handshake and GUI-value guards in place."""
     access = Access.for_host(host, allow_origins, auth)
-    with guard(access):
+    with viser_compat.requests_checked(access.wrap):
         server = viser.ViserServer(host=host, port=port, label="DGform Studio")
     gui_guard.install(server)
     return server, access

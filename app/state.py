@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import threading
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -36,5 +37,7 @@ class StudioState:
     goal_shape: object | None = None  # dgform.sim.goals.GoalShape
     goal: object | None = None  # dgform.sim.goals.Goal
     episode: Episode | None = None
+    checkpoint: Path | None = None
+    """The checkpoint picked in the Inference panel (None: none listed); the robot panel deploys it."""
     show_graph: bool = True
     lock: threading.RLock = field(default_factory=threading.RLock)

@@ -23,6 +23,12 @@ def studio(taichi_cpu):
     s.server.stop()
 
 
+def elsewhere(studio, demos: Path, *imports: Path):
+    """The studio's context with another demonstrations folder (and more import roots), for a second panel."""
+    ctx = studio.context
+    return replace(ctx, paths=replace(ctx.paths, demos=demos, imports=(*ctx.paths.imports, *imports)))
+
+
 def test_click_ray_hits_board_plane():
     from app.scene_layers import ray_hits_board
 
@@ -114,9 +120,9 @@ def test_robot_plans_and_tracks_the_last_episode(studio):
     stats = panel.tracking.stats
     assert stats["steps"] == 2000 and stats["tracking_rms_mm"] < 5.0 and stats["joint_limit_violations"] == 0
     panel.seek(0.0)
-    start = studio.robot_panel.curi.handle_poses().copy()
+    start = studio.context.curi.handle_poses().copy()
     panel.seek(1.9)
-    assert np.abs(studio.robot_panel.curi.handle_poses() - start).max() > 1e-3  # the replay moves the hands
+    assert np.abs(studio.context.curi.handle_poses() - start).max() > 1e-3  # the replay moves the hands
 
 
 def test_teleop_target_moves_the_pin(studio):
@@ -148,11 +154,11 @@ def test_demos_panel_plays_and_curates_a_copy(studio, tmp_path):
     from app.panels.demos import DemosPanel
     from dgform.demos.dataset import load_curation
 
-    shipped = sorted((studio.demos_panel.root).glob("*.mcap"))
+    shipped = sorted(studio.context.paths.demos.glob("*.mcap"))
     assert shipped, "the app ships sample demonstrations"
     for p in shipped[:1]:
         shutil.copy(p, tmp_path / p.name)
-    panel = DemosPanel(studio, tmp_path)
+    panel = DemosPanel(elsewhere(studio, tmp_path))
     name = shipped[0].stem
     assert panel.choice.options == ("(none)", name) and panel.demo is None
     panel.load(name)
@@ -196,7 +202,7 @@ def test_training_from_the_app_draws_curves(studio):
     panel.iterations.value = 2
     panel.envs.value = 2
     folders = panel.demos.options
-    assert folders[0] == str(studio.demos_panel.root) and len(folders) == len(set(folders))
+    assert folders[0] == str(studio.context.paths.demos) and len(folders) == len(set(folders))
     panel.demos.value = folders[-1]  # a folder of datasets inside the demos root, where there is one
     assert studio.jobs.start("Train", panel._train_job)
     studio.jobs.wait(600)
@@ -238,7 +244,7 @@ def test_plan_cli_on_the_demos_folder_uses_the_apps_bi_rp_model(studio, tmp_path
 
     waypoints = rolling_handles(np.linspace(0.0, 10.0, 50))
     np.save(tmp_path / "w.npy", waypoints)
-    root = studio.demos_panel.root
+    root = studio.context.paths.demos
     assert main(["plan", "--waypoints", str(tmp_path / "w.npy"), "--demos", str(root), "--points", "1000",
                  "--rate", "100", "--out", str(tmp_path / "t.npz"), "--json"]) == 0
     name = json.loads(capsys.readouterr().out)["relative_model"]
@@ -249,27 +255,26 @@ def test_plan_cli_on_the_demos_folder_uses_the_apps_bi_rp_model(studio, tmp_path
 
 
 def test_dragging_the_held_pin_moves_both_hands_by_ik_or_refuses(studio):
-    panel = studio.robot_panel
-    panel.curi.reset()
-    start = panel.curi.handle_poses().copy()
+    panel, curi = studio.robot_panel, studio.context.curi
+    curi.reset()
+    start = curi.handle_poses().copy()
     centre = np.concatenate([start[:, :3].mean(axis=0) + (0.0, 0.04, 0.02), start[0, 3:]])
     assert panel.move_pin(centre)
-    now = panel.curi.handle_poses()
+    now = curi.handle_poses()
     assert np.abs(now[:, :3] - (start[:, :3] + (0.0, 0.04, 0.02))).max() < 1e-3  # both hands moved together
-    before = panel.curi.joint_positions()
+    before = curi.joint_positions()
     far = centre.copy()
     far[:3] = (0.0, 2.0, 0.1)  # two metres away: out of reach
     assert not panel.move_pin(far)
-    assert np.allclose(panel.curi.joint_positions(), before)  # CURI stays as it was
+    assert np.allclose(curi.joint_positions(), before)  # CURI stays as it was
     assert "cannot reach" in panel.info.content
 
 
 def test_importing_a_capture_from_the_app(studio, tmp_path, monkeypatch):
     from app.panels.demos import DemosPanel
 
-    monkeypatch.setattr(studio, "import_roots", (*studio.import_roots, tmp_path))
-    capture = studio.demos_panel.root / "captures" / "rolling_b"
-    panel = DemosPanel(studio, tmp_path)
+    capture = studio.context.paths.demos / "captures" / "rolling_b"
+    panel = DemosPanel(elsewhere(studio, tmp_path, tmp_path))
     panel.mocap_path.value = str(capture / "optitrack.csv")
     panel.zed_path.value = str(capture / "zed")
     panel.calib_path.value = str(capture / "camera_calib.json")
@@ -325,16 +330,17 @@ def test_the_live_view_draws_only_new_simulator_states(studio, monkeypatch):
 
     panel, steps = studio.sim_panel, 20
     panel.steps.value = steps
-    studio.make_env("quick", 3)
+    sim = studio.context.sim
+    sim.make_env("quick", 3)
     drawn = []
-    update = studio.dough.update
-    monkeypatch.setattr(studio.dough, "update", lambda p: (drawn.append(np.array(p)), update(p))[1])
+    update = sim.dough.update
+    monkeypatch.setattr(sim.dough, "update", lambda p: (drawn.append(np.array(p)), update(p))[1])
     assert studio.jobs.start("Scripted rolling", panel._rolling_job)
     studio.jobs.wait(300)
     assert studio.jobs.last_error is None, studio.jobs.last_error
     assert f"shown live in {len(drawn)} frames" in studio.jobs.last_result
     monkeypatch.undo()
-    studio.make_env("quick", 3)  # the same episode again, every substep recorded
+    sim.make_env("quick", 3)  # the same episode again, every substep recorded
     env, centre = studio.state.env, studio.state.goal_shape.centre
     env.reset_pin()
     script = goal_script(env.cfg.pin, [studio.state.goal])
@@ -345,3 +351,23 @@ def test_the_live_view_draws_only_new_simulator_states(studio, monkeypatch):
     assert len(drawn) >= 2 and all(f.tobytes() in states for f in drawn)
     assert len({f.tobytes() for f in drawn}) == len(drawn)
     assert drawn[-1].tobytes() == states[-1]
+
+
+def test_a_saved_recording_refreshes_the_panels_that_list_demonstrations(studio, tmp_path, monkeypatch):
+    """Teleoperation knows no other panel: it saves into the context's demonstrations folder and emits
+    ``demos_changed``, and the demonstrations and training panels list that folder again."""
+    monkeypatch.setattr(studio.context.paths, "demos", tmp_path)
+    panel = studio.teleop_panel
+    try:
+        panel.set_recording(True)
+        with studio.state.lock:
+            h0 = studio.state.env.handle_poses()[0, :, :3]
+            panel.step_to(h0 + [0.0, 0.01, -0.002])
+        path = Path(panel.set_recording(False))
+        assert path.parent == tmp_path
+        assert studio.demos_panel.choice.options == ("(none)", path.stem)
+        assert studio.learn_panel.demos.options == (str(tmp_path),)
+    finally:
+        monkeypatch.undo()
+        studio.context.demos_changed.emit()
+    assert studio.learn_panel.demos.options[0] == str(studio.context.paths.demos)

@@ -26,8 +26,9 @@ def test_the_planner_runs_live_beside_the_policy(studio, monkeypatch):
     studio.jobs.wait(600)
     assert studio.jobs.last_error is None, studio.jobs.last_error
     frames = []
-    show = studio.show_frame
-    monkeypatch.setattr(studio, "show_frame", lambda p, h: (frames.append(p.copy()), show(p, h)))
+    sim = studio.context.sim
+    show = sim.show_frame
+    monkeypatch.setattr(sim, "show_frame", lambda p, h: (frames.append(p.copy()), show(p, h)))
     assert studio.jobs.start("Planner", panel._planner_job)
     studio.jobs.wait(900)
     assert studio.jobs.last_error is None, studio.jobs.last_error

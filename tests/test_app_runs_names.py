@@ -33,12 +33,15 @@ def test_the_dropdown_names_checkpoints_relative_to_their_folders(studio):
     panel = studio.learn_panel
     options = panel.checkpoint.options
     assert "runs/my-run/checkpoint.pt" in options and "demos/checkpoints/dgform-il-quick.pt" in options
+    runs = studio.context.paths.runs
     for o in options:
-        assert not Path(o).is_absolute() and str(REPO) not in o and str(studio.learn_panel.runs_root) not in o, o
+        assert not Path(o).is_absolute() and str(REPO) not in o and str(runs) not in o, o
     panel.checkpoint.value = "runs/my-run/checkpoint.pt"
-    assert panel.checkpoint_path() == studio.learn_panel.runs_root / "my-run" / "checkpoint.pt"
+    assert panel.checkpoint_path() == runs / "my-run" / "checkpoint.pt"
+    assert studio.state.checkpoint == panel.checkpoint_path()  # what the robot panel deploys
     panel.checkpoint.value = "demos/checkpoints/dgform-il-quick.pt"
     assert panel.checkpoint_path().resolve() == SHIPPED.resolve()
+    assert studio.state.checkpoint == panel.checkpoint_path()
 
 
 def test_a_name_not_listed_is_refused(studio):
@@ -48,7 +51,7 @@ def test_a_name_not_listed_is_refused(studio):
     panel.checkpoint.options = (*panel.checkpoint.options, "runs/gone/checkpoint.pt")
     panel.checkpoint.value = "runs/gone/checkpoint.pt"
     try:
-        assert panel.checkpoint_path() is None
+        assert panel.checkpoint_path() is None and studio.state.checkpoint is None
         with pytest.raises(InputError, match="not a listed checkpoint"):
             panel._infer_job(None)
     finally:

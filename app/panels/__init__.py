@@ -1,1 +1,1 @@
-"""One module per GUI panel; each takes the studio and adds its folder."""
+"""One module per GUI panel; each takes the studio's context (``app.context``) and adds its folder."""

@@ -9,17 +9,14 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 
+from app.context import StudioContext
 from app.jobs import notify_all
 from app.scene_layers import GraphLayer, PinLayer
 from dgform.demos.dataset import named_path
 from dgform.core.errors import InputError
-
-if TYPE_CHECKING:
-    from app.studio import Studio
 
 NO_DEMO = "(none)"
 
@@ -39,15 +36,14 @@ def import_path(text: str, roots: tuple[Path, ...], field: str) -> Path:
 
 
 class DemosPanel:
-    def __init__(self, studio: "Studio", root: Path):
+    def __init__(self, ctx: StudioContext):
         from dgform.graph.abstraction import EDGES_OO
 
-        self.studio = studio
-        self.root = root
+        self.ctx = ctx
         self.demo = None
-        gui, scene = studio.server.gui, studio.server.scene
+        gui, scene = ctx.server.gui, ctx.server.scene
         self.graph_layer = GraphLayer(scene, np.asarray(EDGES_OO), name="/world/demo_graph", colour=(40, 90, 220))
-        self.pin_layer = PinLayer(scene, studio.state.env.pin_radius * 0.5, name="/world/demo_pin")
+        self.pin_layer = PinLayer(scene, ctx.state.env.pin_radius * 0.5, name="/world/demo_pin")
         self.pin_layer.visible = False
         with gui.add_folder("Demonstrations", order=40, expand_by_default=False):
             self.choice = gui.add_dropdown("Demo", self._names())
@@ -71,14 +67,24 @@ class DemosPanel:
                 self.import_name = gui.add_text("Name", initial_value="")
                 self.import_button = gui.add_button("Import")
         self.refresh_button.on_click(lambda _: self._refresh())
+        ctx.demos_changed.connect(self._refresh)
         self.choice.on_update(lambda _: self.load(self.choice.value))
         self.frame.on_update(lambda _: self.show(int(self.frame.value)))
-        self.play_button.on_click(lambda _: studio.jobs.start("Play demo", self._play_job))
+        self.play_button.on_click(lambda _: ctx.jobs.start("Play demo", self._play_job))
         self.accept_button.on_click(lambda _: self.curate(status="accepted"))
         self.reject_button.on_click(lambda _: self.curate(status="rejected"))
         self.trim_button.on_click(lambda _: self.curate(trim=tuple(int(v) for v in self.trim.value)))
         self.note_button.on_click(lambda _: self.curate(note=self.note.value.strip() or None))
-        self.import_button.on_click(lambda _: studio.jobs.start("Import capture", self._import_job))
+        self.import_button.on_click(lambda _: ctx.jobs.start("Import capture", self._import_job))
+
+    @property
+    def root(self) -> Path:
+        """The demonstrations folder browsed: the context's, where recordings and imports go."""
+        return self.ctx.paths.demos
+
+    @root.setter
+    def root(self, folder: Path) -> None:
+        self.ctx.paths.demos = folder
 
     def _names(self) -> tuple[str, ...]:
         from dgform.demos.dataset import list_demos
@@ -101,7 +107,7 @@ class DemosPanel:
         try:
             self.demo = load_demo(named_path(self.root, f"{name}.mcap"))
         except InputError as e:  # a corrupt or foreign file: report it, keep serving
-            notify_all(self.studio.server, f"Cannot load {name}", str(e), "red")
+            notify_all(self.ctx.server, f"Cannot load {name}", str(e), "red")
             return
         n = self.demo.frames
         self.frame.max = max(n - 1, 1)
@@ -155,13 +161,13 @@ class DemosPanel:
 
         name = self.import_name.value.strip()
         target = named_path(self.root, name)
-        roots = self.studio.import_roots
+        roots = self.ctx.paths.imports
         mocap = import_path(self.mocap_path.value.strip(), roots, "Motive CSV")
         zed = import_path(self.zed_path.value.strip(), roots, "ZED recording")
         calib_text = self.calib_path.value.strip()
         calib = import_path(calib_text, roots, "Camera calib") if calib_text else None
         result = import_capture(mocap, zed, target, camera_calib=calib, progress=progress)
-        self._refresh()
+        self.ctx.demos_changed.emit()
         self.choice.value = name
         if result.unchanged:
             return f"{name}: the same capture was imported before; nothing rewritten"
@@ -177,7 +183,7 @@ class DemosPanel:
         try:
             self.demo.curation = save_curation(self.demo.path, **change)
         except InputError as e:
-            notify_all(self.studio.server, "Curation not saved", str(e), "red")
+            notify_all(self.ctx.server, "Curation not saved", str(e), "red")
             return
         if change.get("note"):
             self.note.value = ""

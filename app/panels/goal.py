@@ -2,17 +2,13 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import numpy as np
 
+from app.context import StudioContext
 from app.jobs import notify_all
 from app.scene_layers import ray_hits_board
 from app.state import GOALS
 from dgform.core.errors import InputError
-
-if TYPE_CHECKING:
-    from app.studio import Studio
 
 
 def _radius_range() -> tuple[float, float]:
@@ -22,10 +18,10 @@ def _radius_range() -> tuple[float, float]:
 
 
 class GoalPanel:
-    def __init__(self, studio: "Studio"):
-        self.studio = studio
-        gui = studio.server.gui
-        shape = studio.state.goal_shape
+    def __init__(self, ctx: StudioContext):
+        self.ctx = ctx
+        gui = ctx.server.gui
+        shape = ctx.state.goal_shape
         with gui.add_folder("Goal shape", order=20):
             self.kind = gui.add_dropdown("Kind", ("disc", "ellipse"), initial_value=shape.kind)
             lo, hi = _radius_range()
@@ -38,7 +34,7 @@ class GoalPanel:
         for handle in (self.kind, self.radius_x, self.radius_y, self.yaw):
             handle.on_update(lambda _: self.apply(None))
 
-        @studio.server.scene.on_click()
+        @ctx.server.scene.on_click()
         def _(event) -> None:
             if not self.click_to_place.value:
                 return
@@ -53,7 +49,7 @@ class GoalPanel:
         stays."""
         from dgform.sim.goals import GoalShape
 
-        state = self.studio.state
+        state = self.ctx.state
         disc = self.kind.value == "disc"
         self.radius_y.disabled = disc
         rx = float(self.radius_x.value)
@@ -61,9 +57,9 @@ class GoalPanel:
         try:
             shape = GoalShape(kind=self.kind.value, centre=centre or tuple(state.goal_shape.centre),
                               radii=(rx, ry), yaw=float(np.radians(self.yaw.value)))
-            self.studio.set_goal(shape)
+            self.ctx.sim.set_goal(shape)
         except InputError as e:
-            notify_all(self.studio.server, "Goal not changed", str(e), "yellow")
+            notify_all(self.ctx.server, "Goal not changed", str(e), "yellow")
             return False
         self.info.content = self._describe(shape)
         return True

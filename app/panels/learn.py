@@ -18,18 +18,14 @@ import sys
 import tempfile
 import time
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 from viser import uplot
 
+from app.context import StudioContext
 from app.scene_layers import GraphLayer, PinLayer
 from app.state import Episode
 from dgform.demos.dataset import named_path
-
-if TYPE_CHECKING:
-    from app.studio import Studio
-
 
 
 class MetricsTail:
@@ -67,6 +63,13 @@ def demo_folders(root: Path) -> tuple[str, ...]:
     return tuple(str(p) for p in (root, *subs))
 
 
+def checkpoints(demos_root: Path, runs_root: Path) -> list[Path]:
+    """Shipped checkpoints first (demos/checkpoints), then the user's training runs, newest first."""
+    shipped = sorted((demos_root / "checkpoints").glob("*.pt"))
+    runs = sorted(runs_root.glob("*/checkpoint.pt"), key=lambda p: p.stat().st_mtime, reverse=True)
+    return shipped + runs
+
+
 def checkpoint_label(path: Path, roots: tuple[Path, ...]) -> str:
     """``ROOT/relative/path`` for a checkpoint under one of ``roots`` (ROOT its folder's own name, e.g.
     ``runs/dgform-il-20250101-120000/checkpoint.pt``); a path under none keeps its own text."""
@@ -84,28 +87,27 @@ def experiment_tables(roots: tuple[Path, ...] = (Path("exp"), Path(__file__).res
 
 
 class LearnPanel:
-    def __init__(self, studio: "Studio", checkpoints: list[Path], runs_root: Path):
+    def __init__(self, ctx: StudioContext):
         from dgform.graph.abstraction import EDGES_OO
         from dgform.learn.registry import POLICIES
 
-        self.studio = studio
-        self.runs_root = runs_root
+        self.ctx = ctx
         self.inference = None
         self.policy_scores: list[float] = []
         """The learned policy's shape score per rollout in its last inference, shown beside a planner's."""
         self.history: list[dict] = []
-        gui, scene = studio.server.gui, studio.server.scene
+        gui, scene = ctx.server.gui, ctx.server.scene
         edges = np.asarray(EDGES_OO)
         self.observed_layer = GraphLayer(scene, edges, name="/world/infer/observed", colour=(220, 40, 40))
         self.predicted_layer = GraphLayer(scene, edges, name="/world/infer/predicted", colour=(30, 170, 80),
                                           lift=0.008)
-        self.waypoint_pin = PinLayer(scene, studio.state.env.pin_radius * 0.4, name="/world/infer/waypoint")
+        self.waypoint_pin = PinLayer(scene, ctx.state.env.pin_radius * 0.4, name="/world/infer/waypoint")
         self.waypoint_pin.visible = False
         with gui.add_folder("Train", order=60, expand_by_default=False):
             self.algo = gui.add_dropdown("Algorithm", tuple(sorted(POLICIES)), initial_value="dgform-il")
             self.iterations = gui.add_number("Iterations", initial_value=10, min=1, max=10_000, step=1)
             self.envs = gui.add_number("Envs", initial_value=2, min=1, max=16, step=1)
-            self.demos = gui.add_dropdown("Demonstrations", demo_folders(studio.demos_panel.root))
+            self.demos = gui.add_dropdown("Demonstrations", demo_folders(ctx.paths.demos))
             self.train_button = gui.add_button("Train", color="blue")
             self.curves = gui.add_uplot(self._curve_data(), self._series(), title="Training", aspect=1.6)
             self.train_info = gui.add_markdown("")
@@ -119,7 +121,7 @@ class LearnPanel:
         with gui.add_folder("Inference", order=70, expand_by_default=False):
             self.checkpoints: dict[str, Path] = {}
             """Dropdown label -> checkpoint file."""
-            for p in checkpoints:
+            for p in checkpoints(ctx.paths.demos, ctx.paths.runs):
                 self._label(p)
             self.checkpoint = gui.add_dropdown("Checkpoint", tuple(self.checkpoints) or ("(none)",))
             self.rollouts = gui.add_slider("Rollouts K", min=1, max=10, step=1, initial_value=3)
@@ -128,14 +130,17 @@ class LearnPanel:
             self.step = gui.add_slider("Timeline step", min=0, max=1, step=1, initial_value=0, disabled=True)
             self.infer_info = gui.add_markdown("Red: simulated graph. Green: the model's prediction.")
             self.result_info = gui.add_markdown("")
-        self.train_button.on_click(lambda _: studio.jobs.start("Train", self._train_job))
-        self.infer_button.on_click(lambda _: studio.jobs.start("Inference", self._infer_job))
-        self.plan_button.on_click(lambda _: studio.jobs.start("Planner", self._planner_job))
+        self.train_button.on_click(lambda _: ctx.jobs.start("Train", self._train_job))
+        self.infer_button.on_click(lambda _: ctx.jobs.start("Inference", self._infer_job))
+        self.plan_button.on_click(lambda _: ctx.jobs.start("Planner", self._planner_job))
         self.step.on_update(lambda _: self.show_step(int(self.step.value)))
+        self.checkpoint.on_update(lambda _: self._publish_checkpoint())
+        self._publish_checkpoint()
+        ctx.demos_changed.connect(self._refresh_demo_folders)
 
     def _label(self, path: str | Path) -> str:
         """The dropdown label of a checkpoint (relative to runs/ or demos/), remembered for lookup."""
-        roots = (self.runs_root, self.studio.demos_panel.root)
+        roots = (self.ctx.paths.runs, self.ctx.paths.demos)
         label = checkpoint_label(Path(path), roots)
         self.checkpoints[label] = Path(path)
         return label
@@ -143,6 +148,14 @@ class LearnPanel:
     def checkpoint_path(self) -> Path | None:
         """The file of the picked checkpoint; None when there is none (or the value is not one listed)."""
         return self.checkpoints.get(self.checkpoint.value)
+
+    def _publish_checkpoint(self) -> None:
+        """The picked checkpoint is the studio's (``StudioState.checkpoint``): the robot panel deploys it."""
+        self.ctx.state.checkpoint = self.checkpoint_path()
+
+    def _refresh_demo_folders(self) -> None:
+        """A demonstration was saved: list the folders again (one may hold datasets now)."""
+        self.demos.options = demo_folders(self.ctx.paths.demos)
 
     # -- experiments --------------------------------------------------------------------------
     def show_experiment(self) -> None:
@@ -185,9 +198,9 @@ class LearnPanel:
         from dgform.core import atomic
         from dgform.learn.config import TrainConfig
 
-        state = self.studio.state
+        state = self.ctx.state
         algo, iterations = self.algo.value, int(self.iterations.value)
-        out = named_path(self.runs_root, f"{algo}-{time.strftime('%Y%m%d-%H%M%S')}", "run")
+        out = named_path(self.ctx.paths.runs, f"{algo}-{time.strftime('%Y%m%d-%H%M%S')}", "run")
         # the same typed config the CLI parses, handed over as the run's own config.json
         cfg = TrainConfig(algo=algo, preset=state.preset, iterations=iterations, envs=int(self.envs.value),
                           demos=self.demos.value, arch=state.arch)
@@ -236,11 +249,11 @@ class LearnPanel:
         if self.checkpoint_path() is None:
             raise InputError("inference", "checkpoint", f"{self.checkpoint.value!r} is not a listed checkpoint")
         path = self.checkpoint_path().resolve()
-        roots = (self.studio.demos_panel.root / "checkpoints", self.runs_root)
+        roots = (self.ctx.paths.demos / "checkpoints", self.ctx.paths.runs)
         if not any(path.is_relative_to(root.resolve()) for root in roots):
             raise InputError("inference", "checkpoint", "not under demos/checkpoints or the runs folder")
         policy = load_policy(path)
-        state = self.studio.state
+        state = self.ctx.state
         with state.lock:
             state.env.reset_pin()
             result = run_inference(policy, state.env, state.goal_shape, int(self.rollouts.value), progress)
@@ -252,13 +265,13 @@ class LearnPanel:
         task lets anyone get (it sees the simulator's true state, which no policy or robot does)."""
         from dgform.learn.evaluate import run_planner_inference
 
-        state = self.studio.state
-        planner = self.studio.planners[state.preset]
+        state = self.ctx.state
+        planner = self.ctx.planners[state.preset]
         planner.reset()  # a new episode: no warm start from the last one
         with state.lock:
             state.env.reset_pin()
             result = run_planner_inference(planner, state.env, state.goal_shape, int(self.rollouts.value),
-                                           progress, on_step=lambda w: self.studio.show_frame(
+                                           progress, on_step=lambda w: self.ctx.sim.show_frame(
                                                w.env.particles()[0], w.env.handle_poses()[0]))
         return self._show_result(result)
 
@@ -266,14 +279,14 @@ class LearnPanel:
         """Keep a deployment loop's result for the timeline and the robot panel; the timeline ends on
         the last step, where the dough now is. Returns the job's summary (shape score per rollout, with
         the learned policy's beside a planner's)."""
-        state = self.studio.state
+        state = self.ctx.state
         with state.lock:
             particles, handles = state.env.particles()[0], state.env.handle_poses()[0]
             waypoints = result.waypoints  # [K, H, 2, 7]
             state.episode = Episode(waypoints.reshape(-1, 2, 7), result.rollouts[-1].metrics,
                                     rollout_steps=waypoints.shape[1])
         self.inference = result
-        self.studio.show_frame(particles, handles)
+        self.ctx.sim.show_frame(particles, handles)
         last = waypoints.shape[0] * waypoints.shape[1] - 1
         self.step.max = max(last, 1)
         self.step.disabled = False

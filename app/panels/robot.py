@@ -4,27 +4,20 @@ loop (``dgform.deploy.loop``) live, rollout by rollout, CURI's hands driving the
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import numpy as np
 
+from app.context import StudioContext
 from app.robot_layer import RobotLayer
-
-if TYPE_CHECKING:
-    from app.studio import Studio
 
 REPLAY_HZ = 50  # frames per second of robot replay on the slider
 
 
 class RobotPanel:
-    def __init__(self, studio: "Studio"):
-        from dgform.robot.curi import CuriScene
-
-        self.studio = studio
-        self.curi = CuriScene()
-        self.layer = RobotLayer(studio.server.scene, self.curi)
+    def __init__(self, ctx: StudioContext):
+        self.ctx = ctx
+        self.layer = RobotLayer(ctx.server.scene, ctx.curi)
         self.tracking = None
-        gui = studio.server.gui
+        gui = ctx.server.gui
         with gui.add_folder("Robot (CURI)", order=50, expand_by_default=False):
             self.show = gui.add_checkbox("Show CURI", initial_value=True)
             self.points = gui.add_slider("Trajectory points", min=1000, max=10000, step=1000, initial_value=10000)
@@ -40,13 +33,13 @@ class RobotPanel:
             self.drag = gui.add_checkbox("Drag CURI's hands (IK on the pin)", initial_value=False)
             self.info = gui.add_markdown("Run a scripted episode or inference, then plan its last rollout for CURI.")
         self.show.on_update(lambda _: setattr(self.layer, "visible", self.show.value))
-        self.plan_button.on_click(lambda _: studio.jobs.start("Plan + execute", self._plan_job))
-        self.deploy_button.on_click(lambda _: studio.jobs.start("Deploy", self._deploy_job))
+        self.plan_button.on_click(lambda _: ctx.jobs.start("Plan + execute", self._plan_job))
+        self.deploy_button.on_click(lambda _: ctx.jobs.start("Deploy", self._deploy_job))
         self.time.on_update(lambda _: self.seek(float(self.time.value)))
         self.drag.on_update(lambda _: self._toggle_drag())
         self._gizmos: list = []
-        with studio.state.lock:
-            self.hold(studio.state.env.handle_poses()[0])
+        with ctx.state.lock:
+            self.hold(ctx.state.env.handle_poses()[0])
         self.show_head_view()
 
     def show_head_view(self) -> None:
@@ -56,9 +49,9 @@ class RobotPanel:
         from dgform.sim.render.rgbd import render_rgbd
 
         cfg = DeployConfig()
-        camera = self.curi.head_camera(cfg.camera_width, cfg.camera_height)
-        with self.studio.state.lock:
-            env = self.studio.state.env
+        camera = self.ctx.curi.head_camera(cfg.camera_width, cfg.camera_height)
+        with self.ctx.state.lock:
+            env = self.ctx.state.env
             particles, pin_ends = env.particles()[0], env.handle_poses()[0, :, :3]
         self.head_image.image = render_rgbd(particles, camera, pin_ends=pin_ends, pin_radius=env.pin_radius).rgb
 
@@ -66,8 +59,8 @@ class RobotPanel:
         from dgform.robot.planning.bimanual import PlanConfig, plan_bimanual
         from dgform.robot.controller import track
 
-        with self.studio.state.lock:
-            episode = self.studio.state.episode
+        with self.ctx.state.lock:
+            episode = self.ctx.state.episode
         if episode is None:
             return "no episode yet: run the scripted rolling or inference first"
         self.show_head_view()
@@ -75,7 +68,7 @@ class RobotPanel:
         progress.update(0, 2, "planning (Bi-RP + LQT)")
         plan = plan_bimanual(episode.last_rollout, PlanConfig(points=int(self.points.value)), relative_model=model)
         progress.update(1, 2, "tracking on CURI (1 kHz Cartesian impedance control)")
-        self.tracking = track(plan, scene=self.curi, progress=progress)
+        self.tracking = track(plan, scene=self.ctx.curi, progress=progress)
         duration = float(plan.times[-1])
         self.time.max = duration
         self.time.disabled = False
@@ -91,15 +84,15 @@ class RobotPanel:
         InputError, shown by the job, when there are none: untick Bi-RP for the rigid pin)."""
         from dgform.demos.robot_plans import relative_model_from_demos
 
-        return relative_model_from_demos(self.studio.demos_panel.root).model
+        return relative_model_from_demos(self.ctx.paths.demos).model
 
     def hold(self, handles: np.ndarray) -> bool:
         """Put CURI's hands at the simulated pin's handle poses [2, 7] (one frame for sim and robot)."""
         from dgform.robot.ik import solve_ik
 
-        result = solve_ik(self.curi, handles, q_init=self.curi.joint_positions())
+        result = solve_ik(self.ctx.curi, handles, q_init=self.ctx.curi.joint_positions())
         if result.ok:
-            self.curi.reset(result.q)
+            self.ctx.curi.reset(result.q)
             self.layer.update()
         return result.ok
 
@@ -111,15 +104,15 @@ class RobotPanel:
         from dgform.core.errors import InputError
         from dgform.learn.checkpoint import load_policy
 
-        studio, state = self.studio, self.studio.state
-        checkpoint = studio.learn_panel.checkpoint_path()  # the dropdown shows names, not paths
+        state, curi = self.ctx.state, self.ctx.curi
+        checkpoint = state.checkpoint  # the one picked in the Inference panel
         if checkpoint is None:
             raise InputError("deploy", "checkpoint", "no checkpoint: train one first")
         cfg = DeployConfig(rollouts=int(self.rollouts.value), points=int(self.points.value))
         model = self.relative_model() if self.birp.value else None
         with state.lock:
-            frames = SimFrames(state.env, state.goal_shape, self.curi.head_camera(cfg.camera_width, cfg.camera_height))
-        deployment = Deployment(load_policy(checkpoint), frames, cfg, model, scene=self.curi)
+            frames = SimFrames(state.env, state.goal_shape, curi.head_camera(cfg.camera_width, cfg.camera_height))
+        deployment = Deployment(load_policy(checkpoint), frames, cfg, model, scene=curi)
         rms = []
         for k in range(cfg.rollouts):
             with state.lock:
@@ -127,7 +120,7 @@ class RobotPanel:
                 particles, handles = state.env.particles()[0], state.env.handle_poses()[0]
             self.tracking = r.tracking
             self.head_image.image = r.frame.rgb
-            studio.show_frame(particles, handles)
+            self.ctx.sim.show_frame(particles, handles)
             self.layer.update(r.tracking.qpos[-1])
             rms.append(r.tracking.stats["tracking_rms_mm"])
             self.info.content = (f"rollout {k + 1}/{cfg.rollouts}: binary IoU {r.metrics['binary_iou']:.3f}, "
@@ -142,8 +135,8 @@ class RobotPanel:
         self._gizmos = []
         if not self.drag.value:
             return
-        grip = self.curi.handle_poses()
-        gizmo = self.studio.server.scene.add_transform_controls(
+        grip = self.ctx.curi.handle_poses()
+        gizmo = self.ctx.server.scene.add_transform_controls(
             "/robot_target", scale=0.15, position=grip[:, :3].mean(axis=0), wxyz=grip[0, 3:])
         gizmo.on_update(lambda event: self.move_pin(np.concatenate([event.target.position, event.target.wxyz])))
         self._gizmos.append(gizmo)
@@ -156,13 +149,13 @@ class RobotPanel:
 
         if not np.isfinite(pose).all() or np.linalg.norm(pose[3:]) < 1e-6:
             return False  # a crafted gizmo pose
-        hands = self.curi.handle_poses()
+        hands = self.ctx.curi.handle_poses()
         centre = np.concatenate([hands[:, :3].mean(axis=0), hands[0, 3:]])
         delta = pose_to_transform(pose) @ np.linalg.inv(pose_to_transform(centre))
         targets = transform_to_pose(delta @ pose_to_transform(hands))
-        result = solve_ik(self.curi, targets, q_init=self.curi.joint_positions())
+        result = solve_ik(self.ctx.curi, targets, q_init=self.ctx.curi.joint_positions())
         if result.ok:
-            self.curi.reset(result.q)
+            self.ctx.curi.reset(result.q)
             self.layer.update()
         pos_mm = 1000 * result.error[:, 0].max()
         self.info.content = (f"IK {'reached' if result.ok else 'cannot reach'} the pin target "
@@ -173,5 +166,5 @@ class RobotPanel:
         if self.tracking is None:
             return
         qpos = self.tracking.qpos
-        k = int(np.clip(round(t * self.curi.rig.control_rate_hz), 0, len(qpos) - 1))
+        k = int(np.clip(round(t * self.ctx.curi.rig.control_rate_hz), 0, len(qpos) - 1))
         self.layer.update(qpos[k])

@@ -10,14 +10,11 @@ from __future__ import annotations
 
 import threading
 import time
-from typing import TYPE_CHECKING
 
 import numpy as np
 
+from app.context import StudioContext
 from dgform.core.geometry import quat_from_yaw, quat_to_matrix
-
-if TYPE_CHECKING:
-    from app.studio import Studio
 
 REACHED_M = 0.002
 STUCK_M = 1e-4
@@ -32,9 +29,9 @@ def handle_targets(centre: np.ndarray, wxyz: np.ndarray, half_length: float) -> 
 
 
 class TeleopPanel:
-    def __init__(self, studio: "Studio"):
-        self.studio = studio
-        gui = studio.server.gui
+    def __init__(self, ctx: StudioContext):
+        self.ctx = ctx
+        gui = ctx.server.gui
         self._target: np.ndarray | None = None
         self._target_lock = threading.Lock()
         self._gizmo = None
@@ -50,7 +47,7 @@ class TeleopPanel:
 
     def _toggle(self) -> None:
         if self.enabled.value:
-            if self.studio.jobs.start("Teleoperation", self._teleop_job):
+            if self.ctx.jobs.start("Teleoperation", self._teleop_job):
                 self._show_gizmo()
             else:
                 self.enabled.value = False
@@ -59,18 +56,18 @@ class TeleopPanel:
             self._gizmo = None
 
     def _show_gizmo(self) -> None:
-        with self.studio.state.lock:
-            handles = self.studio.state.env.handle_poses()[0]
+        with self.ctx.state.lock:
+            handles = self.ctx.state.env.handle_poses()[0]
         centre = handles[:, :3].mean(axis=0)
         d = handles[1, :3] - handles[0, :3]
         yaw = float(np.arctan2(d[1], d[0]))
-        self._gizmo = self.studio.server.scene.add_transform_controls(
+        self._gizmo = self.ctx.server.scene.add_transform_controls(
             "/world/teleop", scale=0.15, position=centre, wxyz=quat_from_yaw(yaw), active_axes=(True, True, True))
 
         @self._gizmo.on_update
         def _(event) -> None:
             target = handle_targets(np.asarray(event.target.position), np.asarray(event.target.wxyz),
-                                    self.studio.state.env.pin_half_length)
+                                    self.ctx.state.env.pin_half_length)
             if not np.isfinite(target).all():
                 return  # a crafted gizmo pose: keep the last target
             with self._target_lock:
@@ -80,18 +77,18 @@ class TeleopPanel:
         """Start recording the session, or stop and save it; returns the saved dataset's path."""
         from dgform.demos.teleop import TeleopConfig, TeleopRecorder
 
-        with self.studio.state.lock:
+        with self.ctx.state.lock:
             if on and self.recorder is None:
                 cfg = TeleopConfig()
-                camera = self.studio.robot_panel.curi.head_camera(cfg.camera_width, cfg.camera_height)
-                self.recorder, self._t0 = TeleopRecorder(self.studio.state.env, camera, cfg), time.monotonic()
+                camera = self.ctx.curi.head_camera(cfg.camera_width, cfg.camera_height)
+                self.recorder, self._t0 = TeleopRecorder(self.ctx.state.env, camera, cfg), time.monotonic()
                 return None
             recorder, self.recorder = self.recorder, None
         if on or recorder is None:
             return None
         name = time.strftime("teleop_%Y%m%d_%H%M%S")
-        path = recorder.save(self.studio.demos_panel.root / name)
-        self.studio.demos_panel._refresh()
+        path = recorder.save(self.ctx.paths.demos / name)
+        self.ctx.demos_changed.emit()
         return str(path)
 
     def step_to(self, target: np.ndarray) -> None:
@@ -99,10 +96,10 @@ class TeleopPanel:
         if self.recorder is not None:
             self.recorder.step(target, time.monotonic() - self._t0)
         else:
-            self.studio.state.env.step(target[None])
+            self.ctx.state.env.step(target[None])
 
     def _teleop_job(self, progress) -> str:
-        studio, state = self.studio, self.studio.state
+        state = self.ctx.state
         steps = 0
         while self.enabled.value:
             progress.update(0, 1, f"teleoperating: {steps} steps")
@@ -124,5 +121,5 @@ class TeleopPanel:
                         self._target = None
                 continue
             steps += 1
-            studio.show_frame(particles, handles)
+            self.ctx.sim.show_frame(particles, handles)
         return f"teleoperation ended after {steps} steps"
