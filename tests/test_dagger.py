@@ -9,6 +9,7 @@ import pytest
 from dgform.core.errors import InputError
 from dgform.learn.checkpoint import build_agent
 from dgform.learn.config import DaggerConfig, PPOConfig, TrainConfig
+from dgform.task.config import TaskConfig
 from dgform.learn.dagger import LabelledPolicy, PlannerLabels
 from dgform.learn.rollout import AgentPolicy
 from dgform.sim.config import SimConfig
@@ -18,8 +19,8 @@ from dgform.task.episode import run_episode
 from dgform.task.goal_distribution import GoalDistribution
 from dgform.task.world import World
 
-CFG = TrainConfig(algo="dgform-il", envs=3, horizon=3, horizons=2, dagger=DaggerConfig(labels_per_update=4,
-                  planner_candidates=2))
+CFG = TrainConfig(algo="dgform-il", envs=3, dagger=DaggerConfig(labels_per_update=4,
+                  planner_candidates=2), task=TaskConfig(horizon=3, horizons=2))
 
 
 def _world(split: str) -> World:
@@ -30,7 +31,7 @@ def _world(split: str) -> World:
 
 def test_the_teacher_labels_the_states_the_policy_acts_on_within_its_budget(taichi_cpu):
     agent = build_agent(CFG)
-    teacher = PlannerLabels(CFG.dagger, CFG.action, seed=0)
+    teacher = PlannerLabels(CFG.dagger, CFG.task.action, seed=0)
     teacher.start_update()
     policy = LabelledPolicy(AgentPolicy(agent, True, "dgform-il", deterministic=False), teacher)
     result = run_episode(_world("train"), policy, 2, 3)
@@ -40,12 +41,12 @@ def test_the_teacher_labels_the_states_the_policy_acts_on_within_its_budget(taic
         acted_on = horizon.detail.obs.obj[:3]  # the observation each env's horizon started from
         assert np.array_equal(labelled.obj.numpy(), acted_on[ids].numpy())
     assert teacher.planner.cost.sim_steps == 4 * 2 * 1 * 5
-    assert all(np.isfinite(a.numpy()).all() and np.abs(a.numpy()).max() <= CFG.action.demo_clip + 1e-6
+    assert all(np.isfinite(a.numpy()).all() and np.abs(a.numpy()).max() <= CFG.task.action.demo_clip + 1e-6
                for a in teacher.actions)
 
 
 def test_a_held_out_scene_never_reaches_the_planner(taichi_cpu):
-    teacher = PlannerLabels(CFG.dagger, CFG.action, seed=0)
+    teacher = PlannerLabels(CFG.dagger, CFG.task.action, seed=0)
     teacher.start_update()
     world = _world("test")
     with pytest.raises(InputError, match="held-out scenes never reach the planner"):
@@ -57,9 +58,8 @@ def test_a_held_out_scene_never_reaches_the_planner(taichi_cpu):
 def test_dagger_training_reports_its_labels_and_the_planners_cost(taichi_cpu):
     from dgform.learn.train import train
 
-    cfg = TrainConfig(algo="dgform-il", iterations=2, envs=2, horizon=3, horizons=1, demos="demos",
-                      ppo=PPOConfig(episodes_per_update=1, epochs=1), dagger=DaggerConfig(labels_per_update=2,
-                                                                                        planner_candidates=2))
+    cfg = TrainConfig(algo="dgform-il", iterations=2, envs=2, demos="demos", ppo=PPOConfig(episodes_per_update=1, epochs=1), dagger=DaggerConfig(labels_per_update=2,
+                                                                                        planner_candidates=2), task=TaskConfig(horizon=3, horizons=1))
     rows = train(cfg).metrics
     assert [r["dagger_labels"] for r in rows] == [2, 4]
     assert rows[-1]["planner_sim_steps"] == 4 * 2 * 1 * 5  # labels x candidates x rounds x steps held

@@ -18,10 +18,11 @@ POINTS = "400"  # 1 kHz points per rollout: 0.4 s of motion for the short-traine
 @pytest.fixture(scope="module")
 def checkpoint(tmp_path_factory, taichi_cpu) -> str:
     from dgform.learn.config import PPOConfig, TrainConfig
+    from dgform.task.config import TaskConfig
     from dgform.learn.train import train
 
     out = tmp_path_factory.mktemp("deploy_run")
-    cfg = TrainConfig(algo="dgform", iterations=1, envs=2, horizon=4, horizons=1, ppo=PPOConfig(episodes_per_update=1))
+    cfg = TrainConfig(algo="dgform", iterations=1, envs=2, ppo=PPOConfig(episodes_per_update=1), task=TaskConfig(horizon=4, horizons=1))
     return train(cfg, out=out).checkpoint
 
 

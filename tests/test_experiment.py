@@ -12,11 +12,12 @@ import pytest
 
 from dgform.core.errors import Cancelled, InputError
 from dgform.learn.config import PPOConfig, TrainConfig
+from dgform.task.config import TaskConfig
 from dgform.learn.experiment import ExperimentConfig, run_experiment
 from dgform.core.progress import Progress
 
 pytestmark = pytest.mark.slow
-TINY = TrainConfig(envs=2, horizon=3, horizons=1, demos="demos", ppo=PPOConfig(episodes_per_update=1, epochs=1))
+TINY = TrainConfig(envs=2, demos="demos", ppo=PPOConfig(episodes_per_update=1, epochs=1), task=TaskConfig(horizon=3, horizons=1))
 
 
 def _config(steps: int) -> ExperimentConfig:

@@ -9,12 +9,13 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
+from dgform.task.config import TaskConfig
 from dgform.core.errors import InputError
 from dgform.sim.render.config import RenderConfig
 from dgform.task import gym_env
 
 pytestmark = pytest.mark.slow
-SMALL = gym_env.GymTaskConfig(horizon=5, horizons=2)
+SMALL = TaskConfig(horizon=5, horizons=2)
 
 
 def _share_near(frame: np.ndarray, rgb: tuple[int, int, int], tol: int = 60) -> float:

@@ -274,8 +274,9 @@ def _tamper_ppo_he(blob: dict, what: str) -> None:
 def test_resume_from_a_checkpoint_that_cannot_continue_the_run(tmp_path, what, place):
     from dgform.learn.checkpoint import build_agent, save_checkpoint
     from dgform.learn.config import TrainConfig
+    from dgform.task.config import TaskConfig
 
-    cfg = TrainConfig(algo="ppo-he", envs=2, horizon=2)
+    cfg = TrainConfig(algo="ppo-he", envs=2, task=TaskConfig(horizon=2))
     agent = build_agent(cfg)
     opt = torch.optim.Adam(agent.parameters())
     loss = sum(p.sum() for p in agent.parameters())

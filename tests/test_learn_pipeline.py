@@ -11,7 +11,8 @@ import torch
 from dgform.core.errors import InputError
 from dgform.learn.checkpoint import build_agent, sim_config
 from dgform.learn.config import TrainConfig
-from dgform.learn.train import _scene_reset, collect_episode, episode_goals, learner_device, train
+from dgform.task.config import TaskConfig
+from dgform.learn.train import collect_episode, episode_draw, learner_device, train
 from dgform.sim.env import DoughEnv
 from dgform.sim.metrics.scores import evaluate_numpy
 from dgform.sim.render.reference import render_rgbd_numpy
@@ -37,17 +38,17 @@ class NumpyWorld(World):
 
 
 def _first_episode(world_type, cfg: TrainConfig):
-    world = world_type(DoughEnv(sim_config(cfg), cfg.envs, seed=0), episode_goals(cfg, 0), cfg.policy.obs,
-                       occlusion=cfg.occlusion)
+    world = world_type(DoughEnv(sim_config(cfg), cfg.envs, seed=0), episode_draw(cfg, 0).goals, cfg.policy.obs,
+                       occlusion=cfg.task.occlusion)
     torch.manual_seed(0)
     agent = build_agent(cfg)
-    _scene_reset(world, cfg, 0)
-    segs, _ = collect_episode(agent, world, cfg, cfg.sim_horizon(world.env.cfg.horizon), lambda s, n: None)
+    episode_draw(cfg, 0).reset(world)
+    segs, _ = collect_episode(agent, world, cfg, cfg.task.sim_horizon(world.env.cfg.horizon), lambda s, n: None)
     return segs
 
 
 def test_kernel_pipeline_reproduces_the_numpy_pipelines_first_episode(taichi_cpu):
-    cfg = TrainConfig(algo="dgform", envs=2, horizon=6, horizons=2)
+    cfg = TrainConfig(algo="dgform", envs=2, task=TaskConfig(horizon=6, horizons=2))
     new, old = _first_episode(World, cfg), _first_episode(NumpyWorld, cfg)
     for a, b in zip(new, old):
         # the images agree to a grey level and 3e-6 m of depth: the graphs to 0.01 mm
@@ -62,7 +63,7 @@ def test_kernel_pipeline_reproduces_the_numpy_pipelines_first_episode(taichi_cpu
 
 def test_one_render_serves_observation_and_target(taichi_cpu):
     cfg = TrainConfig(algo="dgform", envs=2)
-    world = World(DoughEnv(sim_config(cfg), 2, seed=1), episode_goals(cfg, 0), "hetero")
+    world = World(DoughEnv(sim_config(cfg), 2, seed=1), episode_draw(cfg, 0).goals, "hetero")
     world.step(world.env.handle_poses()[:, :, :3] + np.array([0.01, 0.0, -0.004]))
     obs_t, ok_t, g_t, gok_t = world.observe_with_target()
     sw = Stopwatch()
@@ -141,9 +142,9 @@ def test_learner_device_is_checked(taichi_cpu):
 def test_training_on_a_device_matches_the_default(taichi_cpu, device):
     """The --device path: networks, buffers and the update on ``device`` give the CPU run's numbers
     (exactly on the CPU; to float tolerance on a GPU)."""
-    base = TrainConfig(algo="dgform-il", envs=2, horizon=4, iterations=1)
+    base = TrainConfig(algo="dgform-il", envs=2, iterations=1, task=TaskConfig(horizon=4))
     runs = []
-    for cfg in (base, TrainConfig(algo="dgform-il", envs=2, horizon=4, iterations=1, device=device)):
+    for cfg in (base, TrainConfig(algo="dgform-il", envs=2, iterations=1, device=device, task=TaskConfig(horizon=4))):
         torch.manual_seed(0)
         runs.append(train(cfg).metrics[0])
     a, b = runs

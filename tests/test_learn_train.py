@@ -17,6 +17,7 @@ from dgform.learn.networks import make_agent
 from dgform.learn.checkpoint import load_policy, read_checkpoint, sim_config
 from dgform.cli.learn import Eval, Infer, Train
 from dgform.learn.config import PPOConfig, TrainConfig
+from dgform.task.config import TaskConfig
 from dgform.learn.evaluate import REPORT_KEYS, run_inference
 from dgform.task.splits import REFERENCE_GOAL
 from dgform.learn.features import norm_obj
@@ -41,7 +42,7 @@ def one_torch_thread():
 
 def _scripted_world(envs: int, steps: int):
     """Scripted rolling in the quick sim: observed graphs [T+1,B,9,4], ok, handle poses [T+1,B,2,7]."""
-    cfg = TrainConfig(algo="dgform", envs=envs, random_scenes=False)
+    cfg = TrainConfig(algo="dgform", envs=envs, task=TaskConfig(random_scenes=False))
     sim = sim_config(cfg)
     world = World(DoughEnv(sim, envs, seed=3), REFERENCE_GOAL, "hetero")
     script = RollingScript(bottom_m=0.03)
@@ -65,7 +66,7 @@ def test_dynamics_head_learns_sim_transitions(taichi_cpu):
     obj, m0, m1, nxt = flat(g[:-1]), flat(h[:-1]), flat(h[1:]), norm_obj(flat(g[1:]), cfg.norm)
     valid = torch.as_tensor((ok[:-1] & ok[1:]).reshape(-1))
     assert valid.float().mean() > 0.8
-    agent = make_agent(cfg.policy, sim_config(cfg).n_particles, cfg.norm, cfg.action)
+    agent = make_agent(cfg.policy, sim_config(cfg).n_particles, cfg.norm, cfg.task.action)
     opt = torch.optim.Adam(agent.parameters(), lr=1e-2)
 
     def l_dyn():
@@ -97,8 +98,7 @@ def test_short_train_run_writes_resumes_and_evaluates(taichi_cpu, tmp_path):
     _write_scripted_demo(demos)
     out = tmp_path / "run"
     def run(iterations: int, resume: bool = False):
-        cfg = TrainConfig(algo="dgform-il", envs=2, horizon=4, horizons=2, iterations=iterations, demos=str(demos),
-                          ppo=PPOConfig(episodes_per_update=1))
+        cfg = TrainConfig(algo="dgform-il", envs=2, iterations=iterations, demos=str(demos), ppo=PPOConfig(episodes_per_update=1), task=TaskConfig(horizon=4, horizons=2))
         return Train(config=cfg, out=out, resume=resume, json=True).run().data
 
     first = run(2)
@@ -113,9 +113,7 @@ def test_short_train_run_writes_resumes_and_evaluates(taichi_cpu, tmp_path):
     assert [r["iteration"] for r in rows] == [0, 1, 2]
     assert resumed["iterations"] == 3 and resumed["env_steps"] == 3 * 2 * 4 * 2
     assert rows[-1]["wall_s"] >= rows[1]["wall_s"]
-    assert TrainConfig.from_dict(json.loads((out / "config.json").read_text())) == TrainConfig(
-        algo="dgform-il", envs=2, horizon=4, horizons=2, iterations=3, demos=str(demos),
-        ppo=PPOConfig(episodes_per_update=1))
+    assert TrainConfig.from_dict(json.loads((out / "config.json").read_text())) == TrainConfig(algo="dgform-il", envs=2, iterations=3, demos=str(demos), ppo=PPOConfig(episodes_per_update=1), task=TaskConfig(horizon=4, horizons=2))
     ev = Eval(checkpoint=out / "checkpoint.pt", split="goal", scenes=2, rollouts=1, json=True).run().data
     assert ev["split"] == "goal" and ev["rollouts"] == 1 and ev["scenes"] == 2
     for k in REPORT_KEYS:
@@ -126,7 +124,7 @@ def test_short_train_run_writes_resumes_and_evaluates(taichi_cpu, tmp_path):
 
 
 def test_cancelled_run_keeps_its_last_iteration_and_resumes(taichi_cpu, tmp_path):
-    cfg = TrainConfig(algo="ppo-he", iterations=3, envs=2, horizon=2, horizons=1, ppo=PPOConfig(episodes_per_update=1))
+    cfg = TrainConfig(algo="ppo-he", iterations=3, envs=2, ppo=PPOConfig(episodes_per_update=1), task=TaskConfig(horizon=2, horizons=1))
     progress, rows = Progress(), []
 
     def on_metrics(row):
@@ -142,13 +140,13 @@ def test_cancelled_run_keeps_its_last_iteration_and_resumes(taichi_cpu, tmp_path
 
 def test_imitation_variants_need_demonstrations(taichi_cpu, tmp_path):
     with pytest.raises(InputError, match="demonstration"):
-        Train(config=TrainConfig(algo="dgform-i", iterations=1, envs=2, horizon=2, demos=str(tmp_path / "none")),
+        Train(config=TrainConfig(algo="dgform-i", iterations=1, envs=2, demos=str(tmp_path / "none"), task=TaskConfig(horizon=2)),
               out=tmp_path / "r").run()
 
 
 @pytest.mark.parametrize("algo", ["ppo-ho", "ppo-f", "diffskill"])
 def test_baselines_train_step_by_step(taichi_cpu, tmp_path, algo):
-    cfg = TrainConfig(algo=algo, iterations=1, envs=2, horizon=3, horizons=1, ppo=PPOConfig(episodes_per_update=1))
+    cfg = TrainConfig(algo=algo, iterations=1, envs=2, ppo=PPOConfig(episodes_per_update=1), task=TaskConfig(horizon=3, horizons=1))
     data = Train(config=cfg, out=tmp_path / algo, json=True).run().data
     assert data["alpha"] is None and data["env_steps"] == 6 and np.isfinite(data["final_reward"])
     assert 0 <= data["final_iou"] <= 1
@@ -161,7 +159,7 @@ def test_shipped_checkpoint_drives_the_deployment_loop(taichi_cpu, tmp_path):
     sim = sim_config(policy.cfg, random_scenes=True)
     env = DoughEnv(sim, 1, seed=1 << 30)
     res = run_inference(policy, env, REFERENCE_GOAL, rollouts=2)
-    H = policy.cfg.sim_horizon(sim.horizon)
+    H = policy.cfg.task.sim_horizon(sim.horizon)
     wp = res.waypoints
     assert wp.shape == (2, H, 2, 7) and np.isfinite(wp).all()
     half = sim.pin.workspace_half_m + sim.pin.half_length_m

@@ -19,6 +19,7 @@ from dgform.core.errors import InputError
 def test_a_planner_demonstration_reads_back_and_trains_dgform_il(tmp_path, capsys, taichi_cpu):
     from dgform.demos.dataset import list_demos, load_demo
     from dgform.learn.config import PPOConfig, TrainConfig
+    from dgform.task.config import TaskConfig
     from dgform.learn.train import train
 
     root = tmp_path / "demos"
@@ -35,8 +36,7 @@ def test_a_planner_demonstration_reads_back_and_trains_dgform_il(tmp_path, capsy
     main(["demos", "list", "--root", str(root)])
     listing = capsys.readouterr().out
     assert "planner_s0: 27 frames" in listing and ", planner, pending" in listing
-    cfg = TrainConfig(algo="dgform-il", iterations=1, envs=2, horizon=4, horizons=1, demos=str(root),
-                      ppo=PPOConfig(episodes_per_update=1))
+    cfg = TrainConfig(algo="dgform-il", iterations=1, envs=2, demos=str(root), ppo=PPOConfig(episodes_per_update=1), task=TaskConfig(horizon=4, horizons=1))
     assert train(cfg).iterations == 1
 
 

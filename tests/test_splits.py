@@ -11,8 +11,8 @@ from dgform.task.splits import draw_split
 
 
 def test_bench_task_and_eval_all_see_identical_scenes_cameras_and_goals(taichi_cpu):
-    bench_world, bench_draw = held_out_world("quick", 3, seed=2)
-    eval_draw = draw_split("all", 3, seed=2, goals=TrainConfig().goals)  # what evaluate_split draws
+    bench_world, bench_draw = held_out_world(TrainConfig().task, 3, seed=2)
+    eval_draw = draw_split("all", 3, seed=2, goals=TrainConfig().task.goals)  # what evaluate_split draws
     eval_world = eval_draw.world(sim_config(TrainConfig(), random_scenes=False))
     assert np.array_equal(bench_draw.scene_seeds, eval_draw.scene_seeds)
     assert bench_world.goal_shapes == eval_world.goal_shapes

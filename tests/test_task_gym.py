@@ -8,13 +8,14 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
+from dgform.task.config import TaskConfig
 from dgform.sim.config import SceneConfig, SimConfig
 from dgform.sim.env import DoughEnv
 from dgform.task import gym_env
 from dgform.task.world import World
 
 pytestmark = pytest.mark.slow
-SMALL = gym_env.GymTaskConfig(horizon=10, horizons=2)
+SMALL = TaskConfig(horizon=10, horizons=2)
 
 
 def test_gymnasium_env_checker_passes(taichi_cpu):
@@ -42,10 +43,10 @@ def test_random_vector_rollout_matches_the_projects_task(taichi_cpu):
     scale = np.array([SMALL.action.step_xy_m] * 2 + [SMALL.action.step_z_m])
     episode = SMALL.horizon * SMALL.horizons
     want, t = [], 0
-    world.reset(*gym_env.episode_draw(rng, B, SMALL))
+    gym_env.episode_draw(rng, B, SMALL).reset(world)
     for a in actions:
         if t == episode:  # the autoreset step: a fresh episode, no reward
-            world.reset(*gym_env.episode_draw(rng, B, SMALL))
+            gym_env.episode_draw(rng, B, SMALL).reset(world)
             want.append(np.zeros(B))
             t = 0
             continue

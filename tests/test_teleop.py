@@ -25,6 +25,7 @@ def _script(path, h0: np.ndarray) -> list:
 def test_a_scripted_session_reads_back_as_a_dataset_and_trains_dgform_il(tmp_path, capsys, taichi_cpu):
     from dgform.demos.dataset import list_demos, load_demo
     from dgform.learn.config import PPOConfig, TrainConfig
+    from dgform.task.config import TaskConfig
     from dgform.learn.train import train
     from dgform.sim.config import SimConfig
     from dgform.sim.env import DoughEnv
@@ -50,8 +51,7 @@ def test_a_scripted_session_reads_back_as_a_dataset_and_trains_dgform_il(tmp_pat
     main(["demos", "list", "--root", str(root)])
     assert "teleop_a: 26 frames, 2 rollouts" in capsys.readouterr().out
 
-    cfg = TrainConfig(algo="dgform-il", iterations=1, envs=2, horizon=4, horizons=1, demos=str(root),
-                      ppo=PPOConfig(episodes_per_update=1))
+    cfg = TrainConfig(algo="dgform-il", iterations=1, envs=2, demos=str(root), ppo=PPOConfig(episodes_per_update=1), task=TaskConfig(horizon=4, horizons=1))
     assert train(cfg).iterations == 1
 
 

@@ -13,6 +13,7 @@ from tensorboard.backend.event_processing.event_accumulator import EventAccumula
 
 from dgform.core.errors import Cancelled
 from dgform.learn.config import PPOConfig, TrainConfig
+from dgform.task.config import TaskConfig
 from dgform.learn.tensorboard_log import TAGS, RunBoard
 from dgform.learn.train import CHECKPOINT, METRICS, train
 from dgform.core.progress import Progress
@@ -42,8 +43,7 @@ def _rows(folder) -> list[dict]:
 
 def test_training_writes_the_curves_rl_users_look_for(taichi_cpu, tmp_path):
     out = tmp_path / "run"
-    cfg = TrainConfig(algo="dgform-il", iterations=2, envs=2, horizon=3, horizons=1,
-                      ppo=PPOConfig(episodes_per_update=1))
+    cfg = TrainConfig(algo="dgform-il", iterations=2, envs=2, ppo=PPOConfig(episodes_per_update=1), task=TaskConfig(horizon=3, horizons=1))
     train(cfg, out=out)
     got, rows = _scalars(out), _rows(out)
     missing = [t for t in WANT if t not in got]
@@ -62,7 +62,7 @@ def test_training_writes_the_curves_rl_users_look_for(taichi_cpu, tmp_path):
 
 def test_a_resumed_run_drops_the_events_past_its_checkpoint(taichi_cpu, tmp_path):
     out = tmp_path / "run"
-    cfg = TrainConfig(algo="ppo-he", iterations=3, envs=2, horizon=2, horizons=1, ppo=PPOConfig(episodes_per_update=1))
+    cfg = TrainConfig(algo="ppo-he", iterations=3, envs=2, ppo=PPOConfig(episodes_per_update=1), task=TaskConfig(horizon=2, horizons=1))
 
     def until(iteration: int, resume: bool) -> None:
         progress = Progress()
@@ -73,6 +73,10 @@ def test_a_resumed_run_drops_the_events_past_its_checkpoint(taichi_cpu, tmp_path
     early = (out / CHECKPOINT).read_bytes()  # the checkpoint after iteration 0
     until(1, resume=True)
     (out / CHECKPOINT).write_bytes(early)  # as if iteration 1's checkpoint had never been written
+    old = sorted((out / RunBoard.SUBDIR).glob("events.out.tfevents.*"))[-1]
+    # an earlier session's file whose name sorts last (two sessions in one second, the writer's
+    # counter past 9): its events past the checkpoint must not come back
+    (old.parent / "events.out.tfevents.9999999999.host.1.0").write_bytes(old.read_bytes())
     train(cfg, out=out, resume=True)
     reward = _scalars(out)["rollout/reward"]
     rows = _rows(out)
@@ -82,7 +86,7 @@ def test_a_resumed_run_drops_the_events_past_its_checkpoint(taichi_cpu, tmp_path
 
 def test_a_run_kept_in_memory_writes_no_events(taichi_cpu, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    cfg = TrainConfig(algo="ppo-he", iterations=1, envs=2, horizon=2, horizons=1, ppo=PPOConfig(episodes_per_update=1))
+    cfg = TrainConfig(algo="ppo-he", iterations=1, envs=2, ppo=PPOConfig(episodes_per_update=1), task=TaskConfig(horizon=2, horizons=1))
     res = train(cfg)
     assert res.iterations == 1 and 0.0 <= res.metrics[0]["clip_fraction"] <= 1.0
     assert not list(tmp_path.rglob("events.out.tfevents.*"))

@@ -12,6 +12,7 @@ import tyro
 from dgform.cli.command import Command, CommandResult, summary_lines
 from dgform.core.errors import InputError
 from dgform.learn.config import TrainConfig
+from dgform.task.config import TaskConfig
 from dgform.task.splits import Split
 from dgform.core.npio import read_json
 from dgform.core.progress import stderr_progress
@@ -58,7 +59,7 @@ class Train(Command):
         data = {"algo": r.algo, "iterations": r.iterations, "env_steps": r.env_steps, "wall_s": r.wall_s,
                 "final_reward": r.final_reward, "final_iou": r.final_iou, "final_binary_iou": r.final_binary_iou,
                 "alpha": r.alpha, "checkpoint": r.checkpoint}
-        return CommandResult(data, summary_lines(f"dgform train ({r.algo}, {cfg.preset})", data))
+        return CommandResult(data, summary_lines(f"dgform train ({r.algo}, {cfg.task.preset})", data))
 
 
 @dataclass
@@ -191,7 +192,7 @@ class Experiment(Command):
 
         from dgform.learn.config import DaggerConfig
 
-        train = TrainConfig(preset=self.preset, envs=self.envs, demos=str(self.demos))
+        train = TrainConfig(envs=self.envs, demos=str(self.demos), task=TaskConfig(preset=self.preset))
         cfg = ExperimentConfig(methods=self.methods, seeds=self.seeds, steps=self.steps, train=train,
                                splits=self.splits, scenes=self.scenes, address=self.address,
                                rollouts=self.rollouts, planners=self.planners, teacher_demos=str(self.teacher_demos),

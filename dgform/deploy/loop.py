@@ -189,7 +189,7 @@ class Deployment:
         self.policy, self.frames, self.cfg, self.relative_model = policy, frames, cfg, relative_model
         self.scene = scene or CuriScene()
         self.pin = sim_config(policy.cfg).pin
-        self.horizon = policy.cfg.sim_horizon(sim_config(policy.cfg).horizon)
+        self.horizon = policy.cfg.task.sim_horizon(sim_config(policy.cfg).horizon)
         self.plan_cfg = PlanConfig(points=cfg.points, rate_hz=cfg.rate_hz, pin_length_m=2 * self.pin.half_length_m)
         if cfg.points < self.horizon + 1:
             raise InputError("dgform deploy", "--points", f"{self.horizon + 1} waypoints need at least as many points")

@@ -23,20 +23,18 @@ from dgform.core import atomic
 from dgform.core.errors import InputError
 from dgform.learn.networks import Agent, make_agent
 from dgform.learn.config import TrainConfig
-from dgform.sim.config import SceneConfig, SimConfig
+from dgform.sim.config import SimConfig
 
 FORMAT = "dgform-learn-1"
 
 
 def sim_config(cfg: TrainConfig, random_scenes: bool | None = None) -> SimConfig:
     """The simulator a run trains (or is evaluated) in."""
-    sim = SimConfig.preset(cfg.preset).replace(arch=cfg.arch)
-    rand = cfg.random_scenes if random_scenes is None else random_scenes
-    return sim.replace(scene=SceneConfig.random()) if rand else sim
+    return cfg.task.sim_config(cfg.arch, random_scenes)
 
 
 def build_agent(cfg: TrainConfig) -> Agent:
-    return make_agent(cfg.policy, SimConfig.preset(cfg.preset).n_particles, cfg.norm, cfg.action)
+    return make_agent(cfg.policy, SimConfig.preset(cfg.task.preset).n_particles, cfg.norm, cfg.task.action)
 
 
 def save_checkpoint(path: str | Path, cfg: TrainConfig, agent: Agent, optimizer: torch.optim.Optimizer | None,

@@ -65,11 +65,11 @@ class CloningStudy:
 
 def _train_config(b: CloningStudy):
     from dgform.learn.config import TrainConfig
+    from dgform.task.config import TaskConfig
     from dgform.learn.registry import policy_config
 
-    return TrainConfig(algo="ppo-he", preset=b.preset, seed=b.seed,
-                       policy=policy_config("ppo-he", hidden=b.hidden, gcn_layers=b.gcn_layers,
-                                            manip_pool=b.manip_pool))
+    return TrainConfig(algo="ppo-he", seed=b.seed, policy=policy_config("ppo-he", hidden=b.hidden, gcn_layers=b.gcn_layers,
+                                            manip_pool=b.manip_pool), task=TaskConfig(preset=b.preset))
 
 
 class ExpertLabels:
@@ -115,12 +115,12 @@ def expert_pairs(cfg, scenes: int, start: int, agent=None):
     from dgform.task.world import World, cameras_for
 
     sim = sim_config(cfg)
-    policy = ExpertLabels(sim.pin, cfg.action, agent)
+    policy = ExpertLabels(sim.pin, cfg.task.action, agent)
     for k in range(start, start + scenes, 16):
         n = min(16, start + scenes - k)
-        world = World(DoughEnv(sim, n, seed=k), cfg.goals.sample_split("train", n, start=k), "hetero")
+        world = World(DoughEnv(sim, n, seed=k), cfg.task.goals.sample_split("train", n, start=k), "hetero")
         world.reset(scene_seeds("train", n, start=k), cameras_for(n, True, np.random.default_rng([k, 0x1A17])))
-        run_episode(world, policy, cfg.horizons, cfg.sim_horizon(sim.horizon))
+        run_episode(world, policy, cfg.task.horizons, cfg.task.sim_horizon(sim.horizon))
     return Obs.stack(policy.states), torch.cat(policy.actions)
 
 

@@ -12,16 +12,15 @@ from __future__ import annotations
 import dataclasses
 import math
 import numbers
-import typing
 from dataclasses import dataclass, field
 from typing import Annotated, Any, Literal
 
 import tyro
 
+from dgform.core.checks import FLAT, check_types, tuples
 from dgform.core.errors import InputError, require
 from dgform.learn.registry import POLICIES, policy_config
-from dgform.task.actions import ActionConfig
-from dgform.task.goal_distribution import GoalDistribution, parse_goal
+from dgform.task.config import TASK_FIELDS, TaskConfig
 
 
 
@@ -64,7 +63,7 @@ class PPOConfig:
     max_grad_norm: float = 0.5
     norm_adv: bool = True
     episodes_per_update: int = 3
-    """Episodes (of ``TrainConfig.horizons`` short horizons in every env) collected per PPO update:
+    """Episodes (of ``TaskConfig.horizons`` short horizons in every env) collected per PPO update:
     16 envs x 25 steps x 2 horizons x 3 = 2,400 transitions per update on ``quick``."""
 
     def __post_init__(self) -> None:
@@ -137,35 +136,18 @@ class DaggerConfig:
                 "planner_candidates/planner_rounds", "must be ints >= 1")
 
 
-_FLAT = tyro.conf.arg(name="")
-"""Nested settings as options of their own (``--alpha-lr``): also lets a bad value's InputError reach
-the CLI, which prints it as one line (tyro boxes errors of prefixed nested configs)."""
-
-
 @dataclass(frozen=True)
 class TrainConfig:
     """One training run. ``policy`` is the algorithm's own config (see ``policies.POLICIES``)."""
 
     algo: str = "dgform-il"
-    preset: Literal["quick", "paper"] = "quick"
     iterations: int = 20
     """PPO updates (each collects ``ppo.episodes_per_update`` episodes in every env)."""
     envs: int = 16
     seed: int = 0
-    horizon: int | None = None
-    """Steps per short horizon H (paper: 50); None = the sim preset's horizon (quick: 25)."""
-    horizons: int = 2
-    """Short horizons K per episode (the pin is reset after each), as in evaluation and inference."""
-    goal: str | None = None
-    """A fixed goal for every episode (``disc:R[:X:Y]`` or ``ellipse:A:B:YAW_DEG[:X:Y]``); None =
-    a goal per env and episode from ``goals`` (train seeds)."""
-    goals: Annotated[GoalDistribution, _FLAT] = field(default_factory=GoalDistribution)
-    random_scenes: bool = True
-    """Random initial shapes from the train seed set (test seeds are disjoint)."""
-    camera_jitter: bool = True
-    """Random top-down camera pose per scene (the paper's camera-position generalisation)."""
-    occlusion: bool = True
-    """Image and graph observations see the pin in view, as a real camera does (see ``World``)."""
+    task: Annotated[TaskConfig, FLAT] = field(default_factory=TaskConfig)
+    """The task trained on (preset, horizons, goals, cameras, action): the same settings evaluation,
+    the gym env and deployment read."""
     demos: str | None = None
     """Folder with demonstration MCAPs; needed by the imitation variants (``dgform train`` defaults to
     ``demos/expert``, the demonstrations DGform-il learns fastest from)."""
@@ -176,28 +158,21 @@ class TrainConfig:
     device: str = "cpu"
     """torch device of the learner: the networks, the rollout buffers and the PPO update (cpu, cuda,
     cuda:N). Observations move to it once per step; the simulator's arch is ``arch``."""
-    ppo: Annotated[PPOConfig, _FLAT] = field(default_factory=PPOConfig)
-    imitation: Annotated[ImitationConfig, _FLAT] = field(default_factory=ImitationConfig)
-    action: Annotated[ActionConfig, _FLAT] = field(default_factory=ActionConfig)
-    norm: Annotated[FeatureNorm, _FLAT] = field(default_factory=FeatureNorm)
-    dagger: Annotated[DaggerConfig, _FLAT] = field(default_factory=DaggerConfig)
+    ppo: Annotated[PPOConfig, FLAT] = field(default_factory=PPOConfig)
+    imitation: Annotated[ImitationConfig, FLAT] = field(default_factory=ImitationConfig)
+    norm: Annotated[FeatureNorm, FLAT] = field(default_factory=FeatureNorm)
+    dagger: Annotated[DaggerConfig, FLAT] = field(default_factory=DaggerConfig)
     policy: tyro.conf.Suppress[Any] = None
     """The policy config (a registered dataclass); None = the registered default for ``algo``."""
 
     def __post_init__(self) -> None:
         o = "TrainConfig"
         require(self.algo in POLICIES, o, "algo", f"unknown algorithm {self.algo!r}; expected one of {sorted(POLICIES)}")
-        require(self.preset in ("quick", "paper"), o, "preset", f"must be quick or paper, got {self.preset!r}")
-        for part in (self, self.ppo, self.imitation, self.action, self.norm, self.goals, self.dagger):
+        for part in (self, self.ppo, self.imitation, self.norm, self.dagger):
             check_types(part)
         require(self.iterations >= 1, o, "iterations", "must be an int >= 1")
         require(self.envs >= 1, o, "envs", "must be an int >= 1")
         require(0 <= self.seed < 2**32, o, "seed", "must be an int in [0, 2**32)")
-        require(self.horizon is None or (isinstance(self.horizon, int) and self.horizon >= 1), o, "horizon",
-                "must be an int >= 1")
-        require(self.horizons >= 1, o, "horizons", "must be >= 1")
-        if self.goal is not None:
-            parse_goal(self.goal)
         require(self.threads >= 1, o, "threads", "must be an int >= 1")
         require(self.device == "cpu" or self.device == "cuda" or
                 (self.device.startswith("cuda:") and self.device[5:].isdigit()), o, "device",
@@ -216,9 +191,6 @@ class TrainConfig:
             if all(isinstance(x, numbers.Integral) and not isinstance(x, bool) for x in sizes):
                 require(len(sizes) > 0 and min(sizes) >= 1, self.policy.name, f.name, f"must be >= 1, got {v!r}")
 
-    def sim_horizon(self, sim_horizon: int) -> int:
-        return self.horizon if self.horizon is not None else sim_horizon
-
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
         d["policy"] = {"name": self.policy.name, **dataclasses.asdict(self.policy)}
@@ -230,36 +202,14 @@ class TrainConfig:
         try:
             d = dict(d)
             pol = d.pop("policy", None)  # a hand-written config may leave the algorithm's defaults
-            policy = None if pol is None else policy_config(dict(pol).pop("name"), **_tuples({
+            policy = None if pol is None else policy_config(dict(pol).pop("name"), **tuples({
                 k: v for k, v in pol.items() if k != "name"}))
-            subs = {"ppo": PPOConfig, "imitation": ImitationConfig, "action": ActionConfig, "norm": FeatureNorm,
-                    "dagger": DaggerConfig,
-                    "goals": GoalDistribution}
-            kw = {k: (subs[k](**_tuples(v)) if k in subs else v) for k, v in d.items()}
+            subs = {"ppo": PPOConfig, "imitation": ImitationConfig, "norm": FeatureNorm, "dagger": DaggerConfig}
+            task = d.pop("task", None) or {k: d.pop(k) for k in TASK_FIELDS if k in d}  # flat: written before TaskConfig
+            kw = {k: (subs[k](**tuples(v)) if k in subs else v) for k, v in d.items()}
+            kw["task"] = TaskConfig.from_dict(task)
             return cls(policy=policy, **kw)
         except (KeyError, TypeError, AttributeError) as e:
             raise InputError(source, "config", f"not a DGform training config ({type(e).__name__}: {e})") from None
         except InputError as e:  # a field's value: named in the file it came from
             raise InputError(source, f"{e.source}.{e.where}", e.problem) from None
-
-
-def check_types(config: Any) -> None:
-    """Each int, float, bool or str field of a config dataclass holds that type (a float a finite
-    number): a hand-written JSON config is refused here, not where the value is first used."""
-    hints = typing.get_type_hints(type(config))
-    owner = type(config).__name__
-    for f in dataclasses.fields(config):
-        kind, v = hints.get(f.name), getattr(config, f.name)
-        if kind is float:
-            ok = isinstance(v, numbers.Real) and not isinstance(v, bool) and math.isfinite(v)
-            require(ok, owner, f.name, f"must be a finite number, got {str(v)[:40]!r}")
-        elif kind is int:
-            ok = isinstance(v, numbers.Integral) and not isinstance(v, bool)
-            require(ok, owner, f.name, f"must be a whole number, got {str(v)[:40]!r}")
-        elif kind in (bool, str):
-            require(isinstance(v, kind), owner, f.name, f"must be {kind.__name__}, got {str(v)[:40]!r}")
-
-
-def _tuples(d: dict) -> dict:
-    """JSON turns tuples into lists; frozen configs (hashable, compared by value) want them back."""
-    return {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}

@@ -83,12 +83,12 @@ def evaluate_split(policy, split: Split = "all", scenes: int = 8, rollouts: int 
         raise InputError("evaluate", "cfg", "a hand-written controller or planner needs the task's config")
     actor = task_policy(policy, seed) if trained or isinstance(policy, str) else policy
     torch.set_num_threads(cfg.threads)
-    rollouts = rollouts or cfg.horizons
+    rollouts = rollouts or cfg.task.horizons
     if any(k < 1 or k > rollouts for k in report_at):
         raise InputError("evaluate", "report_at", f"every K must lie in [1, {rollouts}], got {list(report_at)}")
-    draw = draw_split(split, scenes, seed, goal, cfg.goals)
-    world = draw.world(sim_config(cfg, random_scenes=False), cfg.policy.obs if trained else "hetero", cfg.occlusion)
-    horizon = cfg.sim_horizon(world.env.cfg.horizon)
+    draw = draw_split(split, scenes, seed, goal, cfg.task.goals)
+    world = draw.world(sim_config(cfg, random_scenes=False), cfg.policy.obs if trained else "hetero", cfg.task.occlusion)
+    horizon = cfg.task.sim_horizon(world.env.cfg.horizon)
     result = run_episode(world, actor, rollouts, horizon,
                          on_step=lambda s, n: progress.update(s, n, f"{split}: rollout {s // horizon + 1}"))
     out = {"algo": policy if isinstance(policy, str) else getattr(actor, "name", cfg.algo), "split": split,
@@ -154,12 +154,12 @@ def run_inference(policy: Policy, env: DoughEnv, goal: GoalShape, rollouts: int,
     trained_particles = sim_config(policy.cfg).n_particles
     if policy.cfg.policy.obs == "particles" and env.cfg.n_particles != trained_particles:
         raise InputError("run_inference", "env", f"{policy.algo} reads every particle: it needs a "
-                         f"{trained_particles}-particle sim ({policy.cfg.preset} preset), got {env.cfg.n_particles}")
+                         f"{trained_particles}-particle sim ({policy.cfg.task.preset} preset), got {env.cfg.n_particles}")
     progress = progress or silent()
     torch.set_num_threads(policy.cfg.threads)
     world = World(env, goal, policy.cfg.policy.obs, cameras=None if camera is None else [camera],
-                  occlusion=policy.cfg.occlusion)
-    horizon = policy.cfg.sim_horizon(env.cfg.horizon)
+                  occlusion=policy.cfg.task.occlusion)
+    horizon = policy.cfg.task.sim_horizon(env.cfg.horizon)
     result = InferenceResult(policy.algo, world.goal_obj[0].numpy().copy())
     actor = AgentPolicy(policy.agent, policy.model_based, policy.algo, record_graphs=True)
     episode = run_episode(world, actor, rollouts, horizon,

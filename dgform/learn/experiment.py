@@ -98,7 +98,7 @@ class ExperimentConfig:
 
     def run_config(self, method: str, seed: int) -> TrainConfig:
         t = self.train
-        per_update = t.envs * t.sim_horizon(_preset_horizon(t.preset)) * t.horizons * t.ppo.episodes_per_update
+        per_update = t.envs * t.task.sim_horizon(_preset_horizon(t.task.preset)) * t.task.horizons * t.ppo.episodes_per_update
         taught = method.endswith(TEACHER)
         return dataclasses.replace(t, algo=base_method(method), seed=seed, policy=None,
                                    demos=self.teacher_demos if taught else t.demos,
@@ -144,7 +144,7 @@ def _shaping(config: dict, iterations: bool = True) -> dict:
     demonstration guidance reads neither the imitation settings nor the demonstrations, so changing
     those does not make its finished run stale. Without ``iterations``: what a resumed run must share
     with the run it continues (more steps continue it)."""
-    c = json.loads(json.dumps(config))
+    c = json.loads(json.dumps(TrainConfig.from_dict(config).to_dict()))  # a config.json written before TaskConfig too
     if POLICIES[c["algo"]].imitation == "off":
         c.pop("imitation", None), c.pop("demos", None)
     if not iterations:
@@ -327,7 +327,7 @@ def run_experiment(cfg: ExperimentConfig, out: str | Path, progress: Progress | 
         (s, execute(s, cfg.splits, cfg.scenes, cfg.rollouts)) for s in _progressing(specs, progress)]
     table = table_from(results, cfg.splits)
     atomic.write_json(out / "table.json", table)
-    title = (f"{', '.join(cfg.methods)}: {cfg.seeds} seeds x {cfg.steps} env steps, preset {cfg.train.preset}, "
+    title = (f"{', '.join(cfg.methods)}: {cfg.seeds} seeds x {cfg.steps} env steps, preset {cfg.train.task.preset}, "
              f"{cfg.scenes} held-out scenes per split")
     atomic.write_text(out / "table.md", table_markdown(table, cfg.splits, title))
     folders: dict[str, list[Path]] = {}

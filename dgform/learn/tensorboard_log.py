@@ -3,8 +3,10 @@ curves where RL users look for them (reward, IoU, losses, alpha, approx_kl, clip
 variance), against env steps.
 
 ``metrics.jsonl`` stays the record the project reads (plots, resume, the app); the events are a copy
-of each row. On resume, TensorBoard is told to drop events past the checkpoint's env steps
-(``purge_step``), as the metrics rows past the checkpoint are dropped.
+of each row. On resume the events are written again from the rows the checkpoint kept, into one
+fresh file: events past the checkpoint go with the rows past it. (TensorBoard's own ``purge_step``
+depends on the order of the event files' names, which a resumed run started within the same second
+as the last one does not keep.)
 """
 
 from __future__ import annotations
@@ -48,12 +50,16 @@ class RunBoard:
 
     SUBDIR = "tensorboard"
 
-    def __init__(self, folder: str | Path, resume_env_steps: int = 0):
+    def __init__(self, folder: str | Path, kept_rows: list[dict] = ()):
         from torch.utils.tensorboard import SummaryWriter
 
-        # the checkpoint's own row (at resume_env_steps) stays; anything later was not kept (a fresh
-        # run also drops the events of an earlier attempt killed before its first checkpoint)
-        self.writer = SummaryWriter(str(Path(folder) / self.SUBDIR), purge_step=resume_env_steps + 1)
+        # a fresh run also drops the events of an earlier attempt killed before its first checkpoint
+        logdir = Path(folder) / self.SUBDIR
+        for old in logdir.glob("events.out.tfevents.*"):
+            old.unlink()
+        self.writer = SummaryWriter(str(logdir))
+        for row in kept_rows:
+            self.add_row(row)
 
     def add_row(self, row: dict) -> None:
         """Every known numeric entry of a metrics row at its ``env_steps``; flushed, so a reader (or a
@@ -75,6 +81,6 @@ class RunBoard:
             pass
 
 
-def open_board(folder: str | Path | None, resume_env_steps: int = 0) -> RunBoard | None:
-    """A run folder's board, or None for a run kept in memory (no folder)."""
-    return RunBoard(folder, resume_env_steps) if folder is not None else None
+def open_board(folder: str | Path | None, kept_rows: list[dict] = ()) -> RunBoard | None:
+    """A run folder's board holding the ``kept_rows`` so far, or None for a run kept in memory (no folder)."""
+    return RunBoard(folder, kept_rows) if folder is not None else None

@@ -37,12 +37,10 @@ from dgform.learn.dagger import LabelledPolicy, PlannerLabels
 from dgform.learn.rollout import AgentPolicy, Segment
 from dgform.core.progress import Progress, silent
 from dgform.sim.env import DoughEnv
-from dgform.sim.goals import GoalShape
-from dgform.sim.initial_dough import scene_seeds
 from dgform.task.actions import ACTION_DIM
-from dgform.task.goal_distribution import parse_goal
 from dgform.task.episode import run_episode
-from dgform.task.world import World, cameras_for
+from dgform.task.splits import SplitDraw, draw_train
+from dgform.task.world import World
 from dgform.core.timing import section
 
 CONFIG, METRICS, CHECKPOINT = "config.json", "metrics.jsonl", "checkpoint.pt"
@@ -62,22 +60,11 @@ class TrainResult:
     metrics: list[dict]
 
 
-def episode_goals(cfg: TrainConfig, episode: int) -> list[GoalShape]:
-    """The goal of every env in one training episode: the fixed ``--goal``, or train-seed samples."""
-    if cfg.goal is not None:
-        return [parse_goal(cfg.goal)] * cfg.envs
-    return cfg.goals.sample_split("train", cfg.envs, start=_episode_start(cfg, episode))
-
-
-def _episode_start(cfg: TrainConfig, episode: int) -> int:
-    return (cfg.seed * 100_003 + episode * cfg.envs) % (1 << 29)
-
-
-def _scene_reset(world: World, cfg: TrainConfig, episode: int) -> None:
-    """Deterministic train scenes, cameras and goals per episode, so a resumed run draws what it would have."""
-    seeds = scene_seeds("train", cfg.envs, start=_episode_start(cfg, episode))
-    rng = np.random.default_rng([cfg.seed, episode, 0xCA3])
-    world.reset(seeds, cameras_for(cfg.envs, cfg.camera_jitter, rng), episode_goals(cfg, episode))
+def episode_draw(cfg: TrainConfig, episode: int) -> SplitDraw:
+    """The train scenes, cameras and goals of one training episode, a function of the run's seed and
+    the episode's number, so a resumed run draws what it would have."""
+    start = (cfg.seed * 100_003 + episode * cfg.envs) % (1 << 29)
+    return draw_train(cfg.task, cfg.envs, start, np.random.default_rng([cfg.seed, episode, 0xCA3]))
 
 
 def _dyn_targets(seg: Segment, norm, device):
@@ -110,7 +97,7 @@ def collect_episode(agent, world: World, cfg: TrainConfig, horizon: int, on_step
     agent's sampled actions in the current scenes; with a ``teacher``, DAgger labels its states."""
     policy = AgentPolicy(agent, cfg.policy.model_based, cfg.algo, record_graphs=agent.has_dynamics,
                          deterministic=False)
-    result = run_episode(world, policy if teacher is None else LabelledPolicy(policy, teacher), cfg.horizons,
+    result = run_episode(world, policy if teacher is None else LabelledPolicy(policy, teacher), cfg.task.horizons,
                          horizon, on_step=on_step)
     end, scores = result.end, result.per_horizon[-1]
     summary = {"return": result.returns, "paper_reward": result.paper_returns[-1],
@@ -256,13 +243,13 @@ def train(cfg: TrainConfig, progress: Progress | None = None, on_metrics: Callab
 
     # ---- task, agent, optimiser
     sim = sim_config(cfg)
-    world = World(DoughEnv(sim, cfg.envs, seed=0), episode_goals(cfg, 0), cfg.policy.obs, occlusion=cfg.occlusion)
-    horizon = cfg.sim_horizon(sim.horizon)
+    world = World(DoughEnv(sim, cfg.envs, seed=0), episode_draw(cfg, 0).goals, cfg.policy.obs, occlusion=cfg.task.occlusion)
+    horizon = cfg.task.sim_horizon(sim.horizon)
     agent = build_agent(cfg).to(device)
     opt = torch.optim.Adam(agent.parameters(), lr=cfg.ppo.learning_rate, eps=1e-5)
     imitation = cfg.policy.imitation
     demos = DemoSampler.from_demos(load_demos(cfg.demos if cfg.demos else "demos"), cfg.imitation.batch_size, cfg.seed,
-                        cfg.action, device) if imitation != "off" else None
+                        cfg.task.action, device) if imitation != "off" else None
     tau = cfg.imitation.tau
     if tau is None and demos is not None:
         tau = demos.threshold(agent, cfg.imitation.tau_fraction)
@@ -278,9 +265,9 @@ def train(cfg: TrainConfig, progress: Progress | None = None, on_metrics: Callab
     p = cfg.ppo
     E = p.episodes_per_update
     t_start = time.perf_counter() - state["wall_s"]
-    board = tensorboard_log.open_board(out, state["env_steps"])  # OUT/tensorboard/, beside metrics.jsonl
+    board = tensorboard_log.open_board(out, history)  # OUT/tensorboard/, beside metrics.jsonl
 
-    teacher = PlannerLabels(cfg.dagger, cfg.action, cfg.seed) if cfg.dagger.labels_per_update else None
+    teacher = PlannerLabels(cfg.dagger, cfg.task.action, cfg.seed) if cfg.dagger.labels_per_update else None
 
     for it in range(state["iteration"], cfg.iterations):
         # ---- 1. collect E episodes of K short horizons in every env (DAgger: the teacher labels some states)
@@ -288,7 +275,7 @@ def train(cfg: TrainConfig, progress: Progress | None = None, on_metrics: Callab
         if teacher is not None:
             teacher.start_update()
         for e in range(E):
-            _scene_reset(world, cfg, it * E + e)
+            episode_draw(cfg, it * E + e).reset(world)
             segs, summary = collect_episode(agent, world, cfg, horizon, lambda s, n, e=e: progress.update(
                 it + (e + s / n) / E, cfg.iterations, f"iteration {it + 1}"), teacher)
             batches.append(_episode_batch(segs, p, cfg.norm, agent.has_dynamics))
@@ -308,7 +295,7 @@ def train(cfg: TrainConfig, progress: Progress | None = None, on_metrics: Callab
 
         # ---- 5. bookkeeping
         state["iteration"] = it + 1
-        state["env_steps"] += horizon * cfg.horizons * cfg.envs * E
+        state["env_steps"] += horizon * cfg.task.horizons * cfg.envs * E
         state["wall_s"] = time.perf_counter() - t_start
         ep = {k: np.concatenate([sm[k] for sm in summaries]) for k in summaries[0]}
         row = {"iteration": it, "env_steps": state["env_steps"], "wall_s": state["wall_s"],

@@ -22,20 +22,17 @@ rendered renders nothing extra.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
 from typing import Literal, get_args
 
 import gymnasium as gym
 import numpy as np
 
 from dgform.core.errors import InputError
-from dgform.sim.config import SceneConfig, SimConfig
 from dgform.sim.env import DoughEnv
-from dgform.sim.initial_dough import scene_seeds
 from dgform.sim.render.rgbd import head_camera, render_env
-from dgform.task.actions import ActionConfig
-from dgform.task.goal_distribution import GoalDistribution
-from dgform.task.world import World, cameras_for
+from dgform.task.config import TaskConfig
+from dgform.task.splits import SplitDraw, draw_train
+from dgform.task.world import World
 
 ENV_ID = "DGform/DoughRolling-v0"
 OBS_DIM = 9 * 4 + 2 * 7 + 9 * 4
@@ -56,19 +53,6 @@ def _render_args(render_mode: str | None, render_camera: str) -> None:
         raise InputError(ENV_ID, "render_camera", f"{render_camera!r}; expected one of {list(RENDER_CAMERAS)}")
 
 
-@dataclass(frozen=True)
-class GymTaskConfig:
-    preset: str = "quick"
-    horizon: int | None = None
-    """Steps per short horizon; None = the preset's."""
-    horizons: int = 2
-    random_scenes: bool = True
-    camera_jitter: bool = True
-    occlusion: bool = True
-    goals: GoalDistribution = field(default_factory=GoalDistribution)
-    action: ActionConfig = field(default_factory=ActionConfig)
-
-
 def flat_observation(world: World) -> np.ndarray:
     obs, _ = world.observe()
     B = world.n_envs
@@ -76,28 +60,24 @@ def flat_observation(world: World) -> np.ndarray:
                           axis=1).astype(np.float32)
 
 
-def episode_draw(rng: np.random.Generator, n: int, cfg: GymTaskConfig):
-    """Scene seeds, cameras and goals of one episode for n envs, all from ``rng``."""
-    start = int(rng.integers(0, 1 << 29))
-    cams = cameras_for(n, cfg.camera_jitter, rng)
-    return scene_seeds("train", n, start=start), cams, cfg.goals.sample_split("train", n, start=start)
+def episode_draw(rng: np.random.Generator, n: int, task: TaskConfig) -> SplitDraw:
+    """The train scenes, cameras and goals of one episode for n envs, all from ``rng``."""
+    return draw_train(task, n, int(rng.integers(0, 1 << 29)), rng)
 
 
 class DoughRollingVectorEnv(gym.vector.VectorEnv):
     metadata = {"autoreset_mode": gym.vector.AutoresetMode.NEXT_STEP, "render_modes": RENDER_MODES,
                 "render_fps": RENDER_FPS}
 
-    def __init__(self, num_envs: int = 4, config: GymTaskConfig = GymTaskConfig(), arch: str = "cpu",
+    def __init__(self, num_envs: int = 4, config: TaskConfig = TaskConfig(), arch: str = "cpu",
                  render_mode: str | None = None, render_camera: RenderCamera = "topdown"):
         _render_args(render_mode, render_camera)
         self.render_mode, self.render_camera = render_mode, render_camera
-        sim = SimConfig.preset(config.preset).replace(arch=arch)
-        if config.random_scenes:
-            sim = sim.replace(scene=SceneConfig.random())
+        sim = config.sim_config(arch)
         self.cfg, self.num_envs = config, int(num_envs)
-        self.horizon = config.horizon or sim.horizon
-        self.world = World(DoughEnv(sim, self.num_envs), config.goals.sample_split("train", self.num_envs), "hetero",
-                           occlusion=config.occlusion)
+        self.horizon = config.sim_horizon(sim.horizon)
+        self.world = World(DoughEnv(sim, self.num_envs), episode_draw(np.random.default_rng(0), self.num_envs,
+                                                                       config).goals, "hetero", occlusion=config.occlusion)
         self.single_observation_space = gym.spaces.Box(-OBS_BOUND, OBS_BOUND, (OBS_DIM,), np.float32)
         self.single_action_space = gym.spaces.Box(-1.0, 1.0, (6,), np.float32)
         self.observation_space = gym.vector.utils.batch_space(self.single_observation_space, self.num_envs)
@@ -107,8 +87,7 @@ class DoughRollingVectorEnv(gym.vector.VectorEnv):
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
-        seeds, cams, goals = episode_draw(self.np_random, self.num_envs, self.cfg)
-        self.world.reset(seeds, cams, goals)
+        episode_draw(self.np_random, self.num_envs, self.cfg).reset(self.world)
         self._t, self._needs_reset = 0, False
         return flat_observation(self.world), {}
 
@@ -141,7 +120,7 @@ class DoughRollingEnv(gym.Env):
 
     metadata = {"render_modes": RENDER_MODES, "render_fps": RENDER_FPS}
 
-    def __init__(self, config: GymTaskConfig = GymTaskConfig(), arch: str = "cpu", render_mode: str | None = None,
+    def __init__(self, config: TaskConfig = TaskConfig(), arch: str = "cpu", render_mode: str | None = None,
                  render_camera: RenderCamera = "topdown"):
         self.vec = DoughRollingVectorEnv(1, config, arch, render_mode, render_camera)
         self.render_mode = render_mode

@@ -5,6 +5,7 @@ unjittered camera, a 0.23 m disc goal at the board centre): ``initial`` random i
 scene seeds), ``camera`` random camera poses, ``goal`` held-out goals (test goal seeds), ``all`` the
 three at once. ``dgform eval``, the benchmarks, ``dgform solve`` and the experiment all call
 ``draw_split``, so they see the same scenes, cameras and goals; test seeds never reach training.
+Training episodes (the learner's and the gym env's) are drawn by ``draw_train`` from train seeds.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from dgform.sim.config import SceneConfig, SimConfig
 from dgform.sim.env import DoughEnv
 from dgform.sim.goals import GoalShape
 from dgform.sim.initial_dough import scene_seeds
+from dgform.task.config import TaskConfig
 from dgform.task.goal_distribution import GoalDistribution, parse_goal
 from dgform.task.world import World, cameras_for
 
@@ -34,7 +36,7 @@ _CAMERA_STREAM = 0xE7A1
 class SplitDraw:
     """What one held-out split puts in front of a policy: ``scenes`` envs' scene seeds, cameras and goals."""
 
-    split: Split
+    split: Split | Literal["train"]
     random_scenes: bool
     scene_seeds: np.ndarray
     cameras: list[Camera]
@@ -76,3 +78,14 @@ def draw_split(split: Split, scenes: int, seed: int = 0, goal: str | None = None
         shapes = [REFERENCE_GOAL] * scenes
     cameras = cameras_for(scenes, varied_camera, np.random.default_rng([seed, _CAMERA_STREAM]))
     return SplitDraw(split, varied_scene, scene_seeds("test", scenes, start=seed * scenes), cameras, list(shapes))
+
+
+def draw_train(task: TaskConfig, n: int, start: int, rng: np.random.Generator) -> SplitDraw:
+    """One training episode of ``n`` envs: train scenes and goals from seed ``start`` (or the task's
+    fixed goal), cameras from ``rng`` (jittered if the task says so)."""
+    if task.goal is not None:
+        goals = [parse_goal(task.goal)] * n
+    else:
+        goals = task.goals.sample_split("train", n, start=start)
+    cameras = cameras_for(n, task.camera_jitter, rng)
+    return SplitDraw("train", task.random_scenes, scene_seeds("train", n, start=start), cameras, list(goals))

@@ -72,6 +72,7 @@ def measure(method: str, preset: str, envs: int, iterations: int, warmup: int, e
     import torch
 
     from dgform.learn.config import PPOConfig, TrainConfig
+    from dgform.task.config import TaskConfig
     from dgform.learn.registry import policy_config
     from dgform.learn.train import train
     from dgform.core.timing import Stopwatch, measuring
@@ -82,9 +83,7 @@ def measure(method: str, preset: str, envs: int, iterations: int, warmup: int, e
         if device.startswith("cuda"):
             torch.cuda.synchronize()
 
-    cfg = TrainConfig(algo=method, policy=policy_config(method), preset=preset, envs=envs,
-                      iterations=warmup + iterations, arch=arch, device=device,
-                      ppo=PPOConfig(episodes_per_update=episodes))
+    cfg = TrainConfig(algo=method, policy=policy_config(method), envs=envs, iterations=warmup + iterations, arch=arch, device=device, ppo=PPOConfig(episodes_per_update=episodes), task=TaskConfig(preset=preset))
     sw = Stopwatch(sync=sync if "cuda" in (arch, device[:4]) else None)
     marks: dict[str, float] = {}
 
@@ -154,8 +153,8 @@ def _check_commit(commit: str) -> Path:
 def _steps_per_iteration(root: Path) -> int:
     """Env steps one ``dgform train`` iteration takes at B = 8 on quick, with the code in ``root``."""
     code = ("import dataclasses as d; from dgform.learn.config import TrainConfig as T; c = T(envs=8);"
-            "f = {x.name for x in d.fields(c)}; h = 25 if c.horizon is None else c.horizon;"
-            "k = c.horizons if 'horizons' in f else 1;"
+            "t = getattr(c, 'task', c); f = {x.name for x in d.fields(t)};"  # the task's fields, nested or (older) flat
+            "h = 25 if t.horizon is None else t.horizon; k = t.horizons if 'horizons' in f else 1;"
             "e = c.ppo.episodes_per_update if hasattr(c.ppo, 'episodes_per_update') else 1; print(h * k * e * 8)")
     p = subprocess.run([sys.executable, "-c", code], cwd=root, env={**os.environ, "PYTHONPATH": str(root)},
                        capture_output=True, text=True, check=True)
@@ -199,6 +198,7 @@ class BenchLearn(Command):
             _check_commit(self.baseline_commit)
         from dgform.learn.checkpoint import sim_config
         from dgform.learn.config import TrainConfig
+        from dgform.task.config import TaskConfig
         from dgform.core.runtime import pinned_workers
         from dgform.sim.env import DoughEnv
 
@@ -206,7 +206,7 @@ class BenchLearn(Command):
         for preset in self.presets:
             for b in self.envs:
                 # the training below takes this env's solver from the pool
-                sim = sim_config(TrainConfig(preset=preset, envs=b, arch=self.arch))
+                sim = sim_config(TrainConfig(envs=b, arch=self.arch, task=TaskConfig(preset=preset)))
                 per_env = solver_mb_per_env(DoughEnv(sim, b))
                 for m in self.methods:
                     row = measure(m, preset, b, self.iterations, self.warmup, self.episodes, self.arch, self.device)

@@ -8,6 +8,11 @@ of wall time into ``sim`` (stepping candidates), ``copy`` (the state copied to t
 ``state_copy_ms_per_env`` is one env's whole state copied to a batch, per destination env;
 ``step_ms`` one simulator step of that batch per env; ``backward_over_forward`` the gradient
 planner's backward pass over its forward pass (``dgform.sim.mpm.differentiable``), where it is available.
+
+With ``--checkpoint``, the learned policy's row on the same scenes: what amortising the planner
+buys. ``ms_per_step`` is the thinking time per executed step and scene (the planner's decision is
+held for ``hold`` steps; the policy observes and acts every step), and ``policy_speedup_per_step``
+the planner's over the policy's, measured in the same run.
 """
 
 from __future__ import annotations
@@ -15,6 +20,7 @@ from __future__ import annotations
 import os
 import time
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Literal
 
 import numpy as np
@@ -46,6 +52,7 @@ def _sampling_row(preset: str, scenes: int, candidates: int, decisions: int) -> 
     wall = time.perf_counter() - t0
     row = {"planner": "cem", "preset": preset, "candidates": candidates, "scenes": scenes,
            "decisions_per_s": decisions * scenes / wall,
+           "ms_per_step": wall / (decisions * scenes * planner.cfg.hold) * 1e3,
            "sim_steps_per_decision": (planner.cost.sim_steps - steps0) / (decisions * scenes),
            "split": sw.shares(wall, SPLIT)}
     scratch = planner._candidates_env(world.env, scenes)
@@ -60,6 +67,29 @@ def _sampling_row(preset: str, scenes: int, candidates: int, decisions: int) -> 
     scratch.step_lowlevel(np.zeros((n, 3)))
     step_ms = (time.perf_counter() - t0) / n * 1e3
     return row, {"state_copy_ms_per_env": copy_ms, "step_ms": step_ms, "copy_over_step": copy_ms / step_ms}
+
+
+def _policy_row(checkpoint: Path, scenes: int, steps: int) -> dict:
+    """A trained policy on the planner's scenes (split ``all``): observing (render -> graph) and acting
+    (the network) every step, the simulator's own steps not counted, as the planner's are not."""
+    from dgform.learn.checkpoint import load_policy, sim_config
+    from dgform.learn.rollout import AgentPolicy
+    from dgform.task.splits import draw_split
+
+    policy = load_policy(checkpoint)
+    world = draw_split("all", scenes, 0).world(sim_config(policy.cfg, random_scenes=False), policy.cfg.policy.obs,
+                                               policy.cfg.task.occlusion)
+    agent = AgentPolicy(policy.agent, policy.cfg.policy.model_based, policy.algo)
+    world.step(agent.act(world, 0))  # compiles the render and graph kernels
+    thinking = 0.0
+    for t in range(steps):
+        t0 = time.perf_counter()
+        command = agent.act(world, t)
+        thinking += time.perf_counter() - t0
+        world.step(command)
+    return {"planner": f"policy:{policy.algo}", "preset": policy.cfg.task.preset, "checkpoint": str(checkpoint),
+            "scenes": scenes, "decisions_per_s": steps * scenes / thinking,
+            "ms_per_step": thinking / (steps * scenes) * 1e3, "sim_steps_per_decision": 0.0}
 
 
 def _backward_over_forward(preset: str) -> float | None:
@@ -81,6 +111,9 @@ class BenchPlan(Command):
     """Timed decisions per preset, after one that compiles the kernels."""
     gradient: bool = True
     """Also measure the gradient planner's backward / forward ratio."""
+    checkpoint: Path | None = None
+    """A trained policy (``dgform train``'s checkpoint.pt) timed on the same scenes, on its own preset."""
+    policy_steps: int = 10
 
     def run(self) -> CommandResult:
         if min(self.scenes, self.candidates, self.decisions) < 1:
@@ -94,8 +127,15 @@ class BenchPlan(Command):
             rows.append(row)
             per_preset[preset] = timings
         first = per_preset[self.presets[0]]
+        speedup = None
+        if self.checkpoint is not None:
+            learned = _policy_row(self.checkpoint, self.scenes, self.policy_steps)
+            same = [r for r in rows if r["preset"] == learned["preset"]]
+            speedup = same[0]["ms_per_step"] / learned["ms_per_step"] if same else None
+            rows.append(learned)
         data = {"rows": rows, "per_preset": per_preset, "state_copy_ms_per_env": first["state_copy_ms_per_env"],
                 "step_ms": first["step_ms"], "backward_over_forward": first.get("backward_over_forward"),
+                "policy_speedup_per_step": speedup,
                 "wall_s": time.perf_counter() - t0, "load_avg": os.getloadavg()[0]}
         return CommandResult(data, summary_lines("dgform bench plan (decisions/s, split, copy and gradient cost)",
                                                  data))

@@ -18,31 +18,32 @@ import numpy as np
 
 from dgform.cli.command import Command, CommandResult, summary_lines
 from dgform.core.errors import InputError
+from dgform.task.config import TaskConfig
 
 
-def held_out_world(preset: str, scenes: int, seed: int, pin_changes: dict | None = None):
+def held_out_world(task: TaskConfig, scenes: int, seed: int, pin_changes: dict | None = None):
     """The benchmarks' task: the held-out split ``all`` of ``dgform eval`` (``draw_split``: the same
-    scenes, cameras and goals) on a preset, ``pin_changes`` other pin limits. Returns (world, draw);
-    ``draw.reset(world)`` starts the episode over."""
-    from dgform.sim.config import SimConfig
+    scenes, cameras and goals) on the task's preset, ``pin_changes`` other pin limits. Returns
+    (world, draw); ``draw.reset(world)`` starts the episode over."""
     from dgform.task.splits import draw_split
 
-    sim = SimConfig.preset(preset)
+    sim = task.sim_config()
     sim = sim.replace(pin=dataclasses.replace(sim.pin, **(pin_changes or {})))
-    draw = draw_split("all", scenes, seed)
-    return draw.world(sim), draw
+    draw = draw_split("all", scenes, seed, goals=task.goals)
+    return draw.world(sim, occlusion=task.occlusion), draw
 
 
-def task_gains(preset: str, scenes: int, horizons: int, seed: int, pin_changes: dict) -> dict[str, float]:
+def task_gains(task: TaskConfig, scenes: int, seed: int, pin_changes: dict) -> dict[str, float]:
     """Mean binary-IoU gain per controller over one episode of held-out scenes/goals."""
     from dgform.task.controllers import CONTROLLERS, controller_policy
     from dgform.task.episode import run_episode
 
-    world, draw = held_out_world(preset, scenes, seed, pin_changes)
+    world, draw = held_out_world(task, scenes, seed, pin_changes)
     out = {}
     for name in CONTROLLERS:
         draw.reset(world)
-        result = run_episode(world, controller_policy(name, seed), horizons, world.env.cfg.horizon)
+        result = run_episode(world, controller_policy(name, seed), task.horizons,
+                             task.sim_horizon(world.env.cfg.horizon))
         out[name] = float(np.mean(result.end["binary_iou"] - result.start["binary_iou"]))
     return out
 
@@ -55,6 +56,10 @@ class HeldOutEpisodes(Command):
     scenes: int = 8
     horizons: int = 2
     seed: int = 0
+
+    @property
+    def task(self) -> TaskConfig:
+        return TaskConfig(preset=self.preset, horizons=self.horizons)
 
     def timed(self, name: str, what: str, measure) -> CommandResult:
         """``dgform bench NAME``'s result: ``measure()``'s keys (refused for no scenes or horizons)
@@ -76,9 +81,8 @@ class BenchTask(HeldOutEpisodes):
         return self.timed("task", "binary IoU gain in one episode", self._gains)
 
     def _gains(self) -> dict:
-        task = task_gains(self.preset, self.scenes, self.horizons, self.seed, {})
-        plb = task_gains(self.preset, self.scenes, self.horizons, self.seed,
-                         {"max_dz_m": 0.001, "reset_over_dough": False})
+        task = task_gains(self.task, self.scenes, self.seed, {})
+        plb = task_gains(self.task, self.scenes, self.seed, {"max_dz_m": 0.001, "reset_over_dough": False})
         data = {f"{k}_gain": v for k, v in task.items()}
         data.update({f"{k}_gain_plb_limits": v for k, v in plb.items()})
         data["scripted_over_random"] = task["scripted"] - task["random"]
