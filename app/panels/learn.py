@@ -197,13 +197,13 @@ class LearnPanel:
 
         from dgform.core import atomic
         from dgform.learn.config import TrainConfig
+        from dgform.task.config import TaskConfig
 
         state = self.ctx.state
         algo, iterations = self.algo.value, int(self.iterations.value)
         out = named_path(self.ctx.paths.runs, f"{algo}-{time.strftime('%Y%m%d-%H%M%S')}", "run")
         # the same typed config the CLI parses, handed over as the run's own config.json
-        cfg = TrainConfig(algo=algo, preset=state.preset, iterations=iterations, envs=int(self.envs.value),
-                          demos=self.demos.value, arch=state.arch)
+        cfg = TrainConfig(algo=algo, iterations=iterations, envs=int(self.envs.value), demos=self.demos.value, arch=state.arch, task=TaskConfig(preset=state.preset))
         out.mkdir(parents=True, exist_ok=True)
         config_file = atomic.write_json(out / "config.json", cfg.to_dict())
         cmd = [sys.executable, "-m", "dgform.cli.main", "train", "--config-file", str(config_file), "--out", str(out),
