@@ -108,7 +108,8 @@ def measure(method: str, preset: str, envs: int, iterations: int, warmup: int, e
 def _train_rate(python: str, root: Path, steps_per_iteration: int, env_steps: int, out: Path) -> float:
     """Env steps/s of ``dgform train --algo dgform-il --envs 8 --preset quick`` with the code in ``root``."""
     iterations = max(2, round(env_steps / steps_per_iteration))
-    cmd = [python, "-m", "dgform.cli.main", "train", "--algo", "dgform-il", "--envs", "8", "--preset", "quick",
+    module = "dgform.cli.main" if (root / "dgform" / "cli" / "main.py").exists() else "dgform.cli"  # older layout
+    cmd = [python, "-m", module, "train", "--algo", "dgform-il", "--envs", "8", "--preset", "quick",
            "--iterations", str(iterations), "--out", str(out), "--json"]
     env = {**os.environ, "PYTHONPATH": str(root)}
     p = subprocess.run(cmd, cwd=root, env=env, capture_output=True, text=True)
