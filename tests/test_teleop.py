@@ -74,7 +74,7 @@ def test_the_apps_record_toggle_saves_the_dragged_session(tmp_path, taichi_cpu):
 
     studio = build(port=free_port())
     try:
-        studio.demos_panel.root = tmp_path
+        studio.context.paths.demos = tmp_path
         panel = studio.teleop_panel
         panel.set_recording(True)
         with studio.state.lock:

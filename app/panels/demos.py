@@ -82,10 +82,6 @@ class DemosPanel:
         """The demonstrations folder browsed: the context's, where recordings and imports go."""
         return self.ctx.paths.demos
 
-    @root.setter
-    def root(self, folder: Path) -> None:
-        self.ctx.paths.demos = folder
-
     def _names(self) -> tuple[str, ...]:
         from dgform.demos.dataset import list_demos
 
