@@ -99,7 +99,7 @@ def test_the_expert_demonstrator_rolls_in_the_app_and_turns_back(studio):
         assert studio.jobs.start("Scripted rolling", panel._rolling_job)
         studio.jobs.wait(300)
     finally:
-        panel.demonstrator.value = "stroke"
+        panel.demonstrator.value = "scripted"
     assert studio.jobs.last_error is None, studio.jobs.last_error
     episode = studio.state.episode
     assert episode.handles.shape == (20, 2, 7) and episode.metrics["reward"] > 0

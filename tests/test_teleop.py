@@ -116,7 +116,7 @@ def test_the_scripted_stroke_records_as_a_demonstration_that_gains_on_its_goal(t
                  "--seed", "2", "--out", str(out), "--json"]) == 0
     data = json.loads(capsys.readouterr().out)
     assert data["rollouts"] == 1 and data["frames"] == sim.horizon + 2
-    assert load_demo(out).info["script"] == "stroke:disc:0.23"
+    assert load_demo(out).info["script"] == "scripted:disc:0.23"
 
 
 @pytest.mark.parametrize("args", [[], ["--script", "s.json", "--scripted-goal", "disc:0.23"],

@@ -25,7 +25,7 @@ class SimPanel:
             self.preset = gui.add_dropdown("Preset", PRESETS, initial_value=ctx.state.preset)
             self.seed = gui.add_number("Scene seed", initial_value=ctx.state.seed, min=0, step=1)
             self.steps = gui.add_slider("Steps", min=10, max=200, step=10, initial_value=50)
-            self.demonstrator = gui.add_dropdown("Demonstrator", tuple(DEMONSTRATORS), initial_value="stroke")
+            self.demonstrator = gui.add_dropdown("Demonstrator", tuple(DEMONSTRATORS), initial_value="scripted")
             self.reset_button = gui.add_button("Reset dough", icon=None)
             self.run_button = gui.add_button("Run scripted rolling", color="green")
             self.metrics = gui.add_markdown("No episode yet.")

@@ -182,8 +182,8 @@ class DemosRecord(Command):
     scripted_goal: str | None = None
     """Instead of a script: the task's scripted stroke toward this goal (``disc:R[:X:Y]`` or
     ``ellipse:A:B:YAW_DEG[:X:Y]``) for ``--horizons`` short horizons, a pin reset after each."""
-    demonstrator: str = "stroke"
-    """Who rolls toward ``--scripted-goal``: ``stroke`` (the task's scripted stroke, clocked by its step
+    demonstrator: str = "scripted"
+    """Who rolls toward ``--scripted-goal``: ``scripted`` (the task's scripted stroke, clocked by its step
     index), ``expert`` (decides from the observed graphs alone, so imitation can learn it) or
     ``planner`` (the sampling planner with the simulator's true state: privileged, simulation only)."""
     horizons: int = 2
@@ -213,7 +213,7 @@ class DemosRecord(Command):
                 raise InputError(name, "--batch", f"must be >= 1, got {self.batch}")
         elif (self.script is None) == (self.scripted_goal is None):
             raise InputError(name, "--script/--scripted-goal", "give exactly one of them")
-        if self.script is not None and self.demonstrator != "stroke":
+        if self.script is not None and self.demonstrator != "scripted":
             raise InputError(name, "--demonstrator", "applies to --scripted-goal, not to --script")
         if self.horizons < 1 or self.candidates < 1:
             raise InputError(name, "--horizons/--candidates", f"must be >= 1, got {self.horizons}/{self.candidates}")

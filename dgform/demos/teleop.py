@@ -7,7 +7,7 @@ where the pin is reset (explicitly) or lifted (the importer's ``split_rollouts``
 marked ``source: teleop``; it is listed, curated and trained on like any other.
 
 The app's Record toggle and ``dgform demos record --script FILE`` both drive a ``TeleopRecorder``;
-``dgform demos record --scripted-goal G [--demonstrator stroke|expert]`` records a stand-in
+``dgform demos record --scripted-goal G [--demonstrator scripted|expert]`` records a stand-in
 demonstrator instead of a file: the task's scripted stroke, or the graph-reading expert.
 """
 
@@ -160,7 +160,7 @@ def load_script(path: str | Path) -> list[np.ndarray | str]:
 
 
 def scripted_demonstration(sim: SimConfig, seed: int, goal: GoalShape, horizons: int,
-                           demonstrator: str = "stroke") -> list[np.ndarray | str]:
+                           demonstrator: str = "scripted") -> list[np.ndarray | str]:
     """The script of a stand-in demonstrator toward ``goal`` from scene ``seed``: ``horizons`` short
     horizons of the preset's length with a pin reset after each, at the task's own pin limits. Stepped
     on a twin env (``DEMONSTRATORS`` act on a ``World`` of it): the simulator is deterministic, so

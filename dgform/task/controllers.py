@@ -45,7 +45,7 @@ def still(world: World, step: int, rng: np.random.Generator) -> np.ndarray:
 
 
 CONTROLLERS: dict[str, Controller] = {"scripted": scripted, "expert": expert, "random": random_commands, "still": still}
-DEMONSTRATORS: dict[str, Controller] = {"stroke": scripted, "expert": expert}
+DEMONSTRATORS: dict[str, Controller] = {"scripted": scripted, "expert": expert}
 """Stand-in demonstrators (``dgform demos record --demonstrator``, the app's Simulator panel): the
 scripted stroke, clocked by its step index, and the expert, which decides from the observed graphs."""
 
