@@ -138,7 +138,7 @@ class DaggerConfig:
 
 @dataclass(frozen=True)
 class TrainConfig:
-    """One training run. ``policy`` is the algorithm's own config (see ``policies.POLICIES``)."""
+    """One training run. ``policy`` is the algorithm's own config (see ``registry.POLICIES``)."""
 
     algo: str = "dgform-il"
     iterations: int = 20

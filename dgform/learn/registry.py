@@ -1,4 +1,4 @@
-"""One dataclass config per policy, registered by name (LeRobot style); ``agents.make_agent`` builds
+"""One dataclass config per policy, registered by name (LeRobot style); ``networks.make_agent`` builds
 the network. Plain dataclasses without torch, so ``config`` can import them at module level.
 
 The paper's Table 2 compares state representations (PPO-f: full particles, DiffSkill: RGB-D image,
