@@ -29,10 +29,11 @@ def test_bench_plan_keys_and_split(taichi_cpu, capsys):
 @pytest.mark.slow
 def test_bench_plan_times_a_trained_policy_on_the_same_scenes(taichi_cpu, capsys):
     assert main(["bench", "plan", "--presets", "quick", "--candidates", "2", "--decisions", "1", "--no-gradient",
-                 "--checkpoint", "demos/checkpoints/dgform-il-quick.pt", "--policy-steps", "2", "--json"]) == 0
+                 "--checkpoint", "demos/checkpoints/dgform-il-quick.pt", "--policy-horizons", "1", "--json"]) == 0
     data = json.loads(capsys.readouterr().out)
     planner, learned = data["rows"]
     assert learned["planner"] == "policy:dgform-il" and learned["scenes"] == planner["scenes"]
+    assert learned["acts_every"] == 25  # DGform imagines a whole short horizon from one observation
     assert learned["ms_per_step"] > 0 and planner["ms_per_step"] > 0
     assert data["policy_speedup_per_step"] == pytest.approx(planner["ms_per_step"] / learned["ms_per_step"])
 

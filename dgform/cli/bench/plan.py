@@ -11,7 +11,8 @@ planner's backward pass over its forward pass (``dgform.sim.mpm.differentiable``
 
 With ``--checkpoint``, the learned policy's row on the same scenes: what amortising the planner
 buys. ``ms_per_step`` is the thinking time per executed step and scene (the planner's decision is
-held for ``hold`` steps; the policy observes and acts every step), and ``policy_speedup_per_step``
+held for ``hold`` steps; DGform observes once per short horizon and imagines its waypoints, a
+step-by-step policy observes and acts every step), and ``policy_speedup_per_step``
 the planner's over the policy's, measured in the same run.
 """
 
@@ -69,27 +70,52 @@ def _sampling_row(preset: str, scenes: int, candidates: int, decisions: int) -> 
     return row, {"state_copy_ms_per_env": copy_ms, "step_ms": step_ms, "copy_over_step": copy_ms / step_ms}
 
 
-def _policy_row(checkpoint: Path, scenes: int, steps: int) -> dict:
-    """A trained policy on the planner's scenes (split ``all``): observing (render -> graph) and acting
-    (the network) every step, the simulator's own steps not counted, as the planner's are not."""
-    from dgform.learn.checkpoint import load_policy, sim_config
-    from dgform.learn.rollout import AgentPolicy
-    from dgform.task.splits import draw_split
+def _policy_row(checkpoint: Path, scenes: int, horizons: int) -> dict:
+    """A trained policy on the planner's scenes (split ``all``), thinking as it does when it is scored:
+    DGform observes once per short horizon and imagines its H waypoints (the deployment loop), a
+    step-by-step policy observes (render -> graph) and acts every step. The simulator's own steps are
+    not counted, as the planner's executed steps are not."""
+    import torch
+
+    from dgform.learn.checkpoint import load_policy
+    from dgform.learn.rollout import AgentPolicy, imagine
 
     policy = load_policy(checkpoint)
-    world = draw_split("all", scenes, 0).world(sim_config(policy.cfg, random_scenes=False), policy.cfg.policy.obs,
-                                               policy.cfg.task.occlusion)
-    agent = AgentPolicy(policy.agent, policy.cfg.policy.model_based, policy.algo)
-    world.step(agent.act(world, 0))  # compiles the render and graph kernels
+    world = _policy_world(policy, scenes)
+    agent, pin = policy.agent, world.env.cfg.pin
+    H = policy.cfg.task.sim_horizon(world.env.cfg.horizon)
+    step_by_step = AgentPolicy(agent, False, policy.algo)
+    step_by_step.act(world, 0)  # compiles the render and graph kernels
     thinking = 0.0
-    for t in range(steps):
-        t0 = time.perf_counter()
-        command = agent.act(world, t)
-        thinking += time.perf_counter() - t0
-        world.step(command)
+    for _ in range(horizons):
+        if policy.cfg.policy.model_based:
+            t0 = time.perf_counter()
+            with torch.no_grad():
+                waypoints = imagine(agent, world.observe()[0], H, pin, deterministic=True).waypoints
+            thinking += time.perf_counter() - t0
+            for t in range(H):
+                world.step(waypoints[t][..., :3].numpy())
+        else:
+            for t in range(H):
+                t0 = time.perf_counter()
+                command = step_by_step.act(world, t)
+                thinking += time.perf_counter() - t0
+                world.step(command)
+        world.reset_pin()
+    steps = horizons * H
     return {"planner": f"policy:{policy.algo}", "preset": policy.cfg.task.preset, "checkpoint": str(checkpoint),
-            "scenes": scenes, "decisions_per_s": steps * scenes / thinking,
-            "ms_per_step": thinking / (steps * scenes) * 1e3, "sim_steps_per_decision": 0.0}
+            "scenes": scenes, "acts_every": H if policy.cfg.policy.model_based else 1,
+            "decisions_per_s": steps * scenes / thinking, "ms_per_step": thinking / (steps * scenes) * 1e3,
+            "sim_steps_per_decision": 0.0}
+
+
+def _policy_world(policy, scenes: int):
+    """The planner's scenes (split ``all``, seed 0) in the simulator and observation ``policy`` was trained for."""
+    from dgform.learn.checkpoint import sim_config
+    from dgform.task.splits import draw_split
+
+    return draw_split("all", scenes, 0).world(sim_config(policy.cfg, random_scenes=False), policy.cfg.policy.obs,
+                                              policy.cfg.task.occlusion)
 
 
 def _backward_over_forward(preset: str) -> float | None:
@@ -113,7 +139,8 @@ class BenchPlan(Command):
     """Also measure the gradient planner's backward / forward ratio."""
     checkpoint: Path | None = None
     """A trained policy (``dgform train``'s checkpoint.pt) timed on the same scenes, on its own preset."""
-    policy_steps: int = 10
+    policy_horizons: int = 2
+    """Short horizons the policy is timed over."""
 
     def run(self) -> CommandResult:
         if min(self.scenes, self.candidates, self.decisions) < 1:
@@ -129,7 +156,7 @@ class BenchPlan(Command):
         first = per_preset[self.presets[0]]
         speedup = None
         if self.checkpoint is not None:
-            learned = _policy_row(self.checkpoint, self.scenes, self.policy_steps)
+            learned = _policy_row(self.checkpoint, self.scenes, self.policy_horizons)
             same = [r for r in rows if r["preset"] == learned["preset"]]
             speedup = same[0]["ms_per_step"] / learned["ms_per_step"] if same else None
             rows.append(learned)
