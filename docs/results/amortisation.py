@@ -34,9 +34,9 @@ def main() -> None:
     bench, table = json.loads(args.bench.read_text()), json.loads(args.table.read_text())
 
     fig, (cost, share) = plt.subplots(1, 2, figsize=(12, 4.5))
-    names = [r["planner"] for r in bench["rows"]]
+    names = ["planner (CEM, privileged)" if r["planner"] == "cem" else r["planner"] for r in bench["rows"]]
     ms = [r["ms_per_step"] for r in bench["rows"]]
-    cost.barh(names, ms, color=["tab:red" if n == "cem" else "tab:blue" for n in names])
+    cost.barh(names, ms, color=["tab:blue" if n.startswith("policy:") else "tab:red" for n in names])
     cost.set_xscale("log")
     cost.set_xlabel("thinking time per executed step and scene (ms, log)")
     cost.set_title(f"cost per step (same scenes; policy {bench['policy_speedup_per_step']:.0f}x faster)")
