@@ -13,7 +13,8 @@ import pytest
 from dgform.learn.checkpoint import load_policy
 from dgform.learn.evaluate import evaluate_split
 
-CHECKPOINT = "demos/checkpoints/dgform-il-quick.pt"
+CHECKPOINT = "tests/data/dgform-il-quick-obs48.pt"
+"""The checkpoint shipped when those numbers were printed (docs/results/obs48_support.md, DGform-il seed 1)."""
 BEFORE = {
     ("dgform-il", "all"): {"reward": 16.57390745234829, "binary_iou": 0.30284492468406915,
                            "paper_reward": 10.423982325318965, "iou": 0.18605175006781516},
