@@ -66,6 +66,20 @@ def test_dagger_training_reports_its_labels_and_the_planners_cost(taichi_cpu):
     assert all(np.isfinite(r["loss_imi"]) and r["alpha"] is not None for r in rows)
 
 
+@pytest.mark.slow
+def test_a_resumed_dagger_run_reports_its_whole_labelling_cost(taichi_cpu, tmp_path):
+    import dataclasses
+
+    from dgform.learn.train import train
+
+    cfg = TrainConfig(algo="dgform-il", iterations=1, envs=2, demos="demos", ppo=PPOConfig(episodes_per_update=1, epochs=1),
+                      dagger=DaggerConfig(labels_per_update=2, planner_candidates=2), task=TaskConfig(horizon=3, horizons=1))
+    train(cfg, out=tmp_path / "run")
+    rows = train(dataclasses.replace(cfg, iterations=2), out=tmp_path / "run", resume=True).metrics
+    assert [r["dagger_labels"] for r in rows] == [2, 4]
+    assert rows[-1]["planner_sim_steps"] == 4 * 2 * 1 * 5
+
+
 def test_dagger_needs_an_imitation_term():
     with pytest.raises(InputError, match="imitation term"):
         TrainConfig(algo="ppo-he", dagger=DaggerConfig(labels_per_update=1))

@@ -40,6 +40,11 @@ class PlannerLabels:
         self.labelled = 0
         self.obs, self.actions, self.ids = [], [], []
 
+    def resume(self, last_row: dict) -> None:
+        """Continue the counts of a resumed run from its last metrics row (a run's cost is its whole cost)."""
+        self.labelled = int(last_row.get("dagger_labels") or 0)
+        self.planner.cost.sim_steps = int(last_row.get("planner_sim_steps") or 0)
+
     def start_update(self) -> None:
         """A new update's budget; the labels of the last one are dropped (the trainer took them)."""
         self.budget = self.cfg.labels_per_update

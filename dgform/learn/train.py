@@ -268,6 +268,8 @@ def train(cfg: TrainConfig, progress: Progress | None = None, on_metrics: Callab
     board = tensorboard_log.open_board(out, history)  # OUT/tensorboard/, beside metrics.jsonl
 
     teacher = PlannerLabels(cfg.dagger, cfg.task.action, cfg.seed) if cfg.dagger.labels_per_update else None
+    if teacher is not None and history:
+        teacher.resume(history[-1])
 
     for it in range(state["iteration"], cfg.iterations):
         # ---- 1. collect E episodes of K short horizons in every env (DAgger: the teacher labels some states)
