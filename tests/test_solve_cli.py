@@ -15,6 +15,9 @@ from dgform.cli.main import main
     (["--horizons", "0"], "--horizons"),
     (["--goal", "disc:0.1"], "radius"),
     (["--goal", "disc:0.23:0.3:0.3"], "centre"),
+    (["--pin-max-yaw", "0"], "--pin-max-yaw"),
+    (["--pin-max-roll", "-1"], "--pin-max-roll"),
+    (["--pin-max-dz", "0"], "--pin-max-dz"),
 ])
 def test_bad_input_exits_2_with_one_line_and_writes_nothing(tmp_path, capsys, args, where):
     out = tmp_path / "solve"

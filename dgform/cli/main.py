@@ -15,6 +15,7 @@ import contextlib
 import dataclasses
 import importlib
 import math
+import os
 import signal
 import sys
 import threading
@@ -27,6 +28,10 @@ import tyro
 from dgform.core import atomic
 from dgform.cli.command import CommandResult
 from dgform.core.errors import Cancelled, InputError
+
+# Taichi prints a version banner when first imported; on a CLI whose stderr carries one-line errors it
+# would be a second line, so it is off unless the user turns it on.
+os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "0")
 
 # (subcommand name, module, class). Groups nest one level: ("demos", [...]).
 GROUP_HELP = {

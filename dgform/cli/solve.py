@@ -53,6 +53,11 @@ class Solve(Command):
     pin_max_yaw: float | None = None
     """Relax (or tighten) the pin's yaw limit per step (rad; the task's is 0.0667) to see what a
     limit costs; the result is then not reachable by a policy of the task."""
+    pin_max_roll: float | None = None
+    """The same for the barrel's rotation per step (rad; the task's is 0.667: the pin translates at
+    most max_roll x radius per step)."""
+    pin_max_dz: float | None = None
+    """The same for the vertical motion per step (m; the task's is 0.005)."""
     out: Path = Path("runs/solve")
 
     def _check(self) -> None:
@@ -67,8 +72,10 @@ class Solve(Command):
         for name in ("scenes", "horizons", "candidates", "rounds", "lookahead"):
             if getattr(self, name) < 1:
                 raise InputError("dgform solve", f"--{name}", f"must be >= 1, got {getattr(self, name)}")
-        if self.pin_max_yaw is not None and not self.pin_max_yaw > 0:
-            raise InputError("dgform solve", "--pin-max-yaw", f"must be > 0, got {self.pin_max_yaw}")
+        for name, value in self._pin_limits().items():
+            if not value > 0:
+                raise InputError("dgform solve", f"--pin-{name.replace('_m', '').replace('_', '-')}",
+                                 f"must be > 0, got {value}")
         if self.goal is not None:
             GoalDistribution().check(parse_goal(self.goal))
         if self.out.exists() and not self.out.is_dir():
@@ -82,8 +89,7 @@ class Solve(Command):
 
         self._check()
         sim = SimConfig.preset(self.preset)
-        if self.pin_max_yaw is not None:
-            sim = sim.replace(pin=dataclasses.replace(sim.pin, max_yaw=self.pin_max_yaw))
+        sim = sim.replace(pin=dataclasses.replace(sim.pin, **self._pin_limits()))
         options = ({"candidates": self.candidates, "rounds": self.rounds, "lookahead": self.lookahead}
                    if self.method == "cem" else {})
         planner = make_planner(self.method, self.seed, **options)
@@ -98,6 +104,7 @@ class Solve(Command):
         data = {
             "method": self.method, "privileged": True, "split": self.split, "scenes": self.scenes,
             "horizons": self.horizons, "preset": self.preset, "pin_max_yaw": sim.pin.max_yaw,
+            "pin_max_roll": sim.pin.max_roll, "pin_max_dz": sim.pin.max_dz_m,
             "start_shape_iou": float(result.start["shape_iou"].mean()),
             "iou_per_horizon": [float(h["shape_iou"].mean()) for h in result.per_horizon],
             "normalized_iou_per_horizon": [float(h["normalized_iou"].mean()) for h in result.per_horizon],
@@ -114,6 +121,11 @@ class Solve(Command):
                                                  f"true state; {self.scenes} scenes x {self.horizons} horizons)",
                                                  data, ["start_shape_iou", "iou_per_horizon", "normalized_iou",
                                                         "footprint_iou", "sim_steps", "wall_s", "actions"]))
+
+    def _pin_limits(self) -> dict[str, float]:
+        """The PinConfig fields the options relax, by name."""
+        given = {"max_yaw": self.pin_max_yaw, "max_roll": self.pin_max_roll, "max_dz_m": self.pin_max_dz}
+        return {name: value for name, value in given.items() if value is not None}
 
     def _write(self, result) -> list[list[str]]:
         """Per scene and rollout: the executed handle poses [H, 2, 7] (``waypoints.npy``, as a
