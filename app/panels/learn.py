@@ -124,7 +124,7 @@ class LearnPanel:
             for p in checkpoints(ctx.paths.demos, ctx.paths.runs):
                 self._label(p)
             self.checkpoint = gui.add_dropdown("Checkpoint", tuple(self.checkpoints) or ("(none)",))
-            self.rollouts = gui.add_slider("Rollouts K", min=1, max=10, step=1, initial_value=3)
+            self.rollouts = gui.add_slider("Rollouts K", min=1, max=10, step=1, initial_value=10)
             self.infer_button = gui.add_button("Run inference", color="green")
             self.plan_button = gui.add_button("Run the planner (true state, privileged)")
             self.step = gui.add_slider("Timeline step", min=0, max=1, step=1, initial_value=0, disabled=True)

@@ -108,7 +108,11 @@ class Infer(Command):
     """The paper's real-robot experiment uses 5 rollouts."""
     seed: int = 0
     split: Literal["train", "test"] = "test"
-    """Scene seed set of the initial dough."""
+    """Scene seed set of the initial dough (``--scene random``)."""
+    scene: Literal["random", "reference"] = "random"
+    """``random``: the split's scene ``--seed`` (a random shape, size and pose); ``reference``: the
+    preset's reference box, the scene the app opens on (with ``--goal disc:0.23`` and ``--rollouts 10``:
+    the app's default inference)."""
     out: Path | None = None
     """Write the waypoints [K,H,2,7] here (.npy) for ``dgform plan``."""
     record: Path | None = None
@@ -129,10 +133,11 @@ class Infer(Command):
         if self.record is not None and self.record.suffix != ".rrd":
             raise InputError(self.record, "", "recordings are rerun .rrd files; give a path ending in .rrd")
         policy = load_policy(self.checkpoint)
-        sim = sim_config(policy.cfg, random_scenes=True)
+        sim = sim_config(policy.cfg, random_scenes=self.scene == "random")
         goal = parse_goal(self.goal)
-        env = DoughEnv(sim, 1)
-        env.reset(seeds=scene_seeds(self.split, 1, start=self.seed))
+        env = DoughEnv(sim, 1, seed=self.seed)
+        if self.scene == "random":
+            env.reset(seeds=scene_seeds(self.split, 1, start=self.seed))
         res = run_inference(policy, env, goal, self.rollouts, stderr_progress())
         wp = res.waypoints
         if self.out is not None:
@@ -143,7 +148,7 @@ class Infer(Command):
 
             record_inference(res, self.record)
         last = res.rollouts[-1].metrics
-        data = {"algo": policy.algo, "rollouts": len(res.rollouts), "waypoints_shape": list(wp.shape),
+        data = {"algo": policy.algo, "scene": self.scene, "rollouts": len(res.rollouts), "waypoints_shape": list(wp.shape),
                 "reward": last["reward"], "binary_iou": last["binary_iou"], "shape_iou": last["shape_iou"],
                 "normalized_iou": last["normalized_iou"], "footprint_iou": last["footprint_iou"],
                 "prediction_error_m": res.prediction_error_m,
