@@ -49,3 +49,30 @@ def test_the_planner_gets_closer_to_the_goal_than_a_still_pin(taichi_cpu):
     assert np.allclose(planned.start["shape_iou"], still.start["shape_iou"])
     assert planned.per_horizon[0]["shape_iou"].mean() > still.per_horizon[0]["shape_iou"].mean() + 0.02
     assert planned.per_horizon[0]["normalized_iou"].mean() > 0.02
+
+
+
+def test_on_a_dough_already_in_its_goals_shape_the_planner_lifts_the_pin_instead_of_rolling_on(taichi_cpu):
+    """The search starts from pressing and rolling at full speed, which flattens a finished dough; the
+    lift candidate is what lets the planner leave it as it is."""
+    from dgform.sim.env import DoughEnv
+    from dgform.task.goal_distribution import GoalDistribution
+    from dgform.task.planners.sampling import LIFT
+    from dgform.task.world import World
+
+    shapes = [GoalDistribution().sample(s) for s in (11, 12)]
+    env = DoughEnv(SIM, len(shapes))
+    rng = np.random.default_rng(7)
+    done = np.stack([s.sample_particles(SIM.n_particles, SIM.scene.volume_m3, rng) for s in shapes])
+    final, commands = {}, {}
+    for lift in (True, False):
+        env.set_state(done)
+        env.reset_pin()
+        world = World(env, shapes, "hetero")
+        start = world.metrics()["shape_iou"]
+        cfg = CEMConfig(candidates=2, rounds=1, init_mean=(1.0, 0.0, -1.0), init_std=0.05, lift_candidate=lift)
+        commands[lift] = SamplingPlanner(cfg).run_horizon(world, 10, 0).commands
+        final[lift] = world.metrics()["shape_iou"]
+    assert np.array_equal(commands[True], np.tile(LIFT, (10, 2, 1)))
+    assert (final[True] >= start - 0.03).all(), (start, final)
+    assert (final[True] > final[False] + 0.05).all(), final

@@ -5,7 +5,10 @@ Every decision, each scene's whole state is copied on the device to ``candidates
 (``lookahead`` such decisions in a row), and is scored by the shape it leaves. ``rounds`` rounds
 refit a Gaussian to the ``elites`` best; the best candidate seen wins, its first decision is executed
 in the task, and the next decision starts from the winner's remaining actions (warm start). The
-first candidate of every round is the current mean, so more candidates never score worse.
+first candidate of every round is the current mean, so more candidates never score worse; the second
+lifts the pin straight up (``lift_candidate``), so that when every rolling candidate would leave a
+worse shape the planner leaves the dough as it is instead of rolling on (the greedy search otherwise
+over-rolls a dough that is close to its goal).
 
 Score: the headline ``shape_iou`` plus ``loss_weight`` times the share of the episode's initial task
 loss removed (it orders candidates that leave the shape score where it was, e.g. while pressing a
@@ -28,6 +31,10 @@ from dgform.task.world import World
 from dgform.core.timing import section
 
 
+LIFT = np.array([0.0, 0.0, 1.0])
+"""The low-level action (roll, yaw, height) that lifts the pin off the dough and moves nothing else."""
+
+
 @dataclass(frozen=True)
 class CEMConfig:
     candidates: int = 16
@@ -45,6 +52,10 @@ class CEMConfig:
     init_std: float = 0.7
     min_std: float = 0.05
     loss_weight: float = 0.05
+    lift_candidate: bool = True
+    """Candidate 2 of every round (with at least 2) lifts the pin at full speed, rolling and turning
+    nothing. Without it CEM lookahead 1 on the app's reference box and disc reached shape IoU 0.720
+    after 3 rollouts and fell to 0.619 by 10 (docs/results/planners.md)."""
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -131,6 +142,8 @@ class SamplingPlanner:
             with section("optimiser"):
                 seqs = np.clip(mean[:, None] + std[:, None] * self.rng.standard_normal((B, N, L, 3)), -1.0, 1.0)
                 seqs[:, 0] = mean  # the mean itself is always a candidate
+                if cfg.lift_candidate and N >= 2:
+                    seqs[:, 1] = LIFT
             with section("copy"):
                 copy_envs(world.env, np.repeat(ids, N), scratch, np.arange(B * N))
             with section("sim"):
