@@ -22,7 +22,7 @@ def test_bench_plan_keys_and_split(taichi_cpu, capsys):
     assert set(row["split"]) == {"sim", "copy", "metrics", "optimiser", "other"}
     assert sum(row["split"].values()) == pytest.approx(1.0)
     assert row["split"]["sim"] > row["split"]["copy"]
-    assert row["sim_steps_per_decision"] == 2 * 2 * 5  # candidates x rounds x steps held
+    assert row["sim_steps_per_decision"] == 2 * 2 * (5 + 5)  # candidates x rounds x (steps held + released)
     assert 0 < data["state_copy_ms_per_env"] < data["step_ms"]
 
 

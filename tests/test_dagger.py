@@ -40,7 +40,7 @@ def test_the_teacher_labels_the_states_the_policy_acts_on_within_its_budget(taic
     for ids, labelled, horizon in zip(teacher.ids, teacher.obs, result.horizons):
         acted_on = horizon.detail.obs.obj[:3]  # the observation each env's horizon started from
         assert np.array_equal(labelled.obj.numpy(), acted_on[ids].numpy())
-    assert teacher.planner.cost.sim_steps == 4 * 2 * 1 * 5
+    assert teacher.planner.cost.sim_steps == 4 * 2 * 1 * (5 + 5)
     assert all(np.isfinite(a.numpy()).all() and np.abs(a.numpy()).max() <= CFG.task.action.demo_clip + 1e-6
                for a in teacher.actions)
 
@@ -62,7 +62,7 @@ def test_dagger_training_reports_its_labels_and_the_planners_cost(taichi_cpu):
                                                                                         planner_candidates=2), task=TaskConfig(horizon=3, horizons=1))
     rows = train(cfg).metrics
     assert [r["dagger_labels"] for r in rows] == [2, 4]
-    assert rows[-1]["planner_sim_steps"] == 4 * 2 * 1 * 5  # labels x candidates x rounds x steps held
+    assert rows[-1]["planner_sim_steps"] == 4 * 2 * 1 * (5 + 5)  # labels x candidates x rounds x (steps held + released)
     assert all(np.isfinite(r["loss_imi"]) and r["alpha"] is not None for r in rows)
 
 
@@ -77,7 +77,7 @@ def test_a_resumed_dagger_run_reports_its_whole_labelling_cost(taichi_cpu, tmp_p
     train(cfg, out=tmp_path / "run")
     rows = train(dataclasses.replace(cfg, iterations=2), out=tmp_path / "run", resume=True).metrics
     assert [r["dagger_labels"] for r in rows] == [2, 4]
-    assert rows[-1]["planner_sim_steps"] == 4 * 2 * 1 * 5
+    assert rows[-1]["planner_sim_steps"] == 4 * 2 * 1 * (5 + 5)
 
 
 def test_dagger_needs_an_imitation_term():

@@ -32,3 +32,4 @@ def test_an_episode_on_fixed_seeds_gives_the_same_rewards_as_before(taichi_cpu, 
     data = evaluate_split(policy if who == "dgform-il" else who, split, 2, 2, seed=3, cfg=policy.cfg)
     for key, value in BEFORE[who, split].items():
         assert data[key]["mean"] == pytest.approx(value, rel=1e-9, abs=1e-12), key
+    assert 0 < data["released"]["shape_iou"]["mean"] <= 1  # taken after the episode: it changes none of the above

@@ -26,7 +26,7 @@ def test_a_planner_demonstration_reads_back_and_trains_dgform_il(tmp_path, capsy
     assert main(["demos", "record", "--demonstrator", "planner", "--batch", "2", "--preset", "quick",
                  "--horizons", "1", "--candidates", "2", "--out", str(root), "--json"]) == 0
     data = json.loads(capsys.readouterr().out)
-    assert data["source"] == "planner" and len(data["datasets"]) == 2 and data["sim_steps"] == 2 * 2 * 2 * 25
+    assert data["source"] == "planner" and len(data["datasets"]) == 2 and data["sim_steps"] == 2 * 2 * 2 * (25 + 5 * 5)  # + each decision's 5 released steps
     demo = load_demo(root / "planner_s0")
     assert demo.info["source"] == "planner" and demo.info["planner"]["privileged"] is True
     assert demo.info["planner"]["sim_steps"] == data["sim_steps"] and demo.info["planner"]["wall_s"] > 0

@@ -7,6 +7,7 @@ import numpy as np
 from dgform.sim.config import SimConfig
 from dgform.task.controllers import controller_policy
 from dgform.task.episode import run_episode
+from dgform.sim.pin import LIFT
 from dgform.task.planners.sampling import CEMConfig, SamplingPlanner
 from dgform.task.splits import draw_split
 
@@ -16,16 +17,18 @@ SIM = SimConfig.preset("quick")
 def test_one_candidate_without_refinement_is_its_action_run_in_the_task(taichi_cpu):
     draw = draw_split("all", 2, seed=4)
     planned, replayed = draw.world(SIM), draw.world(SIM)
-    cfg = CEMConfig(candidates=1, rounds=1, hold=5)
+    cfg = CEMConfig(candidates=1, rounds=1, hold=5, release_steps=3)
     planner = SamplingPlanner(cfg)
     out = planner.run_horizon(planned, 5, 0)
     rewards = [replayed.step_pin(np.tile(cfg.init_mean, (2, 1)))[0] for _ in range(5)]
     assert np.array_equal(planned.env.particles(), replayed.env.particles())
     assert np.array_equal(out.rewards, np.stack(rewards))
     assert np.array_equal(out.commands, np.tile(cfg.init_mean, (5, 2, 1)))
-    assert planner.cost.sim_steps == 2 * 5
-    shape = planned.metrics()["shape_iou"]
-    assert np.allclose(planner.cost.predicted[0], shape + cfg.loss_weight * (1 - planned.metrics()["loss"] / planned.l0))
+    assert planner.cost.sim_steps == 2 * (5 + 3)
+    for _ in range(3):  # the candidate was scored on the shape left once the pin had lifted off
+        replayed.step_pin(np.tile(LIFT, (2, 1)))
+    m = replayed.metrics()
+    assert np.allclose(planner.cost.predicted[0], m["shape_iou"] + cfg.loss_weight * (1 - m["loss"] / replayed.l0))
 
 
 def test_more_candidates_never_score_worse(taichi_cpu):
@@ -57,7 +60,6 @@ def test_on_a_dough_already_in_its_goals_shape_the_planner_lifts_the_pin_instead
     lift candidate is what lets the planner leave it as it is."""
     from dgform.sim.env import DoughEnv
     from dgform.task.goal_distribution import GoalDistribution
-    from dgform.task.planners.sampling import LIFT
     from dgform.task.world import World
 
     shapes = [GoalDistribution().sample(s) for s in (11, 12)]

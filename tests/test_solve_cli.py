@@ -18,6 +18,7 @@ from dgform.cli.main import main
     (["--pin-max-yaw", "0"], "--pin-max-yaw"),
     (["--pin-max-roll", "-1"], "--pin-max-roll"),
     (["--pin-max-dz", "0"], "--pin-max-dz"),
+    (["--release-steps", "-1"], "--release-steps"),
 ])
 def test_bad_input_exits_2_with_one_line_and_writes_nothing(tmp_path, capsys, args, where):
     out = tmp_path / "solve"
@@ -40,7 +41,7 @@ def test_solve_writes_waypoints_for_plan(taichi_cpu, tmp_path, capsys):
                  "--out", str(out), "--json"]) == 0
     data = json.loads(capsys.readouterr().out)
     for key in ("method", "scenes", "horizons", "iou_per_horizon", "normalized_iou", "footprint_iou", "sim_steps",
-                "wall_s", "actions"):
+                "wall_s", "actions", "shape_iou_released", "normalized_iou_released", "footprint_iou_released"):
         assert key in data
     assert data["privileged"] is True and len(data["iou_per_horizon"]) == 2
     assert len(data["actions"]) == 1 and len(data["actions"][0]) == 2  # scenes x rollouts

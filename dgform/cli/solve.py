@@ -50,6 +50,9 @@ class Solve(Command):
     lookahead: int = 2
     """cem: decisions of 5 steps each candidate simulates before it is scored (only the first is
     executed); 2 gains about 0.05 shape IoU over 1 at twice the simulator steps (docs/results/planners.md)."""
+    release_steps: int = 5
+    """cem: steps each candidate lifts the pin before it is scored (the shape kept once the pin has
+    left; 0 scores the pressed dough, which springs back)."""
     pin_max_yaw: float | None = None
     """Relax (or tighten) the pin's yaw limit per step (rad; the task's is 0.0667) to see what a
     limit costs; the result is then not reachable by a policy of the task."""
@@ -72,6 +75,8 @@ class Solve(Command):
         for name in ("scenes", "horizons", "candidates", "rounds", "lookahead"):
             if getattr(self, name) < 1:
                 raise InputError("dgform solve", f"--{name}", f"must be >= 1, got {getattr(self, name)}")
+        if self.release_steps < 0:
+            raise InputError("dgform solve", "--release-steps", f"must be >= 0, got {self.release_steps}")
         for name, value in self._pin_limits().items():
             if not value > 0:
                 raise InputError("dgform solve", f"--pin-{name.replace('_m', '').replace('_', '-')}",
@@ -83,21 +88,22 @@ class Solve(Command):
 
     def run(self) -> CommandResult:
         from dgform.sim.config import SimConfig
-        from dgform.task.episode import run_episode
+        from dgform.task.episode import RELEASE_STEPS, run_episode
         from dgform.task.planners.registry import make_planner
         from dgform.task.splits import draw_split
 
         self._check()
         sim = SimConfig.preset(self.preset)
         sim = sim.replace(pin=dataclasses.replace(sim.pin, **self._pin_limits()))
-        options = ({"candidates": self.candidates, "rounds": self.rounds, "lookahead": self.lookahead}
+        options = ({"candidates": self.candidates, "rounds": self.rounds, "lookahead": self.lookahead,
+                    "release_steps": self.release_steps}
                    if self.method == "cem" else {})
         planner = make_planner(self.method, self.seed, **options)
         draw = draw_split(self.split, self.scenes, self.seed, self.goal)
         world = draw.world(sim)
         progress = stderr_progress()
         t0 = time.perf_counter()
-        result = run_episode(world, planner, self.horizons, sim.horizon,
+        result = run_episode(world, planner, self.horizons, sim.horizon, release_steps=RELEASE_STEPS,
                              on_step=lambda s, n: progress.update(s, n, f"{self.method}: step {s}/{n}"))
         wall = time.perf_counter() - t0
         final = result.per_horizon[-1]
@@ -113,6 +119,7 @@ class Solve(Command):
             "normalized_iou_std": float(final["normalized_iou"].std()),
             "footprint_iou": float(final["footprint_iou"].mean()),
             "binary_iou_grid": float(final["binary_iou_grid"].mean()),
+            **{f"{key}_released": float(result.released[key].mean()) for key in ("shape_iou", "normalized_iou", "footprint_iou")},
             "per_scene_shape_iou": final["shape_iou"], "sim_steps": int(planner.cost.sim_steps),
             "wall_s": wall, "wall_s_per_horizon": wall / (self.horizons * self.scenes),
             "actions": self._write(result),
@@ -120,7 +127,8 @@ class Solve(Command):
         return CommandResult(data, summary_lines(f"dgform solve ({self.method}, privileged: the simulator's "
                                                  f"true state; {self.scenes} scenes x {self.horizons} horizons)",
                                                  data, ["start_shape_iou", "iou_per_horizon", "normalized_iou",
-                                                        "footprint_iou", "sim_steps", "wall_s", "actions"]))
+                                                        "footprint_iou", "shape_iou_released", "normalized_iou_released",
+                                                        "footprint_iou_released", "sim_steps", "wall_s", "actions"]))
 
     def _pin_limits(self) -> dict[str, float]:
         """The PinConfig fields the options relax, by name."""

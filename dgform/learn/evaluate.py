@@ -32,7 +32,7 @@ from dgform.core.progress import Progress, silent
 from dgform.sim.env import DoughEnv
 from dgform.sim.goals import GoalShape
 from dgform.task.controllers import controller_policy
-from dgform.task.episode import SCORE_KEYS, EpisodeResult, run_episode
+from dgform.task.episode import RELEASE_STEPS, SCORE_KEYS, EpisodeResult, run_episode
 from dgform.task.splits import SPLITS, Split, draw_split
 from dgform.task.world import World
 
@@ -89,11 +89,12 @@ def evaluate_split(policy, split: Split = "all", scenes: int = 8, rollouts: int 
     draw = draw_split(split, scenes, seed, goal, cfg.task.goals)
     world = draw.world(sim_config(cfg, random_scenes=False), cfg.policy.obs if trained else "hetero", cfg.task.occlusion)
     horizon = cfg.task.sim_horizon(world.env.cfg.horizon)
-    result = run_episode(world, actor, rollouts, horizon,
+    result = run_episode(world, actor, rollouts, horizon, release_steps=RELEASE_STEPS,
                          on_step=lambda s, n: progress.update(s, n, f"{split}: rollout {s // horizon + 1}"))
     out = {"algo": policy if isinstance(policy, str) else getattr(actor, "name", cfg.algo), "split": split,
            "scenes": scenes, "rollouts": rollouts}
     out.update(mean_std(summary_at(result, world, rollouts)))
+    out["released"] = mean_std(result.released)  # the shape scores once the pin has lifted off
     if report_at:
         out["at_k"] = {str(k): mean_std(summary_at(result, world, k)) for k in sorted(set(report_at))}
     return out

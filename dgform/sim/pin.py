@@ -23,6 +23,9 @@ import numpy as np
 
 from dgform.sim.config import PinConfig
 
+LIFT = np.array([0.0, 0.0, 1.0])
+"""The low-level action (roll, yaw, height) that lifts the pin at full speed and moves nothing else."""
+
 
 def wrap_angle(a: np.ndarray) -> np.ndarray:
     return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi

@@ -18,10 +18,14 @@ from typing import Any, Callable, Protocol, runtime_checkable
 import numpy as np
 
 from dgform.sim.metrics.shape_score import footprint_iou, ideal_shape_iou, normalized_iou
+from dgform.sim.pin import LIFT
 from dgform.task.world import World
 
 SCORE_KEYS = ("shape_iou", "normalized_iou", "footprint_iou", "binary_iou_grid")
 """The shape scores of every horizon's end, headline first (``dgform.sim.metrics.shape_score``)."""
+RELEASE_STEPS = 10
+"""Steps the pin lifts after an evaluated episode before its ``released`` scores are taken (10 x 5 mm:
+clear of the dough)."""
 
 
 @runtime_checkable
@@ -96,6 +100,9 @@ class EpisodeResult:
     horizons: list[HorizonOutcome] = field(default_factory=list)
     paper_returns: list[np.ndarray] = field(default_factory=list)
     """PlasticineLab's return (``World.paper_return``) after each horizon."""
+    released: dict[str, np.ndarray] | None = None
+    """The shape scores once the pin has lifted off after the last horizon (``release_steps``): the
+    dough a person sees when the robot lets go; a dough held pressed springs back."""
 
     @property
     def executed(self) -> np.ndarray:
@@ -108,12 +115,14 @@ class EpisodeResult:
 
 def run_episode(world: World, policy: Policy, horizons: int, horizon: int,
                 on_step: Callable[[int, int], None] | None = None,
-                on_horizon: Callable[[int, HorizonOutcome], None] | None = None) -> EpisodeResult:
+                on_horizon: Callable[[int, HorizonOutcome], None] | None = None,
+                release_steps: int = 0) -> EpisodeResult:
     """K = ``horizons`` short horizons of ``horizon`` steps of ``policy`` in ``world``'s current
     scenes, the pin reset over the dough after each (as in the paper and on the robot).
 
     ``on_step(done, total)`` reports progress in steps; ``on_horizon(k, outcome)`` sees each horizon
-    before the pin is reset."""
+    before the pin is reset. ``release_steps`` > 0: after the last horizon the pin lifts for that many
+    steps and ``released`` holds the shape scores then (the pin is not reset after it)."""
     start = world.metrics()
     returns = np.zeros(world.n_envs)
     result = EpisodeResult(returns, start, start)
@@ -128,5 +137,10 @@ def run_episode(world: World, policy: Policy, horizons: int, horizon: int,
         result.paper_returns.append(world.paper_return.copy())
         if on_horizon is not None:
             on_horizon(k, out)
+        if k == horizons - 1 and release_steps > 0:
+            for _ in range(release_steps):
+                world.env.step_lowlevel(np.tile(LIFT, (world.n_envs, 1)))
+            result.released = shape_scores(world, start["shape_iou"], world.metrics())
+            return result
         world.reset_pin()
     return result

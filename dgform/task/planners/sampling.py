@@ -10,7 +10,8 @@ lifts the pin straight up (``lift_candidate``), so that when every rolling candi
 worse shape the planner leaves the dough as it is instead of rolling on (the greedy search otherwise
 over-rolls a dough that is close to its goal).
 
-Score: the headline ``shape_iou`` plus ``loss_weight`` times the share of the episode's initial task
+Score, after each candidate has lifted the pin for ``release_steps`` (the shape the dough keeps, not the
+one it holds while pressed): the headline ``shape_iou`` plus ``loss_weight`` times the share of the episode's initial task
 loss removed (it orders candidates that leave the shape score where it was, e.g. while pressing a
 dough still taller than the goal).
 """
@@ -26,13 +27,10 @@ from dgform.core.errors import require
 from dgform.sim.env import DoughEnv
 from dgform.sim.metrics.scores import evaluate
 from dgform.sim.mpm.state_copy import copy_envs
+from dgform.sim.pin import LIFT
 from dgform.task.episode import HorizonOutcome
 from dgform.task.world import World
 from dgform.core.timing import section
-
-
-LIFT = np.array([0.0, 0.0, 1.0])
-"""The low-level action (roll, yaw, height) that lifts the pin off the dough and moves nothing else."""
 
 
 @dataclass(frozen=True)
@@ -52,6 +50,10 @@ class CEMConfig:
     init_std: float = 0.7
     min_std: float = 0.05
     loss_weight: float = 0.05
+    release_steps: int = 5
+    """Steps each candidate then lifts the pin before it is scored: the shape the dough keeps once the
+    pin has left it, not the one it holds while pressed (a pressed dough springs back: on the app's
+    reference box the planner's 0.524 fell to 0.468 after lifting, a policy's 0.570 to 0.561)."""
     lift_candidate: bool = True
     """Candidate 2 of every round (with at least 2) lifts the pin at full speed, rolling and turning
     nothing. Without it CEM lookahead 1 on the app's reference box and disc reached shape IoU 0.720
@@ -62,6 +64,8 @@ class CEMConfig:
         o = "CEMConfig"
         for name in ("candidates", "rounds", "hold", "lookahead"):
             require(isinstance(getattr(self, name), int) and getattr(self, name) >= 1, o, name, "must be an int >= 1")
+        require(isinstance(self.release_steps, int) and self.release_steps >= 0, o, "release_steps",
+                "must be an int >= 0")
         require(self.elites is None or 1 <= self.elites <= self.candidates, o, "elites",
                 "must lie in [1, candidates]")
         require(self.init_std > 0 and self.min_std > 0, o, "init_std/min_std", "must be > 0")
@@ -151,6 +155,9 @@ class SamplingPlanner:
                     for _ in range(steps if l == 0 else cfg.hold):
                         scratch.step_lowlevel(seqs[:, :, l].reshape(B * N, 3))
                         self.cost.sim_steps += B * N
+                for _ in range(cfg.release_steps):
+                    scratch.step_lowlevel(np.tile(LIFT, (B * N, 1)))
+                    self.cost.sim_steps += B * N
             score = self._score(scratch, goals, l0).reshape(B, N)
             with section("optimiser"):
                 order = np.argsort(-score, axis=1, kind="stable")
