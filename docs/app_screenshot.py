@@ -51,11 +51,19 @@ def main() -> None:
             page.goto(f"http://127.0.0.1:{port}")
             page.wait_for_function("() => !document.body.innerText.includes('Connecting')", timeout=120_000)
             page.wait_for_timeout(3000)
+            for close in page.locator(".mantine-Notification-closeButton").all():  # "software WebGL" notices
+                close.click()
+            page.mouse.move(480, 450)
+            for _ in range(4):  # closer to the board
+                page.mouse.wheel(0, -150)
+                page.wait_for_timeout(200)
+            page.wait_for_timeout(1000)
             page.screenshot(path=str(ROOT / "docs" / "app.png"))
             page.get_by_text("Inference", exact=True).first.click()
             page.get_by_role("button", name="Run inference").click()
             result = page.get_by_text("rollouts: shape IoU per rollout").first
             result.wait_for(timeout=900_000)
+            result.scroll_into_view_if_needed()  # the panel shows the scores per rollout
             page.wait_for_timeout(3000)  # the last frame drawn
             page.screenshot(path=str(ROOT / "docs" / "app_inference.png"))
             print(result.inner_text())
