@@ -74,6 +74,14 @@ def test_alpha_decay_lets_alpha_fall_quickly_once_the_policy_imitates_well_enoug
     assert losses.dual_ascent(1.0, 5.0, tau=3.0, lr=0.1, decay=0.5) == pytest.approx(1.2)
 
 
+def test_an_alpha_floor_keeps_imitation_on_once_the_constraint_holds():
+    alpha = 2.0
+    for _ in range(30):
+        alpha = losses.dual_ascent(alpha, 1.0, tau=3.0, lr=0.1, decay=0.8, floor=0.3)
+    assert alpha == 0.3
+    assert losses.dual_ascent(0.3, 5.0, tau=3.0, lr=0.1, decay=0.8, floor=0.3) == pytest.approx(0.5)  # rises as before
+
+
 def test_alpha_decay_outside_0_1_is_refused_naming_it():
     from dgform.core.errors import InputError
     from dgform.learn.config import ImitationConfig
@@ -81,6 +89,9 @@ def test_alpha_decay_outside_0_1_is_refused_naming_it():
     for bad in (0.0, 1.5, -0.2):
         with pytest.raises(InputError, match="alpha_decay"):
             ImitationConfig(alpha_decay=bad)
+    for bad in (-0.1, float("nan")):
+        with pytest.raises(InputError, match="alpha_min"):
+            ImitationConfig(alpha_min=bad)
 
 
 def test_total_loss_combines_the_paper_terms():

@@ -104,6 +104,9 @@ class ImitationConfig:
     """Factor on alpha per update while L_imi <= tau, after the dual step (1: plain dual ascent, whose
     step of alpha_lr (tau - L_imi) left alpha near its peak long after the constraint held: with the
     expert's demonstrations DGform-il then fell behind PPO-He; docs/results/expert96.md, "Twice the budget")."""
+    alpha_min: float = 0.0
+    """alpha never falls below this (0: the paper's rule, alpha decays to 0 once L_imi <= tau). With 0,
+    both teachers' students stalled once alpha had decayed (docs/results/teacher_student.md, 72,000 env steps)."""
     batch_size: int = 64
 
     def __post_init__(self) -> None:
@@ -111,6 +114,7 @@ class ImitationConfig:
         require(self.weight >= 0 and self.alpha_init >= 0 and self.alpha_lr >= 0, o, "weight/alpha",
                "must be >= 0")
         require(0 < self.alpha_decay <= 1, o, "alpha_decay", "must lie in (0, 1]")
+        require(math.isfinite(self.alpha_min) and self.alpha_min >= 0, o, "alpha_min", "must be finite and >= 0")
         require(self.tau is None or math.isfinite(self.tau), o, "tau", "must be finite")
         require(0 < self.tau_fraction < 1, o, "tau_fraction", "must lie in (0, 1)")
         require(self.batch_size >= 1, o, "batch_size", "must be >= 1")

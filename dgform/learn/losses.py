@@ -57,13 +57,14 @@ def imitation_loss(logp_demo: torch.Tensor) -> torch.Tensor:
     return -logp_demo.mean()
 
 
-def dual_ascent(alpha: float, l_imi: float, tau: float, lr: float, decay: float = 1.0) -> float:
-    """One projected gradient-ascent step of max_{alpha >= 0} alpha (L_imi - tau), and while the
+def dual_ascent(alpha: float, l_imi: float, tau: float, lr: float, decay: float = 1.0, floor: float = 0.0) -> float:
+    """One projected gradient-ascent step of max_{alpha >= floor} alpha (L_imi - tau), and while the
     constraint holds (L_imi <= tau) alpha times ``decay``: the gradient step alone shrinks alpha by
     only lr (tau - L_imi), which near the threshold keeps the imitation term at full weight long
-    after the policy imitates well enough (1: the plain step)."""
+    after the policy imitates well enough (1: the plain step). ``floor`` > 0 keeps some imitation on
+    for good (0: the paper's rule)."""
     alpha = max(0.0, alpha + lr * (l_imi - tau))
-    return alpha * decay if l_imi <= tau else alpha
+    return max(floor, alpha * decay if l_imi <= tau else alpha)
 
 
 class LossTerms(NamedTuple):

@@ -293,7 +293,8 @@ def train(cfg: TrainConfig, progress: Progress | None = None, on_metrics: Callab
         # ---- 4. dual ascent on the Lagrange multiplier
         if imitation == "lagrange":
             state["alpha"] = losses.dual_ascent(state["alpha"], sums["imi"], tau,
-                                                cfg.imitation.alpha_lr, cfg.imitation.alpha_decay)
+                                                cfg.imitation.alpha_lr, cfg.imitation.alpha_decay,
+                                                cfg.imitation.alpha_min)
 
         # ---- 5. bookkeeping
         state["iteration"] = it + 1
