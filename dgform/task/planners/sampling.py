@@ -7,8 +7,7 @@ refit a Gaussian to the ``elites`` best; the best candidate seen wins, its first
 in the task, and the next decision starts from the winner's remaining actions (warm start). The
 first candidate of every round is the current mean, so more candidates never score worse; the second
 lifts the pin straight up (``lift_candidate``), so that when every rolling candidate would leave a
-worse shape the planner leaves the dough as it is instead of rolling on (the greedy search otherwise
-over-rolls a dough that is close to its goal).
+worse shape the planner leaves the dough as it is instead of rolling on.
 
 Score, after each candidate has lifted the pin for ``release_steps`` (the shape the dough keeps, not the
 one it holds while pressed): the headline ``shape_iou`` plus ``loss_weight`` times the share of the episode's initial task
@@ -56,8 +55,9 @@ class CEMConfig:
     reference box the planner's 0.524 fell to 0.468 after lifting, a policy's 0.570 to 0.561)."""
     lift_candidate: bool = True
     """Candidate 2 of every round (with at least 2) lifts the pin at full speed, rolling and turning
-    nothing. Without it CEM lookahead 1 on the app's reference box and disc reached shape IoU 0.720
-    after 3 rollouts and fell to 0.619 by 10 (docs/results/planners.md)."""
+    nothing, so a dough every rolling candidate would make worse is left as it is (a dough already in
+    its goal's shape: tests/test_planner_sampling.py). What stopped the planner over-rolling on the
+    app's reference box (0.720 after 3 rollouts, 0.619 after 10) was ``release_steps``."""
     seed: int = 0
 
     def __post_init__(self) -> None:
