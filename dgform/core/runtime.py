@@ -97,15 +97,18 @@ def pin_cpu_workers(new_threads: set[int]) -> dict[int, int]:
         return {}
     probe = _probe(n)
     probe(1)  # compiles it: whatever threads compiling starts have run by now
-    start = {t: _cpu_ns(t) for t in new_threads}
-    if not start or None in start.values():
+    # Taichi's init also starts short-lived threads (its offline cache's); those already gone are no worker
+    start = {t: ns for t in new_threads if (ns := _cpu_ns(t)) is not None}
+    if not start:
         return {}
-    ran: list[int] = []
+    used: dict[int, int] = {}
     for k in (1, 2, 4, 8, 16):  # a worker that wakes late may find the probe's work already taken
         probe(k)
-        ran = sorted(t for t, ns in start.items() if (_cpu_ns(t) or 0) > ns)
-        if len(ran) >= n:
+        used = {t: (_cpu_ns(t) or 0) - ns for t, ns in start.items()}
+        if sum(u > 0 for u in used.values()) >= n:
             break
+    # the n busiest: one of the short-lived threads may have run a little during the probe too
+    ran = sorted(sorted((t for t in used if used[t] > 0), key=lambda t: -used[t])[:n])
     if len(ran) != n:
         return {}
     out = {}
