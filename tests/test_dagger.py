@@ -96,3 +96,19 @@ def test_an_experiments_planner_teaches_only_the_methods_named_for_it():
     assert ppo.dagger.labels_per_update == 0
     with pytest.raises(InputError, match="demonstration guidance"):
         ExperimentConfig(methods=("ppo-he+planner",))
+
+
+def test_a_run_written_before_the_teacher_scored_released_shapes_keeps_its_teacher():
+    """Its config has no ``planner_release_steps``: it reads 0, the teacher it was trained with, so an
+    experiment refuses to continue it under today's teacher; a run without DAgger is unaffected."""
+    from dgform.learn.experiment import _shaping
+
+    taught = CFG.to_dict()
+    old = {**taught, "dagger": {k: v for k, v in taught["dagger"].items() if k != "planner_release_steps"}}
+    assert TrainConfig.from_dict(old).dagger.planner_release_steps == 0
+    assert CFG.dagger.planner_release_steps == 5
+    assert PlannerLabels(TrainConfig.from_dict(old).dagger, CFG.task.action, seed=0).planner.cfg.release_steps == 0
+    assert _shaping(old, False) != _shaping(taught, False)
+    plain = TrainConfig(algo="dgform-il").to_dict()
+    old_plain = {**plain, "dagger": {k: v for k, v in plain["dagger"].items() if k != "planner_release_steps"}}
+    assert _shaping(old_plain, False) == _shaping(plain, False)

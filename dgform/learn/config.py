@@ -127,9 +127,12 @@ class DaggerConfig:
 
     labels_per_update: int = 0
     """Visited states labelled per PPO update (0: no DAgger). Each costs the planner
-    ``planner_candidates x planner_rounds x 5`` simulator steps."""
+    ``planner_candidates x planner_rounds x (5 + planner_release_steps)`` simulator steps."""
     planner_candidates: int = 8
     planner_rounds: int = 1
+    planner_release_steps: int = 5
+    """The teacher scores its candidates after lifting the pin this many steps (``CEMConfig.release_steps``).
+    A config written before the field existed reads 0, the teacher it was trained with."""
 
     def __post_init__(self) -> None:
         o = "DaggerConfig"
@@ -138,6 +141,8 @@ class DaggerConfig:
         require(isinstance(self.planner_candidates, int) and self.planner_candidates >= 1
                 and isinstance(self.planner_rounds, int) and self.planner_rounds >= 1, o,
                 "planner_candidates/planner_rounds", "must be ints >= 1")
+        require(isinstance(self.planner_release_steps, int) and self.planner_release_steps >= 0, o,
+                "planner_release_steps", "must be an int >= 0")
 
 
 @dataclass(frozen=True)
@@ -210,6 +215,8 @@ class TrainConfig:
                 k: v for k, v in pol.items() if k != "name"}))
             subs = {"ppo": PPOConfig, "imitation": ImitationConfig, "norm": FeatureNorm, "dagger": DaggerConfig}
             task = d.pop("task", None) or {k: d.pop(k) for k in TASK_FIELDS if k in d}  # flat: written before TaskConfig
+            if isinstance(d.get("dagger"), dict):  # written before the teacher scored released shapes
+                d["dagger"] = {"planner_release_steps": 0, **d["dagger"]}
             kw = {k: (subs[k](**tuples(v)) if k in subs else v) for k, v in d.items()}
             kw["task"] = TaskConfig.from_dict(task)
             return cls(policy=policy, **kw)

@@ -147,6 +147,8 @@ def _shaping(config: dict, iterations: bool = True) -> dict:
     c = json.loads(json.dumps(TrainConfig.from_dict(config).to_dict()))  # a config.json written before TaskConfig too
     if POLICIES[c["algo"]].imitation == "off":
         c.pop("imitation", None), c.pop("demos", None)
+    if not c.get("dagger", {}).get("labels_per_update"):  # no teacher: its settings are never read
+        c.pop("dagger", None)
     if not iterations:
         c.pop("iterations", None)
     return c
