@@ -105,9 +105,10 @@ def test_a_run_written_before_the_teacher_scored_released_shapes_keeps_its_teach
 
     taught = CFG.to_dict()
     old = {**taught, "dagger": {k: v for k, v in taught["dagger"].items() if k != "planner_release_steps"}}
-    assert TrainConfig.from_dict(old).dagger.planner_release_steps == 0
+    assert TrainConfig.from_stored(old).dagger.planner_release_steps == 0
     assert CFG.dagger.planner_release_steps == 5
-    assert PlannerLabels(TrainConfig.from_dict(old).dagger, CFG.task.action, seed=0).planner.cfg.release_steps == 0
+    assert TrainConfig.from_dict({"dagger": {"labels_per_update": 4}}).dagger.planner_release_steps == 5  # hand-written
+    assert PlannerLabels(TrainConfig.from_stored(old).dagger, CFG.task.action, seed=0).planner.cfg.release_steps == 0
     assert _shaping(old, False) != _shaping(taught, False)
     plain = TrainConfig(algo="dgform-il").to_dict()
     old_plain = {**plain, "dagger": {k: v for k, v in plain["dagger"].items() if k != "planner_release_steps"}}

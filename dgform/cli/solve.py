@@ -26,6 +26,9 @@ from dgform.core.errors import InputError
 from dgform.core.progress import stderr_progress
 from dgform.task.splits import Split
 
+PIN_LIMITS = {"pin_max_yaw": "max_yaw", "pin_max_roll": "max_roll", "pin_max_dz": "max_dz_m"}
+"""The options that relax a per-step limit of the pin, and the PinConfig field each sets."""
+
 
 @dataclass
 class Solve(Command):
@@ -77,10 +80,9 @@ class Solve(Command):
                 raise InputError("dgform solve", f"--{name}", f"must be >= 1, got {getattr(self, name)}")
         if self.release_steps < 0:
             raise InputError("dgform solve", "--release-steps", f"must be >= 0, got {self.release_steps}")
-        for name, value in self._pin_limits().items():
+        for option, value in self._pin_options().items():
             if not value > 0:
-                raise InputError("dgform solve", f"--pin-{name.replace('_m', '').replace('_', '-')}",
-                                 f"must be > 0, got {value}")
+                raise InputError("dgform solve", f"--{option.replace('_', '-')}", f"must be > 0, got {value}")
         if self.goal is not None:
             GoalDistribution().check(parse_goal(self.goal))
         if self.out.exists() and not self.out.is_dir():
@@ -94,7 +96,8 @@ class Solve(Command):
 
         self._check()
         sim = SimConfig.preset(self.preset)
-        sim = sim.replace(pin=dataclasses.replace(sim.pin, **self._pin_limits()))
+        relaxed = {PIN_LIMITS[option]: value for option, value in self._pin_options().items()}
+        sim = sim.replace(pin=dataclasses.replace(sim.pin, **relaxed))
         options = ({"candidates": self.candidates, "rounds": self.rounds, "lookahead": self.lookahead,
                     "release_steps": self.release_steps}
                    if self.method == "cem" else {})
@@ -130,10 +133,9 @@ class Solve(Command):
                                                         "footprint_iou", "shape_iou_released", "normalized_iou_released",
                                                         "footprint_iou_released", "sim_steps", "wall_s", "actions"]))
 
-    def _pin_limits(self) -> dict[str, float]:
-        """The PinConfig fields the options relax, by name."""
-        given = {"max_yaw": self.pin_max_yaw, "max_roll": self.pin_max_roll, "max_dz_m": self.pin_max_dz}
-        return {name: value for name, value in given.items() if value is not None}
+    def _pin_options(self) -> dict[str, float]:
+        """The ``--pin-*`` options given, by field name."""
+        return {option: getattr(self, option) for option in PIN_LIMITS if getattr(self, option) is not None}
 
     def _write(self, result) -> list[list[str]]:
         """Per scene and rollout: the executed handle poses [H, 2, 7] (``waypoints.npy``, as a

@@ -137,7 +137,7 @@ class Policy:
 
 def load_policy(path: str | Path) -> Policy:
     blob = read_checkpoint(path)
-    cfg = TrainConfig.from_dict(blob["config"], str(path))
+    cfg = TrainConfig.from_stored(blob["config"], str(path))
     agent = build_agent(cfg)
     try:
         agent.load_state_dict(blob["model"])

@@ -132,7 +132,8 @@ class DaggerConfig:
     planner_rounds: int = 1
     planner_release_steps: int = 5
     """The teacher scores its candidates after lifting the pin this many steps (``CEMConfig.release_steps``).
-    A config written before the field existed reads 0, the teacher it was trained with."""
+    A run's config written before the field existed reads 0, the teacher it was trained with
+    (``TrainConfig.from_stored``)."""
 
     def __post_init__(self) -> None:
         o = "DaggerConfig"
@@ -206,6 +207,16 @@ class TrainConfig:
         return d
 
     @classmethod
+    def from_stored(cls, d: dict, source: str = "<train config>") -> "TrainConfig":
+        """``from_dict`` for a config a run wrote (its config.json, a checkpoint): it holds every field of
+        its day, so one it lacks was added since and reads as the behaviour the run had (a hand-written
+        ``--config-file`` leaves fields out to take their defaults, and goes through ``from_dict``)."""
+        d = dict(d)
+        if isinstance(d.get("dagger"), dict):  # written before the teacher scored released shapes
+            d["dagger"] = {"planner_release_steps": 0, **d["dagger"]}
+        return cls.from_dict(d, source)
+
+    @classmethod
     def from_dict(cls, d: dict, source: str = "<train config>") -> "TrainConfig":
         """Inverse of ``to_dict`` (a run's config.json or a checkpoint's stored config)."""
         try:
@@ -215,8 +226,6 @@ class TrainConfig:
                 k: v for k, v in pol.items() if k != "name"}))
             subs = {"ppo": PPOConfig, "imitation": ImitationConfig, "norm": FeatureNorm, "dagger": DaggerConfig}
             task = d.pop("task", None) or {k: d.pop(k) for k in TASK_FIELDS if k in d}  # flat: written before TaskConfig
-            if isinstance(d.get("dagger"), dict):  # written before the teacher scored released shapes
-                d["dagger"] = {"planner_release_steps": 0, **d["dagger"]}
             kw = {k: (subs[k](**tuples(v)) if k in subs else v) for k, v in d.items()}
             kw["task"] = TaskConfig.from_dict(task)
             return cls(policy=policy, **kw)

@@ -144,7 +144,7 @@ def _shaping(config: dict, iterations: bool = True) -> dict:
     demonstration guidance reads neither the imitation settings nor the demonstrations, so changing
     those does not make its finished run stale. Without ``iterations``: what a resumed run must share
     with the run it continues (more steps continue it)."""
-    c = json.loads(json.dumps(TrainConfig.from_dict(config).to_dict()))  # a config.json written before TaskConfig too
+    c = json.loads(json.dumps(TrainConfig.from_stored(config).to_dict()))  # a config.json written before TaskConfig too
     if POLICIES[c["algo"]].imitation == "off":
         c.pop("imitation", None), c.pop("demos", None)
     if not c.get("dagger", {}).get("labels_per_update"):  # no teacher: its settings are never read

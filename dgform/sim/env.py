@@ -33,7 +33,7 @@ from dgform.core.errors import InputError
 from dgform.core.runtime import init_taichi
 from dgform.sim.config import SimConfig
 from dgform.sim.initial_dough import Scene, SceneSampler
-from dgform.sim.pin import PinState, start_centre
+from dgform.sim.pin import LIFT, PinState, start_centre
 from dgform.sim.units import to_board, to_sim
 
 
@@ -158,6 +158,13 @@ class DoughEnv:
             raise InputError("DoughEnv.step", "handle_targets",
                              f"expected finite array of shape {(self.n_envs, 2, 3)}, got {t.shape}")
         return self.step_lowlevel(self.pin.lowlevel_from_handles(t), on_substep)
+
+    def lift_pin(self, steps: int) -> None:
+        """Lift every env's pin at full speed for ``steps`` steps, rolling and turning nothing: the dough
+        is then as it stays once the pin has let go of it (a pressed dough springs back)."""
+        lift = np.tile(LIFT, (self.n_envs, 1))
+        for _ in range(steps):
+            self.step_lowlevel(lift)
 
     def step_lowlevel(self, actions: np.ndarray, on_substep: Callable[[int, int], None] | None = None) -> np.ndarray:
         """Apply (roll, yaw, height) actions [B, 3], clipped to [-1, 1]; returns faulted env ids.

@@ -18,7 +18,6 @@ from typing import Any, Callable, Protocol, runtime_checkable
 import numpy as np
 
 from dgform.sim.metrics.shape_score import footprint_iou, ideal_shape_iou, normalized_iou
-from dgform.sim.pin import LIFT
 from dgform.task.world import World
 
 SCORE_KEYS = ("shape_iou", "normalized_iou", "footprint_iou", "binary_iou_grid")
@@ -138,8 +137,7 @@ def run_episode(world: World, policy: Policy, horizons: int, horizon: int,
         if on_horizon is not None:
             on_horizon(k, out)
         if k == horizons - 1 and release_steps > 0:
-            for _ in range(release_steps):
-                world.env.step_lowlevel(np.tile(LIFT, (world.n_envs, 1)))
+            world.env.lift_pin(release_steps)
             result.released = shape_scores(world, start["shape_iou"], world.metrics())
             return result
         world.reset_pin()

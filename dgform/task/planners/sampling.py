@@ -155,9 +155,8 @@ class SamplingPlanner:
                     for _ in range(steps if l == 0 else cfg.hold):
                         scratch.step_lowlevel(seqs[:, :, l].reshape(B * N, 3))
                         self.cost.sim_steps += B * N
-                for _ in range(cfg.release_steps):
-                    scratch.step_lowlevel(np.tile(LIFT, (B * N, 1)))
-                    self.cost.sim_steps += B * N
+                scratch.lift_pin(cfg.release_steps)
+                self.cost.sim_steps += B * N * cfg.release_steps
             score = self._score(scratch, goals, l0).reshape(B, N)
             with section("optimiser"):
                 order = np.argsort(-score, axis=1, kind="stable")
