@@ -44,6 +44,7 @@ def test_solve_writes_waypoints_for_plan(taichi_cpu, tmp_path, capsys):
                 "wall_s", "actions", "shape_iou_released", "normalized_iou_released", "footprint_iou_released"):
         assert key in data
     assert data["privileged"] is True and len(data["iou_per_horizon"]) == 2
+    assert np.allclose(np.mean(data["per_scene_iou_per_horizon"], axis=0), data["iou_per_horizon"])
     assert len(data["actions"]) == 1 and len(data["actions"][0]) == 2  # scenes x rollouts
     wp = np.load(data["actions"][0][1])
     assert wp.shape == (25, 2, 7)

@@ -123,7 +123,9 @@ class Solve(Command):
             "footprint_iou": float(final["footprint_iou"].mean()),
             "binary_iou_grid": float(final["binary_iou_grid"].mean()),
             **{f"{key}_released": float(result.released[key].mean()) for key in ("shape_iou", "normalized_iou", "footprint_iou")},
-            "per_scene_shape_iou": final["shape_iou"], "sim_steps": int(planner.cost.sim_steps),
+            "per_scene_shape_iou": final["shape_iou"],
+            "per_scene_iou_per_horizon": np.stack([h["shape_iou"] for h in result.per_horizon], axis=1),
+            "sim_steps": int(planner.cost.sim_steps),
             "wall_s": wall, "wall_s_per_horizon": wall / (self.horizons * self.scenes),
             "actions": self._write(result),
         }
