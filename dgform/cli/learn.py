@@ -80,6 +80,9 @@ class Eval(Command):
     report_at: tuple[int, ...] = ()
     """Also report the metrics after these numbers of rollouts (``at_k``), from the same episodes,
     e.g. ``--rollouts 10 --report-at 2 10``: the training episode's length beside the deployment's."""
+    closed_loop: bool = False
+    """A model-based policy (DGform) observes and acts at every step instead of executing the horizon
+    its dynamics imagined from the first observation."""
 
     def run(self) -> CommandResult:
         from dgform.learn.checkpoint import load_policy
@@ -87,8 +90,8 @@ class Eval(Command):
 
         policy = load_policy(self.checkpoint)
         data = evaluate_split(policy, self.split, self.scenes, self.rollouts, self.seed, self.goal,
-                              progress=stderr_progress(), report_at=self.report_at)
-        lines = [f"dgform eval ({policy.algo}, split {self.split}, {self.scenes} scenes x {data['rollouts']} rollouts)"]
+                              progress=stderr_progress(), report_at=self.report_at, closed_loop=self.closed_loop)
+        lines = [f"dgform eval ({data['algo']}, split {self.split}, {self.scenes} scenes x {data['rollouts']} rollouts)"]
         lines += [f"  {k}: {v['mean']:.4g} +- {v['std']:.3g}" for k, v in data.items() if isinstance(v, dict)
                   and "mean" in v]
         for k, at in data.get("at_k", {}).items():

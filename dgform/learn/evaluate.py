@@ -57,23 +57,27 @@ def mean_std(per_scene: dict[str, np.ndarray]) -> dict[str, dict[str, float]]:
     return {k: {"mean": float(np.mean(v)), "std": float(np.std(v))} for k, v in per_scene.items()}
 
 
-def task_policy(policy: Policy | str, seed: int = 0):
-    """A checkpoint's agent, or a hand-written controller by name, as a task policy."""
+def task_policy(policy: Policy | str, seed: int = 0, closed_loop: bool = False):
+    """A checkpoint's agent, or a hand-written controller by name, as a task policy. ``closed_loop``:
+    a model-based agent observes and acts at every step instead of executing the horizon its dynamics
+    imagined from the first observation (what the open-loop plan costs it)."""
     if isinstance(policy, str):
         if policy not in HAND_WRITTEN:
             raise InputError("evaluate", "policy", f"a hand-written controller is one of {HAND_WRITTEN}, got {policy!r}")
         return controller_policy(policy, seed)
-    return AgentPolicy(policy.agent, policy.model_based, policy.algo)
+    model_based = policy.model_based and not closed_loop
+    return AgentPolicy(policy.agent, model_based, policy.algo + (" (closed loop)" if closed_loop else ""))
 
 
 def evaluate_split(policy, split: Split = "all", scenes: int = 8, rollouts: int | None = None,
                    seed: int = 0, goal: str | None = None, cfg=None, progress: Progress | None = None,
-                   report_at: Sequence[int] = ()) -> dict:
+                   report_at: Sequence[int] = (), closed_loop: bool = False) -> dict:
     """Table 2 metrics and the shape scores (mean and std over ``scenes``) of ``policy`` on one held-out
     split, ``rollouts`` short horizons per scene (default: the K it trained with). ``policy`` is a
     checkpoint's ``Policy``, a ``HAND_WRITTEN`` controller's name (with a ``cfg``), or any task policy
     (``dgform.task.episode.Policy``, with a ``cfg``: the planners). ``report_at`` adds the metrics
-    after fewer horizons (``at_k``: K -> metrics), from the same episode."""
+    after fewer horizons (``at_k``: K -> metrics), from the same episode; ``closed_loop``: see
+    ``task_policy``."""
     if scenes < 1 or (rollouts is not None and rollouts < 1):
         raise InputError("evaluate", "scenes/rollouts", f"must be >= 1, got {scenes}/{rollouts}")
     progress = progress or silent()
@@ -81,7 +85,7 @@ def evaluate_split(policy, split: Split = "all", scenes: int = 8, rollouts: int 
     cfg = policy.cfg if trained else cfg
     if cfg is None:
         raise InputError("evaluate", "cfg", "a hand-written controller or planner needs the task's config")
-    actor = task_policy(policy, seed) if trained or isinstance(policy, str) else policy
+    actor = task_policy(policy, seed, closed_loop) if trained or isinstance(policy, str) else policy
     torch.set_num_threads(cfg.threads)
     rollouts = rollouts or cfg.task.horizons
     if any(k < 1 or k > rollouts for k in report_at):
@@ -92,7 +96,7 @@ def evaluate_split(policy, split: Split = "all", scenes: int = 8, rollouts: int 
     result = run_episode(world, actor, rollouts, horizon, release_steps=RELEASE_STEPS,
                          on_step=lambda s, n: progress.update(s, n, f"{split}: rollout {s // horizon + 1}"))
     out = {"algo": policy if isinstance(policy, str) else getattr(actor, "name", cfg.algo), "split": split,
-           "scenes": scenes, "rollouts": rollouts}
+           "scenes": scenes, "rollouts": rollouts, "closed_loop": bool(closed_loop and trained and policy.model_based)}
     out.update(mean_std(summary_at(result, world, rollouts)))
     out["released"] = mean_std(result.released)  # the shape scores once the pin has lifted off
     if report_at:
