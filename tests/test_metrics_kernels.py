@@ -23,7 +23,7 @@ from dgform.sim.metrics.scores import evaluate, evaluate_numpy
 RTOL = 1e-5
 RANDOM = SimConfig.preset("quick").replace(scene=SceneConfig.random())
 ELLIPSE = GoalShape(kind="ellipse", centre=(0.03, -0.02), radii=(0.24, 0.14), yaw=0.7)
-KEYS = ("density", "sdf", "contact", "loss", "iou", "binary_iou", "binary_iou_grid", "shape_iou", "area_m2", "max_height_m")
+KEYS = ("density", "sdf", "contact", "loss", "iou", "binary_iou", "binary_iou_grid", "shape_iou", "outside_outline", "area_m2", "max_height_m")
 
 
 @pytest.fixture(scope="module", params=[("auto", 4), ("parallel", 1)], ids=["env_serial", "parallel"])

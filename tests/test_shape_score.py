@@ -57,13 +57,16 @@ def test_wrong_shapes_score_within_01_of_their_true_iou(taichi_cpu):
     shifted = GoalShape("disc", centre=(0.115, 0.0), radii=(0.23, 0.23))
     rng = np.random.default_rng(3)
     env.set_state(np.stack([env.particles()[0], disc.sample_particles(cfg.n_particles, cfg.scene.volume_m3, rng)]))
-    got = evaluate(env, [Goal.from_shape(disc, cfg), Goal.from_shape(shifted, cfg)])["shape_iou"]
+    m = evaluate(env, [Goal.from_shape(disc, cfg), Goal.from_shape(shifted, cfg)])
+    got = m["shape_iou"]
     v, h = cfg.scene.volume_m3, disc.height(cfg.scene.volume_m3)
     box_inside = 0.3 * 0.3 * h / v  # the box's footprint lies inside the disc; the disc is lower
     f = _lens_fraction(0.23, 0.115)
     true = np.array([box_inside / (2 - box_inside), f / (2 - f)])
     assert np.allclose(true, [0.37, 0.52], atol=0.01)
     assert np.all(np.abs(got - true) <= 0.1), (got, true)
+    # what lies outside the goal's outline, at any height: none of the box, 1 - f of the shifted disc
+    assert np.allclose(m["outside_outline"], [0.0, 1 - f], atol=0.03), m["outside_outline"]
 
 
 def test_normalized_iou_is_zero_at_the_start_and_one_at_the_goal():

@@ -56,6 +56,9 @@ class Solve(Command):
     release_steps: int = 5
     """cem: steps each candidate lifts the pin before it is scored (the shape kept once the pin has
     left; 0 scores the pressed dough, which springs back)."""
+    outside_weight: float = 0.0
+    """cem: subtracted from a candidate's score per unit share of dough it leaves outside the goal's
+    outline (a pin cannot gather it back)."""
     pin_max_yaw: float | None = None
     """Relax (or tighten) the pin's yaw limit per step (rad; the task's is 0.0667) to see what a
     limit costs; the result is then not reachable by a policy of the task."""
@@ -80,6 +83,8 @@ class Solve(Command):
                 raise InputError("dgform solve", f"--{name}", f"must be >= 1, got {getattr(self, name)}")
         if self.release_steps < 0:
             raise InputError("dgform solve", "--release-steps", f"must be >= 0, got {self.release_steps}")
+        if not self.outside_weight >= 0:
+            raise InputError("dgform solve", "--outside-weight", f"must be >= 0, got {self.outside_weight}")
         for option, value in self._pin_options().items():
             if not value > 0:
                 raise InputError("dgform solve", f"--{option.replace('_', '-')}", f"must be > 0, got {value}")
@@ -99,7 +104,7 @@ class Solve(Command):
         relaxed = {PIN_LIMITS[option]: value for option, value in self._pin_options().items()}
         sim = sim.replace(pin=dataclasses.replace(sim.pin, **relaxed))
         options = ({"candidates": self.candidates, "rounds": self.rounds, "lookahead": self.lookahead,
-                    "release_steps": self.release_steps}
+                    "release_steps": self.release_steps, "outside_weight": self.outside_weight}
                    if self.method == "cem" else {})
         planner = make_planner(self.method, self.seed, **options)
         draw = draw_split(self.split, self.scenes, self.seed, self.goal)
@@ -113,7 +118,7 @@ class Solve(Command):
         data = {
             "method": self.method, "privileged": True, "split": self.split, "scenes": self.scenes,
             "horizons": self.horizons, "preset": self.preset, "pin_max_yaw": sim.pin.max_yaw,
-            "pin_max_roll": sim.pin.max_roll, "pin_max_dz": sim.pin.max_dz_m,
+            "pin_max_roll": sim.pin.max_roll, "pin_max_dz": sim.pin.max_dz_m, "outside_weight": self.outside_weight,
             "start_shape_iou": float(result.start["shape_iou"].mean()),
             "iou_per_horizon": [float(h["shape_iou"].mean()) for h in result.per_horizon],
             "normalized_iou_per_horizon": [float(h["normalized_iou"].mean()) for h in result.per_horizon],

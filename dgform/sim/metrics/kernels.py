@@ -307,32 +307,37 @@ def grid_mass(env) -> np.ndarray:
 @ti.kernel
 def _inside(x: vec3_2, solids: f64_2, offset_x: ti.f64, offset_y: ti.f64, offset_z: ti.f64, scale: ti.f64,
             tol: ti.f64, spread: ti.i32, partial: f64_2):
-    """partial[e, c]: particles of chunk c of env e inside env e's goal solid (``solids`` [B, 7])."""
+    """partial[e, c]: particles of chunk c of env e inside env e's goal solid (``solids`` [B, 7]);
+    partial[e, spread + c]: those inside its outline at any height."""
     for t in range(x.shape[0] * spread):
         e, lo, hi = chunk_of(t, spread, x.shape[1], False)
         cx, cy, a, b = solids[e, 0], solids[e, 1], solids[e, 2], solids[e, 3]
         co, si, h = solids[e, 4], solids[e, 5], solids[e, 6]
-        count = ti.cast(0.0, ti.f64)
+        count, outline = ti.cast(0.0, ti.f64), ti.cast(0.0, ti.f64)
         for p in range(lo, hi):
             xs = ti.cast(x[e, p], ti.f64)  # to the board frame in f64, then f32, as env.particles() does
             q = ti.cast(ti.cast((xs - ti.Vector([offset_x, offset_y, offset_z])) * scale, ti.f32), ti.f64)
             px, py, pz = q[0] - cx, q[1] - cy, q[2]
             u, v = co * px + si * py, -si * px + co * py
             ua, vb = u / (a + tol), v / (b + tol)
-            if ua * ua + vb * vb <= 1.0 and pz <= h + tol:
-                count += 1.0
+            if ua * ua + vb * vb <= 1.0:
+                outline += 1.0
+                if pz <= h + tol:
+                    count += 1.0
         partial[e, t % spread] = count
+        partial[e, spread + t % spread] = outline
 
 
-def inside_fraction(env, goals, cfg: ShapeScoreConfig = ShapeScoreConfig()) -> np.ndarray:
-    """[B] share of each env's particles inside its goal solid (``dgform.sim.metrics.shape_score``), on the
-    simulator's arch; equal to ``shape_score.inside_fraction_numpy``."""
+def inside_fraction(env, goals, cfg: ShapeScoreConfig = ShapeScoreConfig()) -> tuple[np.ndarray, np.ndarray]:
+    """[B] share of each env's particles inside its goal solid (``dgform.sim.metrics.shape_score``), and
+    [B] the share inside its outline at any height, on the simulator's arch; equal to
+    ``shape_score.inside_fraction_numpy``."""
     from dgform.sim.units import sim_offset
 
     B, N = env.n_envs, env.cfg.n_particles
     spread = max(1, math.ceil(CPU_MIN_ITEMS / B)) if env.cfg.arch == "cpu" else max(1, math.ceil(N / 64))
-    partial = np.zeros((B, spread))
+    partial = np.zeros((B, 2 * spread))
     off = sim_offset(env.cfg)
     _inside(positions(env.solver), np.ascontiguousarray(goal_solids(goals)), float(off[0]), float(off[1]),
             float(off[2]), float(env.cfg.m_per_unit), float(cfg.tolerance_m), spread, partial)
-    return partial.sum(axis=1) / N
+    return partial[:, :spread].sum(axis=1) / N, partial[:, spread:].sum(axis=1) / N

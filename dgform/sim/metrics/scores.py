@@ -11,7 +11,8 @@ holds at least half the mass of a node deep inside uniform dough (``occupancy * 
 ``shape_iou`` is the headline shape score (``dgform.sim.metrics.shape_score``): the volumetric IoU of the
 dough and the goal solid, 1 for a dough in the goal's shape. ``binary_iou`` is the grid occupancy IoU
 the project reported before it (a goal-shaped dough scores 0.6-0.8 there), also named
-``binary_iou_grid``.
+``binary_iou_grid``. ``outside_outline`` is the share of the dough outside the goal's outline (at any
+height): the part of a shape error a rolling pin cannot undo, as it only spreads dough.
 
 ``evaluate`` runs on the simulator's arch (``metric_kernels``); ``evaluate_numpy`` is its NumPy
 reference, kept for tests.
@@ -97,6 +98,7 @@ def evaluate(env, goal: Goal | Sequence[Goal], weights: LossWeights = LossWeight
     cell = cfg.dx * cfg.m_per_unit
     goals = list(goal) if isinstance(goal, (list, tuple)) else [goal] * env.n_envs
     grid_iou = node[:, 5] / np.maximum(node[:, 6], 1)
+    inside, outline = metric_kernels.inside_fraction(env, goals)
     return {
         "density": density,
         "sdf": sdf,
@@ -105,7 +107,8 @@ def evaluate(env, goal: Goal | Sequence[Goal], weights: LossWeights = LossWeight
         "iou": inter / (union - inter),
         "binary_iou": grid_iou,
         "binary_iou_grid": grid_iou,
-        "shape_iou": shape_iou_from_inside(metric_kernels.inside_fraction(env, goals)),
+        "shape_iou": shape_iou_from_inside(inside),
+        "outside_outline": 1.0 - outline,
         "area_m2": node[:, 7] * cell * cell,
         "max_height_m": particle[:, 1],
     }
@@ -136,6 +139,7 @@ def evaluate_numpy(env, goal: Goal | Sequence[Goal], weights: LossWeights = Loss
     thr = weights.occupancy * cfg.material.density * cfg.dx ** 3
     goals = list(goal) if isinstance(goal, (list, tuple)) else [goal] * env.n_envs
     grid_iou = binary_iou(m >= thr, target >= thr)
+    inside, outline = inside_fraction_numpy(x_board, goals)
     return {
         "density": density,
         "sdf": sdf,
@@ -144,7 +148,8 @@ def evaluate_numpy(env, goal: Goal | Sequence[Goal], weights: LossWeights = Loss
         "iou": soft_iou(m, target),
         "binary_iou": grid_iou,
         "binary_iou_grid": grid_iou,
-        "shape_iou": shape_iou_from_inside(inside_fraction_numpy(x_board, goals)),
+        "shape_iou": shape_iou_from_inside(inside),
+        "outside_outline": 1.0 - outline,
         "area_m2": footprint_area(x_board, cfg.dx * cfg.m_per_unit),
         "max_height_m": x_board[..., 2].max(axis=1),
     }

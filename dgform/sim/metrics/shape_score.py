@@ -50,17 +50,18 @@ def goal_solids(goals) -> np.ndarray:
 
 
 def inside_fraction_numpy(particles: np.ndarray, goals: Sequence,
-                          cfg: ShapeScoreConfig = ShapeScoreConfig()) -> np.ndarray:
-    """[B] share of each env's particles (board frame [B, N, 3]) inside its goal solid, in NumPy: the
-    reference of the kernel ``metric_kernels.inside_fraction`` (the simulator's arch), and the score
-    of particles that are not in a simulator, such as a goal's own."""
+                          cfg: ShapeScoreConfig = ShapeScoreConfig()) -> tuple[np.ndarray, np.ndarray]:
+    """[B] share of each env's particles (board frame [B, N, 3]) inside its goal solid, and [B] the
+    share inside its outline at any height, in NumPy: the reference of the kernel
+    ``metric_kernels.inside_fraction`` (the simulator's arch), and the score of particles that are not
+    in a simulator, such as a goal's own."""
     s = goal_solids(goals)[:, None, :]
     p = np.asarray(particles, dtype=np.float64)
     px, py = p[..., 0] - s[..., 0], p[..., 1] - s[..., 1]
     u, v = s[..., 4] * px + s[..., 5] * py, -s[..., 5] * px + s[..., 4] * py
     tol = cfg.tolerance_m
-    inside = ((u / (s[..., 2] + tol)) ** 2 + (v / (s[..., 3] + tol)) ** 2 <= 1.0) & (p[..., 2] <= s[..., 6] + tol)
-    return inside.mean(axis=1)
+    outline = (u / (s[..., 2] + tol)) ** 2 + (v / (s[..., 3] + tol)) ** 2 <= 1.0
+    return (outline & (p[..., 2] <= s[..., 6] + tol)).mean(axis=1), outline.mean(axis=1)
 
 
 def shape_iou_from_inside(inside: np.ndarray) -> np.ndarray:
@@ -71,7 +72,7 @@ def shape_iou_from_inside(inside: np.ndarray) -> np.ndarray:
 
 def ideal_shape_iou(goals: Sequence, cfg: ShapeScoreConfig = ShapeScoreConfig()) -> np.ndarray:
     """IoU* per goal: the score of a dough in the goal's own shape (its sampled particles)."""
-    return shape_iou_from_inside(np.concatenate([inside_fraction_numpy(g.particles[None], [g], cfg) for g in goals]))
+    return shape_iou_from_inside(np.concatenate([inside_fraction_numpy(g.particles[None], [g], cfg)[0] for g in goals]))
 
 
 def normalized_iou(start: np.ndarray, end: np.ndarray, ideal: np.ndarray) -> np.ndarray:

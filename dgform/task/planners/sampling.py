@@ -49,6 +49,9 @@ class CEMConfig:
     init_std: float = 0.7
     min_std: float = 0.05
     loss_weight: float = 0.05
+    outside_weight: float = 0.0
+    """Subtracted from a candidate's score per unit share of dough pushed outside the goal's outline
+    (``outside_outline``): a pin only spreads dough, so what goes past the outline stays there."""
     release_steps: int = 5
     """Steps each candidate then lifts the pin before it is scored: the shape the dough keeps once the
     pin has left it, not the one it holds while pressed (a pressed dough springs back: on the app's
@@ -68,6 +71,7 @@ class CEMConfig:
                 "must be an int >= 0")
         require(self.elites is None or 1 <= self.elites <= self.candidates, o, "elites",
                 "must lie in [1, candidates]")
+        require(self.outside_weight >= 0, o, "outside_weight", "must be >= 0")
         require(self.init_std > 0 and self.min_std > 0, o, "init_std/min_std", "must be > 0")
         require(all(-1 <= m <= 1 for m in self.init_mean), o, "init_mean", "must lie in [-1, 1]")
 
@@ -127,7 +131,8 @@ class SamplingPlanner:
     def _score(self, env: DoughEnv, goals: list, l0: np.ndarray) -> np.ndarray:
         with section("metrics"):
             m = evaluate(env, goals)
-        return m["shape_iou"] + self.cfg.loss_weight * (1.0 - m["loss"] / np.maximum(l0, 1e-12))
+        return (m["shape_iou"] + self.cfg.loss_weight * (1.0 - m["loss"] / np.maximum(l0, 1e-12))
+                - self.cfg.outside_weight * m["outside_outline"])
 
     def decide(self, world: World, steps: int, env_ids: np.ndarray | None = None) -> np.ndarray:
         """Search from the world's current state; the chosen actions [steps, B, 3] of the first decision.
