@@ -99,17 +99,22 @@ def test_an_experiments_planner_teaches_only_the_methods_named_for_it():
 
 
 def test_a_run_written_before_the_teacher_scored_released_shapes_keeps_its_teacher():
-    """Its config has no ``planner_release_steps``: it reads 0, the teacher it was trained with, so an
-    experiment refuses to continue it under today's teacher; a run without DAgger is unaffected."""
+    """Its config has no ``planner_release_steps`` nor ``planner_outside_weight``: they read 0, the
+    teacher it was trained with, so an experiment refuses to continue it under today's teacher; a run
+    without DAgger is unaffected."""
     from dgform.learn.experiment import _shaping
 
+    added = ("planner_release_steps", "planner_outside_weight")
     taught = CFG.to_dict()
-    old = {**taught, "dagger": {k: v for k, v in taught["dagger"].items() if k != "planner_release_steps"}}
-    assert TrainConfig.from_stored(old).dagger.planner_release_steps == 0
-    assert CFG.dagger.planner_release_steps == 5
-    assert TrainConfig.from_dict({"dagger": {"labels_per_update": 4}}).dagger.planner_release_steps == 5  # hand-written
-    assert PlannerLabels(TrainConfig.from_stored(old).dagger, CFG.task.action, seed=0).planner.cfg.release_steps == 0
+    old = {**taught, "dagger": {k: v for k, v in taught["dagger"].items() if k not in added}}
+    stored = TrainConfig.from_stored(old).dagger
+    assert (stored.planner_release_steps, stored.planner_outside_weight) == (0, 0.0)
+    assert (CFG.dagger.planner_release_steps, CFG.dagger.planner_outside_weight) == (5, 1.0)
+    hand_written = TrainConfig.from_dict({"dagger": {"labels_per_update": 4}}).dagger
+    assert (hand_written.planner_release_steps, hand_written.planner_outside_weight) == (5, 1.0)
+    teacher = PlannerLabels(stored, CFG.task.action, seed=0).planner.cfg
+    assert (teacher.release_steps, teacher.outside_weight) == (0, 0.0)
     assert _shaping(old, False) != _shaping(taught, False)
     plain = TrainConfig(algo="dgform-il").to_dict()
-    old_plain = {**plain, "dagger": {k: v for k, v in plain["dagger"].items() if k != "planner_release_steps"}}
+    old_plain = {**plain, "dagger": {k: v for k, v in plain["dagger"].items() if k not in added}}
     assert _shaping(old_plain, False) == _shaping(plain, False)

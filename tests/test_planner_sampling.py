@@ -28,7 +28,9 @@ def test_one_candidate_without_refinement_is_its_action_run_in_the_task(taichi_c
     for _ in range(3):  # the candidate was scored on the shape left once the pin had lifted off
         replayed.step_pin(np.tile(LIFT, (2, 1)))
     m = replayed.metrics()
-    assert np.allclose(planner.cost.predicted[0], m["shape_iou"] + cfg.loss_weight * (1 - m["loss"] / replayed.l0))
+    score = m["shape_iou"] + cfg.loss_weight * (1 - m["loss"] / replayed.l0) - cfg.outside_weight * m["outside_outline"]
+    assert cfg.outside_weight > 0 and (m["outside_outline"] > 0).all()  # the penalty is part of the score
+    assert np.allclose(planner.cost.predicted[0], score)
 
 
 def test_more_candidates_never_score_worse(taichi_cpu):

@@ -56,7 +56,7 @@ class Solve(Command):
     release_steps: int = 5
     """cem: steps each candidate lifts the pin before it is scored (the shape kept once the pin has
     left; 0 scores the pressed dough, which springs back)."""
-    outside_weight: float = 0.0
+    outside_weight: float = 1.0
     """cem: subtracted from a candidate's score per unit share of dough it leaves outside the goal's
     outline (a pin cannot gather it back)."""
     pin_max_yaw: float | None = None

@@ -134,6 +134,9 @@ class DaggerConfig:
     """The teacher scores its candidates after lifting the pin this many steps (``CEMConfig.release_steps``).
     A run's config written before the field existed reads 0, the teacher it was trained with
     (``TrainConfig.from_stored``)."""
+    planner_outside_weight: float = 1.0
+    """The teacher's penalty on dough outside the goal's outline (``CEMConfig.outside_weight``); a
+    run's config written before the field existed reads 0."""
 
     def __post_init__(self) -> None:
         o = "DaggerConfig"
@@ -144,6 +147,12 @@ class DaggerConfig:
                 "planner_candidates/planner_rounds", "must be ints >= 1")
         require(isinstance(self.planner_release_steps, int) and self.planner_release_steps >= 0, o,
                 "planner_release_steps", "must be an int >= 0")
+        require(self.planner_outside_weight >= 0, o, "planner_outside_weight", "must be >= 0")
+
+
+TEACHER_BEFORE = {"planner_release_steps": 0, "planner_outside_weight": 0.0}
+"""The DAgger teacher's fields added since runs were first written, at the values of the teacher
+before them: the planner scored pressed shapes, and did not penalise dough outside the outline."""
 
 
 @dataclass(frozen=True)
@@ -212,8 +221,8 @@ class TrainConfig:
         its day, so one it lacks was added since and reads as the behaviour the run had (a hand-written
         ``--config-file`` leaves fields out to take their defaults, and goes through ``from_dict``)."""
         d = dict(d)
-        if isinstance(d.get("dagger"), dict):  # written before the teacher scored released shapes
-            d["dagger"] = {"planner_release_steps": 0, **d["dagger"]}
+        if isinstance(d.get("dagger"), dict):
+            d["dagger"] = {**TEACHER_BEFORE, **d["dagger"]}
         return cls.from_dict(d, source)
 
     @classmethod

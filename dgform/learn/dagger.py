@@ -34,7 +34,8 @@ class PlannerLabels:
     def __init__(self, cfg: DaggerConfig, action: ActionConfig, seed: int):
         self.cfg, self.action = cfg, action
         self.planner = SamplingPlanner(CEMConfig(candidates=cfg.planner_candidates, rounds=cfg.planner_rounds,
-                                                 release_steps=cfg.planner_release_steps, seed=seed))
+                                                 release_steps=cfg.planner_release_steps,
+                                                 outside_weight=cfg.planner_outside_weight, seed=seed))
         self.rng = np.random.default_rng([seed, 0xDA66])
         self.budget = 0
         self.labelled = 0

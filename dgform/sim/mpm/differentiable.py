@@ -60,17 +60,31 @@ _REALS = {"f64": ti.f64, "f32": ti.f32}
 
 
 @contextlib.contextmanager
-def _quick_compile():
-    """Kernels launched inside compile without Taichi's CFG optimisation: its store-to-load forwarding
-    is quadratic in a block's length and takes many minutes on these adjoint kernels (LLVM still
-    optimises the code). The setting is restored on exit, so other kernels compile as before."""
+def _compile_optimised(on: bool):
+    """Kernels first launched inside compile with Taichi's CFG optimisation ``on`` or off; the setting
+    is restored on exit, so other kernels compile as before.
+
+    Off (``_quick_compile``): its store-to-load forwarding is quadratic in a block's length and takes
+    many minutes on the return mapping's adjoint (LLVM still optimises the code). On for the
+    scatter's and the gather's adjoints (``_optimised``): without the forwarding every local variable
+    of an adjoint that a product reads becomes an autodiff stack, which made the G2P adjoint 2.5x
+    slower (2.48 vs 0.97 ms per quick substep) for a compile of 35 s; the gradient is the same to
+    rounding (``tests/test_mpm_diff.py`` checks it against central differences)."""
     cfg = ti.lang.impl.current_cfg()
     old = cfg.advanced_optimization
-    cfg.advanced_optimization = False
+    cfg.advanced_optimization = on
     try:
         yield
     finally:
         cfg.advanced_optimization = old
+
+
+def _quick_compile():
+    return _compile_optimised(False)
+
+
+def _optimised():
+    return _compile_optimised(True)
 
 
 def pin_schedule(actions, centre_m: np.ndarray, yaw: float, cfg: SimConfig):
@@ -437,9 +451,11 @@ class DiffMPM:
                 self._clear_grid()
                 self._p2g(s)
                 self._grid_op(t, s)
-                self._g2p.grad(s)
+                with _optimised():
+                    self._g2p.grad(s)
                 self._grid_op.grad(t, s)
-                self._p2g.grad(s)
+                with _optimised():
+                    self._p2g.grad(s)
                 self._svd_prep(s)
                 self._material_k.grad(s)
             self._carry_grad()

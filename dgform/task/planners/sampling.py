@@ -12,7 +12,8 @@ worse shape the planner leaves the dough as it is instead of rolling on.
 Score, after each candidate has lifted the pin for ``release_steps`` (the shape the dough keeps, not the
 one it holds while pressed): the headline ``shape_iou`` plus ``loss_weight`` times the share of the episode's initial task
 loss removed (it orders candidates that leave the shape score where it was, e.g. while pressing a
-dough still taller than the goal).
+dough still taller than the goal), minus ``outside_weight`` times the share of dough outside the
+goal's outline (a pin cannot gather it back, so a greedy search must not trade it for a flatter dough now).
 """
 
 from __future__ import annotations
@@ -49,9 +50,11 @@ class CEMConfig:
     init_std: float = 0.7
     min_std: float = 0.05
     loss_weight: float = 0.05
-    outside_weight: float = 0.0
+    outside_weight: float = 1.0
     """Subtracted from a candidate's score per unit share of dough pushed outside the goal's outline
-    (``outside_outline``): a pin only spreads dough, so what goes past the outline stays there."""
+    (``outside_outline``): a pin only spreads dough, so what goes past the outline stays there. With
+    lookahead 1 on the 8 held-out ``all`` scenes, 1.0 against 0: shape IoU 0.698 vs 0.621 at K = 10
+    (docs/results/planners.md)."""
     release_steps: int = 5
     """Steps each candidate then lifts the pin before it is scored: the shape the dough keeps once the
     pin has left it, not the one it holds while pressed (a pressed dough springs back: on the app's
