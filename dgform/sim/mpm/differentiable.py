@@ -514,8 +514,10 @@ def acquire(cfg: SimConfig, horizon: int, precision: str = "f64") -> DiffMPM:
 
 
 def benchmark_backward(preset: str = "quick", steps: int | None = None, precision: str = "f64",
-                       arch: str = "cpu", seed: int = 0) -> dict:
-    """Forward and backward pass of one env's horizon, timed in the same run (kernels compiled first).
+                       arch: str = "cpu", seed: int = 0, repeats: int = 1) -> dict:
+    """Forward and backward pass of one env's horizon, timed in the same run (kernels compiled first);
+    ``repeats`` > 1 times that many pairs and reports the medians (one pass varies by about 20 % on
+    a shared CPU).
 
     ``backward_ms_per_step`` covers all of ``backward``: the loss's adjoint, the recomputation of
     every step but the last from its checkpoint, and the substeps' adjoints."""
@@ -536,22 +538,25 @@ def benchmark_backward(preset: str = "quick", steps: int | None = None, precisio
     params = params.numpy()
     d.forward(params[:2])
     d.backward()  # compiles every kernel (the recomputation too)
-    ti.sync()
-    t0 = time.perf_counter()
-    d.forward(params)
-    ti.sync()
-    t1 = time.perf_counter()
-    d.backward()
-    ti.sync()
-    t2 = time.perf_counter()
-    fwd, bwd = (t1 - t0) * 1e3 / steps, (t2 - t1) * 1e3 / steps
+    times = []
+    for _ in range(max(1, int(repeats))):
+        ti.sync()
+        t0 = time.perf_counter()
+        d.forward(params)
+        ti.sync()
+        t1 = time.perf_counter()
+        d.backward()
+        ti.sync()
+        times.append((t1 - t0, time.perf_counter() - t1))
+    fwd, bwd = (float(np.median(t)) * 1e3 / steps for t in zip(*times))
     return {"preset": preset, "arch": arch, "precision": precision, "steps": steps, "substeps": cfg.substeps,
             "particles": cfg.n_particles, "grid": cfg.n_grid, "forward_ms_per_step": fwd,
-            "backward_ms_per_step": bwd, "backward_over_forward": bwd / fwd,
+            "backward_ms_per_step": bwd, "backward_over_forward": bwd / fwd, "repeats": len(times),
             "memory_mb_per_env_horizon": d.memory_mb(steps), "memory_mb_allocated": d.memory_mb(),
             "svd_share": d.svd_share}
 
 
-if __name__ == "__main__":  # python -m dgform.sim.mpm.differentiable quick [steps]
+if __name__ == "__main__":  # python -m dgform.sim.mpm.differentiable quick [steps [repeats]]
     args = sys.argv[1:]
-    print(json.dumps(benchmark_backward(args[0] if args else "quick", int(args[1]) if len(args) > 1 else None)))
+    print(json.dumps(benchmark_backward(args[0] if args else "quick", int(args[1]) if len(args) > 1 else None,
+                                        repeats=int(args[2]) if len(args) > 2 else 1)))
