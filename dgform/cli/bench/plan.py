@@ -123,7 +123,7 @@ def _backward_over_forward(preset: str) -> float | None:
         from dgform.sim.mpm.differentiable import benchmark_backward
     except ImportError:
         return None
-    return float(benchmark_backward(preset)["backward_over_forward"])
+    return float(benchmark_backward(preset, repeats=3)["backward_over_forward"])  # medians: one pass varies ~20 %
 
 
 @dataclass
