@@ -19,6 +19,9 @@ from dgform.cli.main import main
     (["--pin-max-roll", "-1"], "--pin-max-roll"),
     (["--pin-max-dz", "0"], "--pin-max-dz"),
     (["--release-steps", "-1"], "--release-steps"),
+    (["--outside-weight", "-0.5"], "--outside-weight"),
+    (["--restarts", "0"], "--restarts"),
+    (["--method", "adam", "--restarts", "2"], "--restarts"),
 ])
 def test_bad_input_exits_2_with_one_line_and_writes_nothing(tmp_path, capsys, args, where):
     out = tmp_path / "solve"
@@ -50,3 +53,34 @@ def test_solve_writes_waypoints_for_plan(taichi_cpu, tmp_path, capsys):
     assert wp.shape == (25, 2, 7)
     assert main(["plan", "--waypoints", data["actions"][0][1], "--points", "500", "--out", str(tmp_path / "t.npz"),
                  "--json"]) == 0
+
+
+def test_restarts_keep_per_scene_the_best_whole_episode(taichi_cpu, tmp_path, capsys):
+    """Each scene ends in the episode of the restart that left it closest to its goal's shape (pin
+    lifted off), with that episode's executed rollouts, so the kept plan replays to the same score."""
+    from dgform.sim.config import SimConfig
+    from dgform.task.episode import RELEASE_STEPS, best_per_env, run_episode
+    from dgform.task.planners.registry import make_planner
+    from dgform.task.splits import draw_split
+
+    sim = SimConfig.preset("quick")
+    draw = draw_split("all", 3, 0)
+    world = draw.world(sim)
+    runs = []
+    for seed in (0, 1):
+        draw.reset(world)
+        runs.append(run_episode(world, make_planner("cem", seed, candidates=2, rounds=1), 1, sim.horizon,
+                                release_steps=RELEASE_STEPS))
+    best, pick = best_per_env(runs)
+    released = np.stack([r.released["shape_iou"] for r in runs])
+    assert np.array_equal(best.released["shape_iou"], released.max(axis=0))
+    for e, r in enumerate(pick):
+        assert np.array_equal(best.executed[:, :, e], runs[r].executed[:, :, e])
+        assert best.per_horizon[-1]["shape_iou"][e] == runs[r].per_horizon[-1]["shape_iou"][e]
+
+    assert main(["solve", "--scenes", "3", "--horizons", "1", "--candidates", "2", "--rounds", "1", "--lookahead", "1",
+                 "--restarts", "2", "--out", str(tmp_path / "solve"), "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["restarts"] == 2 and data["per_scene_restart"] == pick.tolist()
+    assert np.allclose(data["per_scene_shape_iou"], best.per_horizon[-1]["shape_iou"])
+    assert data["shape_iou_released"] == pytest.approx(best.released["shape_iou"].mean())

@@ -59,6 +59,11 @@ class Solve(Command):
     outside_weight: float = 1.0
     """cem: subtracted from a candidate's score per unit share of dough it leaves outside the goal's
     outline (a pin cannot gather it back)."""
+    restarts: int = 1
+    """cem: search each scene's whole episode this many times (seeds ``seed`` on) and keep, per scene,
+    the episode with the best shape IoU once the pin has lifted off (chosen on the simulator's true
+    final state: privileged). Per decision the greedy search is no better with more candidates; across
+    whole episodes it differs by up to 0.5 on a scene (docs/results/planners.md)."""
     pin_max_yaw: float | None = None
     """Relax (or tighten) the pin's yaw limit per step (rad; the task's is 0.0667) to see what a
     limit costs; the result is then not reachable by a policy of the task."""
@@ -78,11 +83,13 @@ class Solve(Command):
             raise InputError("dgform solve", "--method", f"must be one of {METHODS}, got {self.method!r}")
         if self.split not in SPLITS:
             raise InputError("dgform solve", "--split", f"must be one of {SPLITS}, got {self.split!r}")
-        for name in ("scenes", "horizons", "candidates", "rounds", "lookahead"):
+        for name in ("scenes", "horizons", "candidates", "rounds", "lookahead", "restarts"):
             if getattr(self, name) < 1:
                 raise InputError("dgform solve", f"--{name}", f"must be >= 1, got {getattr(self, name)}")
         if self.release_steps < 0:
             raise InputError("dgform solve", "--release-steps", f"must be >= 0, got {self.release_steps}")
+        if self.restarts > 1 and self.method != "cem":
+            raise InputError("dgform solve", "--restarts", f"only cem's searches differ between restarts, got {self.method!r}")
         if not self.outside_weight >= 0:
             raise InputError("dgform solve", "--outside-weight", f"must be >= 0, got {self.outside_weight}")
         for option, value in self._pin_options().items():
@@ -95,7 +102,7 @@ class Solve(Command):
 
     def run(self) -> CommandResult:
         from dgform.sim.config import SimConfig
-        from dgform.task.episode import RELEASE_STEPS, run_episode
+        from dgform.task.episode import RELEASE_STEPS, best_per_env, run_episode
         from dgform.task.planners.registry import make_planner
         from dgform.task.splits import draw_split
 
@@ -106,13 +113,19 @@ class Solve(Command):
         options = ({"candidates": self.candidates, "rounds": self.rounds, "lookahead": self.lookahead,
                     "release_steps": self.release_steps, "outside_weight": self.outside_weight}
                    if self.method == "cem" else {})
-        planner = make_planner(self.method, self.seed, **options)
         draw = draw_split(self.split, self.scenes, self.seed, self.goal)
         world = draw.world(sim)
         progress = stderr_progress()
         t0 = time.perf_counter()
-        result = run_episode(world, planner, self.horizons, sim.horizon, release_steps=RELEASE_STEPS,
-                             on_step=lambda s, n: progress.update(s, n, f"{self.method}: step {s}/{n}"))
+        results, sim_steps = [], 0
+        for r in range(self.restarts):
+            planner = make_planner(self.method, self.seed + r, **options)
+            draw.reset(world)
+            results.append(run_episode(world, planner, self.horizons, sim.horizon, release_steps=RELEASE_STEPS,
+                                       on_step=lambda s, n, r=r: progress.update(
+                                           r * n + s, self.restarts * n, f"{self.method}: restart {r + 1}, step {s}/{n}")))
+            sim_steps += int(planner.cost.sim_steps)
+        result, chosen = best_per_env(results) if self.restarts > 1 else (results[0], np.zeros(self.scenes, int))
         wall = time.perf_counter() - t0
         final = result.per_horizon[-1]
         data = {
@@ -130,7 +143,7 @@ class Solve(Command):
             **{f"{key}_released": float(result.released[key].mean()) for key in ("shape_iou", "normalized_iou", "footprint_iou")},
             "per_scene_shape_iou": final["shape_iou"],
             "per_scene_iou_per_horizon": np.stack([h["shape_iou"] for h in result.per_horizon], axis=1),
-            "sim_steps": int(planner.cost.sim_steps),
+            "restarts": self.restarts, "per_scene_restart": chosen, "sim_steps": sim_steps,
             "wall_s": wall, "wall_s_per_horizon": wall / (self.horizons * self.scenes),
             "actions": self._write(result),
         }

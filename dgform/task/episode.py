@@ -142,3 +142,34 @@ def run_episode(world: World, policy: Policy, horizons: int, horizon: int,
             return result
         world.reset_pin()
     return result
+
+
+def _pick(arrays: list[np.ndarray], pick: np.ndarray, axis: int) -> np.ndarray:
+    """Per env ``b`` (along ``axis``), the entry of ``arrays[pick[b]]``."""
+    stacked = np.moveaxis(np.stack(arrays), axis + 1, 1)  # [R, B, ...]
+    return np.moveaxis(stacked[pick, np.arange(len(pick))], 0, axis)
+
+
+def best_per_env(results: list[EpisodeResult], key: str = "shape_iou") -> tuple[EpisodeResult, np.ndarray]:
+    """Per env, the episode of ``results`` (the same scenes searched independently) that ends with the
+    best ``key`` once the pin has lifted off (else after its last horizon), and which one each env
+    took: what a privileged planner that searches whole episodes several times would execute."""
+    final = np.stack([(r.released if r.released is not None else r.per_horizon[-1])[key] for r in results])
+    pick = final.argmax(axis=0)
+
+    def scores(dicts: list[dict]) -> dict[str, np.ndarray]:
+        return {k: _pick([d[k] for d in dicts], pick, 0) for k in dicts[0]}
+
+    horizons = []
+    for k in range(len(results[0].horizons)):
+        outs = [r.horizons[k] for r in results]
+        commands = None if outs[0].commands is None else _pick([o.commands for o in outs], pick, 1)
+        horizons.append(HorizonOutcome(_pick([o.rewards for o in outs], pick, 1), _pick([o.executed for o in outs], pick, 1),
+                                       scores([o.metrics for o in outs]), commands=commands))
+    released = None if any(r.released is None for r in results) else scores([r.released for r in results])
+    best = EpisodeResult(_pick([r.returns for r in results], pick, 0), scores([r.start for r in results]),
+                         scores([r.end for r in results]),
+                         [scores([r.per_horizon[k] for r in results]) for k in range(len(results[0].per_horizon))],
+                         horizons, [_pick([r.paper_returns[k] for r in results], pick, 0)
+                                    for k in range(len(results[0].paper_returns))], released)
+    return best, pick
