@@ -125,7 +125,7 @@ class Solve(Command):
                                        on_step=lambda s, n, r=r: progress.update(
                                            r * n + s, self.restarts * n, f"{self.method}: restart {r + 1}, step {s}/{n}")))
             sim_steps += int(planner.cost.sim_steps)
-        result, chosen = best_per_env(results) if self.restarts > 1 else (results[0], np.zeros(self.scenes, int))
+        result, chosen = best_per_env(results)
         wall = time.perf_counter() - t0
         final = result.per_horizon[-1]
         data = {

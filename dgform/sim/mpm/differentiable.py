@@ -60,16 +60,16 @@ _REALS = {"f64": ti.f64, "f32": ti.f32}
 
 
 @contextlib.contextmanager
-def _compile_optimised(on: bool):
+def _cfg_optimisation(on: bool):
     """Kernels first launched inside compile with Taichi's CFG optimisation ``on`` or off; the setting
     is restored on exit, so other kernels compile as before.
 
-    Off (``_quick_compile``): its store-to-load forwarding is quadratic in a block's length and takes
+    Off for most kernels here: its store-to-load forwarding is quadratic in a block's length and takes
     many minutes on the return mapping's adjoint (LLVM still optimises the code). On for the
-    scatter's and the gather's adjoints (``_optimised``): without the forwarding every local variable
-    of an adjoint that a product reads becomes an autodiff stack, which made the G2P adjoint 2.5x
-    slower (2.48 vs 0.97 ms per quick substep) for a compile of 35 s; the gradient is the same to
-    rounding (``tests/test_mpm_diff.py`` checks it against central differences)."""
+    scatter's and the gather's adjoints: without the forwarding every local variable of an adjoint
+    that a product reads becomes an autodiff stack, which made the G2P adjoint 2.5x slower (2.48 vs
+    0.97 ms per quick substep) for a compile of 35 s; the gradient is the same to rounding
+    (``tests/test_mpm_diff.py`` checks it against central differences)."""
     cfg = ti.lang.impl.current_cfg()
     old = cfg.advanced_optimization
     cfg.advanced_optimization = on
@@ -77,14 +77,6 @@ def _compile_optimised(on: bool):
         yield
     finally:
         cfg.advanced_optimization = old
-
-
-def _quick_compile():
-    return _compile_optimised(False)
-
-
-def _optimised():
-    return _compile_optimised(True)
 
 
 def pin_schedule(actions, centre_m: np.ndarray, yaw: float, cfg: SimConfig):
@@ -180,7 +172,7 @@ class DiffMPM:
         return (frames + grid + ckpt + other) * b / 1e6
 
     # ------------------------------------------------------------------ set-up (device copies)
-    @_quick_compile()
+    @_cfg_optimisation(False)
     def set_start(self, env, env_id: int) -> None:
         """Start state: env ``env_id``'s solver fields copied on the device, and its pin pose."""
         s = env.solver
@@ -199,13 +191,13 @@ class DiffMPM:
         self.p_mass[None] = ti.cast(pm[e], self.real)
         self.p_vol[None] = ti.cast(pv[e], self.real)
 
-    @_quick_compile()
+    @_cfg_optimisation(False)
     def set_goal(self, goal) -> None:
         """The goal's target grid mass and distance field (once per goal, not per horizon)."""
         self.target_m.from_numpy(np.asarray(goal.grid_mass, dtype=_np(self.precision)))
         self.target_sdf.from_numpy(np.asarray(goal.sdf, dtype=_np(self.precision)))
 
-    @_quick_compile()
+    @_cfg_optimisation(False)
     def advance_start(self, steps: int, end_centre: np.ndarray, end_yaw: float) -> None:
         """Make the state after ``steps`` steps of the last forward pass the next horizon's start."""
         self._copy_ckpt(int(steps), 0)
@@ -404,7 +396,7 @@ class DiffMPM:
         for s in range(self.S):
             self._substep(t, s)
 
-    @_quick_compile()
+    @_cfg_optimisation(False)
     def forward(self, params: np.ndarray) -> float:
         """Run len(params) steps with pin parameters [h, PIN_FIELDS] from checkpoint 0; the task loss of
         the final state. The chunk then holds the last step's substeps, as ``backward`` needs."""
@@ -434,7 +426,7 @@ class DiffMPM:
         self._h = h
         return float(self.loss[None])
 
-    @_quick_compile()
+    @_cfg_optimisation(False)
     def backward(self) -> np.ndarray:
         """d loss / d pin parameters [h, PIN_FIELDS] of the last ``forward``."""
         h = self._h
@@ -451,10 +443,10 @@ class DiffMPM:
                 self._clear_grid()
                 self._p2g(s)
                 self._grid_op(t, s)
-                with _optimised():
+                with _cfg_optimisation(True):
                     self._g2p.grad(s)
                 self._grid_op.grad(t, s)
-                with _optimised():
+                with _cfg_optimisation(True):
                     self._p2g.grad(s)
                 self._svd_prep(s)
                 self._material_k.grad(s)
