@@ -4,14 +4,18 @@ with respect to the open-loop low-level actions (roll, yaw, height) of every ste
 Physics: the same per-particle and per-node functions as ``dgform.sim.mpm.solver`` (``material_series``,
 ``material_svd``, ``kirchhoff``, ``stencil``, ``node_velocity``), in float64 by default, with one
 thread per particle / node and atomic adds, as the solver's ``parallel`` driver. Reverse mode is
-Taichi's autodiff, each kernel's adjoint called by hand (``kernel.grad``) in reverse order.
+Taichi's autodiff, each kernel's adjoint called by hand (``kernel.grad``) in reverse order, except
+the return mapping's, which is written by hand (``material_adjoint``: Taichi's took 3.0 of a quick
+substep's 8 ms backward and cannot be compiled with its optimiser).
 
-Memory: the per-substep state x[f], v[f], C[f], F[f] (f = 0..substeps) of one env step, one grid and
+Memory: the per-substep state x[f], v[f], C[f], F[f] (f = 0..substeps) and grid of one env step and
 their adjoints, plus the state at every step boundary (H + 1 checkpoints). The backward pass walks
 the steps from the last: it reloads a step's starting checkpoint, runs that step forward again to
-refill its substeps, and then runs the substeps' adjoints backwards, recomputing each substep's
-grid (P2G and grid update) just before its adjoint, as PlasticineLab does. So memory grows with H only
-by one state per step, and the backward pass costs one extra forward pass (``benchmark_backward``).
+refill its substeps and their grids, and then runs the substeps' adjoints backwards. So memory grows
+with H only by one state per step, and the backward pass costs one extra forward pass
+(``benchmark_backward``). Keeping a grid per substep (quick: 10 x 3.7 MB, paper: 19 x 29.4 MB, with
+adjoints) instead of recomputing each one before its adjoint, as PlasticineLab does, saves the
+scatter a second time: 1.4 ms of a quick substep.
 
 Not differentiated: the large-stretch branch of the return mapping (``ti.svd``, taken when det F <=
 0.5 or |S - I| >= 0.1, a small share of the particles: see ``svd_share``). Its input is read through
@@ -39,6 +43,7 @@ import taichi as ti
 
 from dgform.sim.config import SimConfig
 from dgform.sim.metrics.scores import LossWeights
+from dgform.sim.mpm.material_adjoint import material_vjp
 from dgform.sim.mpm.solver import (
     PIN_FIELDS,
     _pool_key,
@@ -64,8 +69,8 @@ def _cfg_optimisation(on: bool):
     """Kernels first launched inside compile with Taichi's CFG optimisation ``on`` or off; the setting
     is restored on exit, so other kernels compile as before.
 
-    Off for most kernels here: its store-to-load forwarding is quadratic in a block's length and takes
-    many minutes on the return mapping's adjoint (LLVM still optimises the code). On for the
+    Off for most kernels here: its store-to-load forwarding is quadratic in a block's length and took
+    many minutes on Taichi's adjoint of the return mapping (LLVM still optimises the code). On for the
     scatter's and the gather's adjoints: without the forwarding every local variable of an adjoint
     that a product reads becomes an autodiff stack, which made the G2P adjoint 2.5x slower (2.48 vs
     0.97 ms per quick substep) for a compile of 35 s; the gradient is the same to rounding
@@ -129,9 +134,10 @@ class DiffMPM:
         self.C = ti.Matrix.field(3, 3, real, shape=(S + 1, N), needs_grad=True)
         self.F = ti.Matrix.field(3, 3, real, shape=(S + 1, N), needs_grad=True)
         self.stress = ti.Matrix.field(3, 3, real, shape=(S, N), needs_grad=True)
-        self.grid_v_in = ti.Vector.field(3, real, shape=(n, n, n), needs_grad=True)  # momentum
-        self.grid_m = ti.field(real, shape=(n, n, n), needs_grad=True)
-        self.grid_v_out = ti.Vector.field(3, real, shape=(n, n, n), needs_grad=True)
+        # one grid per substep: the backward pass reads the grids the step's forward pass left
+        self.grid_v_in = ti.Vector.field(3, real, shape=(S, n, n, n), needs_grad=True)  # momentum
+        self.grid_m = ti.field(real, shape=(S, n, n, n), needs_grad=True)
+        self.grid_v_out = ti.Vector.field(3, real, shape=(S, n, n, n), needs_grad=True)
         self.pin = ti.Vector.field(PIN_FIELDS, real, shape=H, needs_grad=True)
         self.ck_x = ti.Vector.field(3, real, shape=(H + 1, N))
         self.ck_v = ti.Vector.field(3, real, shape=(H + 1, N))
@@ -166,7 +172,7 @@ class DiffMPM:
         b = 8 if self.precision == "f64" else 4
         S1, N, n3, H = self.S + 1, self.N, self.n ** 3, self.H if steps is None else int(steps)
         frames = S1 * N * (3 + 3 + 9 + 9) * 2 + self.S * N * 9 * 2  # state and stress, with adjoints
-        grid = n3 * (3 + 1 + 3) * 2 + n3 * 2 + n3 * 2  # grid + adjoints, mass + adjoint, targets
+        grid = self.S * n3 * (3 + 1 + 3) * 2 + n3 * 2 + n3 * 2  # grids + adjoints, mass + adjoint, targets
         ckpt = (H + 1) * N * 24
         other = H * PIN_FIELDS * 2 + N * (9 + 9 + 1 + 1)
         return (frames + grid + ckpt + other) * b / 1e6
@@ -248,14 +254,14 @@ class DiffMPM:
 
     # ------------------------------------------------------------------ kernels: one substep
     @ti.kernel
-    def _clear_grid(self):
-        for I in ti.grouped(self.grid_m):
-            self.grid_v_in[I] = ti.Vector.zero(self.real, 3)
-            self.grid_m[I] = 0.0
-            self.grid_v_out[I] = ti.Vector.zero(self.real, 3)
-            self.grid_v_in.grad[I] = ti.Vector.zero(self.real, 3)
-            self.grid_m.grad[I] = 0.0
-            self.grid_v_out.grad[I] = ti.Vector.zero(self.real, 3)
+    def _clear_grid(self, s: ti.i32):
+        for i, j, k in ti.ndrange(self.n, self.n, self.n):
+            self.grid_v_in[s, i, j, k] = ti.Vector.zero(self.real, 3)
+            self.grid_m[s, i, j, k] = 0.0
+            self.grid_v_out[s, i, j, k] = ti.Vector.zero(self.real, 3)
+            self.grid_v_in.grad[s, i, j, k] = ti.Vector.zero(self.real, 3)
+            self.grid_m.grad[s, i, j, k] = 0.0
+            self.grid_v_out.grad[s, i, j, k] = ti.Vector.zero(self.real, 3)
 
     @ti.kernel
     def _svd_prep(self, f: ti.i32):
@@ -275,8 +281,8 @@ class DiffMPM:
 
     @ti.kernel
     def _material_k(self, f: ti.i32):
-        """Return mapping of every particle: F[f + 1] and the Kirchhoff stress of substep f (a kernel
-        of its own so that its adjoint compiles apart from the scatter's)."""
+        """Return mapping of every particle: F[f + 1] and the Kirchhoff stress of substep f (its adjoint:
+        ``_material_grad``)."""
         for p in range(self.N):
             Ft = (ti.Matrix.identity(self.real, 3) + self.dt * self.C[f, p]) @ self.F[f, p]
             fast, Fe, R = material_series(Ft, self)
@@ -289,6 +295,20 @@ class DiffMPM:
                     self.n_svd_missed[None] += 1
             self.F[f + 1, p] = Fe
             self.stress[f, p] = kirchhoff(Fe, R, self)
+
+    @ti.kernel
+    def _material_grad(self, f: ti.i32):
+        """The adjoint of ``_material_k``, written by hand (``material_adjoint``): F.grad[f] and
+        C.grad[f] from F.grad[f + 1] and stress.grad[f], which it consumes (zeroes), as the adjoint of
+        a store does: the next step back accumulates into them afresh."""
+        for p in range(self.N):
+            A = ti.Matrix.identity(self.real, 3) + self.dt * self.C[f, p]
+            F0 = self.F[f, p]
+            Ft_bar = material_vjp(A @ F0, self.svd_flag[p] != 0, self.F.grad[f + 1, p], self.stress.grad[f, p], self)
+            self.F.grad[f + 1, p] = ti.Matrix.zero(self.real, 3, 3)
+            self.stress.grad[f, p] = ti.Matrix.zero(self.real, 3, 3)
+            self.F.grad[f, p] += A.transpose() @ Ft_bar
+            self.C.grad[f, p] += self.dt * Ft_bar @ F0.transpose()
 
     @ti.kernel
     def _p2g(self, f: ti.i32):
@@ -305,17 +325,18 @@ class DiffMPM:
                     dpos = (ti.cast(off, self.real) - fx) * self.dx
                     weight = w[i][0] * w[j][1] * w[k][2]
                     I = base + off
-                    self.grid_v_in[I] += weight * (mv + affine @ dpos)
-                    self.grid_m[I] += weight * m
+                    self.grid_v_in[f, I[0], I[1], I[2]] += weight * (mv + affine @ dpos)
+                    self.grid_m[f, I[0], I[1], I[2]] += weight * m
             else:
                 self.fault[None] = 1
 
     @ti.kernel
     def _grid_op(self, t: ti.i32, s: ti.i32):
-        for I in ti.grouped(self.grid_m):
-            m = self.grid_m[I]
+        for i, j, k in ti.ndrange(self.n, self.n, self.n):
+            m = self.grid_m[s, i, j, k]
             if m > 0:
-                self.grid_v_out[I] = node_velocity(self.pin[t], I, s, self.grid_v_in[I], m, self)
+                self.grid_v_out[s, i, j, k] = node_velocity(self.pin[t], ti.Vector([i, j, k]), s,
+                                                            self.grid_v_in[s, i, j, k], m, self)
 
     @ti.kernel
     def _g2p(self, f: ti.i32):
@@ -329,7 +350,8 @@ class DiffMPM:
                     off = ti.Vector([i, j, k])
                     dpos = ti.cast(off, self.real) - fx
                     weight = w[i][0] * w[j][1] * w[k][2]
-                    gv = self.grid_v_out[base + off]
+                    I = base + off
+                    gv = self.grid_v_out[f, I[0], I[1], I[2]]
                     new_v += weight * gv
                     new_C += (4.0 * self.inv_dx * weight) * gv.outer_product(dpos)
             self.v[f + 1, p] = new_v
@@ -384,7 +406,7 @@ class DiffMPM:
 
     # ------------------------------------------------------------------ passes
     def _substep(self, t: int, s: int) -> None:
-        self._clear_grid()
+        self._clear_grid(s)
         self._svd_prep(s)
         self._material_k(s)
         self._p2g(s)
@@ -440,16 +462,13 @@ class DiffMPM:
             if t < h - 1:
                 self._step(t)
             for s in reversed(range(self.S)):
-                self._clear_grid()
-                self._p2g(s)
-                self._grid_op(t, s)
                 with _cfg_optimisation(True):
                     self._g2p.grad(s)
                 self._grid_op.grad(t, s)
                 with _cfg_optimisation(True):
                     self._p2g.grad(s)
                 self._svd_prep(s)
-                self._material_k.grad(s)
+                self._material_grad(s)
             self._carry_grad()
         return self.pin.grad.to_numpy()[:h].astype(np.float64)
 
