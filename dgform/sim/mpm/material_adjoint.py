@@ -23,7 +23,7 @@ gradient against central differences of the loss.
 
 import taichi as ti
 
-from dgform.sim.mpm.solver import _SERIES_LIMIT, _sqrt, polar_newton
+from dgform.sim.mpm.solver import _SERIES_LIMIT, exp_series, polar_newton, series_return_map
 
 @ti.func
 def _skew(y):
@@ -97,8 +97,7 @@ def material_vjp(Ft, svd_path, Fe_bar, tau_bar, phys: ti.template()):
     X = S - I
     fast = polar and X.norm_sqr() < _SERIES_LIMIT * _SERIES_LIMIT
     if fast or not svd_path:  # (the svd path's constants pass no gradient to Ft)
-        # forward of the series path (as solver.material_series), keeping what the adjoint reads
-        L = ti.Matrix.zero(phys.real, 3, 3)
+        # the forward of the series path (as solver.material_series), keeping what the adjoint reads
         D = ti.Matrix.zero(phys.real, 3, 3)
         Lp = ti.Matrix.zero(phys.real, 3, 3)
         Sp = I
@@ -106,16 +105,9 @@ def material_vjp(Ft, svd_path, Fe_bar, tau_bar, phys: ti.template()):
         plastic = False
         Fe = Ft
         if fast:
-            X2 = X @ X
-            L = X - 0.5 * X2 + (X2 @ X) / 3.0 - 0.25 * (X2 @ X2)
-            tr = L.trace() / 3.0
-            D = L - tr * I
-            dn = _sqrt(D.norm_sqr(), phys)
-            if dn > phys.yield_strain:
-                plastic = True
-                Lp = tr * I + D * (phys.yield_strain / dn)
-                Lp2 = Lp @ Lp
-                Sp = I + Lp + 0.5 * Lp2 + (Lp2 @ Lp) / 6.0 + (Lp2 @ Lp2) / 24.0
+            D, dn, Lp, plastic = series_return_map(X, phys)
+            if plastic:
+                Sp = exp_series(Lp, phys)
                 Fe = R @ Sp
         Fe_b, R_bar = kirchhoff_vjp(Fe, R, tau_bar, phys)
         Fe_b += Fe_bar

@@ -84,17 +84,34 @@ def material_series(F, phys: ti.template()):
         X = S - I
         if X.norm_sqr() < _SERIES_LIMIT * _SERIES_LIMIT:
             fast = True
-            X2 = X @ X
-            L = X - 0.5 * X2 + (X2 @ X) / 3.0 - 0.25 * (X2 @ X2)
-            tr = L.trace() / 3.0
-            D = L - tr * I
-            dn = _sqrt(D.norm_sqr(), phys)
-            if dn > phys.yield_strain:
-                Lp = tr * I + D * (phys.yield_strain / dn)
-                Lp2 = Lp @ Lp
-                Sp = I + Lp + 0.5 * Lp2 + (Lp2 @ Lp) / 6.0 + (Lp2 @ Lp2) / 24.0
-                Fe = R @ Sp
+            _, dn, Lp, plastic = series_return_map(X, phys)
+            if plastic:
+                Fe = R @ exp_series(Lp, phys)
     return fast, Fe, R
+
+
+@ti.func
+def series_return_map(X, phys: ti.template()):
+    """The Hencky strain L = log(I + X) of a stretch S = I + X as a power series, and its return to
+    the von Mises yield surface: (L's deviator D, |D|, the returned strain Lp, whether it yielded)."""
+    I = ti.Matrix.identity(phys.real, 3)
+    X2 = X @ X
+    L = X - 0.5 * X2 + (X2 @ X) / 3.0 - 0.25 * (X2 @ X2)
+    tr = L.trace() / 3.0
+    D = L - tr * I
+    dn = _sqrt(D.norm_sqr(), phys)
+    Lp = L
+    plastic = dn > phys.yield_strain
+    if plastic:
+        Lp = tr * I + D * (phys.yield_strain / dn)
+    return D, dn, Lp, plastic
+
+
+@ti.func
+def exp_series(Lp, phys: ti.template()):
+    """exp(Lp) as a power series (the elastic stretch of a returned Hencky strain)."""
+    Lp2 = Lp @ Lp
+    return ti.Matrix.identity(phys.real, 3) + Lp + 0.5 * Lp2 + (Lp2 @ Lp) / 6.0 + (Lp2 @ Lp2) / 24.0
 
 
 @ti.func
