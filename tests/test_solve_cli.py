@@ -22,6 +22,8 @@ from dgform.cli.main import main
     (["--outside-weight", "-0.5"], "--outside-weight"),
     (["--restarts", "0"], "--restarts"),
     (["--method", "adam", "--restarts", "2"], "--restarts"),
+    (["--beam", "0"], "--beam"),
+    (["--method", "adam", "--beam", "2"], "--beam"),
 ])
 def test_bad_input_exits_2_with_one_line_and_writes_nothing(tmp_path, capsys, args, where):
     out = tmp_path / "solve"
@@ -84,3 +86,35 @@ def test_restarts_keep_per_scene_the_best_whole_episode(taichi_cpu, tmp_path, ca
     assert data["restarts"] == 2 and data["per_scene_restart"] == pick.tolist()
     assert np.allclose(data["per_scene_shape_iou"], best.per_horizon[-1]["shape_iou"])
     assert data["shape_iou_released"] == pytest.approx(best.released["shape_iou"].mean())
+
+
+def test_beam_keeps_a_path_that_replays_in_the_task(taichi_cpu, tmp_path, capsys):
+    """The beam's kept path is a real episode: its pin actions, executed rollout by rollout from the
+    scenes' start with the task's pin reset, give its scores after every rollout bit for bit (each
+    rollout continued the state the last one kept, the pin and the episode's bookkeeping included)."""
+    from dgform.sim.config import SimConfig
+    from dgform.task.planners.beam import run_beam_episode, widen
+    from dgform.task.planners.registry import make_planner
+    from dgform.task.splits import draw_split
+
+    sim = SimConfig.preset("quick")
+    draw = draw_split("all", 2, 0)
+    wide = widen(draw, 2).world(sim)
+    # 3 candidates: the mean, the lift, and one random draw, so the copies' searches differ
+    result, kept = run_beam_episode(wide, make_planner("cem", 0, candidates=3, rounds=1), 2, 2, sim.horizon)
+    assert kept.shape == (2, 2) and kept.min() >= 0 and kept.max() < 2
+    assert kept.any()  # with these seeds a second copy wins somewhere: the path is not the first copy's episode
+    world = draw.world(sim)
+    for k, outcome in enumerate(result.horizons):
+        for command in outcome.commands:
+            _, metrics = world.step_pin(command)
+        assert np.array_equal(metrics["shape_iou"], result.per_horizon[k]["shape_iou"])
+        assert np.array_equal(world.env.handle_poses(), outcome.executed[-1])
+        world.reset_pin()
+    assert np.array_equal(result.returns, sum(o.rewards.sum(axis=0) for o in result.horizons))
+
+    assert main(["solve", "--scenes", "2", "--horizons", "1", "--candidates", "2", "--rounds", "1",
+                 "--beam", "2", "--out", str(tmp_path / "solve"), "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["beam"] == 2 and np.shape(data["beam_kept_copy"]) == (1, 2)
+    assert len(data["actions"]) == 2 and np.load(data["actions"][1][0]).shape == (25, 2, 7)

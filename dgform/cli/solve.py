@@ -50,9 +50,10 @@ class Solve(Command):
     """cem: candidates per scene and round."""
     rounds: int = 2
     """cem: sampling rounds per decision."""
-    lookahead: int = 2
+    lookahead: int = 1
     """cem: decisions of 5 steps each candidate simulates before it is scored (only the first is
-    executed); 2 gains about 0.05 shape IoU over 1 at twice the simulator steps (docs/results/planners.md)."""
+    executed); 2 costs twice the simulator steps and, with the outline penalty, gains nothing at K = 10
+    (0.691 vs 0.698 shape IoU, docs/results/planners.md)."""
     release_steps: int = 5
     """cem: steps each candidate lifts the pin before it is scored (the shape kept once the pin has
     left; 0 scores the pressed dough, which springs back)."""
@@ -64,6 +65,11 @@ class Solve(Command):
     the episode with the best shape IoU once the pin has lifted off (chosen on the simulator's true
     final state: privileged). Per decision the greedy search is no better with more candidates; across
     whole episodes it differs by up to 0.5 on a scene (docs/results/planners.md)."""
+    beam: int = 1
+    """cem: roll each scene in this many copies at once and, after every rollout, copy the one closest
+    to the goal onto the others (``dgform.task.planners.beam``): a search over whole episodes that
+    keeps the best dough after each rollout rather than only at the end. Costs ``beam`` times the
+    simulator steps."""
     pin_max_yaw: float | None = None
     """Relax (or tighten) the pin's yaw limit per step (rad; the task's is 0.0667) to see what a
     limit costs; the result is then not reachable by a policy of the task."""
@@ -83,13 +89,15 @@ class Solve(Command):
             raise InputError("dgform solve", "--method", f"must be one of {METHODS}, got {self.method!r}")
         if self.split not in SPLITS:
             raise InputError("dgform solve", "--split", f"must be one of {SPLITS}, got {self.split!r}")
-        for name in ("scenes", "horizons", "candidates", "rounds", "lookahead", "restarts"):
+        for name in ("scenes", "horizons", "candidates", "rounds", "lookahead", "restarts", "beam"):
             if getattr(self, name) < 1:
                 raise InputError("dgform solve", f"--{name}", f"must be >= 1, got {getattr(self, name)}")
         if self.release_steps < 0:
             raise InputError("dgform solve", "--release-steps", f"must be >= 0, got {self.release_steps}")
         if self.restarts > 1 and self.method != "cem":
             raise InputError("dgform solve", "--restarts", f"only cem's searches differ between restarts, got {self.method!r}")
+        if self.beam > 1 and self.method != "cem":
+            raise InputError("dgform solve", "--beam", f"only cem's copies differ between them, got {self.method!r}")
         if not self.outside_weight >= 0:
             raise InputError("dgform solve", "--outside-weight", f"must be >= 0, got {self.outside_weight}")
         for option, value in self._pin_options().items():
@@ -103,6 +111,7 @@ class Solve(Command):
     def run(self) -> CommandResult:
         from dgform.sim.config import SimConfig
         from dgform.task.episode import RELEASE_STEPS, best_per_env, run_episode
+        from dgform.task.planners.beam import run_beam_episode, widen
         from dgform.task.planners.registry import make_planner
         from dgform.task.splits import draw_split
 
@@ -114,16 +123,24 @@ class Solve(Command):
                     "release_steps": self.release_steps, "outside_weight": self.outside_weight}
                    if self.method == "cem" else {})
         draw = draw_split(self.split, self.scenes, self.seed, self.goal)
+        if self.beam > 1:
+            draw = widen(draw, self.beam)
         world = draw.world(sim)
         progress = stderr_progress()
         t0 = time.perf_counter()
-        results, sim_steps = [], 0
+        results, kept, sim_steps = [], [], 0
         for r in range(self.restarts):
             planner = make_planner(self.method, self.seed + r, **options)
             draw.reset(world)
-            results.append(run_episode(world, planner, self.horizons, sim.horizon, release_steps=RELEASE_STEPS,
-                                       on_step=lambda s, n, r=r: progress.update(
-                                           r * n + s, self.restarts * n, f"{self.method}: restart {r + 1}, step {s}/{n}")))
+            on_step = (lambda s, n, r=r: progress.update(r * n + s, self.restarts * n,
+                                                         f"{self.method}: restart {r + 1}, step {s}/{n}"))
+            if self.beam > 1:
+                result, picks = run_beam_episode(world, planner, self.beam, self.horizons, sim.horizon, on_step,
+                                                 release_steps=RELEASE_STEPS)
+                results.append(result), kept.append(picks)
+            else:
+                results.append(run_episode(world, planner, self.horizons, sim.horizon, on_step,
+                                           release_steps=RELEASE_STEPS))
             sim_steps += int(planner.cost.sim_steps)
         result, chosen = best_per_env(results)
         wall = time.perf_counter() - t0
@@ -143,7 +160,10 @@ class Solve(Command):
             **{f"{key}_released": float(result.released[key].mean()) for key in ("shape_iou", "normalized_iou", "footprint_iou")},
             "per_scene_shape_iou": final["shape_iou"],
             "per_scene_iou_per_horizon": np.stack([h["shape_iou"] for h in result.per_horizon], axis=1),
-            "restarts": self.restarts, "per_scene_restart": chosen, "sim_steps": sim_steps,
+            "restarts": self.restarts, "per_scene_restart": chosen, "beam": self.beam,
+            "beam_kept_copy": (np.stack([kept[r][:, b] for b, r in enumerate(chosen)], axis=1)
+                               if kept else None),
+            "sim_steps": sim_steps,
             "wall_s": wall, "wall_s_per_horizon": wall / (self.horizons * self.scenes),
             "actions": self._write(result),
         }

@@ -36,6 +36,7 @@ from dgform.sim.config import SimConfig
 from dgform.sim.env import DoughEnv
 from dgform.sim.goals import Goal, GoalShape
 from dgform.sim.metrics.scores import evaluate
+from dgform.sim.mpm.state_copy import copy_envs
 from dgform.sim.render.config import CameraConfig
 from dgform.sim.render.rgbd import RGBD, render_env, render_rgbd, topdown_camera
 from dgform.core.timing import section
@@ -157,6 +158,16 @@ class World:
         with section("sim"):
             self.env.reset_pin()
         self.l_prev = self.metrics()["loss"]
+
+    def copy_envs(self, src: np.ndarray, dst: np.ndarray) -> None:
+        """Env ``src[i]``'s whole state onto env ``dst[i]``: the simulator's (on the device) and the
+        episode's bookkeeping (losses, return, last graphs), as if ``dst[i]`` had rolled ``src[i]``'s
+        episode. Both must hold the same scene, camera and goal."""
+        src, dst = np.asarray(src, np.int64), np.asarray(dst, np.int64)
+        with section("copy"):
+            copy_envs(self.env, src, self.env, dst)
+        for a in (self.l0, self.l_prev, self.paper_return, *self.last_obj.values(), *self.have_obj.values()):
+            a[dst] = a[src]
 
     def metrics(self) -> dict[str, np.ndarray]:
         with section("metrics"):

@@ -106,6 +106,11 @@ class SamplingPlanner:
         """Forget the warm start: the next decision searches from ``init_mean`` (a new episode)."""
         self._mean = None
 
+    def copy_warm_start(self, src: np.ndarray, dst: np.ndarray) -> None:
+        """Env ``src[i]``'s warm start onto env ``dst[i]`` (their states were copied: ``World.copy_envs``)."""
+        if self._mean is not None:
+            self._mean[dst] = self._mean[src]
+
     def prepare(self, env: DoughEnv, scenes: int = 1) -> None:
         """Allocate the candidates' simulator for ``scenes`` scenes of ``env`` now: Taichi allocates
         fields on the main thread only, so an app whose jobs run on threads prepares it at start-up."""

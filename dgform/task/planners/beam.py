@@ -1,0 +1,78 @@
+"""A search over whole episodes, rollout by rollout (privileged): each scene is rolled in ``width``
+copies at once by the sampling planner (one batched world; every copy draws its own candidates), and
+after every rollout the copy that ends closest to the goal is copied onto the others on the device,
+warm start included, so the next rollout searches onward from the best dough so far.
+
+Why: per decision, more search does not help (32 candidates or lookahead 2 are no better than 16 and
+1), but the same planner's whole episodes on one scene differ by up to 0.5 shape IoU; ``--restarts``
+keeps the best of independent episodes at the end, the beam keeps the best after every rollout.
+"Closest" is the planner's own objective at the rollout's end: shape IoU minus ``outside_weight``
+times the share of dough past the goal's outline.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from dgform.task.episode import EpisodeResult, HorizonOutcome, run_episode
+from dgform.task.planners.sampling import SamplingPlanner
+from dgform.task.splits import SplitDraw
+from dgform.task.world import World
+
+
+def widen(draw: SplitDraw, width: int) -> SplitDraw:
+    """``draw`` with every scene (its seed, camera and goal) repeated ``width`` times in a row."""
+    return dataclasses.replace(draw, scene_seeds=np.repeat(draw.scene_seeds, width),
+                               cameras=[c for c in draw.cameras for _ in range(width)],
+                               goals=[g for g in draw.goals for _ in range(width)])
+
+
+def run_beam_episode(world: World, planner: SamplingPlanner, width: int, horizons: int, horizon: int,
+                     on_step=None, release_steps: int = 0) -> tuple[EpisodeResult, np.ndarray]:
+    """K = ``horizons`` rollouts of ``world``'s scenes, each held ``width`` times in a row (``widen``).
+    Returns the kept path's episode over the scenes alone (what executing its rollouts in the task
+    gives: each rollout starts from the state the last one kept) and which copy was kept after each
+    rollout, [K, scenes]."""
+    W = width
+    if world.n_envs % W:
+        raise ValueError(f"{world.n_envs} envs do not hold scenes {W} times each")
+    B = world.n_envs // W
+    weight = planner.cfg.outside_weight
+    picks: list[np.ndarray] = []
+
+    def keep_best(k: int, out: HorizonOutcome) -> None:
+        objective = (out.metrics["shape_iou"] - weight * out.metrics["outside_outline"]).reshape(B, W)
+        pick = objective.argmax(axis=1)
+        picks.append(pick)
+        src = np.repeat(np.arange(B) * W + pick, W)
+        dst = np.arange(B * W)
+        moved = src != dst
+        world.copy_envs(src[moved], dst[moved])
+        planner.copy_warm_start(src[moved], dst[moved])
+
+    wide = run_episode(world, planner, horizons, horizon, on_step=on_step, on_horizon=keep_best,
+                       release_steps=release_steps)
+    kept = np.stack(picks)
+    return kept_path(wide, kept, W), kept
+
+
+def kept_path(wide: EpisodeResult, kept: np.ndarray, width: int) -> EpisodeResult:
+    """The episode of ``wide`` (scenes held ``width`` times) along the copies ``kept`` [K, scenes]
+    after each rollout: rollout k of scene b is copy ``kept[k, b]``'s."""
+    B = kept.shape[1]
+    rows = np.arange(B) * width
+    at = [rows + kept[k] for k in range(len(kept))]
+
+    def env(d: dict[str, np.ndarray], ids: np.ndarray) -> dict[str, np.ndarray]:
+        return {key: value[ids] for key, value in d.items()}
+
+    horizons = [HorizonOutcome(o.rewards[:, ids], o.executed[:, ids], env(o.metrics, ids), o.detail,
+                               None if o.commands is None else o.commands[:, ids])
+                for o, ids in zip(wide.horizons, at)]
+    returns = np.sum([o.rewards.sum(axis=0) for o in horizons], axis=0)
+    return EpisodeResult(returns, env(wide.start, rows), env(wide.end, at[-1]),
+                         [env(s, ids) for s, ids in zip(wide.per_horizon, at)], horizons,
+                         [r[ids] for r, ids in zip(wide.paper_returns, at)],
+                         None if wide.released is None else env(wide.released, at[-1]))
