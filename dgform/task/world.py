@@ -162,7 +162,8 @@ class World:
     def copy_envs(self, src: np.ndarray, dst: np.ndarray) -> None:
         """Env ``src[i]``'s whole state onto env ``dst[i]``: the simulator's (on the device) and the
         episode's bookkeeping (losses, return, last graphs), as if ``dst[i]`` had rolled ``src[i]``'s
-        episode. Both must hold the same scene, camera and goal."""
+        episode. Both must hold the same scene, camera and goal, and no env may be both a source and a
+        destination (the device copy runs in parallel)."""
         src, dst = np.asarray(src, np.int64), np.asarray(dst, np.int64)
         with section("copy"):
             copy_envs(self.env, src, self.env, dst)

@@ -6,8 +6,8 @@ warm start included, so the next rollout searches onward from the best dough so 
 Why: per decision, more search does not help (32 candidates or lookahead 2 are no better than 16 and
 1), but the same planner's whole episodes on one scene differ by up to 0.5 shape IoU; ``--restarts``
 keeps the best of independent episodes at the end, the beam keeps the best after every rollout.
-"Closest" is the planner's own objective at the rollout's end: shape IoU minus ``outside_weight``
-times the share of dough past the goal's outline.
+"Closest" is the planner's objective at the rollout's end without its tie-breaking loss term: shape
+IoU minus ``outside_weight`` times the share of dough past the goal's outline.
 """
 
 from __future__ import annotations
