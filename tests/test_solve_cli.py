@@ -24,6 +24,8 @@ from dgform.cli.main import main
     (["--method", "adam", "--restarts", "2"], "--restarts"),
     (["--beam", "0"], "--beam"),
     (["--method", "adam", "--beam", "2"], "--beam"),
+    (["--start-yaws", "0"], "--start-yaws"),
+    (["--start-yaws", "3", "--beam", "2"], "--start-yaws"),
 ])
 def test_bad_input_exits_2_with_one_line_and_writes_nothing(tmp_path, capsys, args, where):
     out = tmp_path / "solve"
@@ -88,24 +90,19 @@ def test_restarts_keep_per_scene_the_best_whole_episode(taichi_cpu, tmp_path, ca
     assert data["shape_iou_released"] == pytest.approx(best.released["shape_iou"].mean())
 
 
-def test_beam_keeps_a_path_that_replays_in_the_task(taichi_cpu, tmp_path, capsys):
-    """The beam's kept path is a real episode: its pin actions, executed rollout by rollout from the
-    scenes' start with the task's pin reset, give its scores after every rollout bit for bit (each
-    rollout continued the state the last one kept, the pin and the episode's bookkeeping included)."""
+def _replay_kept_path(result, kept, start_yaws=None) -> None:
+    """Execute the kept path's pin actions rollout by rollout from the scenes' start, with the task's
+    pin reset (and, with ``start_yaws``, each rollout's pin turned to its kept copy's start yaw), and
+    check that the task gives the path's scores after every rollout bit for bit."""
     from dgform.sim.config import SimConfig
-    from dgform.task.planners.beam import run_beam_episode, widen
-    from dgform.task.planners.registry import make_planner
+    from dgform.task.planners.beam import turn_pins
     from dgform.task.splits import draw_split
 
     sim = SimConfig.preset("quick")
-    draw = draw_split("all", 2, 0)
-    wide = widen(draw, 2).world(sim)
-    # 3 candidates: the mean, the lift, and one random draw, so the copies' searches differ
-    result, kept = run_beam_episode(wide, make_planner("cem", 0, candidates=3, rounds=1), 2, 2, sim.horizon)
-    assert kept.shape == (2, 2) and kept.min() >= 0 and kept.max() < 2
-    assert kept.any()  # with these seeds a second copy wins somewhere: the path is not the first copy's episode
-    world = draw.world(sim)
+    world = draw_split("all", kept.shape[1], 0).world(sim)
     for k, outcome in enumerate(result.horizons):
+        if start_yaws is not None:
+            turn_pins(world, start_yaws[kept[k] % len(start_yaws)])
         for command in outcome.commands:
             _, metrics = world.step_pin(command)
         assert np.array_equal(metrics["shape_iou"], result.per_horizon[k]["shape_iou"])
@@ -113,8 +110,50 @@ def test_beam_keeps_a_path_that_replays_in_the_task(taichi_cpu, tmp_path, capsys
         world.reset_pin()
     assert np.array_equal(result.returns, sum(o.rewards.sum(axis=0) for o in result.horizons))
 
+
+def _beam(start_yaws=None):
+    from dgform.sim.config import SimConfig
+    from dgform.task.planners.beam import run_beam_episode, widen
+    from dgform.task.planners.registry import make_planner
+    from dgform.task.splits import draw_split
+
+    sim = SimConfig.preset("quick")
+    wide = widen(draw_split("all", 2, 0), 2).world(sim)
+    # 3 candidates: the mean, the lift, and one random draw, so the copies' searches differ
+    result, kept = run_beam_episode(wide, make_planner("cem", 0, candidates=3, rounds=1), 2, 2, sim.horizon,
+                                    start_yaws=start_yaws)
+    assert kept.shape == (2, 2) and kept.min() >= 0 and kept.max() < 2
+    return result, kept
+
+
+def test_beam_keeps_a_path_that_replays_in_the_task(taichi_cpu, tmp_path, capsys):
+    """The beam's kept path is a real episode: its pin actions, executed rollout by rollout from the
+    scenes' start with the task's pin reset, give its scores after every rollout bit for bit (each
+    rollout continued the state the last one kept, the pin and the episode's bookkeeping included)."""
+    result, kept = _beam()
+    assert kept.any()  # with these seeds a second copy wins somewhere: the path is not the first copy's episode
+    _replay_kept_path(result, kept)
+
     assert main(["solve", "--scenes", "2", "--horizons", "1", "--candidates", "2", "--rounds", "1",
                  "--beam", "2", "--out", str(tmp_path / "solve"), "--json"]) == 0
     data = json.loads(capsys.readouterr().out)
     assert data["beam"] == 2 and np.shape(data["beam_kept_copy"]) == (1, 2)
     assert len(data["actions"]) == 2 and np.load(data["actions"][1][0]).shape == (25, 2, 7)
+
+
+def test_beam_with_start_yaws_replays_with_each_kept_copy_s_start_yaw(taichi_cpu, tmp_path, capsys):
+    """``--start-yaws``: copy w of a scene starts every rollout at its own yaw, and the kept path is the
+    episode that starts each rollout at its kept copy's yaw (the relaxed task's reset) and executes
+    its actions; the copies' yaws are what the executed handle poses show at each rollout's start."""
+    yaws = np.array([0.0, np.pi / 2])
+    result, kept = _beam(yaws)
+    assert kept.any()
+    _replay_kept_path(result, kept, yaws)
+    first_yaw = [2 * np.arctan2(o.executed[0, :, 0, 6], o.executed[0, :, 0, 3]) for o in result.horizons]
+    for k in range(len(result.horizons)):  # one step turns the pin by at most max_yaw (0.0667 rad)
+        assert np.all(np.abs(first_yaw[k] - yaws[kept[k]]) < 0.07), (first_yaw[k], kept[k])
+
+    assert main(["solve", "--scenes", "1", "--horizons", "1", "--candidates", "2", "--rounds", "1",
+                 "--beam", "2", "--start-yaws", "2", "--out", str(tmp_path / "solve"), "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["start_yaws_deg"] == [0.0, 90.0] and np.shape(data["beam_kept_copy"]) == (1, 1)

@@ -70,6 +70,12 @@ class Solve(Command):
     to the goal onto the others (``dgform.task.planners.beam``): a search over whole episodes that
     keeps the best dough after each rollout rather than only at the end. Costs ``beam`` times the
     simulator steps."""
+    start_yaws: int = 1
+    """cem, with ``--beam`` >= N: relax the task's pin reset, which starts every rollout at yaw 0:
+    copy w of each scene starts each rollout at 180 (w mod N) / N degrees, and the beam keeps the best
+    copy after the rollout (the pin or the dough turned between strokes, as a person does). With 4 and
+    a beam of 4: 0.673 normalised IoU at K = 10 against the plain beam of 3's 0.606
+    (docs/results/planners.md); the result is then not reachable by a policy of the task."""
     pin_max_yaw: float | None = None
     """Relax (or tighten) the pin's yaw limit per step (rad; the task's is 0.0667) to see what a
     limit costs; the result is then not reachable by a policy of the task."""
@@ -89,15 +95,18 @@ class Solve(Command):
             raise InputError("dgform solve", "--method", f"must be one of {METHODS}, got {self.method!r}")
         if self.split not in SPLITS:
             raise InputError("dgform solve", "--split", f"must be one of {SPLITS}, got {self.split!r}")
-        for name in ("scenes", "horizons", "candidates", "rounds", "lookahead", "restarts", "beam"):
+        for name in ("scenes", "horizons", "candidates", "rounds", "lookahead", "restarts", "beam", "start_yaws"):
             if getattr(self, name) < 1:
-                raise InputError("dgform solve", f"--{name}", f"must be >= 1, got {getattr(self, name)}")
+                raise InputError("dgform solve", f"--{name.replace('_', '-')}", f"must be >= 1, got {getattr(self, name)}")
         if self.release_steps < 0:
             raise InputError("dgform solve", "--release-steps", f"must be >= 0, got {self.release_steps}")
         if self.restarts > 1 and self.method != "cem":
             raise InputError("dgform solve", "--restarts", f"only cem's searches differ between restarts, got {self.method!r}")
         if self.beam > 1 and self.method != "cem":
             raise InputError("dgform solve", "--beam", f"only cem's copies differ between them, got {self.method!r}")
+        if self.start_yaws > self.beam:
+            raise InputError("dgform solve", "--start-yaws", f"each start yaw needs its own copy: --beam must be "
+                             f">= --start-yaws ({self.start_yaws}), got {self.beam}")
         if not self.outside_weight >= 0:
             raise InputError("dgform solve", "--outside-weight", f"must be >= 0, got {self.outside_weight}")
         for option, value in self._pin_options().items():
@@ -123,6 +132,7 @@ class Solve(Command):
                     "release_steps": self.release_steps, "outside_weight": self.outside_weight}
                    if self.method == "cem" else {})
         draw = draw_split(self.split, self.scenes, self.seed, self.goal)
+        start_yaws = np.pi * np.arange(self.start_yaws) / self.start_yaws if self.start_yaws > 1 else None
         if self.beam > 1:
             draw = widen(draw, self.beam)
         world = draw.world(sim)
@@ -136,7 +146,7 @@ class Solve(Command):
                                                          f"{self.method}: restart {r + 1}, step {s}/{n}"))
             if self.beam > 1:
                 result, picks = run_beam_episode(world, planner, self.beam, self.horizons, sim.horizon, on_step,
-                                                 release_steps=RELEASE_STEPS)
+                                                 release_steps=RELEASE_STEPS, start_yaws=start_yaws)
                 results.append(result), kept.append(picks)
             else:
                 results.append(run_episode(world, planner, self.horizons, sim.horizon, on_step,
@@ -148,7 +158,8 @@ class Solve(Command):
         data = {
             "method": self.method, "privileged": True, "split": self.split, "scenes": self.scenes,
             "horizons": self.horizons, "preset": self.preset, "pin_max_yaw": sim.pin.max_yaw,
-            "pin_max_roll": sim.pin.max_roll, "pin_max_dz": sim.pin.max_dz_m, "outside_weight": self.outside_weight,
+            "pin_max_roll": sim.pin.max_roll, "pin_max_dz": sim.pin.max_dz_m,
+            "start_yaws_deg": [0.0] if start_yaws is None else np.degrees(start_yaws).tolist(), "outside_weight": self.outside_weight,
             "start_shape_iou": float(result.start["shape_iou"].mean()),
             "iou_per_horizon": [float(h["shape_iou"].mean()) for h in result.per_horizon],
             "normalized_iou_per_horizon": [float(h["normalized_iou"].mean()) for h in result.per_horizon],

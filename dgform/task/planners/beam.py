@@ -8,6 +8,12 @@ Why: per decision, more search does not help (32 candidates or lookahead 2 are n
 keeps the best of independent episodes at the end, the beam keeps the best after every rollout.
 "Closest" is the planner's objective at the rollout's end without its tie-breaking loss term: shape
 IoU minus ``outside_weight`` times the share of dough past the goal's outline.
+
+``start_yaws`` relaxes one limit of the task: the copies of a scene start every rollout at different
+pin yaws (the task resets the pin to yaw 0), as a person turns the pin or the dough between strokes.
+A pin at yaw 0 rolls along one board axis and spreads the dough along it; with 4 start yaws the
+beam of 4 reached 0.673 normalised IoU at K = 10 against the beam of 3's 0.606
+(docs/results/planners.md). What it reaches is not reachable by a policy of the task.
 """
 
 from __future__ import annotations
@@ -29,12 +35,35 @@ def widen(draw: SplitDraw, width: int) -> SplitDraw:
                                goals=[g for g in draw.goals for _ in range(width)])
 
 
+class TurnedCopies:
+    """``planner`` with copy w of every scene starting each rollout at ``yaws[w % len(yaws)]`` (rad)."""
+
+    def __init__(self, planner: SamplingPlanner, yaws: np.ndarray, width: int):
+        self.planner, self.name = planner, planner.name
+        self.copy_yaws = np.asarray(yaws, dtype=np.float64)[np.arange(width) % len(yaws)]
+
+    def act(self, world: World, step: int) -> np.ndarray:
+        return self.planner.act(world, step)
+
+    def run_horizon(self, world: World, horizon: int, step0: int, on_step=None) -> HorizonOutcome:
+        turn_pins(world, np.tile(self.copy_yaws, world.n_envs // len(self.copy_yaws)))
+        return self.planner.run_horizon(world, horizon, step0, on_step)
+
+
+def turn_pins(world: World, yaws: np.ndarray) -> None:
+    """Every env's pin turned in place to ``yaws`` [B] (rad), e.g. where the task's reset left it."""
+    pin = world.env.pin
+    pin.set(np.arange(world.n_envs), pin.centre.copy(), np.asarray(yaws, dtype=np.float64))
+
+
 def run_beam_episode(world: World, planner: SamplingPlanner, width: int, horizons: int, horizon: int,
-                     on_step=None, release_steps: int = 0) -> tuple[EpisodeResult, np.ndarray]:
+                     on_step=None, release_steps: int = 0,
+                     start_yaws: np.ndarray | None = None) -> tuple[EpisodeResult, np.ndarray]:
     """K = ``horizons`` rollouts of ``world``'s scenes, each held ``width`` times in a row (``widen``).
     Returns the kept path's episode over the scenes alone (what executing its rollouts in the task
     gives: each rollout starts from the state the last one kept) and which copy was kept after each
-    rollout, [K, scenes]."""
+    rollout, [K, scenes]. ``start_yaws`` (rad): copy w starts each rollout at ``start_yaws[w % n]``
+    instead of the task's yaw 0 (a relaxed task)."""
     W = width
     if world.n_envs % W:
         raise ValueError(f"{world.n_envs} envs do not hold scenes {W} times each")
@@ -52,7 +81,8 @@ def run_beam_episode(world: World, planner: SamplingPlanner, width: int, horizon
         world.copy_envs(src[moved], dst[moved])
         planner.copy_warm_start(src[moved], dst[moved])
 
-    wide = run_episode(world, planner, horizons, horizon, on_step=on_step, on_horizon=keep_best,
+    policy = planner if start_yaws is None else TurnedCopies(planner, start_yaws, W)
+    wide = run_episode(world, policy, horizons, horizon, on_step=on_step, on_horizon=keep_best,
                        release_steps=release_steps)
     kept = np.stack(picks)
     return kept_path(wide, kept, W), kept
