@@ -158,8 +158,8 @@ class Solve(Command):
         data = {
             "method": self.method, "privileged": True, "split": self.split, "scenes": self.scenes,
             "horizons": self.horizons, "preset": self.preset, "pin_max_yaw": sim.pin.max_yaw,
-            "pin_max_roll": sim.pin.max_roll, "pin_max_dz": sim.pin.max_dz_m,
-            "start_yaws_deg": [0.0] if start_yaws is None else np.degrees(start_yaws).tolist(), "outside_weight": self.outside_weight,
+            "pin_max_roll": sim.pin.max_roll, "pin_max_dz": sim.pin.max_dz_m, "outside_weight": self.outside_weight,
+            "start_yaws_deg": [0.0] if start_yaws is None else np.degrees(start_yaws).tolist(),
             "start_shape_iou": float(result.start["shape_iou"].mean()),
             "iou_per_horizon": [float(h["shape_iou"].mean()) for h in result.per_horizon],
             "normalized_iou_per_horizon": [float(h["normalized_iou"].mean()) for h in result.per_horizon],

@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from dgform.sim.config import SimConfig
+from dgform.sim.env import DoughEnv
 from dgform.task.episode import RELEASE_STEPS, HorizonOutcome, run_episode
 from dgform.task.planners.beam import run_beam_episode, widen
 from dgform.task.planners.sampling import SamplingPlanner
@@ -35,41 +36,40 @@ from dgform.task.splits import SplitDraw, draw_split
 
 class DecisionYawPlanner(SamplingPlanner):
     """The sampling planner, choosing each rollout's start yaw among ``yaws`` (radians) by the best
-    first decision it finds from each."""
+    first decision it finds from each; the rest of the rollout is the default planner's."""
 
     def __init__(self, yaws: np.ndarray):
         super().__init__()
-        self.yaws, self.picks = yaws, []
+        self.yaws, self.picks, self._rollout_start = yaws, [], False
 
     def run_horizon(self, world, horizon, step0, on_step=None) -> HorizonOutcome:
+        self._rollout_start = True
+        return super().run_horizon(world, horizon, step0, on_step)
+
+    def decide(self, world, steps, env_ids=None) -> np.ndarray:
+        if not self._rollout_start:
+            return super().decide(world, steps, env_ids)
+        self._rollout_start = False
         pin, ids = world.env.pin, np.arange(world.n_envs)
         centre, warm = pin.centre.copy(), self._mean
         tries = []
         for yaw in self.yaws:
             self._mean = None if warm is None else warm.copy()
             pin.set(ids, centre, np.full(len(ids), yaw))
-            first = self.decide(world, self.cfg.hold)
+            first = super().decide(world, steps, env_ids)
             tries.append((self.cost.predicted[-1].copy(), first, self._mean.copy()))
         pick = np.argmax([t[0] for t in tries], axis=0)
         pin.set(ids, centre, self.yaws[pick])
         self._mean = np.stack([tries[p][2][b] for b, p in enumerate(pick)])
         self.picks.append(pick.tolist())
-        steps = list(np.stack([tries[p][1][:, b] for b, p in enumerate(pick)], axis=1))
-        rewards, executed, commands, m = [], [], [], {}
-        while len(rewards) < horizon:
-            if not steps:
-                steps = list(self.decide(world, min(self.cfg.hold, horizon - len(rewards))))
-            a = steps.pop(0)
-            r, m = world.step_pin(a)
-            rewards.append(r), executed.append(world.env.handle_poses()), commands.append(a)
-            if on_step is not None:
-                on_step(len(rewards), horizon)
-        return HorizonOutcome(np.stack(rewards), np.stack(executed), m, detail=self.cost, commands=np.stack(commands))
+        return np.stack([tries[p][1][:, b] for b, p in enumerate(pick)], axis=1)
 
 
 def goals_on_dough(draw: SplitDraw, sim: SimConfig) -> tuple[SplitDraw, list[float]]:
     """``draw`` with every goal centred on its dough's start centroid (board frame), and how far each moved (m)."""
-    centres = draw.world(sim).env.particles()[..., :2].mean(axis=1)
+    env = DoughEnv(draw.sim_config(sim), draw.scenes)
+    env.reset(seeds=draw.scene_seeds)
+    centres = env.particles()[..., :2].mean(axis=1)
     goals = [dataclasses.replace(g, centre=(float(c[0]), float(c[1]))) for g, c in zip(draw.goals, centres)]
     moved = [float(np.hypot(*(np.asarray(g.centre) - c))) for g, c in zip(draw.goals, centres)]
     return dataclasses.replace(draw, goals=goals), moved
