@@ -20,3 +20,13 @@ def test_train_without_demos_imitates_the_expert(taichi_cpu, tmp_path):
     cfg = TrainConfig(algo="dgform-il", iterations=1, envs=1, ppo=PPOConfig(episodes_per_update=1, epochs=1), task=TaskConfig(horizon=2, horizons=1))
     Train(config=cfg, out=tmp_path / "run").run()
     assert json.loads((tmp_path / "run" / "config.json").read_text())["demos"] == "demos/expert"
+
+
+def test_experiment_trains_on_longer_episodes_at_the_same_update_size():
+    """``--train-horizons 6 --episodes-per-update 1``: every run's episodes are six short horizons
+    long, and the same --steps buys the same number of PPO updates as 2 horizons x 3 episodes."""
+    default = Experiment(steps=48_000).config().run_config("dgform-il", 0)
+    longer = Experiment(steps=48_000, train_horizons=6, episodes_per_update=1).config().run_config("dgform-il", 0)
+    assert (default.task.horizons, default.ppo.episodes_per_update) == (2, 3)
+    assert (longer.task.horizons, longer.ppo.episodes_per_update) == (6, 1)
+    assert longer.iterations == default.iterations == 20

@@ -11,7 +11,7 @@ import tyro
 
 from dgform.cli.command import Command, CommandResult, summary_lines
 from dgform.core.errors import InputError
-from dgform.learn.config import TrainConfig
+from dgform.learn.config import PPOConfig, TrainConfig
 from dgform.task.config import TaskConfig
 from dgform.task.splits import Split
 from dgform.core.npio import read_json
@@ -186,6 +186,12 @@ class Experiment(Command):
     """Ray cluster address; default: a local Ray on this machine's cores."""
     rollouts: tuple[int, ...] = (2, 10)
     """Episode lengths K reported side by side (one episode of the longest)."""
+    train_horizons: int = 2
+    """Short horizons per training episode (the pin reset after each): longer episodes let a policy
+    meet the nearly rolled doughs of the deployment's later rollouts."""
+    episodes_per_update: int = 3
+    """Training episodes per PPO update in every env (keep ``train_horizons`` x this fixed to keep
+    the update's size)."""
     planners: tuple[str, ...] = ()
     """Planners with the simulator's true state as rows (privileged): ``cem``, ``adam``."""
     teacher_demos: Path = Path("demos/planner")
@@ -195,17 +201,23 @@ class Experiment(Command):
     (0: the planner's demonstrations only)."""
     out: Path = Path("exp/quick")
 
-    def run(self) -> CommandResult:
-        from dgform.learn.experiment import ExperimentConfig, experiment_progress, run_experiment
-
+    def config(self) -> "ExperimentConfig":
+        """The experiment these options describe (every run's config is derived from it)."""
         from dgform.learn.config import DaggerConfig
+        from dgform.learn.experiment import ExperimentConfig
 
-        train = TrainConfig(envs=self.envs, demos=str(self.demos), task=TaskConfig(preset=self.preset))
-        cfg = ExperimentConfig(methods=self.methods, seeds=self.seeds, steps=self.steps, train=train,
-                               splits=self.splits, scenes=self.scenes, address=self.address,
-                               rollouts=self.rollouts, planners=self.planners, teacher_demos=str(self.teacher_demos),
-                               teacher=DaggerConfig(labels_per_update=self.labels_per_update))
-        data = run_experiment(cfg, self.out, experiment_progress())
+        train = TrainConfig(envs=self.envs, demos=str(self.demos),
+                            task=TaskConfig(preset=self.preset, horizons=self.train_horizons),
+                            ppo=PPOConfig(episodes_per_update=self.episodes_per_update))
+        return ExperimentConfig(methods=self.methods, seeds=self.seeds, steps=self.steps, train=train,
+                                splits=self.splits, scenes=self.scenes, address=self.address,
+                                rollouts=self.rollouts, planners=self.planners, teacher_demos=str(self.teacher_demos),
+                                teacher=DaggerConfig(labels_per_update=self.labels_per_update))
+
+    def run(self) -> CommandResult:
+        from dgform.learn.experiment import experiment_progress, run_experiment
+
+        data = run_experiment(self.config(), self.out, experiment_progress())
         lines = [f"dgform experiment -> {self.out} ({data['wall_s']:.0f} s, {data['env_steps_per_run']} env steps per run)"]
         for method, per_split in data["table"].items():
             row = per_split[self.splits[-1]]
