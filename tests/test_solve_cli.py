@@ -26,6 +26,8 @@ from dgform.cli.main import main
     (["--method", "adam", "--beam", "2"], "--beam"),
     (["--start-yaws", "0"], "--start-yaws"),
     (["--start-yaws", "3", "--beam", "2"], "--start-yaws"),
+    (["--keep", "0"], "--keep"),
+    (["--keep", "3", "--beam", "2"], "--keep"),
 ])
 def test_bad_input_exits_2_with_one_line_and_writes_nothing(tmp_path, capsys, args, where):
     out = tmp_path / "solve"
@@ -111,18 +113,18 @@ def _replay_kept_path(result, kept, start_yaws=None) -> None:
     assert np.array_equal(result.returns, sum(o.rewards.sum(axis=0) for o in result.horizons))
 
 
-def _beam(start_yaws=None):
+def _beam(start_yaws=None, width=2, horizons=2, keep=1):
     from dgform.sim.config import SimConfig
     from dgform.task.planners.beam import run_beam_episode, widen
     from dgform.task.planners.registry import make_planner
     from dgform.task.splits import draw_split
 
     sim = SimConfig.preset("quick")
-    wide = widen(draw_split("all", 2, 0), 2).world(sim)
+    wide = widen(draw_split("all", 2, 0), width).world(sim)
     # 3 candidates: the mean, the lift, and one random draw, so the copies' searches differ
-    result, kept = run_beam_episode(wide, make_planner("cem", 0, candidates=3, rounds=1), 2, 2, sim.horizon,
-                                    start_yaws=start_yaws)
-    assert kept.shape == (2, 2) and kept.min() >= 0 and kept.max() < 2
+    result, kept = run_beam_episode(wide, make_planner("cem", 0, candidates=3, rounds=1), width, horizons,
+                                    sim.horizon, start_yaws=start_yaws, keep=keep)
+    assert kept.shape == (horizons, 2) and kept.min() >= 0 and kept.max() < width
     return result, kept
 
 
@@ -157,3 +159,15 @@ def test_beam_with_start_yaws_replays_with_each_kept_copy_s_start_yaw(taichi_cpu
                  "--beam", "2", "--start-yaws", "2", "--out", str(tmp_path / "solve"), "--json"]) == 0
     data = json.loads(capsys.readouterr().out)
     assert data["start_yaws_deg"] == [0.0, 90.0] and np.shape(data["beam_kept_copy"]) == (1, 1)
+
+
+def test_a_beam_keeping_two_lineages_replays_the_best_final_copy_s_lineage(taichi_cpu, tmp_path, capsys):
+    """``--keep 2``: the two best copies of each scene go on after every rollout; the path traced
+    back from the copy that ends best is a real episode of the task (replayed bit for bit)."""
+    result, kept = _beam(width=3, horizons=3, keep=2)
+    _replay_kept_path(result, kept)
+
+    assert main(["solve", "--scenes", "1", "--horizons", "2", "--candidates", "2", "--rounds", "1",
+                 "--beam", "2", "--keep", "2", "--out", str(tmp_path / "solve"), "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["keep"] == 2 and np.shape(data["beam_kept_copy"]) == (2, 1)

@@ -70,6 +70,10 @@ class Solve(Command):
     to the goal onto the others (``dgform.task.planners.beam``): a search over whole episodes that
     keeps the best dough after each rollout rather than only at the end. Costs ``beam`` times the
     simulator steps."""
+    keep: int = 1
+    """cem, with ``--beam`` >= N: after every rollout the N copies of a scene closest to the goal go
+    on (copy w continues the w mod N-th best; 1: only the best), so a lineage that looked worse after
+    one rollout can still end best; the kept path is the best final copy's lineage."""
     start_yaws: int = 1
     """cem, with ``--beam`` >= N: relax the task's pin reset, which starts every rollout at yaw 0:
     copy w of each scene starts each rollout at 180 (w mod N) / N degrees, and the beam keeps the best
@@ -95,7 +99,7 @@ class Solve(Command):
             raise InputError("dgform solve", "--method", f"must be one of {METHODS}, got {self.method!r}")
         if self.split not in SPLITS:
             raise InputError("dgform solve", "--split", f"must be one of {SPLITS}, got {self.split!r}")
-        for name in ("scenes", "horizons", "candidates", "rounds", "lookahead", "restarts", "beam", "start_yaws"):
+        for name in ("scenes", "horizons", "candidates", "rounds", "lookahead", "restarts", "beam", "keep", "start_yaws"):
             if getattr(self, name) < 1:
                 raise InputError("dgform solve", f"--{name.replace('_', '-')}", f"must be >= 1, got {getattr(self, name)}")
         if self.release_steps < 0:
@@ -104,6 +108,9 @@ class Solve(Command):
             raise InputError("dgform solve", "--restarts", f"only cem's searches differ between restarts, got {self.method!r}")
         if self.beam > 1 and self.method != "cem":
             raise InputError("dgform solve", "--beam", f"only cem's copies differ between them, got {self.method!r}")
+        if self.keep > self.beam:
+            raise InputError("dgform solve", "--keep", f"keeps some of the beam's copies: --beam must be "
+                             f">= --keep ({self.keep}), got {self.beam}")
         if self.start_yaws > self.beam:
             raise InputError("dgform solve", "--start-yaws", f"each start yaw needs its own copy: --beam must be "
                              f">= --start-yaws ({self.start_yaws}), got {self.beam}")
@@ -146,7 +153,7 @@ class Solve(Command):
                                                          f"{self.method}: restart {r + 1}, step {s}/{n}"))
             if self.beam > 1:
                 result, picks = run_beam_episode(world, planner, self.beam, self.horizons, sim.horizon, on_step,
-                                                 release_steps=RELEASE_STEPS, start_yaws=start_yaws)
+                                                 release_steps=RELEASE_STEPS, start_yaws=start_yaws, keep=self.keep)
                 results.append(result), kept.append(picks)
             else:
                 results.append(run_episode(world, planner, self.horizons, sim.horizon, on_step,
@@ -171,7 +178,7 @@ class Solve(Command):
             **{f"{key}_released": float(result.released[key].mean()) for key in ("shape_iou", "normalized_iou", "footprint_iou")},
             "per_scene_shape_iou": final["shape_iou"],
             "per_scene_iou_per_horizon": np.stack([h["shape_iou"] for h in result.per_horizon], axis=1),
-            "restarts": self.restarts, "per_scene_restart": chosen, "beam": self.beam,
+            "restarts": self.restarts, "per_scene_restart": chosen, "beam": self.beam, "keep": self.keep,
             "beam_kept_copy": (np.stack([kept[r][:, b] for b, r in enumerate(chosen)], axis=1)
                                if kept else None),
             "sim_steps": sim_steps,

@@ -1,7 +1,8 @@
 """A search over whole episodes, rollout by rollout (privileged): each scene is rolled in ``width``
 copies at once by the sampling planner (one batched world; every copy draws its own candidates), and
 after every rollout the copy that ends closest to the goal is copied onto the others on the device,
-warm start included, so the next rollout searches onward from the best dough so far.
+warm start included, so the next rollout searches onward from the best dough so far; with
+``keep`` > 1 the best few go on, each in some of the copies (a beam over whole rollouts).
 
 Why: per decision, more search does not help (32 candidates or lookahead 2 are no better than 16 and
 1), but the same planner's whole episodes on one scene differ by up to 0.5 shape IoU; ``--restarts``
@@ -58,24 +59,33 @@ def turn_pins(world: World, yaws: np.ndarray) -> None:
 
 def run_beam_episode(world: World, planner: SamplingPlanner, width: int, horizons: int, horizon: int,
                      on_step=None, release_steps: int = 0,
-                     start_yaws: np.ndarray | None = None) -> tuple[EpisodeResult, np.ndarray]:
+                     start_yaws: np.ndarray | None = None, keep: int = 1) -> tuple[EpisodeResult, np.ndarray]:
     """K = ``horizons`` rollouts of ``world``'s scenes, each held ``width`` times in a row (``widen``).
-    Returns the kept path's episode over the scenes alone (what executing its rollouts in the task
-    gives: each rollout starts from the state the last one kept) and which copy was kept after each
-    rollout, [K, scenes]. ``start_yaws`` (rad): copy w starts each rollout at ``start_yaws[w % n]``
-    instead of the task's yaw 0 (a relaxed task)."""
+    After every rollout the ``keep`` copies of a scene closest to the goal go on (copy w continues
+    the w mod ``keep``-th best), so up to ``keep`` lineages survive a rollout that looked worse.
+    Returns the kept path's episode over the scenes alone (the lineage of the copy that ends best,
+    traced back: what executing its rollouts in the task gives, each starting from the state the
+    last one left) and which copy ran each of its rollouts, [K, scenes]. ``start_yaws`` (rad): copy
+    w starts each rollout at ``start_yaws[w % n]`` instead of the task's yaw 0 (a relaxed task)."""
     W = width
     if world.n_envs % W:
         raise ValueError(f"{world.n_envs} envs do not hold scenes {W} times each")
+    if not 1 <= keep <= W:
+        raise ValueError(f"keep must lie in [1, {W}], got {keep}")
     B = world.n_envs // W
     weight = planner.cfg.outside_weight
-    picks: list[np.ndarray] = []
+    parents: list[np.ndarray] = []  # per rollout [B, W]: the copy whose state copy w went on from
+    final_best = np.zeros(B, dtype=np.int64)
 
     def keep_best(k: int, out: HorizonOutcome) -> None:
         objective = (out.metrics["shape_iou"] - weight * out.metrics["outside_outline"]).reshape(B, W)
-        pick = objective.argmax(axis=1)
-        picks.append(pick)
-        src = np.repeat(np.arange(B) * W + pick, W)
+        best_first = np.argsort(-objective, axis=1, kind="stable")[:, :keep]
+        final_best[:] = best_first[:, 0]
+        if k == horizons - 1:  # the last rollout's copies keep their own states (their released scores)
+            return
+        parent = best_first[:, np.arange(W) % keep]
+        parents.append(parent)
+        src = (np.arange(B)[:, None] * W + parent).ravel()
         dst = np.arange(B * W)
         moved = src != dst
         world.copy_envs(src[moved], dst[moved])
@@ -84,7 +94,10 @@ def run_beam_episode(world: World, planner: SamplingPlanner, width: int, horizon
     policy = planner if start_yaws is None else TurnedCopies(planner, start_yaws, W)
     wide = run_episode(world, policy, horizons, horizon, on_step=on_step, on_horizon=keep_best,
                        release_steps=release_steps)
-    kept = np.stack(picks)
+    kept = np.empty((horizons, B), dtype=np.int64)
+    kept[-1] = final_best
+    for k in range(horizons - 2, -1, -1):  # copy kept[k + 1] ran rollout k + 1 from its parent's state
+        kept[k] = parents[k][np.arange(B), kept[k + 1]]
     return kept_path(wide, kept, W), kept
 
 
