@@ -171,3 +171,21 @@ def test_a_beam_keeping_two_lineages_replays_the_best_final_copy_s_lineage(taich
                  "--beam", "2", "--keep", "2", "--out", str(tmp_path / "solve"), "--json"]) == 0
     data = json.loads(capsys.readouterr().out)
     assert data["keep"] == 2 and np.shape(data["beam_kept_copy"]) == (2, 1)
+
+
+def test_lineages_stay_in_place_and_cover_every_start_yaw():
+    """The copies that go on keep their own states (a device copy may not read an env it writes),
+    every other copy continues one of them, and with a beam of keep x yaws each lineage holds one
+    copy of every start yaw."""
+    from dgform.task.planners.beam import lineage_parents
+
+    rng = np.random.default_rng(0)
+    for width, keep, classes in [(4, 2, 1), (8, 2, 4), (6, 3, 2), (5, 2, 1), (4, 1, 4)]:
+        best_first = np.stack([rng.permutation(width)[:keep] for _ in range(6)])
+        parent = lineage_parents(best_first, width, classes)
+        for b in range(6):
+            assert np.array_equal(parent[b, best_first[b]], best_first[b])
+            assert set(parent[b]) == set(best_first[b])
+            if width == keep * classes:
+                for lineage in best_first[b]:
+                    assert sorted(np.flatnonzero(parent[b] == lineage) % classes) == list(range(classes))

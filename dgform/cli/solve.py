@@ -72,8 +72,9 @@ class Solve(Command):
     simulator steps."""
     keep: int = 1
     """cem, with ``--beam`` >= N: after every rollout the N copies of a scene closest to the goal go
-    on (copy w continues the w mod N-th best; 1: only the best), so a lineage that looked worse after
-    one rollout can still end best; the kept path is the best final copy's lineage."""
+    on, each continued by some of the others (with ``--start-yaws`` Y and a beam of N x Y, each in
+    one copy per yaw; 1: only the best), so a lineage that looked worse after one rollout can still
+    end best; the kept path is the best final copy's lineage."""
     start_yaws: int = 1
     """cem, with ``--beam`` >= N: relax the task's pin reset, which starts every rollout at yaw 0:
     copy w of each scene starts each rollout at 180 (w mod N) / N degrees, and the beam keeps the best

@@ -61,8 +61,9 @@ def run_beam_episode(world: World, planner: SamplingPlanner, width: int, horizon
                      on_step=None, release_steps: int = 0,
                      start_yaws: np.ndarray | None = None, keep: int = 1) -> tuple[EpisodeResult, np.ndarray]:
     """K = ``horizons`` rollouts of ``world``'s scenes, each held ``width`` times in a row (``widen``).
-    After every rollout the ``keep`` copies of a scene closest to the goal go on (copy w continues
-    the w mod ``keep``-th best), so up to ``keep`` lineages survive a rollout that looked worse.
+    After every rollout the ``keep`` copies of a scene closest to the goal go on, each continued by
+    some of the others (``lineage_parents``: with start yaws and width = keep x yaws every lineage
+    tries every yaw), so a lineage that looked worse after a rollout can still end best.
     Returns the kept path's episode over the scenes alone (the lineage of the copy that ends best,
     traced back: what executing its rollouts in the task gives, each starting from the state the
     last one left) and which copy ran each of its rollouts, [K, scenes]. ``start_yaws`` (rad): copy
@@ -83,7 +84,7 @@ def run_beam_episode(world: World, planner: SamplingPlanner, width: int, horizon
         final_best[:] = best_first[:, 0]
         if k == horizons - 1:  # the last rollout's copies keep their own states (their released scores)
             return
-        parent = best_first[:, np.arange(W) % keep]
+        parent = lineage_parents(best_first, W, 1 if start_yaws is None else len(start_yaws))
         parents.append(parent)
         src = (np.arange(B)[:, None] * W + parent).ravel()
         dst = np.arange(B * W)
@@ -99,6 +100,25 @@ def run_beam_episode(world: World, planner: SamplingPlanner, width: int, horizon
     for k in range(horizons - 2, -1, -1):  # copy kept[k + 1] ran rollout k + 1 from its parent's state
         kept[k] = parents[k][np.arange(B), kept[k + 1]]
     return kept_path(wide, kept, W), kept
+
+
+def lineage_parents(best_first: np.ndarray, width: int, classes: int = 1) -> np.ndarray:
+    """Which copy each of a scene's ``width`` copies continues, [B, width], given the copies that go
+    on, best first [B, keep]: those stay where they are (so no copy is both read and written), and
+    the others take them up class by class (copy w's class is w mod ``classes``, its start yaw), the
+    lineages missing from a class first, best first; with width = keep x classes every lineage then
+    has one copy of every class."""
+    B, keep = best_first.shape
+    parent = np.full((B, width), -1, dtype=np.int64)
+    for b in range(B):
+        parent[b, best_first[b]] = best_first[b]
+        for c in range(classes):
+            slots = np.arange(c, width, classes)
+            free = slots[parent[b, slots] < 0]
+            present = set(parent[b, slots].tolist())
+            order = [copy for copy in best_first[b] if copy not in present] + list(best_first[b])
+            parent[b, free] = [order[i % len(order)] for i in range(len(free))]
+    return parent
 
 
 def kept_path(wide: EpisodeResult, kept: np.ndarray, width: int) -> EpisodeResult:
