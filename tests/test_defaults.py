@@ -30,3 +30,12 @@ def test_experiment_trains_on_longer_episodes_at_the_same_update_size():
     assert (default.task.horizons, default.ppo.episodes_per_update) == (2, 3)
     assert (longer.task.horizons, longer.ppo.episodes_per_update) == (6, 1)
     assert longer.iterations == default.iterations == 20
+
+
+@pytest.mark.parametrize("option", ["--train-horizons", "--episodes-per-update"])
+def test_experiment_refuses_empty_training_episodes_naming_the_option(tmp_path, capsys, option):
+    from dgform.cli.main import main
+
+    assert main(["experiment", option, "0", "--out", str(tmp_path / "exp")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and option in err[0] and not (tmp_path / "exp").exists()

@@ -206,6 +206,9 @@ class Experiment(Command):
         from dgform.learn.config import DaggerConfig
         from dgform.learn.experiment import ExperimentConfig
 
+        for name in ("train_horizons", "episodes_per_update"):
+            if getattr(self, name) < 1:
+                raise InputError("dgform experiment", f"--{name.replace('_', '-')}", f"must be >= 1, got {getattr(self, name)}")
         train = TrainConfig(envs=self.envs, demos=str(self.demos),
                             task=TaskConfig(preset=self.preset, horizons=self.train_horizons),
                             ppo=PPOConfig(episodes_per_update=self.episodes_per_update))

@@ -114,8 +114,8 @@ def lineage_parents(best_first: np.ndarray, width: int, classes: int = 1) -> np.
         parent[b, best_first[b]] = best_first[b]
         for c in range(classes):
             slots = np.arange(c, width, classes)
-            free = slots[parent[b, slots] < 0]
-            present = set(parent[b, slots].tolist())
+            taken = parent[b, slots] >= 0
+            free, present = slots[~taken], set(parent[b, slots[taken]].tolist())
             order = [copy for copy in best_first[b] if copy not in present] + list(best_first[b])
             parent[b, free] = [order[i % len(order)] for i in range(len(free))]
     return parent
