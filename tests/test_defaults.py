@@ -32,10 +32,19 @@ def test_experiment_trains_on_longer_episodes_at_the_same_update_size():
     assert longer.iterations == default.iterations == 20
 
 
-@pytest.mark.parametrize("option", ["--train-horizons", "--episodes-per-update"])
-def test_experiment_refuses_empty_training_episodes_naming_the_option(tmp_path, capsys, option):
+def test_experiment_s_imitation_threshold_reaches_every_imitation_run():
+    """``--tau-fraction 0.2``: both teachers' DGform-il runs train with the tighter threshold."""
+    cfg = Experiment(steps=48_000, tau_fraction=0.2).config()
+    for method in ("dgform-il", "dgform-il+planner"):
+        assert cfg.run_config(method, 1).imitation.tau_fraction == 0.2
+    assert Experiment(steps=48_000).config().run_config("dgform-il", 0).imitation.tau_fraction == 0.5
+
+
+@pytest.mark.parametrize("option,value", [("--train-horizons", "0"), ("--episodes-per-update", "0"),
+                                          ("--tau-fraction", "0"), ("--tau-fraction", "1.5")])
+def test_experiment_refuses_empty_training_episodes_naming_the_option(tmp_path, capsys, option, value):
     from dgform.cli.main import main
 
-    assert main(["experiment", option, "0", "--out", str(tmp_path / "exp")]) == 2
+    assert main(["experiment", option, value, "--out", str(tmp_path / "exp")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and option in err[0] and not (tmp_path / "exp").exists()

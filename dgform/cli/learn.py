@@ -11,7 +11,7 @@ import tyro
 
 from dgform.cli.command import Command, CommandResult, summary_lines
 from dgform.core.errors import InputError
-from dgform.learn.config import PPOConfig, TrainConfig
+from dgform.learn.config import ImitationConfig, PPOConfig, TrainConfig
 from dgform.task.config import TaskConfig
 from dgform.task.splits import Split
 from dgform.core.npio import read_json
@@ -199,6 +199,9 @@ class Experiment(Command):
     labels_per_update: int = 16
     """DAgger of the ``+planner`` methods: visited states labelled by the privileged planner per update
     (0: the planner's demonstrations only)."""
+    tau_fraction: float = ImitationConfig.tau_fraction
+    """The imitation methods' threshold: the demonstrations' NLL once the policy's error on them is
+    this fraction of the untrained policy's (lower: alpha keeps the demonstrator's pull longer)."""
     out: Path = Path("exp/quick")
 
     def config(self) -> "ExperimentConfig":
@@ -209,9 +212,12 @@ class Experiment(Command):
         for name in ("train_horizons", "episodes_per_update"):
             if getattr(self, name) < 1:
                 raise InputError("dgform experiment", f"--{name.replace('_', '-')}", f"must be >= 1, got {getattr(self, name)}")
+        if not 0 < self.tau_fraction < 1:
+            raise InputError("dgform experiment", "--tau-fraction", f"must lie in (0, 1), got {self.tau_fraction}")
         train = TrainConfig(envs=self.envs, demos=str(self.demos),
                             task=TaskConfig(preset=self.preset, horizons=self.train_horizons),
-                            ppo=PPOConfig(episodes_per_update=self.episodes_per_update))
+                            ppo=PPOConfig(episodes_per_update=self.episodes_per_update),
+                            imitation=ImitationConfig(tau_fraction=self.tau_fraction))
         return ExperimentConfig(methods=self.methods, seeds=self.seeds, steps=self.steps, train=train,
                                 splits=self.splits, scenes=self.scenes, address=self.address,
                                 rollouts=self.rollouts, planners=self.planners, teacher_demos=str(self.teacher_demos),

@@ -14,6 +14,7 @@ from the goal's shape. The 8 held-out ``all`` scenes and goals, quick, the defau
     python docs/results/relaxed_task.py --start-yaws 4 --choose decision --out docs/results/planners/cem_start_yaw4_k10.json
     python docs/results/relaxed_task.py --start-yaws 4 --choose rollout --beam 4 --goal-on-dough --out docs/results/planners/cem_beam4_start_yaw4_goal_on_dough_k10.json
     python docs/results/relaxed_task.py --goal-on-dough --out docs/results/planners/cem_goal_on_dough_k10.json
+    python docs/results/relaxed_task.py --start-yaws 4 --choose rollout --beam 8 --keep 2 --goal-on-dough --out docs/results/planners/cem_beam8_keep2_start_yaw4_goal_on_dough_k10.json
 """
 
 from __future__ import annotations
@@ -81,6 +82,7 @@ def main() -> None:
     ap.add_argument("--choose", choices=("decision", "rollout"), default="decision")
     ap.add_argument("--goal-on-dough", action="store_true")
     ap.add_argument("--beam", type=int, default=1, help="copies per scene, the best kept after each rollout")
+    ap.add_argument("--keep", type=int, default=1, help="lineages kept per scene after each rollout (dgform solve --keep)")
     ap.add_argument("--horizons", type=int, default=10)
     ap.add_argument("--scenes", type=int, default=8)
     ap.add_argument("--out", type=Path, required=True)
@@ -100,14 +102,14 @@ def main() -> None:
     t0 = time.perf_counter()
     if args.beam > 1:
         result, kept = run_beam_episode(world, planner, args.beam, args.horizons, sim.horizon,
-                                        release_steps=RELEASE_STEPS, start_yaws=None if by_decision else yaws)
+                                        release_steps=RELEASE_STEPS, start_yaws=None if by_decision else yaws, keep=args.keep)
         out["kept_copy"] = kept.tolist()
     else:
         result = run_episode(world, planner, args.horizons, sim.horizon, release_steps=RELEASE_STEPS)
     wall = time.perf_counter() - t0
     out.update({
         "start_yaws_deg": np.degrees(yaws).tolist(), "choose": args.choose, "goal_on_dough": args.goal_on_dough,
-        "beam": args.beam, "wall_s": wall, "wall_s_per_horizon": wall / (args.scenes * args.horizons),
+        "beam": args.beam, "keep": args.keep, "wall_s": wall, "wall_s_per_horizon": wall / (args.scenes * args.horizons),
         "sim_steps": int(planner.cost.sim_steps), "start_shape_iou": float(result.start["shape_iou"].mean()),
         **{f"{key}_per_horizon": [float(h[key].mean()) for h in result.per_horizon]
            for key in ("shape_iou", "normalized_iou", "footprint_iou")},
