@@ -189,3 +189,37 @@ def test_lineages_stay_in_place_and_cover_every_start_yaw():
             if width == keep * classes:
                 for lineage in best_first[b]:
                     assert sorted(np.flatnonzero(parent[b] == lineage) % classes) == list(range(classes))
+
+
+def test_goals_moved_onto_the_dough_keep_their_shape_and_sit_on_its_start_centroid(taichi_cpu):
+    """``SplitDraw.goals_on_dough``: each goal's centre is the centroid of its scene's dough as a reset
+    DoughEnv holds it; kind, radii and yaw stay; the distance moved is reported."""
+    from dataclasses import replace
+
+    from dgform.sim.config import SimConfig
+    from dgform.sim.env import DoughEnv
+    from dgform.task.splits import draw_split
+
+    sim = SimConfig.preset("quick")
+    draw = draw_split("all", 3, 0)
+    moved_draw, moved = draw.goals_on_dough(sim)
+    env = DoughEnv(draw.sim_config(sim), draw.scenes)
+    env.reset(seeds=draw.scene_seeds)
+    centres = env.particles()[..., :2].mean(axis=1)
+    for before, after, c, m in zip(draw.goals, moved_draw.goals, centres, moved):
+        assert after == replace(before, centre=(float(c[0]), float(c[1])))
+        assert m == pytest.approx(np.hypot(*(np.asarray(before.centre) - c)))
+    assert moved.min() > 0.01 and moved_draw.scene_seeds is draw.scene_seeds
+
+
+def test_solve_with_goals_on_the_dough_starts_closer_to_them(taichi_cpu, tmp_path, capsys):
+    """``--goal-on-dough`` (a relaxed task): the JSON says so and how far each goal moved, and a goal
+    of the dough's volume centred on it overlaps the start more than the split's goal does."""
+    args = ["solve", "--scenes", "2", "--horizons", "1", "--candidates", "1", "--rounds", "1", "--json"]
+    assert main([*args, "--out", str(tmp_path / "task")]) == 0
+    task = json.loads(capsys.readouterr().out)
+    assert main([*args, "--goal-on-dough", "--out", str(tmp_path / "relaxed")]) == 0
+    relaxed = json.loads(capsys.readouterr().out)
+    assert task["goal_on_dough"] is False and task["goal_moved_m"] is None
+    assert relaxed["goal_on_dough"] is True and len(relaxed["goal_moved_m"]) == 2
+    assert relaxed["start_shape_iou"] > task["start_shape_iou"]

@@ -81,6 +81,10 @@ class Solve(Command):
     copy after the rollout (the pin or the dough turned between strokes, as a person does). With 4 and
     a beam of 4: 0.673 normalised IoU at K = 10 against the plain beam of 3's 0.606
     (docs/results/planners.md); the result is then not reachable by a policy of the task."""
+    goal_on_dough: bool = False
+    """Relax the task's goals: move every goal onto its dough's start centroid (shape, size and yaw
+    kept; the task draws goals up to 15 cm off the dough, and a pin cannot carry dough across the
+    board); the result is then not reachable by a policy of the task."""
     pin_max_yaw: float | None = None
     """Relax (or tighten) the pin's yaw limit per step (rad; the task's is 0.0667) to see what a
     limit costs; the result is then not reachable by a policy of the task."""
@@ -140,6 +144,9 @@ class Solve(Command):
                     "release_steps": self.release_steps, "outside_weight": self.outside_weight}
                    if self.method == "cem" else {})
         draw = draw_split(self.split, self.scenes, self.seed, self.goal)
+        moved = None
+        if self.goal_on_dough:
+            draw, moved = draw.goals_on_dough(sim)
         start_yaws = np.pi * np.arange(self.start_yaws) / self.start_yaws if self.start_yaws > 1 else None
         if self.beam > 1:
             draw = widen(draw, self.beam)
@@ -168,6 +175,7 @@ class Solve(Command):
             "horizons": self.horizons, "preset": self.preset, "pin_max_yaw": sim.pin.max_yaw,
             "pin_max_roll": sim.pin.max_roll, "pin_max_dz": sim.pin.max_dz_m, "outside_weight": self.outside_weight,
             "start_yaws_deg": [0.0] if start_yaws is None else np.degrees(start_yaws).tolist(),
+            "goal_on_dough": self.goal_on_dough, "goal_moved_m": moved,
             "start_shape_iou": float(result.start["shape_iou"].mean()),
             "iou_per_horizon": [float(h["shape_iou"].mean()) for h in result.per_horizon],
             "normalized_iou_per_horizon": [float(h["normalized_iou"].mean()) for h in result.per_horizon],

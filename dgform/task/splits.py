@@ -10,7 +10,7 @@ Training episodes (the learner's and the gym env's) are drawn by ``draw_train`` 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Literal
 
 import numpy as np
@@ -20,7 +20,8 @@ from dgform.core.errors import InputError
 from dgform.sim.config import SceneConfig, SimConfig
 from dgform.sim.env import DoughEnv
 from dgform.sim.goals import GoalShape
-from dgform.sim.initial_dough import scene_seeds
+from dgform.sim.initial_dough import SceneSampler, scene_seeds
+from dgform.sim.units import to_board, to_sim
 from dgform.task.config import TaskConfig
 from dgform.task.goal_distribution import GoalDistribution, parse_goal
 from dgform.task.world import World, cameras_for
@@ -59,6 +60,20 @@ class SplitDraw:
     def reset(self, world: World) -> None:
         """Put the draw's scenes, cameras and goals back into ``world`` (the same every time)."""
         world.reset(self.scene_seeds, self.cameras, self.goals)
+
+    def goals_on_dough(self, sim: SimConfig) -> tuple["SplitDraw", np.ndarray]:
+        """A relaxed task: every goal moved onto its dough's start centroid (shape, size and yaw
+        kept), and how far each moved (m). A pin cannot carry dough across the board, and the task
+        draws goals up to 15 cm off the dough."""
+        cfg = self.sim_config(sim)
+        sampler = SceneSampler(cfg.scene)
+        # the particles as a DoughEnv reset holds them (float32 in sim units), without building one
+        start = np.stack([to_board(to_sim(sampler.particles(int(s), cfg.n_particles)[1], cfg), cfg)
+                          for s in self.scene_seeds])
+        centres = start[..., :2].mean(axis=1)
+        goals = [replace(g, centre=(float(c[0]), float(c[1]))) for g, c in zip(self.goals, centres)]
+        moved = np.hypot(*(np.array([g.centre for g in self.goals]) - centres).T)
+        return replace(self, goals=goals), moved
 
 
 def draw_split(split: Split, scenes: int, seed: int = 0, goal: str | None = None,

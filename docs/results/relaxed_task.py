@@ -20,7 +20,6 @@ from the goal's shape. The 8 held-out ``all`` scenes and goals, quick, the defau
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import time
 from pathlib import Path
@@ -28,11 +27,10 @@ from pathlib import Path
 import numpy as np
 
 from dgform.sim.config import SimConfig
-from dgform.sim.env import DoughEnv
 from dgform.task.episode import RELEASE_STEPS, HorizonOutcome, run_episode
 from dgform.task.planners.beam import run_beam_episode, widen
 from dgform.task.planners.sampling import SamplingPlanner
-from dgform.task.splits import SplitDraw, draw_split
+from dgform.task.splits import draw_split
 
 
 class DecisionYawPlanner(SamplingPlanner):
@@ -66,16 +64,6 @@ class DecisionYawPlanner(SamplingPlanner):
         return np.stack([tries[p][1][:, b] for b, p in enumerate(pick)], axis=1)
 
 
-def goals_on_dough(draw: SplitDraw, sim: SimConfig) -> tuple[SplitDraw, list[float]]:
-    """``draw`` with every goal centred on its dough's start centroid (board frame), and how far each moved (m)."""
-    env = DoughEnv(draw.sim_config(sim), draw.scenes)
-    env.reset(seeds=draw.scene_seeds)
-    centres = env.particles()[..., :2].mean(axis=1)
-    goals = [dataclasses.replace(g, centre=(float(c[0]), float(c[1]))) for g, c in zip(draw.goals, centres)]
-    moved = [float(np.hypot(*(np.asarray(g.centre) - c))) for g, c in zip(draw.goals, centres)]
-    return dataclasses.replace(draw, goals=goals), moved
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--start-yaws", type=int, default=1, help="start yaws to choose among (1: the task's 0)")
@@ -94,7 +82,8 @@ def main() -> None:
     sim = SimConfig.preset("quick")
     draw, out = draw_split("all", args.scenes, 0, None), {}
     if args.goal_on_dough:
-        draw, out["goal_moved_m"] = goals_on_dough(draw, sim)
+        draw, moved = draw.goals_on_dough(sim)
+        out["goal_moved_m"] = moved.tolist()
     yaws = np.pi * np.arange(args.start_yaws) / args.start_yaws
     by_decision = args.start_yaws > 1 and args.choose == "decision"
     planner = DecisionYawPlanner(yaws) if by_decision else SamplingPlanner()
