@@ -42,7 +42,7 @@ def test_experiment_s_imitation_threshold_reaches_every_imitation_run():
 
 @pytest.mark.parametrize("option,value", [("--train-horizons", "0"), ("--episodes-per-update", "0"),
                                           ("--tau-fraction", "0"), ("--tau-fraction", "1.5")])
-def test_experiment_refuses_empty_training_episodes_naming_the_option(tmp_path, capsys, option, value):
+def test_experiment_refuses_a_bad_option_naming_it(tmp_path, capsys, option, value):
     from dgform.cli.main import main
 
     assert main(["experiment", option, value, "--out", str(tmp_path / "exp")]) == 2
