@@ -89,20 +89,21 @@ class LabelledSearch(SamplingPlanner):
         return super().decide(world, steps, env_ids)
 
 
-def planner_self_consistency(scenes: int, horizons: int, seed: int) -> dict:
+def planner_self_consistency(scenes: int, horizons: int, seed: int, labellers: dict[str, CEMConfig] | None = None) -> dict:
     """How much of the planner's action its own search repeats from the same true state: the variance
     between two independent searches (half their squared difference) over the actions' variance, per
     labeller. No student can predict the part of a label that another search of the same state
     would not repeat, whatever it observes."""
     dagger = DaggerConfig()
-    labellers = {"default planner (16 candidates, 2 rounds)": SamplingPlanner(CEMConfig(seed=seed + 1)),
-                 f"DAgger teacher ({dagger.planner_candidates} candidates, {dagger.planner_rounds} round)":
-                     SamplingPlanner(CEMConfig(candidates=dagger.planner_candidates, rounds=dagger.planner_rounds,
-                                               release_steps=dagger.planner_release_steps,
-                                               outside_weight=dagger.planner_outside_weight, seed=seed + 2))}
+    labellers = labellers or {
+        "default planner (16 candidates, 2 rounds)": CEMConfig(seed=seed + 1),
+        f"DAgger teacher ({dagger.planner_candidates} candidates, {dagger.planner_rounds} round)":
+            CEMConfig(candidates=dagger.planner_candidates, rounds=dagger.planner_rounds,
+                      release_steps=dagger.planner_release_steps, outside_weight=dagger.planner_outside_weight,
+                      seed=seed + 2)}
     sim = SimConfig.preset("quick")
     world = draw_train(TaskConfig(), scenes, 0, np.random.default_rng(seed)).world(sim)
-    actor = LabelledSearch(labellers)
+    actor = LabelledSearch({name: SamplingPlanner(c) for name, c in labellers.items()})
     run_episode(world, actor, horizons, sim.horizon)
     out = {"scenes": scenes, "horizons": horizons, "states": scenes * len(next(iter(actor.labels.values())))}
     for name, pairs in actor.labels.items():
@@ -127,12 +128,18 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--consistency-scenes", type=int, default=16, help="train scenes the planner's self-consistency is measured on (0: skip)")
     ap.add_argument("--consistency-horizons", type=int, default=2)
+    ap.add_argument("--labeller", type=int, nargs=2, action="append", metavar=("CANDIDATES", "ROUNDS"),
+                    help="measure this search's self-consistency instead of the default and DAgger labellers (repeatable)")
     ap.add_argument("--out", type=Path, required=True)
     args = ap.parse_args()
     t0 = time.perf_counter()
     out = {"steps": args.steps, "sets": [predictability(s, args.folds, args.fit_demos, args.steps, args.seed) for s in args.sets]}
     if args.consistency_scenes:
-        out["self_consistency"] = planner_self_consistency(args.consistency_scenes, args.consistency_horizons, args.seed)
+        labellers = None if args.labeller is None else {
+            f"{c} candidates, {r} rounds": CEMConfig(candidates=c, rounds=r, seed=args.seed + 3 + i)
+            for i, (c, r) in enumerate(args.labeller)}
+        out["self_consistency"] = planner_self_consistency(args.consistency_scenes, args.consistency_horizons,
+                                                           args.seed, labellers)
     out["wall_s"] = time.perf_counter() - t0
     args.out.write_text(json.dumps(out, indent=1))
     for s in out["sets"]:
